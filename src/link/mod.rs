@@ -1,0 +1,16 @@
+//! The emulated link (SPEC 3): delay processes, loss, duplicate, corrupt, rate limit, composed
+//! per direction, and the ordered release queue the gateway drains. Sans-IO: time is an input.
+//!
+//! CONTRACT (owned by the link work; other modules rely on these):
+//! - `trait DelayProcess { fn delay_s(&mut self, t_s: f64) -> f64; fn max_delay_s(&self) -> f64;
+//!    fn observe_range_m(&mut self, _range_m: f64) {} }`
+//! - `LinkProfile::load(name_or_path) -> Result<LinkProfile, LinkError>` (built-ins `paper`,
+//!   `zero`, ...), fields `name`, `uplink: DirectionConfig`, `downlink: DirectionConfig`;
+//!   `profile.round_trip_delay(seed_offset) -> Result<Box<dyn DelayProcess>, LinkError>` (sum of
+//!   both directions' delays, for the offline form) and `profile.max_round_trip_s()`.
+//! - `DelayedStream<const N: usize>` — the offline ȳ(t) = y(s_eff(t)) rule: `new(delay)`,
+//!   `push(t_s, [f64; N])`, `delayed(t_s) -> DelayedSample<N> { sample_time_s, values, delay_s }`.
+//! - `Direction` — one direction of the gateway: `Direction::new(&DirectionConfig, seed)`,
+//!   `push(now_s, frame: Vec<u8>, tag: u32) -> PushOutcome`, `pop_due(now_s) -> Option<Released>`
+//!   (`Released { frame, tag, entered_s, requested_release_s }`), `next_release_s()`,
+//!   `current_delay_s(now_s)`, `queue_len()`, `stats() -> &DirectionStats`.
