@@ -1,6 +1,6 @@
 <?xml version="1.0"?>
 <!-- ucavlink dialect: the state, prediction, link status and pilot command of the delay-compensating
-     gateway. Message ids 42000-42003 lie in a range no public dialect uses. MAVLink 2 only. -->
+     gateway. Message ids 43000-43003: 42000-42001 belong to icarous.xml, which ardupilotmega.xml (MAVProxy, QGC) includes. MAVLink 2 only. -->
 <mavlink>
   <include>common.xml</include>
   <version>3</version>
@@ -23,7 +23,7 @@
     </enum>
   </enums>
   <messages>
-    <message id="42000" name="UCAV_STATE">
+    <message id="43000" name="UCAV_STATE">
       <description>True state of the simulated UCAV (simulation only), sent by the vehicle.</description>
       <field type="uint64_t" name="time_usec" units="us">Vehicle time since boot.</field>
       <field type="float" name="altitude_m" units="m">True altitude H (MSL).</field>
@@ -35,7 +35,7 @@
       <field type="float" name="elevator_rad" units="rad">Elevator deflection after actuator backlash and dead zone.</field>
       <field type="float" name="applied_accel_cmd_m_s2" units="m/s/s">Acceleration command a_yc the CAS is tracking (0 after the command timeout).</field>
     </message>
-    <message id="42001" name="UCAV_PREDICTION">
+    <message id="43001" name="UCAV_PREDICTION">
       <description>Delayed and delay-compensated state, emitted by the gateway (component 240).</description>
       <field type="uint64_t" name="time_usec" units="us">Gateway time since start.</field>
       <field type="float" name="delayed_altitude_m" units="m">Newest received (delayed) altitude.</field>
@@ -49,7 +49,7 @@
       <field type="uint8_t" name="predictor" enum="UCAV_PREDICTOR">Predictor that produced it.</field>
       <field type="uint8_t" name="flags" enum="UCAV_PREDICTION_FLAGS" display="bitmask">Prediction state.</field>
     </message>
-    <message id="42002" name="UCAV_LINK_STATUS">
+    <message id="43002" name="UCAV_LINK_STATUS">
       <description>State of the emulated link, emitted by the gateway (component 240).</description>
       <field type="uint64_t" name="time_usec" units="us">Gateway time since start.</field>
       <field type="float" name="uplink_delay_s" units="s">Current uplink (GCS to vehicle) delay.</field>
@@ -65,7 +65,7 @@
       <field type="uint16_t" name="downlink_queue">Frames waiting in the downlink delay queue.</field>
       <field type="uint8_t" name="stale">1 when the vehicle has been silent longer than the prediction horizon.</field>
     </message>
-    <message id="42003" name="UCAV_ACCEL_COMMAND">
+    <message id="43003" name="UCAV_ACCEL_COMMAND">
       <description>Pilot's vertical acceleration command a_yc, sent by a ground station.</description>
       <field type="uint64_t" name="time_usec" units="us">Sender time.</field>
       <field type="float" name="accel_cmd_m_s2" units="m/s/s">Commanded vertical acceleration a_yc, positive up.</field>

@@ -1,0 +1,183 @@
+//! Rewriting the altitude and climb fields of the telemetry a ground station shows
+//! (GLOBAL_POSITION_INT, VFR_HUD, LOCAL_POSITION_NED, ALTITUDE) with the predicted present
+//! state: fields patched in the payload, every other byte kept, a new CRC, re-signed on request.
+
+use super::signing::Signer;
+use super::{CRC_LEN, CrcCheck, FrameView, IFLAG_SIGNED, Version, check_crc, crc_extra, frame_crc};
+
+pub const MSG_LOCAL_POSITION_NED: u32 = 32;
+pub const MSG_GLOBAL_POSITION_INT: u32 = 33;
+pub const MSG_VFR_HUD: u32 = 74;
+pub const MSG_ALTITUDE: u32 = 141;
+
+/// Is this one of the messages `rewrite_vertical` changes?
+pub fn is_vertical_message(msgid: u32) -> bool {
+    matches!(
+        msgid,
+        MSG_LOCAL_POSITION_NED | MSG_GLOBAL_POSITION_INT | MSG_VFR_HUD | MSG_ALTITUDE
+    )
+}
+
+/// The state written into the frames.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct VerticalTarget {
+    /// Altitude above mean sea level, m (GLOBAL_POSITION_INT.alt, VFR_HUD.alt,
+    /// ALTITUDE.altitude_amsl).
+    pub altitude_m: f64,
+    /// Climb rate, m/s, positive up (written positive down where the message says so).
+    pub climb_m_s: f64,
+    /// MSL altitude of LOCAL_POSITION_NED's origin: z = −(altitude_m − origin). The gateway
+    /// learns it from one pair of the vehicle's own frames (GLOBAL_POSITION_INT.alt/1000 +
+    /// LOCAL_POSITION_NED.z; see [`local_origin_altitude_m`]). `None`: z is left as sent and
+    /// only vz is rewritten.
+    pub local_origin_altitude_m: Option<f64>,
+}
+
+/// The MSL altitude of the local NED origin from simultaneous GLOBAL_POSITION_INT.alt (mm) and
+/// LOCAL_POSITION_NED.z (m, down).
+pub fn local_origin_altitude_m(global_alt_mm: i32, local_z_m: f32) -> f64 {
+    global_alt_mm as f64 / 1000.0 + local_z_m as f64
+}
+
+/// The payload length before extension fields, i.e. what every sender fills.
+fn base_payload_len(msgid: u32) -> Option<usize> {
+    match msgid {
+        MSG_LOCAL_POSITION_NED => Some(28),
+        MSG_GLOBAL_POSITION_INT => Some(28),
+        MSG_VFR_HUD => Some(20),
+        MSG_ALTITUDE => Some(32),
+        _ => None,
+    }
+}
+
+fn get_i32(p: &[u8], at: usize) -> i32 {
+    i32::from_le_bytes([p[at], p[at + 1], p[at + 2], p[at + 3]])
+}
+fn get_f32(p: &[u8], at: usize) -> f32 {
+    f32::from_le_bytes([p[at], p[at + 1], p[at + 2], p[at + 3]])
+}
+fn put_i32(p: &mut [u8], at: usize, v: i64) {
+    let v = v.clamp(i32::MIN as i64, i32::MAX as i64) as i32;
+    p[at..at + 4].copy_from_slice(&v.to_le_bytes());
+}
+fn put_i16(p: &mut [u8], at: usize, v: f64) {
+    // `as` saturates at the i16 range.
+    p[at..at + 2].copy_from_slice(&(v.round() as i16).to_le_bytes());
+}
+fn put_f32(p: &mut [u8], at: usize, v: f64) {
+    p[at..at + 4].copy_from_slice(&(v as f32).to_le_bytes());
+}
+
+/// Patches the vertical fields of a full-length payload (offsets are the wire order: fields
+/// sorted by type size, as the round-trip tests against the crate's decoder confirm).
+fn patch_payload(msgid: u32, p: &mut [u8], target: &VerticalTarget) {
+    let h = target.altitude_m;
+    match msgid {
+        MSG_GLOBAL_POSITION_INT => {
+            // alt mm @12, relative_alt mm @16 (keeps its offset from alt), vz cm/s down @24.
+            let old_alt = get_i32(p, 12) as i64;
+            let old_rel = get_i32(p, 16) as i64;
+            let new_alt = (h * 1000.0).round() as i64;
+            put_i32(p, 12, new_alt);
+            put_i32(p, 16, old_rel + (new_alt - old_alt));
+            put_i16(p, 24, -target.climb_m_s * 100.0);
+        }
+        MSG_VFR_HUD => {
+            // alt m @8, climb m/s up @12.
+            put_f32(p, 8, h);
+            put_f32(p, 12, target.climb_m_s);
+        }
+        MSG_LOCAL_POSITION_NED => {
+            // z m down @12, vz m/s down @24.
+            if let Some(origin) = target.local_origin_altitude_m {
+                put_f32(p, 12, -(h - origin));
+            }
+            put_f32(p, 24, -target.climb_m_s);
+        }
+        MSG_ALTITUDE => {
+            // monotonic @8, amsl @12, local @16, relative @20, terrain @24, bottom_clearance @28:
+            // every altitude of the vehicle moves by the same shift as amsl; "unknown"
+            // sentinels (terrain < -1000, clearance < 0) stay as they are.
+            let old_amsl = get_f32(p, 12) as f64;
+            put_f32(p, 12, h);
+            if old_amsl.is_finite() {
+                let shift = h - old_amsl;
+                for at in [8, 16, 20] {
+                    put_f32(p, at, get_f32(p, at) as f64 + shift);
+                }
+                let terrain = get_f32(p, 24) as f64;
+                if terrain >= -1000.0 {
+                    put_f32(p, 24, terrain + shift);
+                }
+                let clearance = get_f32(p, 28) as f64;
+                if clearance >= 0.0 {
+                    put_f32(p, 28, (clearance + shift).max(0.0));
+                }
+            }
+        }
+        _ => {}
+    }
+}
+
+/// A copy of `frame` with its altitude/climb fields set to `target`, or `None` when the frame
+/// is not one of the four messages, its CRC is not valid, or the target is not finite.
+///
+/// Kept: version, sequence, system and component ids, compat flags, every other payload byte.
+/// A v2 payload is re-truncated of trailing zeros (at least one byte stays), as a sender
+/// would; a v1 payload keeps its length. With `signer` (and the time for its timestamp) a v2
+/// frame comes out signed; without, a frame that was signed comes out unsigned (its old
+/// signature could not match the new bytes).
+pub fn rewrite_vertical(
+    frame: &FrameView,
+    target: &VerticalTarget,
+    signer: Option<(&mut Signer, f64)>,
+) -> Option<Vec<u8>> {
+    let msgid = frame.msgid();
+    let base_len = base_payload_len(msgid)?;
+    if !target.altitude_m.is_finite()
+        || !target.climb_m_s.is_finite()
+        || target
+            .local_origin_altitude_m
+            .is_some_and(|o| !o.is_finite())
+        || check_crc(frame) != CrcCheck::Valid
+    {
+        return None;
+    }
+    let extra = crc_extra(msgid)?;
+    let sent = frame.payload();
+    let mut payload = [0u8; 255];
+    payload[..sent.len()].copy_from_slice(sent);
+    if frame.version() == Version::V1 && sent.len() < base_len {
+        return None;
+    }
+    patch_payload(msgid, &mut payload, target);
+    let len = match frame.version() {
+        Version::V1 => sent.len(),
+        Version::V2 => {
+            let filled = sent.len().max(base_len);
+            payload[..filled]
+                .iter()
+                .rposition(|&b| b != 0)
+                .map_or(1, |last| last + 1)
+        }
+    };
+
+    let header_len = frame.header_len();
+    let mut out = Vec::with_capacity(header_len + len + CRC_LEN + super::SIGNATURE_LEN);
+    out.extend_from_slice(&frame.bytes()[..header_len]);
+    out[1] = len as u8;
+    if frame.version() == Version::V2 {
+        out[2] &= !IFLAG_SIGNED;
+    }
+    out.extend_from_slice(&payload[..len]);
+    let crc = frame_crc(&out[1..], extra);
+    out.extend_from_slice(&crc.to_le_bytes());
+
+    match (signer, frame.version()) {
+        (Some((signer, unix_time_s)), Version::V2) => {
+            let unsigned = FrameView::new(&out).ok()?;
+            signer.sign(&unsigned, unix_time_s).ok()
+        }
+        _ => Some(out),
+    }
+}

@@ -1,0 +1,1 @@
+//! tlog files (being built).
