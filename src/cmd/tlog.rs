@@ -1,7 +1,82 @@
-//! `ucavlink tlog` (being built).
-#[derive(clap::Args, Debug, Default)]
-pub struct TlogArgs {}
+//! `ucavlink tlog info LOG [--json]`: what a tlog holds (message counts by ArduPilot dialect
+//! name, duration, sources) and what the reader had to skip (noise, bad CRCs, truncation).
+use std::path::PathBuf;
 
-pub fn run(_args: TlogArgs) -> anyhow::Result<()> {
-    anyhow::bail!("`ucavlink tlog` is not built yet")
+use anyhow::Context;
+use ucavlink::replay::tlog::{TlogSummary, summarize};
+
+#[derive(clap::Args, Debug, Default)]
+pub struct TlogArgs {
+    #[command(subcommand)]
+    pub command: Option<TlogCommand>,
+}
+
+#[derive(clap::Subcommand, Debug)]
+pub enum TlogCommand {
+    /// Message counts, duration, system/component ids and skipped bytes of a tlog.
+    Info {
+        /// The tlog file.
+        log: PathBuf,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+pub fn run(args: TlogArgs) -> anyhow::Result<()> {
+    match args.command {
+        None => anyhow::bail!("`ucavlink tlog` needs a subcommand: `ucavlink tlog info LOG`"),
+        Some(TlogCommand::Info { log, json }) => {
+            let summary = summarize(&log)?;
+            if json {
+                let text = serde_json::to_string_pretty(&summary).context("encoding JSON")?;
+                println!("{text}");
+            } else {
+                print!("{}", render(&summary));
+            }
+            Ok(())
+        }
+    }
+}
+
+fn render(s: &TlogSummary) -> String {
+    use std::fmt::Write;
+    let mut out = String::new();
+    let st = &s.stats;
+    let _ = writeln!(out, "{}: {} bytes", s.path, s.file_bytes);
+    let _ = writeln!(
+        out,
+        "records: {} ({} MAVLink 1, {} MAVLink 2, {} signed, {} of unknown ids)",
+        st.records, s.v1_records, s.v2_records, s.signed_records, st.unknown_id_records
+    );
+    let _ = writeln!(
+        out,
+        "duration: {:.1} s ({:.1} min)",
+        s.duration_s,
+        s.duration_s / 60.0
+    );
+    let _ = writeln!(
+        out,
+        "skipped: {} bad bytes (noise), {} bad-CRC frames ({} bytes), {} bytes of a truncated \
+         last record",
+        st.bad_bytes, st.bad_crc_frames, st.bad_crc_bytes, st.truncated_bytes
+    );
+    if st.timestamps_backwards + st.timestamp_jumps > 0 {
+        let _ = writeln!(
+            out,
+            "timestamps: {} steps backwards, {} jumps of more than an hour",
+            st.timestamps_backwards, st.timestamp_jumps
+        );
+    }
+    let _ = writeln!(out, "sources (sysid/compid: records):");
+    for src in &s.sources {
+        let _ = writeln!(out, "  {:>3}/{:<3} {:>8}", src.sysid, src.compid, src.records);
+    }
+    let _ = writeln!(out, "messages:");
+    let mut by_count: Vec<_> = s.messages.iter().collect();
+    by_count.sort_by(|a, b| b.1.cmp(a.1).then(a.0.cmp(b.0)));
+    for (name, n) in by_count {
+        let _ = writeln!(out, "  {name:<28} {n:>8}");
+    }
+    out
 }

@@ -411,7 +411,11 @@ fn rewrite_keeps_v1_and_truncation_and_resigns() {
         ..Default::default()
     });
     let v2 = enc.encode(&msg);
-    assert_eq!(FrameView::new(&v2).unwrap().payload_len(), 25, "vz's high byte is zero");
+    assert_eq!(
+        FrameView::new(&v2).unwrap().payload_len(),
+        25,
+        "vz's high byte is zero"
+    );
     let out = rewrite_vertical(&FrameView::new(&v2).unwrap(), &target(1.0, 0.0), None).unwrap();
     let view = FrameView::new(&out).unwrap();
     assert_eq!(
