@@ -70,7 +70,11 @@ fn render(s: &TlogSummary) -> String {
     }
     let _ = writeln!(out, "sources (sysid/compid: records):");
     for src in &s.sources {
-        let _ = writeln!(out, "  {:>3}/{:<3} {:>8}", src.sysid, src.compid, src.records);
+        let _ = writeln!(
+            out,
+            "  {:>3}/{:<3} {:>8}",
+            src.sysid, src.compid, src.records
+        );
     }
     let _ = writeln!(out, "messages:");
     let mut by_count: Vec<_> = s.messages.iter().collect();
