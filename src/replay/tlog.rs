@@ -11,8 +11,7 @@ use std::path::Path;
 use mavlink::Message;
 
 use crate::proto::{
-    CrcCheck, FrameError, FrameView, IFLAG_SIGNED, MAX_FRAME_LEN, Version, check_crc, frame_len,
-    ucav,
+    CrcCheck, FrameError, FrameView, IFLAG_SIGNED, MAX_FRAME_LEN, Version, check_crc, ucav,
 };
 
 /// Bytes of the timestamp that starts every record.
@@ -169,7 +168,7 @@ fn candidate(bytes: &[u8]) -> Candidate {
 /// records), however much noise the input holds; never panics on input.
 ///
 /// Resynchronisation: at each offset the reader expects a record. A CRC-valid frame after the
-/// timestamp is always taken. A frame with a bad CRC or an unknown id is taken (and, for a
+/// timestamp is taken (inside noise only with a plausible timestamp or a good record after it). A frame with a bad CRC or an unknown id is taken (and, for a
 /// bad CRC, counted and skipped) when its timestamp is within three days of the last good one
 /// (at the start of the file: when a good record or the end follows it) and no CRC-valid
 /// record starts inside it; anything else is one bad byte, and the scan moves on by one byte.
@@ -185,6 +184,8 @@ pub struct TlogReader<R> {
     /// (file offsets scanned from, to; first CRC-valid record in that range): every offset is
     /// tested at most once while looking inside doubtful records.
     valid_scan: Option<(u64, u64, Option<u64>)>,
+    /// The last byte was skipped as noise (the reader is resynchronising).
+    in_noise: bool,
     stats: TlogStats,
 }
 
@@ -214,6 +215,7 @@ impl<R: Read> TlogReader<R> {
             eof: false,
             last_timestamp_us: None,
             valid_scan: None,
+            in_noise: false,
             stats: TlogStats::default(),
         }
     }
@@ -323,10 +325,21 @@ impl<R: Read> TlogReader<R> {
             }
             let here = candidate(&self.buf[self.start..]);
             match here {
-                Candidate::Valid { len, ts } => {
+                // Right after a record, a CRC-valid frame is the next record whatever its
+                // timestamp says. Inside noise, where CRC-valid frames also occur by chance
+                // (one start byte in 2^16 or so), it must also have a plausible timestamp or
+                // be followed by another good record (or the end).
+                Candidate::Valid { len, ts }
+                    if !self.in_noise
+                        || self.plausible(ts)
+                        || len == avail
+                        || self.valid_at(len) =>
+                {
+                    self.in_noise = false;
                     self.note_timestamp(ts);
                     return Ok(Some((ts, len, CrcCheck::Valid)));
                 }
+                Candidate::Valid { .. } => {}
                 Candidate::Doubtful { len, ts, check } => {
                     let believed = if self.last_timestamp_us.is_some() {
                         self.plausible(ts)
@@ -334,6 +347,7 @@ impl<R: Read> TlogReader<R> {
                         len == avail || self.valid_at(len)
                     };
                     if believed && self.next_valid_in(1, len).is_none() {
+                        self.in_noise = false;
                         if check == CrcCheck::UnknownId {
                             self.note_timestamp(ts);
                             return Ok(Some((ts, len, check)));
@@ -355,6 +369,7 @@ impl<R: Read> TlogReader<R> {
                 Candidate::Nothing => {}
             }
             self.stats.bad_bytes += 1;
+            self.in_noise = true;
             self.advance(1);
         }
     }
@@ -580,12 +595,6 @@ pub fn summarize(path: &Path) -> Result<TlogSummary, TlogError> {
     })
 }
 
-/// Length of the frame at the start of `bytes` when its header is there (for callers that
-/// split a stream themselves).
-pub fn frame_len_at(bytes: &[u8]) -> Option<usize> {
-    frame_len(bytes).ok().map(|(_, len)| len)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -691,6 +700,27 @@ mod tests {
         assert_eq!((stats.timestamps_backwards, stats.timestamp_jumps), (1, 1));
         assert_eq!(stats.bad_bytes, 0);
         assert_eq!(stats.bytes_read, log.len() as u64);
+    }
+
+    #[test]
+    fn a_chance_frame_inside_noise_needs_a_plausible_timestamp() {
+        let fs = frames();
+        let mut log = log_of(&[(T0_US, &fs[0])]);
+        let mut noise = b"zz".to_vec();
+        noise.extend(log_of(&[(0x1122_3344_5566_7788, &fs[2])]));
+        noise.extend_from_slice(b"zz");
+        log.extend_from_slice(&noise);
+        log.extend(log_of(&[(T0_US + 1, &fs[1])]));
+        let (read, stats) = read_all(&log);
+        let times: Vec<_> = read.iter().map(|r| r.timestamp_us).collect();
+        assert_eq!(times, [T0_US, T0_US + 1]);
+        assert_eq!(stats.bad_bytes, noise.len() as u64);
+        // Right after a good record the same frame is a record (a clock jump, counted).
+        let mut log = log_of(&[(T0_US, &fs[0]), (0x1122_3344_5566_7788, &fs[2])]);
+        log.extend(log_of(&[(T0_US + 1, &fs[1])]));
+        let (read, stats) = read_all(&log);
+        assert_eq!(read.len(), 3);
+        assert_eq!((stats.timestamp_jumps, stats.timestamps_backwards), (1, 1));
     }
 
     #[test]
