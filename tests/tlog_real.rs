@@ -235,6 +235,77 @@ fn noise_between_records_loses_nothing() {
 }
 
 #[test]
+fn written_tlog_reads_back_here_and_in_pymavlink() {
+    use ucavlink::proto::signing::{Signer, SigningKey};
+    use ucavlink::proto::{Encoder, ucav};
+    use ucavlink::replay::tlog::TlogWriter;
+
+    let path = temp_path("written.tlog");
+    let mut writer = TlogWriter::create(&path).unwrap();
+    let mut enc = Encoder::new(1, 1);
+    let mut signer = Signer::new(SigningKey::from_passphrase("log"), 0);
+    let t0_us = 1_767_225_600_000_000u64;
+    let mut expected: BTreeMap<String, u64> = BTreeMap::new();
+    for i in 0..1000u64 {
+        let (frame, name) = match i % 4 {
+            0 => (
+                enc.encode(&ucav::MavMessage::HEARTBEAT(ucav::HEARTBEAT_DATA::default())),
+                "HEARTBEAT",
+            ),
+            1 => (
+                enc.encode_v1(&ucav::MavMessage::VFR_HUD(ucav::VFR_HUD_DATA {
+                    alt: i as f32,
+                    ..Default::default()
+                }))
+                .unwrap(),
+                "VFR_HUD",
+            ),
+            2 => (
+                enc.encode_signed(
+                    &ucav::MavMessage::GLOBAL_POSITION_INT(ucav::GLOBAL_POSITION_INT_DATA {
+                        alt: i as i32,
+                        ..Default::default()
+                    }),
+                    &mut signer,
+                    t0_us as f64 / 1e6,
+                ),
+                "GLOBAL_POSITION_INT",
+            ),
+            _ => (
+                enc.encode(&ucav::MavMessage::UCAV_STATE(ucav::UCAV_STATE_DATA {
+                    altitude_m: i as f32,
+                    ..Default::default()
+                })),
+                "UCAV_STATE",
+            ),
+        };
+        *expected.entry(name.to_string()).or_default() += 1;
+        writer.write(t0_us + i * 20_000, &frame).unwrap();
+    }
+    assert_eq!(writer.records(), 1000);
+    writer.finish().unwrap();
+
+    let s = summarize(&path).unwrap();
+    assert_eq!(s.messages, expected);
+    assert_eq!(s.stats.skipped_bytes(), 0);
+    assert_eq!(
+        (s.v1_records, s.v2_records, s.signed_records),
+        (250, 750, 250)
+    );
+    if let Some(py) = python() {
+        // pymavlink with ardupilotmega does not know UCAV_STATE: it reports UNKNOWN_43000.
+        let reference = pymavlink_count(&py, &path);
+        let mut theirs = reference.by_type.clone();
+        let unknown = theirs.remove("UNKNOWN_43000").unwrap_or(0);
+        theirs.insert("UCAV_STATE".into(), unknown);
+        assert_eq!(theirs, expected);
+        assert_eq!(reference.bad_crc.0 + reference.bad_prefix_bytes, 0);
+        println!("written tlog: 1000 frames, pymavlink reads 1000");
+    }
+    std::fs::remove_file(&path).ok();
+}
+
+#[test]
 fn empty_file_is_a_clear_error() {
     let path = temp_path("empty.tlog");
     std::fs::write(&path, b"").unwrap();
