@@ -535,8 +535,11 @@ proptest! {
             };
             at += len;
         }
+        // The one excuse MAVLink framing allows: noise that happens to form a CRC-valid frame
+        // (about one start byte in 2^16) overlapping the real one, starting before it.
         for e in &expected {
-            prop_assert!(found.contains(e), "frame at {} not found in {:02x?}", e.0, data);
+            let excused = found.iter().any(|(at, f)| *at < e.0 && at + f.len() > e.0);
+            prop_assert!(found.contains(e) || excused, "frame at {} not found in {:02x?}", e.0, data);
         }
     }
 
