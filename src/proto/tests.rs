@@ -560,3 +560,20 @@ proptest! {
         prop_assert_eq!((d.lat, d.lon, d.hdg), (473_977_420, 85_455_940, 27_000));
     }
 }
+
+#[test]
+fn ucav_ids_are_free_in_ardupilotmega() {
+    // A ground station on ardupilotmega (MAVProxy, QGC) must not decode our ids as its own.
+    for id in [
+        MSG_UCAV_STATE,
+        MSG_UCAV_PREDICTION,
+        MSG_UCAV_LINK_STATUS,
+        MSG_UCAV_ACCEL_COMMAND,
+    ] {
+        assert!((43000..43004).contains(&id), "{id}");
+        assert!(
+            mavlink::dialects::ardupilotmega::MavMessage::default_message_from_id(id).is_none(),
+            "{id} is taken in ardupilotmega"
+        );
+    }
+}
