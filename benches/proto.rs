@@ -120,5 +120,10 @@ fn bench_tlog(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench_wire, bench_tlog);
+criterion_group! {
+    name = benches;
+    // No plots: the machines have no fonts for criterion's plotters backend.
+    config = Criterion::default().without_plots();
+    targets = bench_wire, bench_tlog
+}
 criterion_main!(benches);
