@@ -98,14 +98,22 @@ pub enum CrcCheck {
 }
 
 /// A thin view over the bytes of one v1 or v2 frame (start byte to the end of the CRC, or of
-/// the signature when signed). Nothing is decoded until a field is asked for.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// the signature when signed). Nothing is decoded until a field is asked for. Two views are
+/// equal when their bytes are.
+#[derive(Clone, Copy, Debug)]
 pub struct FrameView<'a> {
     bytes: &'a [u8],
     version: Version,
     /// The CRC check already made by `split`, so `check_crc` need not repeat it.
     checked: Option<CrcCheck>,
 }
+
+impl PartialEq for FrameView<'_> {
+    fn eq(&self, other: &Self) -> bool {
+        self.bytes == other.bytes
+    }
+}
+impl Eq for FrameView<'_> {}
 
 /// Length of the frame starting at `bytes[0]` from its header, or what is missing.
 pub fn frame_len(bytes: &[u8]) -> Result<(Version, usize), FrameError> {

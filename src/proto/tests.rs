@@ -112,25 +112,12 @@ fn garbage_between_frames_is_reported_and_skipped() {
         chunks,
         vec![
             Chunk::Garbage(b"noise"),
-            Chunk::Frame(FrameView::new(&a).unwrap()).with_checked(),
+            Chunk::Frame(FrameView::new(&a).unwrap()),
             Chunk::Garbage(&[0x00, 0x11]),
-            Chunk::Frame(FrameView::new(&b).unwrap()).with_checked(),
+            Chunk::Frame(FrameView::new(&b).unwrap()),
             Chunk::Garbage(b"tail"),
         ]
     );
-}
-
-impl<'a> Chunk<'a> {
-    /// The same chunk as `split` reports it (CRC already checked).
-    fn with_checked(self) -> Self {
-        match self {
-            Chunk::Frame(f) => Chunk::Frame(FrameView {
-                checked: Some(compute_crc_check(&f)),
-                ..f
-            }),
-            other => other,
-        }
-    }
 }
 
 #[test]
