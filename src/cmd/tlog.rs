@@ -51,9 +51,11 @@ fn render(s: &TlogSummary) -> String {
     );
     let _ = writeln!(
         out,
-        "duration: {:.1} s ({:.1} min)",
+        "duration: {:.1} s ({:.1} min), {} to {}",
         s.duration_s,
-        s.duration_s / 60.0
+        s.duration_s / 60.0,
+        s.first_timestamp_us.map_or_else(|| "-".into(), utc),
+        s.last_timestamp_us.map_or_else(|| "-".into(), utc),
     );
     let _ = writeln!(
         out,
@@ -83,4 +85,37 @@ fn render(s: &TlogSummary) -> String {
         let _ = writeln!(out, "  {name:<28} {n:>8}");
     }
     out
+}
+
+/// A tlog timestamp (µs since the Unix epoch) as `YYYY-MM-DD HH:MM:SS UTC`.
+fn utc(timestamp_us: u64) -> String {
+    let secs = timestamp_us / 1_000_000;
+    let (days, rem) = ((secs / 86_400) as i64, secs % 86_400);
+    // Civil date from days since 1970-01-01 (H. Hinnant's algorithm).
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = doy - (153 * mp + 2) / 5 + 1;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 };
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    format!(
+        "{year:04}-{month:02}-{day:02} {:02}:{:02}:{:02} UTC",
+        rem / 3600,
+        rem / 60 % 60,
+        rem % 60
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn utc_dates() {
+        assert_eq!(super::utc(0), "1970-01-01 00:00:00 UTC");
+        // 2015-07-05 00:26:43 UTC: the first record of the ArduCopter log.
+        assert_eq!(super::utc(1_436_056_003_484_195), "2015-07-05 00:26:43 UTC");
+        assert_eq!(super::utc(951_782_400_000_000), "2000-02-29 00:00:00 UTC");
+    }
 }

@@ -29,7 +29,7 @@ pub fn signing_timestamp(unix_time_s: f64) -> u64 {
 /// Errors loading a key.
 #[derive(Debug, thiserror::Error)]
 pub enum SigningKeyError {
-    #[error("cannot read signing key file {path}: {source}")]
+    #[error("cannot read signing key file {path}")]
     Read {
         path: String,
         source: std::io::Error,

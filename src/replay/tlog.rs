@@ -31,17 +31,17 @@ const READ_CHUNK: usize = 64 * 1024;
 /// Errors of tlog files, naming the file.
 #[derive(Debug, thiserror::Error)]
 pub enum TlogError {
-    #[error("cannot open tlog {path}: {source}")]
+    #[error("cannot open tlog {path}")]
     Open { path: String, source: io::Error },
-    #[error("reading tlog {path} at byte {offset}: {source}")]
+    #[error("reading tlog {path} at byte {offset}")]
     Read {
         path: String,
         offset: u64,
         source: io::Error,
     },
-    #[error("cannot create tlog {path}: {source}")]
+    #[error("cannot create tlog {path}")]
     Create { path: String, source: io::Error },
-    #[error("writing tlog {path}: {source}")]
+    #[error("writing tlog {path}")]
     Write { path: String, source: io::Error },
     #[error("{path} is empty: no tlog records")]
     Empty { path: String },
