@@ -564,3 +564,22 @@ fn ucav_ids_are_free_in_ardupilotmega() {
         );
     }
 }
+
+#[test]
+fn shared_ids_have_the_same_crc_extra_in_both_dialects() {
+    use mavlink::dialects::ardupilotmega::MavMessage as Apm;
+    let mut shared = 0;
+    for id in 0..=u16::MAX as u32 {
+        if ucav::MavMessage::default_message_from_id(id).is_some()
+            && Apm::default_message_from_id(id).is_some()
+        {
+            shared += 1;
+            assert_eq!(
+                ucav::MavMessage::extra_crc(id),
+                Apm::extra_crc(id),
+                "message {id}: the vendored common.xml and ardupilotmega disagree"
+            );
+        }
+    }
+    assert!(shared > 200, "{shared} shared ids");
+}
