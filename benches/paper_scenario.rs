@@ -1,0 +1,85 @@
+//! Speed of the offline simulation (issue 2): the whole paper scenario (100 s at 1 kHz, truth
+//! plus every predictor, one airframe) as a multiple of real time, and the per-sample cost of
+//! each predictor, measured against a truth-only run in the same process.
+//!
+//! `cargo bench --bench paper_scenario` (add `-- --quick` for one repetition). Prints a table
+//! and writes `target/bench/paper_scenario.json`.
+use std::time::Instant;
+
+use ucavlink::estimate::{EstimatorConfig, PredictorKind};
+use ucavlink::link::LinkProfile;
+use ucavlink::offline::run::{ExperimentSpec, run_experiment};
+use ucavlink::sim::{Airframe, Scenario};
+
+fn spec(airframe: &str, predictors: Vec<PredictorKind>) -> ExperimentSpec {
+    ExperimentSpec {
+        airframe: Airframe::load(airframe).expect("built-in airframe"),
+        scenario: Scenario::load("paper").expect("built-in scenario"),
+        link: LinkProfile::load("paper").expect("built-in link"),
+        estimator: EstimatorConfig::default(),
+        predictors,
+        seed: 0,
+        window_start_s: 3.0,
+        // Keep the trace small: the benchmark measures computation, not memory traffic.
+        record_every: 1000,
+        duration_s: None,
+    }
+}
+
+/// Best wall time of `reps` runs, seconds.
+fn time_run(s: &ExperimentSpec, reps: usize) -> f64 {
+    (0..reps)
+        .map(|_| {
+            let t0 = Instant::now();
+            let r = run_experiment(s, &mut |_| {}).expect("paper scenario runs");
+            std::hint::black_box(&r);
+            t0.elapsed().as_secs_f64()
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+fn main() {
+    let quick = std::env::args().any(|a| a == "--quick");
+    let reps = if quick { 1 } else { 5 };
+    let mut rows = Vec::new();
+    println!("paper scenario, 100 s at 1 kHz (best of {reps})");
+    for airframe in ["ucav-a", "ucav-b"] {
+        let truth_only = time_run(&spec(airframe, vec![]), reps);
+        let all = time_run(&spec(airframe, PredictorKind::ALL.to_vec()), reps);
+        let steps = 100_000.0;
+        println!(
+            "{airframe}: truth only {:.1} ms ({:.0}x real time); truth + all {} predictors {:.1} ms ({:.0}x real time)",
+            truth_only * 1e3,
+            100.0 / truth_only,
+            PredictorKind::ALL.len(),
+            all * 1e3,
+            100.0 / all
+        );
+        for kind in PredictorKind::ALL.iter().copied() {
+            let with = time_run(&spec(airframe, vec![kind]), reps);
+            let per_sample_us = (with - truth_only).max(0.0) / steps * 1e6;
+            println!(
+                "  {:<16} {:>8.3} us/sample  ({:.2}x the truth-only run)",
+                kind.name(),
+                per_sample_us,
+                with / truth_only
+            );
+            rows.push(serde_json::json!({
+                "airframe": airframe, "predictor": kind.name(),
+                "per_sample_us": per_sample_us, "ratio_vs_truth_only": with / truth_only,
+                "default": kind == PredictorKind::default_causal(),
+            }));
+        }
+        rows.push(serde_json::json!({
+            "airframe": airframe, "truth_only_s": truth_only, "all_predictors_s": all,
+            "real_time_factor_all": 100.0 / all, "real_time_factor_truth_only": 100.0 / truth_only,
+        }));
+    }
+    let dir = std::path::Path::new("target/bench");
+    if std::fs::create_dir_all(dir).is_ok() {
+        let _ = std::fs::write(
+            dir.join("paper_scenario.json"),
+            serde_json::to_string_pretty(&rows).unwrap_or_default(),
+        );
+    }
+}

@@ -1,0 +1,228 @@
+//! One offline flight: the simulated UCAV flies the scenario's command at 1 kHz, its state
+//! passes through the paper's delayed-measurement form (SPEC 3: ȳ(t) = y(s_eff(t))), and every
+//! requested predictor answers "the state now" from the same delayed stream and commands.
+//! Deterministic: the same spec gives the same numbers; no clock is read.
+use crate::estimate::{
+    self, EstimatorConfig, Predictor, PredictorDiagnostics, PredictorKind, VerticalState,
+};
+use crate::link::{DelayedStream, LinkProfile};
+use crate::offline::score::{ErrorAccumulator, StateErrors};
+use crate::sim::{Airframe, Scenario, Vehicle, VehicleState};
+
+/// Everything that defines one offline flight.
+pub struct ExperimentSpec {
+    pub airframe: Airframe,
+    pub scenario: Scenario,
+    pub link: LinkProfile,
+    pub estimator: EstimatorConfig,
+    pub predictors: Vec<PredictorKind>,
+    /// Added to every seed of the link profile (0 = the profile's own seeds).
+    pub seed: u64,
+    /// Errors are scored for t ≥ this (SPEC 6: 3 s, after the observers' transient).
+    pub window_start_s: f64,
+    /// Keep one trace row every this many integration steps (1 = every step).
+    pub record_every: usize,
+    /// Overrides the scenario's duration (tests run shortened flights).
+    pub duration_s: Option<f64>,
+}
+
+/// The recorded signals, one entry per kept row.
+#[derive(Debug, Default)]
+pub struct Trace {
+    pub t_s: Vec<f64>,
+    pub command_m_s2: Vec<f64>,
+    /// Round-trip delay τ_d(t) the link applied at this instant.
+    pub delay_s: Vec<f64>,
+    pub truth: Vec<VerticalState>,
+    pub delayed: Vec<VerticalState>,
+    /// `predictions[i][row]` is predictor `i`'s answer at row `row`.
+    pub predictions: Vec<Vec<VerticalState>>,
+    pub diagnostics: Vec<Vec<PredictorDiagnostics>>,
+    pub alpha_rad: Vec<f64>,
+    pub elevator_rad: Vec<f64>,
+}
+
+/// The outcome of one flight.
+#[derive(Debug)]
+pub struct ExperimentResult {
+    pub airframe: String,
+    pub scenario: String,
+    pub link: String,
+    pub duration_s: f64,
+    pub dt_s: f64,
+    pub window_start_s: f64,
+    pub predictors: Vec<PredictorKind>,
+    /// The delayed stream shown as is, always scored (SPEC 6: `none` always present).
+    pub delayed_errors: StateErrors,
+    /// Per predictor, in the order of `predictors`.
+    pub errors: Vec<StateErrors>,
+    pub trace: Trace,
+    /// The estimator traps found at load (SPEC 4), for the user to read.
+    pub warnings: Vec<String>,
+    pub integration_steps: usize,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum OfflineError {
+    #[error(transparent)]
+    Sim(#[from] crate::sim::SimError),
+    #[error(transparent)]
+    Link(#[from] crate::link::LinkError),
+    #[error(transparent)]
+    Estimate(#[from] crate::estimate::EstimateError),
+    #[error("{0}")]
+    Invalid(String),
+}
+
+pub(crate) fn vertical(state: &VehicleState) -> VerticalState {
+    VerticalState {
+        altitude_m: state.altitude_m,
+        climb_m_s: state.climb_m_s,
+        accel_m_s2: state.accel_m_s2,
+    }
+}
+
+fn with_offset(x: VerticalState, offset: [f64; 3]) -> VerticalState {
+    VerticalState {
+        altitude_m: x.altitude_m + offset[0],
+        climb_m_s: x.climb_m_s + offset[1],
+        accel_m_s2: x.accel_m_s2 + offset[2],
+    }
+}
+
+/// Flies `spec`, calling `progress` with the completed fraction now and then.
+pub fn run_experiment(
+    spec: &ExperimentSpec,
+    progress: &mut dyn FnMut(f64),
+) -> Result<ExperimentResult, OfflineError> {
+    let dt_s = spec.scenario.dt_s;
+    let duration_s = spec.duration_s.unwrap_or(spec.scenario.duration_s);
+    if !(dt_s.is_finite() && dt_s > 0.0 && duration_s.is_finite() && duration_s > 0.0) {
+        return Err(OfflineError::Invalid(format!(
+            "scenario '{}': duration {duration_s} s and step {dt_s} s must be positive",
+            spec.scenario.name
+        )));
+    }
+    let record_every = spec.record_every.max(1);
+    let steps = (duration_s / dt_s).round() as usize;
+    let start_altitude_m = spec.scenario.h_init_m.unwrap_or(spec.airframe.h0_m());
+    let mut vehicle = Vehicle::trimmed(&spec.airframe, start_altitude_m)?;
+    let mut stream: DelayedStream<3> =
+        DelayedStream::new(spec.link.round_trip_delay(spec.seed)?);
+    let max_delay_s = spec.link.max_round_trip_s();
+
+    let initial_truth = vertical(&vehicle.state());
+    let initial_estimate = with_offset(initial_truth, spec.scenario.estimator_offset);
+    let warnings = estimate::load_warnings(&spec.estimator, initial_estimate);
+    let mut predictors: Vec<Box<dyn Predictor>> = spec
+        .predictors
+        .iter()
+        .map(|&kind| estimate::build(kind, &spec.estimator, initial_estimate, max_delay_s))
+        .collect::<Result<_, _>>()?;
+
+    let mut trace = Trace {
+        predictions: vec![Vec::with_capacity(steps / record_every + 1); predictors.len()],
+        diagnostics: vec![Vec::with_capacity(steps / record_every + 1); predictors.len()],
+        ..Trace::default()
+    };
+    let mut delayed_score = ErrorAccumulator::default();
+    let mut scores = vec![ErrorAccumulator::default(); predictors.len()];
+    let scenario = &spec.scenario;
+    let command = |t: f64| scenario.command_m_s2(t);
+    let disturbance = |t: f64| scenario.disturbance_accel_m_s2(t);
+    let progress_every = (steps / 100).max(1);
+
+    for k in 0..=steps {
+        let t_s = k as f64 * dt_s;
+        let state = vehicle.state();
+        let truth = vertical(&state);
+        let u = command(t_s);
+        stream.push(t_s, [truth.altitude_m, truth.climb_m_s, truth.accel_m_s2]);
+        let sample = stream.delayed(t_s);
+        let delayed = VerticalState {
+            altitude_m: sample.values[0],
+            climb_m_s: sample.values[1],
+            accel_m_s2: sample.values[2],
+        };
+        let scored = t_s >= spec.window_start_s;
+        let recorded = k % record_every == 0;
+        if scored {
+            delayed_score.add(&truth, &delayed);
+        }
+        for (i, p) in predictors.iter_mut().enumerate() {
+            p.on_command(t_s, u);
+            p.on_sample(sample.sample_time_s, delayed);
+            if !p.kind().is_causal() {
+                p.on_truth(t_s, truth);
+            }
+            let predicted = p.predict(t_s);
+            if scored {
+                scores[i].add(&truth, &predicted);
+            }
+            if recorded {
+                trace.predictions[i].push(predicted);
+                trace.diagnostics[i].push(p.diagnostics());
+            }
+        }
+        if recorded {
+            trace.t_s.push(t_s);
+            trace.command_m_s2.push(u);
+            trace.delay_s.push(sample.delay_s);
+            trace.truth.push(truth);
+            trace.delayed.push(delayed);
+            trace.alpha_rad.push(state.alpha_rad);
+            trace.elevator_rad.push(state.elevator_rad);
+        }
+        if k < steps {
+            vehicle.step(dt_s, &command, &disturbance)?;
+        }
+        if k % progress_every == 0 {
+            progress(k as f64 / steps as f64);
+        }
+    }
+    progress(1.0);
+
+    Ok(ExperimentResult {
+        airframe: spec.airframe.name().to_string(),
+        scenario: spec.scenario.name.clone(),
+        link: spec.link.name.clone(),
+        duration_s,
+        dt_s,
+        window_start_s: spec.window_start_s,
+        predictors: spec.predictors.clone(),
+        delayed_errors: delayed_score.finish(),
+        errors: scores.iter().map(ErrorAccumulator::finish).collect(),
+        trace,
+        warnings,
+        integration_steps: steps,
+    })
+}
+
+impl ExperimentResult {
+    /// The errors of `kind`, if it was run.
+    pub fn errors_of(&self, kind: PredictorKind) -> Option<&StateErrors> {
+        self.predictors
+            .iter()
+            .position(|&k| k == kind)
+            .map(|i| &self.errors[i])
+    }
+
+    /// The causal predictor with the lowest a_y RMS (ties broken by V_y, then H).
+    pub fn best_causal(&self) -> Option<PredictorKind> {
+        self.predictors
+            .iter()
+            .zip(&self.errors)
+            .filter(|(k, e)| k.is_causal() && e.accel_m_s2.rms.is_finite())
+            .min_by(|(_, a), (_, b)| {
+                let key = |e: &StateErrors| {
+                    (
+                        e.accel_m_s2.rms,
+                        e.climb_m_s.rms,
+                        e.altitude_m.rms,
+                    )
+                };
+                key(a).partial_cmp(&key(b)).unwrap_or(std::cmp::Ordering::Equal)
+            })
+            .map(|(k, _)| *k)
+    }
+}
