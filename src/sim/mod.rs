@@ -12,7 +12,32 @@
 //!   /*a_d at stage time*/) -> Result<(), SimError>`; `vehicle.state() -> VehicleState`;
 //!   `vehicle.time_s()`; `vehicle.airframe()`.
 //! - `step_response(&Airframe, step_m_s2, duration_s) -> Result<StepResponse, SimError>`.
+//!
+//! Files: `atmosphere` (ISA), `airframe` (config + aerodynamic coefficients), `actuator` (servo,
+//! backlash, dead zone), `cas` (control augmentation), `vehicle` (Eq. 1, trim, RK4), `scenario`
+//! (pilot command and disturbance), `step_response` (rise time, overshoot, chatter).
 
+mod actuator;
+mod airframe;
+mod atmosphere;
+mod cas;
+mod scenario;
+mod step_response;
+mod vehicle;
+
+#[cfg(test)]
+mod reference_check;
+
+pub use actuator::Actuator;
+pub use airframe::{Aero, Airframe, BUILTIN_AIRFRAMES};
+pub use atmosphere::{Atmosphere, ISA_MAX_ALTITUDE_M, ISA_MIN_ALTITUDE_M};
+pub use cas::CasGains;
+pub use scenario::{BUILTIN_SCENARIOS, Scenario, Sine, Step};
+pub use step_response::{StepResponse, step_response};
+pub use vehicle::{MAX_ALPHA_RAD, Vehicle};
+
+/// Everything the outside sees of the vehicle at one instant (outputs evaluated with the
+/// command and disturbance at that instant).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct VehicleState {
     pub time_s: f64,
@@ -31,4 +56,111 @@ pub struct VehicleState {
     /// The command the CAS tracked during the last step.
     pub applied_command_m_s2: f64,
     pub airspeed_m_s: f64,
+}
+
+/// Every way loading or flying the vehicle can fail; each names what it was about.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    #[error("cannot read {path}: {source}")]
+    Io {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    /// Malformed TOML, unknown key or missing key (the message names the key).
+    #[error("{origin}: {message}")]
+    Config { origin: String, message: String },
+    /// A parameter that is non-finite or physically meaningless.
+    #[error("{origin}: `{key}` = {value}: {reason}")]
+    InvalidParameter {
+        origin: String,
+        key: String,
+        value: f64,
+        reason: String,
+    },
+    #[error("altitude {altitude_m} m is outside the ISA range {min_m}..{max_m} m")]
+    OutsideAtmosphere {
+        altitude_m: f64,
+        min_m: f64,
+        max_m: f64,
+    },
+    #[error("airframe {airframe}: cannot trim at {altitude_m} m: {reason}")]
+    Trim {
+        airframe: String,
+        altitude_m: f64,
+        reason: String,
+    },
+    /// The vehicle left the flight envelope; the state is the one before the failed step.
+    #[error("airframe {airframe} left the envelope at t = {time_s:.3} s: {reason}")]
+    Envelope {
+        airframe: String,
+        time_s: f64,
+        reason: String,
+    },
+    #[error("invalid argument `{name}` = {value}: {reason}")]
+    InvalidArgument {
+        name: &'static str,
+        value: f64,
+        reason: &'static str,
+    },
+}
+
+/// Reads a built-in config by name, else the file at `name_or_path`.
+fn read_config(
+    name_or_path: &str,
+    builtins: &[(&'static str, &'static str)],
+) -> Result<(String, String), SimError> {
+    if let Some((name, text)) = builtins.iter().find(|(name, _)| *name == name_or_path) {
+        return Ok(((*text).to_string(), format!("built-in `{name}`")));
+    }
+    let text = std::fs::read_to_string(name_or_path).map_err(|source| SimError::Io {
+        path: name_or_path.to_string(),
+        source,
+    })?;
+    Ok((text, name_or_path.to_string()))
+}
+
+/// Parses TOML into `T`, turning the parser's complaint (unknown/missing key, syntax) into an
+/// error that names the file and the line.
+fn parse_toml<T: serde::de::DeserializeOwned>(text: &str, origin: &str) -> Result<T, SimError> {
+    toml::from_str(text).map_err(|err| {
+        let location = err
+            .span()
+            .map(|span| {
+                let line = text[..span.start.min(text.len())].matches('\n').count() + 1;
+                format!("line {line}: ")
+            })
+            .unwrap_or_default();
+        SimError::Config {
+            origin: origin.to_string(),
+            message: format!("{location}{}", err.message().trim()),
+        }
+    })
+}
+
+/// Checks one parameter: finite and satisfying `ok`, else an error naming `key` and `origin`.
+fn check_param(
+    origin: &str,
+    key: &str,
+    value: f64,
+    ok: impl Fn(f64) -> bool,
+    requirement: &str,
+) -> Result<f64, SimError> {
+    if !value.is_finite() {
+        return Err(SimError::InvalidParameter {
+            origin: origin.to_string(),
+            key: key.to_string(),
+            value,
+            reason: "must be finite".to_string(),
+        });
+    }
+    if !ok(value) {
+        return Err(SimError::InvalidParameter {
+            origin: origin.to_string(),
+            key: key.to_string(),
+            value,
+            reason: format!("must be {requirement}"),
+        });
+    }
+    Ok(value)
 }

@@ -1,0 +1,445 @@
+//! The vehicle of paper Eq. 1: state [alpha, q, theta, V_y, H, servo, cas_integrator] plus the
+//! backlash memory, the derivatives, the trim at level flight, and the fixed-step RK4 whose four
+//! stages share the backlash memory of the step start (committed once per step, SPEC 2).
+
+use super::atmosphere::Atmosphere;
+use super::{Airframe, CasGains, SimError, VehicleState};
+use crate::G0_M_S2;
+
+/// The sim aborts beyond this angle of attack (SPEC 2 envelope).
+pub const MAX_ALPHA_RAD: f64 = 0.6;
+/// Trim bisection bracket on alpha, rad (upper end: the airframe's alpha_s).
+const TRIM_ALPHA_MIN_RAD: f64 = -0.2;
+
+const ALPHA: usize = 0;
+const Q: usize = 1;
+const THETA: usize = 2;
+const VY: usize = 3;
+const H: usize = 4;
+const SERVO: usize = 5;
+const INTEGRATOR: usize = 6;
+const N: usize = 7;
+
+type StateVector = [f64; N];
+
+/// Outputs of one derivative evaluation.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct Outputs {
+    accel_m_s2: f64,
+    elevator_rad: f64,
+    mach: f64,
+    dynamic_pressure_pa: f64,
+}
+
+/// The derivatives at the current state for the inputs they were evaluated with: the next
+/// step's first stage reuses them when its inputs are the same.
+#[derive(Debug, Clone, Copy)]
+struct Evaluation {
+    command_m_s2: f64,
+    disturbance_m_s2: f64,
+    derivative: StateVector,
+    outputs: Outputs,
+}
+
+/// The simulated UCAV, trimmed at construction, advanced by `step`.
+#[derive(Debug, Clone)]
+pub struct Vehicle {
+    airframe: Airframe,
+    x: StateVector,
+    /// Backlash output memory, committed at the end of each step.
+    backlash_rad: f64,
+    time_s: f64,
+    alpha_trim_rad: f64,
+    servo_trim_rad: f64,
+    design_qbar_pa: f64,
+    current: Evaluation,
+}
+
+impl Vehicle {
+    /// Trimmed level flight at `altitude_m` (a_y = 0, C_M = 0, q = 0), time 0.
+    pub fn trimmed(airframe: &Airframe, altitude_m: f64) -> Result<Vehicle, SimError> {
+        let atm = Atmosphere::at(altitude_m)?;
+        let v0 = airframe.v0_m_s();
+        let qbar = 0.5 * atm.density_kg_m3 * v0 * v0;
+        let mach = v0 / atm.speed_of_sound_m_s;
+        let aero = airframe.aero();
+        let lift_slope = aero.lift_slope(mach);
+        let static_margin = aero.static_margin(mach);
+        let trim_error = |reason: String| SimError::Trim {
+            airframe: airframe.name().to_string(),
+            altitude_m,
+            reason,
+        };
+
+        // δe(alpha) from C_M = 0 at q = 0, then C_L(alpha, δe(alpha)) = m g / (q̄ S).
+        let elevator_for =
+            |alpha: f64| -aero.moment_without_elevator(lift_slope, static_margin, alpha, 0.0) / aero.cmd;
+        let cl_required = airframe.mass_kg() * G0_M_S2 / (qbar * airframe.ref_area_m2());
+        let lift_excess = |alpha: f64| {
+            aero.lift_coefficient(lift_slope, alpha, elevator_for(alpha)) - cl_required
+        };
+        let (mut lo, mut hi) = (TRIM_ALPHA_MIN_RAD, aero.alpha_s_rad);
+        let (f_lo, f_hi) = (lift_excess(lo), lift_excess(hi));
+        if !(f_lo.is_finite() && f_hi.is_finite()) || f_lo * f_hi > 0.0 {
+            return Err(trim_error(format!(
+                "C_L = {cl_required:.4} is not reachable for alpha in [{lo}, {hi}] rad"
+            )));
+        }
+        let rising = f_hi > f_lo;
+        for _ in 0..200 {
+            let mid = 0.5 * (lo + hi);
+            if mid <= lo || mid >= hi {
+                break;
+            }
+            if (lift_excess(mid) > 0.0) == rising {
+                hi = mid;
+            } else {
+                lo = mid;
+            }
+        }
+        let alpha_trim = 0.5 * (lo + hi);
+        let elevator_trim = elevator_for(alpha_trim);
+        let actuator = airframe.actuator();
+        let servo_trim = actuator.dead_zone_inverse(elevator_trim);
+        if servo_trim.abs() > actuator.position_max_rad {
+            return Err(trim_error(format!(
+                "trim elevator {:.2}° exceeds the servo limit",
+                servo_trim * crate::DEG_PER_RAD_PAPER
+            )));
+        }
+
+        let mut x = [0.0; N];
+        x[ALPHA] = alpha_trim;
+        x[THETA] = alpha_trim; // level: flight-path angle theta − alpha = 0
+        x[H] = altitude_m;
+        x[SERVO] = servo_trim;
+        let mut vehicle = Vehicle {
+            airframe: airframe.clone(),
+            x,
+            backlash_rad: servo_trim,
+            time_s: 0.0,
+            alpha_trim_rad: alpha_trim,
+            servo_trim_rad: servo_trim,
+            design_qbar_pa: airframe.design_dynamic_pressure_pa(),
+            current: Evaluation {
+                command_m_s2: 0.0,
+                disturbance_m_s2: 0.0,
+                derivative: [0.0; N],
+                outputs: Outputs::default(),
+            },
+        };
+        vehicle.current = vehicle.evaluate(&x, servo_trim, 0.0, 0.0)?;
+        Ok(vehicle)
+    }
+
+    /// Eq. 1 with the actuator and CAS: derivatives at state `x` with backlash memory
+    /// `backlash_rad`, pilot command `command` and disturbance specific force `disturbance`.
+    fn evaluate(
+        &self,
+        x: &StateVector,
+        backlash_rad: f64,
+        command: f64,
+        disturbance: f64,
+    ) -> Result<Evaluation, SimError> {
+        let af = &self.airframe;
+        let atm = Atmosphere::at(x[H]).map_err(|e| self.envelope(e.to_string()))?;
+        let v0 = af.v0_m_s();
+        let qbar = 0.5 * atm.density_kg_m3 * v0 * v0;
+        let mach = v0 / atm.speed_of_sound_m_s;
+        let aero = af.aero();
+        let actuator = af.actuator();
+        let lift_slope = aero.lift_slope(mach);
+        let static_margin = aero.static_margin(mach);
+
+        let (alpha, q, theta, servo) = (x[ALPHA], x[Q], x[THETA], x[SERVO]);
+        let elevator = actuator.dead_zone(actuator.backlash(backlash_rad, servo));
+        let cl = aero.lift_coefficient(lift_slope, alpha, elevator);
+        let damping = q * af.ref_length_m() / (2.0 * v0);
+        let cm = aero.moment_without_elevator(lift_slope, static_margin, alpha, damping)
+            + aero.cmd * elevator;
+        // Eq. 1; a_d is an external normal specific force, so the CAS senses it.
+        let accel = qbar * af.ref_area_m2() * cl / af.mass_kg() - G0_M_S2 * (theta - alpha).cos()
+            + disturbance;
+
+        let gains = af.cas_gains();
+        let k = gains.schedule_factor(self.design_qbar_pa, qbar);
+        let (elevator_cmd, integrator_rate) = gains.elevator_command(
+            k,
+            self.servo_trim_rad,
+            self.alpha_trim_rad,
+            q,
+            alpha,
+            x[INTEGRATOR],
+            command,
+            accel,
+        );
+
+        let mut dx = [0.0; N];
+        dx[ALPHA] = q - accel / v0;
+        dx[Q] = qbar * af.ref_area_m2() * af.ref_length_m() * cm / af.iyy_kg_m2();
+        dx[THETA] = q;
+        dx[VY] = accel;
+        dx[H] = x[VY];
+        dx[SERVO] = actuator.servo_rate(elevator_cmd, servo);
+        dx[INTEGRATOR] = integrator_rate;
+        Ok(Evaluation {
+            command_m_s2: command,
+            disturbance_m_s2: disturbance,
+            derivative: dx,
+            outputs: Outputs {
+                accel_m_s2: accel,
+                elevator_rad: elevator,
+                mach,
+                dynamic_pressure_pa: qbar,
+            },
+        })
+    }
+
+    fn envelope(&self, reason: String) -> SimError {
+        SimError::Envelope {
+            airframe: self.airframe.name().to_string(),
+            time_s: self.time_s,
+            reason,
+        }
+    }
+
+    /// One RK4 step of `dt_s`; `command` and `disturbance_accel` are evaluated at the stage
+    /// times t, t + dt/2, t + dt/2, t + dt. On error the state stays at the step start.
+    pub fn step(
+        &mut self,
+        dt_s: f64,
+        command: &dyn Fn(f64) -> f64,
+        disturbance_accel: &dyn Fn(f64) -> f64,
+    ) -> Result<(), SimError> {
+        if !(dt_s.is_finite() && dt_s > 0.0) {
+            return Err(SimError::InvalidArgument {
+                name: "dt_s",
+                value: dt_s,
+                reason: "the step must be positive and finite",
+            });
+        }
+        let t = self.time_s;
+        let mem = self.backlash_rad;
+        let inputs = |time: f64| -> Result<(f64, f64), SimError> {
+            let (u, ad) = (command(time), disturbance_accel(time));
+            if u.is_finite() && ad.is_finite() {
+                Ok((u, ad))
+            } else {
+                Err(self.envelope(format!(
+                    "non-finite input at t = {time}: command {u}, disturbance {ad}"
+                )))
+            }
+        };
+        let stage = |x: &StateVector, k: &StateVector, h: f64| {
+            let mut out = *x;
+            for i in 0..N {
+                out[i] += h * k[i];
+            }
+            out
+        };
+
+        let (u1, ad1) = inputs(t)?;
+        let k1 = if u1.to_bits() == self.current.command_m_s2.to_bits()
+            && ad1.to_bits() == self.current.disturbance_m_s2.to_bits()
+        {
+            self.current.derivative
+        } else {
+            self.evaluate(&self.x, mem, u1, ad1)?.derivative
+        };
+        let (u2, ad2) = inputs(t + 0.5 * dt_s)?;
+        let k2 = self.evaluate(&stage(&self.x, &k1, 0.5 * dt_s), mem, u2, ad2)?.derivative;
+        let k3 = self.evaluate(&stage(&self.x, &k2, 0.5 * dt_s), mem, u2, ad2)?.derivative;
+        let (u4, ad4) = inputs(t + dt_s)?;
+        let k4 = self.evaluate(&stage(&self.x, &k3, dt_s), mem, u4, ad4)?.derivative;
+
+        let mut x = self.x;
+        for i in 0..N {
+            x[i] += dt_s / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+        }
+        if let Some(i) = x.iter().position(|v| !v.is_finite()) {
+            return Err(self.envelope(format!("state component {i} became {}", x[i])));
+        }
+        if x[ALPHA].abs() > MAX_ALPHA_RAD {
+            return Err(self.envelope(format!(
+                "|alpha| = {:.3} rad exceeds {MAX_ALPHA_RAD} rad",
+                x[ALPHA].abs()
+            )));
+        }
+        let backlash = self.airframe.actuator().backlash(mem, x[SERVO]);
+        let current = self.evaluate(&x, backlash, u4, ad4)?;
+        self.x = x;
+        self.backlash_rad = backlash;
+        self.current = current;
+        self.time_s = t + dt_s;
+        Ok(())
+    }
+
+    pub fn state(&self) -> VehicleState {
+        let out = &self.current.outputs;
+        VehicleState {
+            time_s: self.time_s,
+            altitude_m: self.x[H],
+            climb_m_s: self.x[VY],
+            accel_m_s2: out.accel_m_s2,
+            alpha_rad: self.x[ALPHA],
+            pitch_rate_rad_s: self.x[Q],
+            pitch_rad: self.x[THETA],
+            elevator_rad: out.elevator_rad,
+            servo_rad: self.x[SERVO],
+            cas_integrator_rad: self.x[INTEGRATOR],
+            mach: out.mach,
+            dynamic_pressure_pa: out.dynamic_pressure_pa,
+            applied_command_m_s2: self.current.command_m_s2,
+            airspeed_m_s: self.airframe.v0_m_s(),
+        }
+    }
+
+    pub fn time_s(&self) -> f64 {
+        self.time_s
+    }
+
+    pub fn airframe(&self) -> &Airframe {
+        &self.airframe
+    }
+
+    /// Trim values (alpha, servo) the CAS references.
+    pub fn trim_alpha_rad(&self) -> f64 {
+        self.alpha_trim_rad
+    }
+    pub fn trim_servo_rad(&self) -> f64 {
+        self.servo_trim_rad
+    }
+
+    /// Replaces the CAS gains in flight (MAVLink parameters); the trim stays.
+    pub fn set_cas_gains(&mut self, gains: CasGains) -> Result<(), SimError> {
+        self.airframe = self.airframe.with_cas_gains(gains)?;
+        let (x, mem, u, ad) = (
+            self.x,
+            self.backlash_rad,
+            self.current.command_m_s2,
+            self.current.disturbance_m_s2,
+        );
+        self.current = self.evaluate(&x, mem, u, ad)?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn zero(_: f64) -> f64 {
+        0.0
+    }
+
+    #[test]
+    fn trim_balances_moment_and_lift() {
+        for (name, h) in [("ucav-a", 8000.0), ("ucav-a", 12000.0), ("ucav-b", 8000.0)] {
+            let af = Airframe::load(name).unwrap();
+            let v = Vehicle::trimmed(&af, h).unwrap();
+            let s = v.state();
+            let atm = Atmosphere::at(h).unwrap();
+            let qbar = 0.5 * atm.density_kg_m3 * af.v0_m_s().powi(2);
+            let aero = af.aero();
+            let mach = af.v0_m_s() / atm.speed_of_sound_m_s;
+            let cla = aero.lift_slope(mach);
+            let cm = aero.moment_without_elevator(cla, aero.static_margin(mach), s.alpha_rad, 0.0)
+                + aero.cmd * s.elevator_rad;
+            let lift_n = qbar * af.ref_area_m2() * aero.lift_coefficient(cla, s.alpha_rad, s.elevator_rad);
+            assert!(cm.abs() < 1e-12, "{name}: C_M = {cm}");
+            let weight_n = af.mass_kg() * G0_M_S2;
+            assert!((lift_n - weight_n).abs() < 1e-9 * weight_n, "{name}: {lift_n} vs {weight_n}");
+            assert!(s.accel_m_s2.abs() < 1e-10);
+            assert_eq!((s.pitch_rate_rad_s, s.climb_m_s), (0.0, 0.0));
+            assert_eq!(s.pitch_rad, s.alpha_rad);
+            // The servo sits just outside the dead zone, on the elevator's side.
+            let dz = af.actuator().dead_zone_rad;
+            assert!((s.servo_rad.abs() - s.elevator_rad.abs() - dz).abs() < 1e-15);
+            assert_eq!(s.servo_rad.signum(), s.elevator_rad.signum());
+            assert!((s.dynamic_pressure_pa - qbar).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn trimmed_vehicle_stays_in_level_flight() {
+        let af = Airframe::load("ucav-b").unwrap();
+        let mut v = Vehicle::trimmed(&af, 8000.0).unwrap();
+        for _ in 0..2000 {
+            v.step(0.001, &zero, &zero).unwrap();
+        }
+        let s = v.state();
+        assert!((s.time_s - 2.0).abs() < 1e-9);
+        assert!((s.altitude_m - 8000.0).abs() < 1e-6, "{}", s.altitude_m);
+        assert!(s.accel_m_s2.abs() < 1e-9);
+    }
+
+    #[test]
+    fn cas_tracks_a_constant_command() {
+        let af = Airframe::load("ucav-a").unwrap();
+        let mut v = Vehicle::trimmed(&af, af.h0_m()).unwrap();
+        for _ in 0..15_000 {
+            v.step(0.001, &|_| 2.0, &zero).unwrap();
+        }
+        let s = v.state();
+        assert!((s.accel_m_s2 - 2.0).abs() < 0.15, "{}", s.accel_m_s2);
+        assert_eq!(s.applied_command_m_s2, 2.0);
+        assert!(s.climb_m_s > 20.0);
+    }
+
+    #[test]
+    fn huge_command_leaves_the_envelope_with_an_error() {
+        let af = Airframe::load("ucav-a").unwrap();
+        let mut v = Vehicle::trimmed(&af, 8000.0).unwrap();
+        let err = (0..100_000)
+            .find_map(|_| v.step(0.001, &|_| 500.0, &zero).err())
+            .expect("a 50 g command must leave the envelope");
+        assert!(matches!(err, SimError::Envelope { .. }), "{err}");
+        assert!(err.to_string().contains("UCAV-A"), "{err}");
+        // The state is the last good one.
+        assert!(v.state().alpha_rad.abs() <= MAX_ALPHA_RAD);
+    }
+
+    #[test]
+    fn destabilised_cas_diverges_into_an_error() {
+        let af = Airframe::load("ucav-b").unwrap();
+        let gains = CasGains {
+            kq: 0.0,
+            ka: 0.0,
+            ..*af.cas_gains()
+        };
+        let open_loop = af.with_cas_gains(gains).unwrap();
+        let mut v = Vehicle::trimmed(&open_loop, 8000.0).unwrap();
+        let err = (0..200_000)
+            .find_map(|_| v.step(0.001, &|t| if t > 0.1 { 1.0 } else { 0.0 }, &zero).err())
+            .expect("the open-loop unstable airframe must diverge");
+        assert!(matches!(err, SimError::Envelope { .. }), "{err}");
+    }
+
+    #[test]
+    fn bad_inputs_are_errors() {
+        let af = Airframe::load("ucav-a").unwrap();
+        assert!(matches!(
+            Vehicle::trimmed(&af, 25_000.0),
+            Err(SimError::OutsideAtmosphere { .. })
+        ));
+        let mut v = Vehicle::trimmed(&af, 8000.0).unwrap();
+        assert!(v.step(0.0, &zero, &zero).is_err());
+        assert!(v.step(f64::NAN, &zero, &zero).is_err());
+        assert!(v.step(0.001, &|_| f64::NAN, &zero).is_err());
+        assert_eq!(v.time_s(), 0.0);
+        // Too slow to fly: no alpha in the bracket gives the lift.
+        let text = include_str!("../../configs/ucav-a.toml").replace("v0_m_s = 246.0", "v0_m_s = 20.0");
+        let slow = Airframe::from_toml_str(&text, "slow.toml").unwrap();
+        assert!(matches!(Vehicle::trimmed(&slow, 8000.0), Err(SimError::Trim { .. })));
+    }
+
+    #[test]
+    fn altitude_outside_the_atmosphere_is_an_envelope_error() {
+        let af = Airframe::load("ucav-a").unwrap();
+        let mut v = Vehicle::trimmed(&af, -300.0).unwrap();
+        let err = (0..100_000)
+            .find_map(|_| v.step(0.001, &|_| -3.0, &zero).err())
+            .expect("diving must leave the ISA range");
+        assert!(err.to_string().contains("ISA"), "{err}");
+    }
+}
