@@ -81,8 +81,7 @@ impl Aero {
 
     /// C_L with the cubic stall softening alpha − alpha³/(3 alpha_s²).
     pub fn lift_coefficient(&self, lift_slope: f64, alpha_rad: f64, elevator_rad: f64) -> f64 {
-        let alpha_eff =
-            alpha_rad - alpha_rad.powi(3) / (3.0 * self.alpha_s_rad * self.alpha_s_rad);
+        let alpha_eff = alpha_rad - alpha_rad.powi(3) / (3.0 * self.alpha_s_rad * self.alpha_s_rad);
         self.cl0 + lift_slope * alpha_eff + self.cld * elevator_rad
     }
 
@@ -260,7 +259,10 @@ mod tests {
         assert_eq!(a.actuator().backlash_rad, 0.2 / 57.3);
         assert_eq!(a.actuator().dead_zone_rad, 0.15 / 57.3);
         let b = Airframe::load("ucav-b").unwrap();
-        assert_eq!((b.mass_kg(), b.ref_area_m2(), b.ref_length_m()), (480.0, 0.279, 6.9));
+        assert_eq!(
+            (b.mass_kg(), b.ref_area_m2(), b.ref_length_m()),
+            (480.0, 0.279, 6.9)
+        );
         assert_eq!(b.cas_gains().kq, 0.528123);
         let c = Airframe::load("ucav-c").unwrap();
         assert_ne!(c.mass_kg(), a.mass_kg());
@@ -275,7 +277,9 @@ mod tests {
         let mine = Airframe::load(path.to_str().unwrap()).unwrap();
         assert_eq!(mine.name(), "Mine");
         assert_eq!(mine.origin(), path.to_str().unwrap());
-        let missing = Airframe::load("/nonexistent/x.toml").unwrap_err().to_string();
+        let missing = Airframe::load("/nonexistent/x.toml")
+            .unwrap_err()
+            .to_string();
         assert!(missing.contains("/nonexistent/x.toml"), "{missing}");
     }
 
@@ -290,7 +294,10 @@ mod tests {
     #[test]
     fn missing_key_is_named_with_the_file() {
         let msg = load_err(&UCAV_A.replace("iyy_kg_m2 = 1305.0", ""));
-        assert!(msg.contains("test.toml") && msg.contains("iyy_kg_m2"), "{msg}");
+        assert!(
+            msg.contains("test.toml") && msg.contains("iyy_kg_m2"),
+            "{msg}"
+        );
         let msg = load_err(&UCAV_A.replace("dead_zone_deg = 0.15", ""));
         assert!(msg.contains("dead_zone_deg"), "{msg}");
     }
@@ -308,12 +315,20 @@ mod tests {
         for (from, to, key) in [
             ("mass_kg = 260.0", "mass_kg = nan", "airframe.mass_kg"),
             ("mass_kg = 260.0", "mass_kg = -1.0", "airframe.mass_kg"),
-            ("iyy_kg_m2 = 1305.0", "iyy_kg_m2 = 0.0", "airframe.iyy_kg_m2"),
+            (
+                "iyy_kg_m2 = 1305.0",
+                "iyy_kg_m2 = 0.0",
+                "airframe.iyy_kg_m2",
+            ),
             ("cla0 = 28.0", "cla0 = inf", "aero.cla0"),
             ("cmd = -1.5", "cmd = 0.0", "aero.cmd"),
             ("h0_m = 12000.0", "h0_m = 30000.0", "airframe.h0_m"),
             ("t_s = 0.05", "t_s = -inf", "actuator.t_s"),
-            ("backlash_deg = 0.2", "backlash_deg = -0.2", "actuator.backlash_deg"),
+            (
+                "backlash_deg = 0.2",
+                "backlash_deg = -0.2",
+                "actuator.backlash_deg",
+            ),
             ("ki = 0.07107034896720837", "ki = nan", "cas.ki"),
         ] {
             let text = UCAV_A.replace(from, to);

@@ -65,7 +65,11 @@ mod tests {
         let atm = Atmosphere::at(0.0).unwrap();
         assert_eq!(atm.temperature_k, 288.15);
         assert_eq!(atm.pressure_pa, 101_325.0);
-        assert!(rel(atm.density_kg_m3, 1.225) < 1e-4, "{}", atm.density_kg_m3);
+        assert!(
+            rel(atm.density_kg_m3, 1.225) < 1e-4,
+            "{}",
+            atm.density_kg_m3
+        );
         assert!(rel(atm.speed_of_sound_m_s, 340.294) < 1e-5);
     }
 
@@ -74,9 +78,17 @@ mod tests {
         let below = Atmosphere::at(11_000.0).unwrap();
         let above = Atmosphere::at(11_000.0 + 1e-9).unwrap();
         assert!((below.temperature_k - 216.65).abs() < 1e-9);
-        assert!((below.pressure_pa - 22_632.06).abs() < 0.1, "{}", below.pressure_pa);
+        assert!(
+            (below.pressure_pa - 22_632.06).abs() < 0.1,
+            "{}",
+            below.pressure_pa
+        );
         assert!(rel(above.pressure_pa, below.pressure_pa) < 1e-5);
-        assert!(rel(below.density_kg_m3, 0.36391) < 1e-4, "{}", below.density_kg_m3);
+        assert!(
+            rel(below.density_kg_m3, 0.36391) < 1e-4,
+            "{}",
+            below.density_kg_m3
+        );
     }
 
     #[test]

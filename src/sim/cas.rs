@@ -59,7 +59,10 @@ impl CasGains {
         let feedback = self.kq * pitch_rate_rad_s + self.ka * (alpha_rad - alpha_trim_rad)
             - self.kp * error
             + self.kff * command_m_s2;
-        (servo_trim_rad + k * feedback - integrator_rad, k * self.ki * error)
+        (
+            servo_trim_rad + k * feedback - integrator_rad,
+            k * self.ki * error,
+        )
     }
 }
 

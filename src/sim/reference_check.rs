@@ -36,9 +36,16 @@ impl Reference {
         let path = reference_dir().join(file);
         let gz = std::fs::File::open(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         let mut text = String::new();
-        flate2::read::GzDecoder::new(gz).read_to_string(&mut text).unwrap();
+        flate2::read::GzDecoder::new(gz)
+            .read_to_string(&mut text)
+            .unwrap();
         let mut lines = text.lines();
-        let header = lines.next().unwrap().split(',').map(str::to_string).collect();
+        let header = lines
+            .next()
+            .unwrap()
+            .split(',')
+            .map(str::to_string)
+            .collect();
         let rows = lines
             .map(|line| line.split(',').map(|v| v.parse::<f64>().unwrap()).collect())
             .collect();
@@ -91,13 +98,11 @@ fn compare(airframe: &str, csv: &str, key: &str) -> [(f64, f64); 5] {
             sum_sq[i] += dev * dev;
             max_dev[i] = max_dev[i].max(dev);
         }
-        if airframe == "ucav-b" && k < 120 && k % 5 == 0 { eprintln!("k {k} ay {:.6e} de {:.6e} al {:.6e}", ours[2] - row[cols[2]], ours[4] - row[cols[4]], ours[3] - row[cols[3]]); }
         compared += 1;
         let t_key = format!("t={}", row[t_col]);
         if let Some(point) = checkpoints[key].get(&t_key) {
             for (i, name) in COLUMNS.iter().enumerate() {
                 let expected = point[name].as_f64().unwrap();
-                eprintln!("{airframe} {t_key} {name}: dev {:.3e}", ours[i] - expected);
                 assert!(
                     (ours[i] - expected).abs() < TOLERANCE,
                     "{airframe} {t_key} {name}: {} vs {expected}",
@@ -114,7 +119,10 @@ fn check(airframe: &str, csv: &str, key: &str) {
     let deviations = compare(airframe, csv, key);
     for (name, (rms, max)) in COLUMNS.iter().zip(deviations) {
         eprintln!("{airframe} {name}: rms {rms:.3e} max {max:.3e}");
-        assert!(max < TOLERANCE, "{airframe} {name}: max deviation {max:.3e}");
+        assert!(
+            max < TOLERANCE,
+            "{airframe} {name}: max deviation {max:.3e}"
+        );
     }
 }
 

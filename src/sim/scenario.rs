@@ -138,17 +138,21 @@ mod tests {
     fn paper_scenario_is_the_papers() {
         let s = Scenario::load("paper").unwrap();
         assert_eq!(s.name, "paper");
-        assert_eq!((s.duration_s, s.dt_s, s.h_init_m), (100.0, 0.001, Some(8000.0)));
+        assert_eq!(
+            (s.duration_s, s.dt_s, s.h_init_m),
+            (100.0, 0.001, Some(8000.0))
+        );
         assert_eq!(s.estimator_offset, [1.0, 0.5, 0.1]);
         assert_eq!(s.steps(), 100_000);
-        for t in [0.0, 1.0, 10.0, 37.5] {
-            let u = 3.0 * (0.25 * t as f64).sin() + 3.0 * (0.01 * t as f64).sin();
+        for t in [0.0f64, 1.0, 10.0, 37.5] {
+            let u = 3.0 * (0.25 * t).sin() + 3.0 * (0.01 * t).sin();
             assert!((s.command_m_s2(t) - u).abs() < 1e-12);
         }
         // a_d' = d by central difference.
         for t in [0.3, 5.0, 40.0] {
             let h = 1e-5;
-            let slope = (s.disturbance_accel_m_s2(t + h) - s.disturbance_accel_m_s2(t - h)) / (2.0 * h);
+            let slope =
+                (s.disturbance_accel_m_s2(t + h) - s.disturbance_accel_m_s2(t - h)) / (2.0 * h);
             assert!((slope - s.disturbance_m_s3(t)).abs() < 1e-8);
         }
         assert_eq!(s.disturbance_accel_m_s2(0.0), 0.0);
@@ -173,20 +177,36 @@ mod tests {
     #[test]
     fn bad_scenarios_name_key_and_file() {
         for (from, to, key) in [
-            ("duration_s = 100.0", "duration_s = 100.0\nduraton = 1.0", "duraton"),
+            (
+                "duration_s = 100.0",
+                "duration_s = 100.0\nduraton = 1.0",
+                "duraton",
+            ),
             ("dt_s = 0.001\n", "", "dt_s"),
             ("dt_s = 0.001", "dt_s = 0.0", "scenario.dt_s"),
-            ("h_init_m = 8000.0", "h_init_m = 90000.0", "scenario.h_init_m"),
+            (
+                "h_init_m = 8000.0",
+                "h_init_m = 90000.0",
+                "scenario.h_init_m",
+            ),
             ("omega = 0.7", "omega = 0.0", "scenario.disturbance.omega"),
-            ("amp = 3.0, omega = 0.25", "amp = nan, omega = 0.25", "scenario.command.amp"),
+            (
+                "amp = 3.0, omega = 0.25",
+                "amp = nan, omega = 0.25",
+                "scenario.command.amp",
+            ),
             ("omega = 0.25 }", "omega = 0.25, phase = 1.0 }", "phase"),
         ] {
             let text = PAPER.replace(from, to);
             assert_ne!(text, PAPER, "pattern {from} not found");
-            let msg = Scenario::from_toml_str(&text, "scen.toml").unwrap_err().to_string();
+            let msg = Scenario::from_toml_str(&text, "scen.toml")
+                .unwrap_err()
+                .to_string();
             assert!(msg.contains(key) && msg.contains("scen.toml"), "{msg}");
         }
-        let msg = Scenario::from_toml_str("[scenario\nname = 1", "scen.toml").unwrap_err().to_string();
+        let msg = Scenario::from_toml_str("[scenario\nname = 1", "scen.toml")
+            .unwrap_err()
+            .to_string();
         assert!(msg.contains("scen.toml"), "{msg}");
     }
 }

@@ -111,15 +111,52 @@ mod tests {
         let b = step_response(&Airframe::load("ucav-b").unwrap(), 5.0, 10.0).unwrap();
         eprintln!(
             "A rise {:.4} s overshoot {:.2} % chatter {:.4}; B rise {:.4} s overshoot {:.2} % chatter {:.4}",
-            a.rise_time_s, a.overshoot_pct, a.chatter_peak_to_peak_m_s2,
-            b.rise_time_s, b.overshoot_pct, b.chatter_peak_to_peak_m_s2
+            a.rise_time_s,
+            a.overshoot_pct,
+            a.chatter_peak_to_peak_m_s2,
+            b.rise_time_s,
+            b.overshoot_pct,
+            b.chatter_peak_to_peak_m_s2
         );
-        assert!((a.rise_time_s - 0.90).abs() < 0.09, "A rise {}", a.rise_time_s);
-        assert!((b.rise_time_s - 0.49).abs() < 0.049, "B rise {}", b.rise_time_s);
+        assert!(
+            (a.rise_time_s - 0.90).abs() < 0.09,
+            "A rise {}",
+            a.rise_time_s
+        );
+        assert!(
+            (b.rise_time_s - 0.49).abs() < 0.049,
+            "B rise {}",
+            b.rise_time_s
+        );
         assert!(b.chatter_peak_to_peak_m_s2 > a.chatter_peak_to_peak_m_s2);
         assert!((a.steady_mean_m_s2 - 5.0).abs() < 0.2);
         assert_eq!(a.trace_time_s.len(), a.trace_accel_m_s2.len());
         assert_eq!(a.trace_time_s.len(), 1001);
+    }
+
+    #[test]
+    fn ucav_c_step_is_stable_and_reasonable() {
+        let c = step_response(&Airframe::load("ucav-c").unwrap(), 5.0, 10.0).unwrap();
+        assert!(
+            (0.4..=1.2).contains(&c.rise_time_s),
+            "C rise {}",
+            c.rise_time_s
+        );
+        assert!(c.overshoot_pct < 15.0, "C overshoot {}", c.overshoot_pct);
+        assert!((c.steady_mean_m_s2 - 5.0).abs() < 0.1);
+        assert!(c.chatter_peak_to_peak_m_s2 < 0.5);
+    }
+
+    #[test]
+    fn negative_step_measures_the_same_way() {
+        let a = Airframe::load("ucav-a").unwrap();
+        let down = step_response(&a, -2.0, 6.0).unwrap();
+        assert!(
+            (0.5..1.5).contains(&down.rise_time_s),
+            "{}",
+            down.rise_time_s
+        );
+        assert!((down.steady_mean_m_s2 + 2.0).abs() < 0.1);
     }
 
     #[test]

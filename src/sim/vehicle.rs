@@ -72,8 +72,9 @@ impl Vehicle {
         };
 
         // δe(alpha) from C_M = 0 at q = 0, then C_L(alpha, δe(alpha)) = m g / (q̄ S).
-        let elevator_for =
-            |alpha: f64| -aero.moment_without_elevator(lift_slope, static_margin, alpha, 0.0) / aero.cmd;
+        let elevator_for = |alpha: f64| {
+            -aero.moment_without_elevator(lift_slope, static_margin, alpha, 0.0) / aero.cmd
+        };
         let cl_required = airframe.mass_kg() * G0_M_S2 / (qbar * airframe.ref_area_m2());
         let lift_excess = |alpha: f64| {
             aero.lift_coefficient(lift_slope, alpha, elevator_for(alpha)) - cl_required
@@ -247,10 +248,16 @@ impl Vehicle {
             self.evaluate(&self.x, mem, u1, ad1)?.derivative
         };
         let (u2, ad2) = inputs(t + 0.5 * dt_s)?;
-        let k2 = self.evaluate(&stage(&self.x, &k1, 0.5 * dt_s), mem, u2, ad2)?.derivative;
-        let k3 = self.evaluate(&stage(&self.x, &k2, 0.5 * dt_s), mem, u2, ad2)?.derivative;
+        let k2 = self
+            .evaluate(&stage(&self.x, &k1, 0.5 * dt_s), mem, u2, ad2)?
+            .derivative;
+        let k3 = self
+            .evaluate(&stage(&self.x, &k2, 0.5 * dt_s), mem, u2, ad2)?
+            .derivative;
         let (u4, ad4) = inputs(t + dt_s)?;
-        let k4 = self.evaluate(&stage(&self.x, &k3, dt_s), mem, u4, ad4)?.derivative;
+        let k4 = self
+            .evaluate(&stage(&self.x, &k3, dt_s), mem, u4, ad4)?
+            .derivative;
 
         let mut x = self.x;
         for i in 0..N {
@@ -345,10 +352,14 @@ mod tests {
             let cla = aero.lift_slope(mach);
             let cm = aero.moment_without_elevator(cla, aero.static_margin(mach), s.alpha_rad, 0.0)
                 + aero.cmd * s.elevator_rad;
-            let lift_n = qbar * af.ref_area_m2() * aero.lift_coefficient(cla, s.alpha_rad, s.elevator_rad);
+            let lift_n =
+                qbar * af.ref_area_m2() * aero.lift_coefficient(cla, s.alpha_rad, s.elevator_rad);
             assert!(cm.abs() < 1e-12, "{name}: C_M = {cm}");
             let weight_n = af.mass_kg() * G0_M_S2;
-            assert!((lift_n - weight_n).abs() < 1e-9 * weight_n, "{name}: {lift_n} vs {weight_n}");
+            assert!(
+                (lift_n - weight_n).abs() < 1e-9 * weight_n,
+                "{name}: {lift_n} vs {weight_n}"
+            );
             assert!(s.accel_m_s2.abs() < 1e-10);
             assert_eq!((s.pitch_rate_rad_s, s.climb_m_s), (0.0, 0.0));
             assert_eq!(s.pitch_rad, s.alpha_rad);
@@ -387,6 +398,29 @@ mod tests {
     }
 
     #[test]
+    fn every_builtin_flies_the_paper_scenario() {
+        let scenario = super::super::Scenario::load("paper").unwrap();
+        for name in ["ucav-a", "ucav-b", "ucav-c"] {
+            let af = Airframe::load(name).unwrap();
+            let mut v = Vehicle::trimmed(&af, scenario.h_init_m.unwrap()).unwrap();
+            let mut worst_error = 0.0f64;
+            for _ in 0..scenario.steps() {
+                v.step(scenario.dt_s, &|t| scenario.command_m_s2(t), &|t| {
+                    scenario.disturbance_accel_m_s2(t)
+                })
+                .unwrap_or_else(|e| panic!("{name}: {e}"));
+                let s = v.state();
+                if s.time_s > 3.0 {
+                    worst_error = worst_error.max((s.accel_m_s2 - s.applied_command_m_s2).abs());
+                }
+            }
+            // The CAS follows the slow sine within a fraction of its 6 m/s² amplitude.
+            assert!(worst_error < 1.2, "{name}: tracking error {worst_error}");
+            assert!((v.time_s() - 100.0).abs() < 1e-6);
+        }
+    }
+
+    #[test]
     fn huge_command_leaves_the_envelope_with_an_error() {
         let af = Airframe::load("ucav-a").unwrap();
         let mut v = Vehicle::trimmed(&af, 8000.0).unwrap();
@@ -410,7 +444,10 @@ mod tests {
         let open_loop = af.with_cas_gains(gains).unwrap();
         let mut v = Vehicle::trimmed(&open_loop, 8000.0).unwrap();
         let err = (0..200_000)
-            .find_map(|_| v.step(0.001, &|t| if t > 0.1 { 1.0 } else { 0.0 }, &zero).err())
+            .find_map(|_| {
+                v.step(0.001, &|t| if t > 0.1 { 1.0 } else { 0.0 }, &zero)
+                    .err()
+            })
             .expect("the open-loop unstable airframe must diverge");
         assert!(matches!(err, SimError::Envelope { .. }), "{err}");
     }
@@ -428,9 +465,13 @@ mod tests {
         assert!(v.step(0.001, &|_| f64::NAN, &zero).is_err());
         assert_eq!(v.time_s(), 0.0);
         // Too slow to fly: no alpha in the bracket gives the lift.
-        let text = include_str!("../../configs/ucav-a.toml").replace("v0_m_s = 246.0", "v0_m_s = 20.0");
+        let text =
+            include_str!("../../configs/ucav-a.toml").replace("v0_m_s = 246.0", "v0_m_s = 20.0");
         let slow = Airframe::from_toml_str(&text, "slow.toml").unwrap();
-        assert!(matches!(Vehicle::trimmed(&slow, 8000.0), Err(SimError::Trim { .. })));
+        assert!(matches!(
+            Vehicle::trimmed(&slow, 8000.0),
+            Err(SimError::Trim { .. })
+        ));
     }
 
     #[test]
