@@ -14,3 +14,56 @@
 //!   `push(now_s, frame: Vec<u8>, tag: u32) -> PushOutcome`, `pop_due(now_s) -> Option<Released>`
 //!   (`Released { frame, tag, entered_s, requested_release_s }`), `next_release_s()`,
 //!   `current_delay_s(now_s)`, `queue_len()`, `stats() -> &DirectionStats`.
+//!
+//! Files: [`rng`] (SplitMix64 and the draws built on it), [`delay`] (the delay processes),
+//! [`impair`] (loss, duplicate, corrupt, rate limit), [`direction`] (the release queue and its
+//! statistics), [`stats`] (the delay histogram), [`stream`] (the offline delayed stream),
+//! [`profile`] (TOML profiles and the built-ins in `configs/links/`).
+
+use std::path::PathBuf;
+
+pub mod delay;
+pub mod direction;
+pub mod impair;
+pub mod profile;
+pub mod rng;
+pub mod stats;
+pub mod stream;
+
+pub use delay::{DelayConfig, DelayProcess};
+pub use direction::{
+    DEFAULT_QUEUE_LIMIT, Direction, DirectionConfig, DirectionStats, DropCounts, PushOutcome,
+    Released,
+};
+pub use impair::{DropReason, Impairment, ImpairmentConfig};
+pub use profile::LinkProfile;
+pub use stats::{DelayHistogram, DelaySummary};
+pub use stream::{DelayedSample, DelayedStream};
+
+/// Everything that can go wrong building a link from outside input.
+#[derive(Debug, thiserror::Error)]
+pub enum LinkError {
+    /// The TOML did not parse or did not fit the schema (the message names the key).
+    #[error("link profile {origin}: {message}")]
+    Parse { origin: String, message: String },
+    /// A value is out of range.
+    #[error("link profile {origin}: key `{key}` {message}")]
+    Invalid {
+        origin: String,
+        key: String,
+        message: String,
+    },
+    #[error("unknown link `{name}`: not a built-in ({builtins}) and no such file")]
+    Unknown { name: String, builtins: String },
+    #[error("reading {}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("delay trace {}, line {line}: {message}", file.display())]
+    Trace {
+        file: PathBuf,
+        line: usize,
+        message: String,
+    },
+}

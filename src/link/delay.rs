@@ -1,0 +1,691 @@
+//! Delay processes (SPEC 3): what one direction's delay is at a given time. Each is seeded and
+//! deterministic; `hold`, `linear`, `constant`, `trace` and `distance` are pure functions of time
+//! and range, the random ones (`uniform`, `normal`, `random_walk`) draw as they are asked.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use super::LinkError;
+use super::rng::{LinkRng, SplitMix64};
+
+/// One direction's delay as a function of the time a packet enters it.
+pub trait DelayProcess: Send {
+    /// The delay, in seconds, of a packet entering at `t_s`. Random processes draw here.
+    fn delay_s(&mut self, t_s: f64) -> f64;
+    /// An upper bound on every value `delay_s` can return.
+    fn max_delay_s(&self) -> f64;
+    /// The vehicle's range from the ground station, for range-dependent delays.
+    fn observe_range_m(&mut self, _range_m: f64) {}
+    /// The delay a packet entering at `t_s` would see, when it can be told without drawing
+    /// (so asking does not change a seeded run). `None` for processes that draw per packet.
+    fn peek_delay_s(&self, _t_s: f64) -> Option<f64> {
+        None
+    }
+}
+
+/// A delay process as written in a link profile: `delay = { kind = "hold", max_s = 0.6, ... }`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum DelayConfig {
+    Constant {
+        delay_s: f64,
+    },
+    /// The paper's Fig. 4: knot j holds `max_s·U_j` over `[j·hold_s, (j+1)·hold_s)`.
+    Hold {
+        max_s: f64,
+        hold_s: f64,
+        seed: u64,
+    },
+    /// Piecewise linear between the `hold` knots, knot j at `t = j·hold_s`.
+    Linear {
+        max_s: f64,
+        hold_s: f64,
+        seed: u64,
+    },
+    /// Independent uniform draw on `[min_s, max_s)` per packet.
+    Uniform {
+        min_s: f64,
+        max_s: f64,
+        seed: u64,
+    },
+    /// netem-like jitter: `mean_s + jitter_s·z`, z an AR(1) standard normal with lag-one
+    /// correlation `correlation` per packet (stationary spread stays `jitter_s`, unlike netem's
+    /// blend which shrinks it), clipped to `[0, mean_s + 4·jitter_s]`.
+    Normal {
+        mean_s: f64,
+        jitter_s: f64,
+        #[serde(default)]
+        correlation: f64,
+        seed: u64,
+    },
+    /// Every `interval_s` the delay takes a normal step of spread `step_s`, reflected into
+    /// `[min_s, max_s]`; linear between steps.
+    RandomWalk {
+        start_s: f64,
+        min_s: f64,
+        max_s: f64,
+        step_s: f64,
+        interval_s: f64,
+        seed: u64,
+    },
+    /// `base_s + s_per_km·range`, the range clipped to `max_range_km` (so the delay is bounded);
+    /// the range starts at `initial_range_km` until the vehicle reports one.
+    Distance {
+        base_s: f64,
+        s_per_km: f64,
+        max_range_km: f64,
+        #[serde(default)]
+        initial_range_km: f64,
+    },
+    /// CSV `t_s,delay_s` (header line allowed), linearly interpolated, held at the ends or
+    /// repeated with period `last t − first t` when `loop = true`. A relative `file` is relative
+    /// to the profile file.
+    Trace {
+        file: PathBuf,
+        #[serde(rename = "loop", default)]
+        looped: bool,
+    },
+}
+
+/// Checks one number of a config; `key` is its dotted path, for the error.
+fn check(origin: &str, key: &str, value: f64, ok: bool, want: &str) -> Result<(), LinkError> {
+    if value.is_finite() && ok {
+        Ok(())
+    } else {
+        Err(LinkError::Invalid {
+            origin: origin.to_string(),
+            key: key.to_string(),
+            message: format!("is {value}, must be {want}"),
+        })
+    }
+}
+
+/// `value` must be finite and ≥ 0.
+pub(crate) fn check_non_negative(origin: &str, key: &str, value: f64) -> Result<(), LinkError> {
+    check(origin, key, value, value >= 0.0, "finite and >= 0")
+}
+
+fn check_positive(origin: &str, key: &str, value: f64) -> Result<(), LinkError> {
+    check(origin, key, value, value > 0.0, "finite and > 0")
+}
+
+/// `value` must be a probability.
+pub(crate) fn check_probability(origin: &str, key: &str, value: f64) -> Result<(), LinkError> {
+    check(
+        origin,
+        key,
+        value,
+        (0.0..=1.0).contains(&value),
+        "in [0, 1]",
+    )
+}
+
+impl DelayConfig {
+    /// Checks every number, naming `prefix.key` and `origin` (the file) on error; reads a trace
+    /// file once so a bad one fails at load.
+    pub fn validate(&self, origin: &str, prefix: &str) -> Result<(), LinkError> {
+        let key = |name: &str| format!("{prefix}.{name}");
+        match self {
+            Self::Constant { delay_s } => check_non_negative(origin, &key("delay_s"), *delay_s),
+            Self::Hold { max_s, hold_s, .. } | Self::Linear { max_s, hold_s, .. } => {
+                check_non_negative(origin, &key("max_s"), *max_s)?;
+                check_positive(origin, &key("hold_s"), *hold_s)
+            }
+            Self::Uniform { min_s, max_s, .. } => {
+                check_non_negative(origin, &key("min_s"), *min_s)?;
+                check(
+                    origin,
+                    &key("max_s"),
+                    *max_s,
+                    *max_s >= *min_s,
+                    "finite and >= min_s",
+                )
+            }
+            Self::Normal {
+                mean_s,
+                jitter_s,
+                correlation,
+                ..
+            } => {
+                check_non_negative(origin, &key("mean_s"), *mean_s)?;
+                check_non_negative(origin, &key("jitter_s"), *jitter_s)?;
+                let c = *correlation;
+                check(
+                    origin,
+                    &key("correlation"),
+                    c,
+                    (0.0..1.0).contains(&c),
+                    "in [0, 1)",
+                )
+            }
+            Self::RandomWalk {
+                start_s,
+                min_s,
+                max_s,
+                step_s,
+                interval_s,
+                ..
+            } => {
+                check_non_negative(origin, &key("min_s"), *min_s)?;
+                check(
+                    origin,
+                    &key("max_s"),
+                    *max_s,
+                    *max_s >= *min_s,
+                    "finite and >= min_s",
+                )?;
+                let s = *start_s;
+                check(
+                    origin,
+                    &key("start_s"),
+                    s,
+                    s >= *min_s && s <= *max_s,
+                    "in [min_s, max_s]",
+                )?;
+                check_non_negative(origin, &key("step_s"), *step_s)?;
+                check_positive(origin, &key("interval_s"), *interval_s)
+            }
+            Self::Distance {
+                base_s,
+                s_per_km,
+                max_range_km,
+                initial_range_km,
+            } => {
+                check_non_negative(origin, &key("base_s"), *base_s)?;
+                check_non_negative(origin, &key("s_per_km"), *s_per_km)?;
+                check_non_negative(origin, &key("max_range_km"), *max_range_km)?;
+                check_non_negative(origin, &key("initial_range_km"), *initial_range_km)
+            }
+            Self::Trace { file, looped } => TraceDelay::load(file, *looped).map(|_| ()),
+        }
+    }
+
+    /// Makes a relative trace path relative to `base_dir` (the profile file's directory).
+    pub(crate) fn resolve_paths(&mut self, base_dir: &Path) {
+        if let Self::Trace { file, .. } = self
+            && file.is_relative()
+        {
+            *file = base_dir.join(&*file);
+        }
+    }
+
+    /// An upper bound on the delay, without building the process (reads a trace file).
+    pub fn max_delay_s(&self) -> Result<f64, LinkError> {
+        Ok(self.build(0)?.max_delay_s())
+    }
+
+    /// The process, its seed shifted by `seed_offset` (wrapping), so one profile gives distinct
+    /// but reproducible runs.
+    pub fn build(&self, seed_offset: u64) -> Result<Box<dyn DelayProcess>, LinkError> {
+        let seeded = |seed: &u64| seed.wrapping_add(seed_offset);
+        Ok(match self {
+            Self::Constant { delay_s } => Box::new(ConstantDelay { delay_s: *delay_s }),
+            Self::Hold {
+                max_s,
+                hold_s,
+                seed,
+            } => Box::new(HoldDelay {
+                knots: Knots {
+                    max_s: *max_s,
+                    hold_s: *hold_s,
+                    seed: seeded(seed),
+                },
+            }),
+            Self::Linear {
+                max_s,
+                hold_s,
+                seed,
+            } => Box::new(LinearDelay {
+                knots: Knots {
+                    max_s: *max_s,
+                    hold_s: *hold_s,
+                    seed: seeded(seed),
+                },
+            }),
+            Self::Uniform { min_s, max_s, seed } => Box::new(UniformDelay {
+                min_s: *min_s,
+                max_s: *max_s,
+                rng: LinkRng::new(seeded(seed)),
+            }),
+            Self::Normal {
+                mean_s,
+                jitter_s,
+                correlation,
+                seed,
+            } => Box::new(NormalDelay {
+                mean_s: *mean_s,
+                jitter_s: *jitter_s,
+                correlation: *correlation,
+                deviate: None,
+                rng: LinkRng::new(seeded(seed)),
+            }),
+            Self::RandomWalk {
+                start_s,
+                min_s,
+                max_s,
+                step_s,
+                interval_s,
+                seed,
+            } => Box::new(RandomWalkDelay {
+                min_s: *min_s,
+                max_s: *max_s,
+                step_s: *step_s,
+                interval_s: *interval_s,
+                knot_index: 0,
+                knot_s: *start_s,
+                next_knot_s: None,
+                rng: LinkRng::new(seeded(seed)),
+            }),
+            Self::Distance {
+                base_s,
+                s_per_km,
+                max_range_km,
+                initial_range_km,
+            } => Box::new(DistanceDelay {
+                base_s: *base_s,
+                s_per_km: *s_per_km,
+                max_range_km: *max_range_km,
+                range_km: initial_range_km.min(*max_range_km),
+            }),
+            Self::Trace { file, looped } => Box::new(TraceDelay::load(file, *looped)?),
+        })
+    }
+}
+
+/// `delay_s` fixed.
+#[derive(Debug, Clone)]
+pub struct ConstantDelay {
+    pub delay_s: f64,
+}
+
+impl DelayProcess for ConstantDelay {
+    fn delay_s(&mut self, _t_s: f64) -> f64 {
+        self.delay_s
+    }
+    fn max_delay_s(&self) -> f64 {
+        self.delay_s
+    }
+    fn peek_delay_s(&self, _t_s: f64) -> Option<f64> {
+        Some(self.delay_s)
+    }
+}
+
+/// The knot sequence shared by `hold` and `linear`: knot j is `max_s·U_j` at `t = j·hold_s`.
+#[derive(Debug, Clone)]
+struct Knots {
+    max_s: f64,
+    hold_s: f64,
+    seed: u64,
+}
+
+impl Knots {
+    /// The knot index covering `t_s` and the fraction of the way to the next knot; times
+    /// before 0 use knot 0.
+    fn locate(&self, t_s: f64) -> (u64, f64) {
+        let position = (t_s / self.hold_s).max(0.0);
+        let index = position.floor();
+        // `as` saturates, so absurd times stay finite instead of wrapping.
+        (index as u64, position - index)
+    }
+
+    fn value_s(&self, index: u64) -> f64 {
+        self.max_s * SplitMix64::unit_at(self.seed, index)
+    }
+}
+
+/// SPEC 3 `hold` (paper Fig. 4): piecewise constant.
+#[derive(Debug, Clone)]
+pub struct HoldDelay {
+    knots: Knots,
+}
+
+impl HoldDelay {
+    pub fn new(max_s: f64, hold_s: f64, seed: u64) -> Self {
+        Self {
+            knots: Knots {
+                max_s,
+                hold_s,
+                seed,
+            },
+        }
+    }
+    fn at(&self, t_s: f64) -> f64 {
+        self.knots.value_s(self.knots.locate(t_s).0)
+    }
+}
+
+impl DelayProcess for HoldDelay {
+    fn delay_s(&mut self, t_s: f64) -> f64 {
+        self.at(t_s)
+    }
+    fn max_delay_s(&self) -> f64 {
+        self.knots.max_s
+    }
+    fn peek_delay_s(&self, t_s: f64) -> Option<f64> {
+        Some(self.at(t_s))
+    }
+}
+
+/// SPEC 3 `linear`: the `hold` knots joined by straight lines.
+#[derive(Debug, Clone)]
+pub struct LinearDelay {
+    knots: Knots,
+}
+
+impl LinearDelay {
+    pub fn new(max_s: f64, hold_s: f64, seed: u64) -> Self {
+        Self {
+            knots: Knots {
+                max_s,
+                hold_s,
+                seed,
+            },
+        }
+    }
+    fn at(&self, t_s: f64) -> f64 {
+        let (index, fraction) = self.knots.locate(t_s);
+        let from = self.knots.value_s(index);
+        let to = self.knots.value_s(index.saturating_add(1));
+        from + (to - from) * fraction
+    }
+}
+
+impl DelayProcess for LinearDelay {
+    fn delay_s(&mut self, t_s: f64) -> f64 {
+        self.at(t_s)
+    }
+    fn max_delay_s(&self) -> f64 {
+        self.knots.max_s
+    }
+    fn peek_delay_s(&self, t_s: f64) -> Option<f64> {
+        Some(self.at(t_s))
+    }
+}
+
+/// Independent uniform draws per packet.
+#[derive(Debug, Clone)]
+pub struct UniformDelay {
+    min_s: f64,
+    max_s: f64,
+    rng: LinkRng,
+}
+
+impl DelayProcess for UniformDelay {
+    fn delay_s(&mut self, _t_s: f64) -> f64 {
+        self.rng.uniform(self.min_s, self.max_s)
+    }
+    fn max_delay_s(&self) -> f64 {
+        self.max_s
+    }
+}
+
+/// Correlated normal jitter (see [`DelayConfig::Normal`]).
+#[derive(Debug, Clone)]
+pub struct NormalDelay {
+    mean_s: f64,
+    jitter_s: f64,
+    correlation: f64,
+    /// The previous standard deviate of the AR(1) sequence.
+    deviate: Option<f64>,
+    rng: LinkRng,
+}
+
+impl DelayProcess for NormalDelay {
+    fn delay_s(&mut self, _t_s: f64) -> f64 {
+        let fresh = self.rng.standard_normal();
+        let z = match self.deviate {
+            // AR(1) with unit stationary variance.
+            Some(previous) => {
+                self.correlation * previous + (1.0 - self.correlation.powi(2)).sqrt() * fresh
+            }
+            None => fresh,
+        };
+        self.deviate = Some(z);
+        (self.mean_s + self.jitter_s * z).clamp(0.0, self.max_delay_s())
+    }
+    fn max_delay_s(&self) -> f64 {
+        self.mean_s + 4.0 * self.jitter_s
+    }
+}
+
+/// Reflected random walk in time (see [`DelayConfig::RandomWalk`]). Walks forward as time is
+/// asked for; a time earlier than the current step is answered from the current step.
+#[derive(Debug, Clone)]
+pub struct RandomWalkDelay {
+    min_s: f64,
+    max_s: f64,
+    step_s: f64,
+    interval_s: f64,
+    /// The walk's value at `knot_index·interval_s` is `knot_s`; the next is drawn lazily.
+    knot_index: u64,
+    knot_s: f64,
+    next_knot_s: Option<f64>,
+    rng: LinkRng,
+}
+
+impl RandomWalkDelay {
+    fn draw_next(&mut self) -> f64 {
+        let width = self.max_s - self.min_s;
+        let mut value = self.knot_s + self.step_s * self.rng.standard_normal();
+        if width <= 0.0 {
+            return self.min_s;
+        }
+        // Reflect at the bounds; a step can overshoot by several widths, so fold repeatedly.
+        for _ in 0..64 {
+            if value < self.min_s {
+                value = 2.0 * self.min_s - value;
+            } else if value > self.max_s {
+                value = 2.0 * self.max_s - value;
+            } else {
+                break;
+            }
+        }
+        value.clamp(self.min_s, self.max_s)
+    }
+}
+
+impl DelayProcess for RandomWalkDelay {
+    fn delay_s(&mut self, t_s: f64) -> f64 {
+        let position = (t_s / self.interval_s).max(0.0);
+        let target_index = position.floor() as u64;
+        while self.knot_index < target_index {
+            let next = match self.next_knot_s.take() {
+                Some(next) => next,
+                None => self.draw_next(),
+            };
+            self.knot_s = next;
+            self.knot_index += 1;
+        }
+        let next = match self.next_knot_s {
+            Some(next) => next,
+            None => {
+                let next = self.draw_next();
+                self.next_knot_s = Some(next);
+                next
+            }
+        };
+        let fraction = (position - self.knot_index as f64).clamp(0.0, 1.0);
+        self.knot_s + (next - self.knot_s) * fraction
+    }
+    fn max_delay_s(&self) -> f64 {
+        self.max_s
+    }
+}
+
+/// Delay growing with the vehicle's range (the paper: WSN delay varies with flight distance).
+#[derive(Debug, Clone)]
+pub struct DistanceDelay {
+    base_s: f64,
+    s_per_km: f64,
+    max_range_km: f64,
+    range_km: f64,
+}
+
+impl DistanceDelay {
+    fn now_s(&self) -> f64 {
+        self.base_s + self.s_per_km * self.range_km
+    }
+}
+
+impl DelayProcess for DistanceDelay {
+    fn delay_s(&mut self, _t_s: f64) -> f64 {
+        self.now_s()
+    }
+    fn max_delay_s(&self) -> f64 {
+        self.base_s + self.s_per_km * self.max_range_km
+    }
+    fn observe_range_m(&mut self, range_m: f64) {
+        // A non-finite range (bad telemetry) keeps the last good one.
+        if range_m.is_finite() {
+            self.range_km = (range_m.abs() / 1000.0).min(self.max_range_km);
+        }
+    }
+    fn peek_delay_s(&self, _t_s: f64) -> Option<f64> {
+        Some(self.now_s())
+    }
+}
+
+/// A recorded delay trace, linearly interpolated.
+#[derive(Debug, Clone)]
+pub struct TraceDelay {
+    /// `(t_s, delay_s)`, t strictly increasing, at least one row.
+    points: Vec<(f64, f64)>,
+    looped: bool,
+    max_s: f64,
+}
+
+impl TraceDelay {
+    /// Reads `file`; a malformed row is an error naming the file and the line.
+    pub fn load(file: &Path, looped: bool) -> Result<Self, LinkError> {
+        let text = std::fs::read_to_string(file).map_err(|source| LinkError::Io {
+            path: file.to_path_buf(),
+            source,
+        })?;
+        Self::parse(&text, file, looped)
+    }
+
+    /// Parses CSV text; `file` only names the source in errors.
+    pub fn parse(text: &str, file: &Path, looped: bool) -> Result<Self, LinkError> {
+        let error = |line: usize, message: String| LinkError::Trace {
+            file: file.to_path_buf(),
+            line,
+            message,
+        };
+        let mut points: Vec<(f64, f64)> = Vec::new();
+        let mut seen_content = false;
+        for (index, raw) in text.lines().enumerate() {
+            let line_no = index + 1;
+            let line = raw.trim();
+            if line.is_empty() || line.starts_with('#') {
+                continue;
+            }
+            let first_content = !seen_content;
+            seen_content = true;
+            let fields: Vec<&str> = line.split(',').map(str::trim).collect();
+            let parsed: Option<Vec<f64>> = fields.iter().map(|f| f.parse::<f64>().ok()).collect();
+            let numbers = match parsed {
+                Some(numbers) => numbers,
+                // The first line may be a header such as `t_s,delay_s`.
+                None if first_content && fields.len() == 2 => continue,
+                None => return Err(error(line_no, format!("not two numbers: `{line}`"))),
+            };
+            let [t_s, delay_s] = numbers[..] else {
+                return Err(error(
+                    line_no,
+                    format!("want 2 fields t_s,delay_s, got {}", numbers.len()),
+                ));
+            };
+            if !t_s.is_finite() || !delay_s.is_finite() || delay_s < 0.0 {
+                return Err(error(
+                    line_no,
+                    format!("t_s {t_s} and delay_s {delay_s} must be finite, delay_s >= 0"),
+                ));
+            }
+            if let Some(&(previous_t_s, _)) = points.last()
+                && t_s <= previous_t_s
+            {
+                return Err(error(
+                    line_no,
+                    format!("t_s {t_s} is not after the previous row's {previous_t_s}"),
+                ));
+            }
+            points.push((t_s, delay_s));
+        }
+        let Some(&(first_t_s, _)) = points.first() else {
+            return Err(error(0, "no data rows".to_string()));
+        };
+        if looped && points.len() < 2 {
+            return Err(error(
+                0,
+                format!("loop = true needs at least 2 rows (first at t_s {first_t_s})"),
+            ));
+        }
+        let max_s = points.iter().map(|&(_, d)| d).fold(0.0, f64::max);
+        Ok(Self {
+            points,
+            looped,
+            max_s,
+        })
+    }
+
+    fn at(&self, t_s: f64) -> f64 {
+        let (first_t_s, first_delay_s) = self.points[0];
+        let (last_t_s, last_delay_s) = self.points[self.points.len() - 1];
+        let mut t = t_s;
+        if self.looped && t > last_t_s {
+            t = first_t_s + (t - first_t_s).rem_euclid(last_t_s - first_t_s);
+        }
+        if t <= first_t_s || !t.is_finite() {
+            return first_delay_s;
+        }
+        if t >= last_t_s {
+            return last_delay_s;
+        }
+        // First row strictly after t; it exists and is not row 0 given the checks above.
+        let upper = self.points.partition_point(|&(pt, _)| pt <= t);
+        let (t0, d0) = self.points[upper - 1];
+        let (t1, d1) = self.points[upper];
+        d0 + (d1 - d0) * (t - t0) / (t1 - t0)
+    }
+}
+
+impl DelayProcess for TraceDelay {
+    fn delay_s(&mut self, t_s: f64) -> f64 {
+        self.at(t_s)
+    }
+    fn max_delay_s(&self) -> f64 {
+        self.max_s
+    }
+    fn peek_delay_s(&self, t_s: f64) -> Option<f64> {
+        Some(self.at(t_s))
+    }
+}
+
+/// Several delays in series: the round trip τ_d = τ_up + τ_down (paper Eq. 3).
+pub struct SumDelay {
+    parts: Vec<Box<dyn DelayProcess>>,
+}
+
+impl SumDelay {
+    pub fn new(parts: Vec<Box<dyn DelayProcess>>) -> Self {
+        Self { parts }
+    }
+}
+
+impl DelayProcess for SumDelay {
+    fn delay_s(&mut self, t_s: f64) -> f64 {
+        self.parts.iter_mut().map(|p| p.delay_s(t_s)).sum()
+    }
+    fn max_delay_s(&self) -> f64 {
+        self.parts.iter().map(|p| p.max_delay_s()).sum()
+    }
+    fn observe_range_m(&mut self, range_m: f64) {
+        for part in &mut self.parts {
+            part.observe_range_m(range_m);
+        }
+    }
+    fn peek_delay_s(&self, t_s: f64) -> Option<f64> {
+        self.parts.iter().map(|p| p.peek_delay_s(t_s)).sum()
+    }
+}

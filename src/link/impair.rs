@@ -1,0 +1,295 @@
+//! Per-packet impairments (SPEC 3): Bernoulli and Gilbert–Elliott loss, duplicate, corrupt and
+//! rate limit. Each is one small type implementing [`Impairment`]; a direction applies them in
+//! the order its profile lists them, the way smoltcp's FaultInjector wraps a device.
+
+use serde::{Deserialize, Serialize};
+
+use super::LinkError;
+use super::delay::{check_non_negative, check_probability};
+use super::rng::LinkRng;
+
+/// Why a packet never left a direction.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DropReason {
+    /// A loss model (Bernoulli or Gilbert–Elliott) dropped it.
+    Loss,
+    /// The direction's queue held `queue_limit` packets already.
+    QueueFull,
+    /// The rate limiter's byte queue was full.
+    Rate,
+}
+
+/// A packet on its way through a direction's impairments.
+#[derive(Debug, Clone, PartialEq)]
+pub struct InFlight {
+    pub frame: Vec<u8>,
+    /// The earliest time it may start its propagation delay (a rate limiter pushes it later).
+    pub ready_s: f64,
+}
+
+/// What an impairment did to one packet.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Verdict {
+    Pass,
+    Drop(DropReason),
+    /// Keep it and send a copy right after it (the copy meets the later impairments too).
+    Duplicate,
+    /// The frame's bytes were changed.
+    Corrupted,
+}
+
+/// One impairment stage.
+pub trait Impairment: Send {
+    fn apply(&mut self, now_s: f64, packet: &mut InFlight) -> Verdict;
+}
+
+/// An impairment as written in a profile: `{ kind = "bernoulli", p = 0.01, seed = 7 }`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum ImpairmentConfig {
+    /// Each packet lost independently with probability `p`.
+    Bernoulli { p: f64, seed: u64 },
+    /// Two-state loss: good → bad with probability `p`, bad → good with `r` per packet (mean
+    /// bad run 1/r packets); loss probability `loss_bad` (default 1) and `loss_good` (default 0).
+    GilbertElliott {
+        p: f64,
+        r: f64,
+        #[serde(default = "certain")]
+        loss_bad: f64,
+        #[serde(default)]
+        loss_good: f64,
+        seed: u64,
+    },
+    /// Each packet sent twice with probability `p`.
+    Duplicate { p: f64, seed: u64 },
+    /// One byte of the frame flipped with probability `p`, inside the MAVLink payload or CRC
+    /// when the frame is MAVLink, so the receiver sees a CRC failure.
+    Corrupt { p: f64, seed: u64 },
+    /// A serial link of `bytes_per_s` with a transmit queue of `queue_bytes`: a packet waits
+    /// for the ones before it, and is dropped when the queue cannot take it.
+    Rate {
+        bytes_per_s: f64,
+        #[serde(alias = "queue")]
+        queue_bytes: u64,
+    },
+}
+
+fn certain() -> f64 {
+    1.0
+}
+
+impl ImpairmentConfig {
+    /// Checks every number, naming `prefix.key` and `origin` on error.
+    pub fn validate(&self, origin: &str, prefix: &str) -> Result<(), LinkError> {
+        let key = |name: &str| format!("{prefix}.{name}");
+        match self {
+            Self::Bernoulli { p, .. } | Self::Duplicate { p, .. } | Self::Corrupt { p, .. } => {
+                check_probability(origin, &key("p"), *p)
+            }
+            Self::GilbertElliott {
+                p,
+                r,
+                loss_bad,
+                loss_good,
+                ..
+            } => {
+                check_probability(origin, &key("p"), *p)?;
+                check_probability(origin, &key("r"), *r)?;
+                check_probability(origin, &key("loss_bad"), *loss_bad)?;
+                check_probability(origin, &key("loss_good"), *loss_good)
+            }
+            Self::Rate {
+                bytes_per_s,
+                queue_bytes,
+            } => {
+                check_non_negative(origin, &key("bytes_per_s"), *bytes_per_s)?;
+                if *bytes_per_s == 0.0 || *queue_bytes == 0 {
+                    return Err(LinkError::Invalid {
+                        origin: origin.to_string(),
+                        key: prefix.to_string(),
+                        message: "bytes_per_s and queue_bytes must be > 0".to_string(),
+                    });
+                }
+                Ok(())
+            }
+        }
+    }
+
+    /// The stage, its seed shifted by `seed_offset` (wrapping).
+    pub fn build(&self, seed_offset: u64) -> Box<dyn Impairment> {
+        let rng = |seed: &u64| LinkRng::new(seed.wrapping_add(seed_offset));
+        match self {
+            Self::Bernoulli { p, seed } => Box::new(BernoulliLoss {
+                p: *p,
+                rng: rng(seed),
+            }),
+            Self::GilbertElliott {
+                p,
+                r,
+                loss_bad,
+                loss_good,
+                seed,
+            } => Box::new(GilbertElliottLoss {
+                p_good_to_bad: *p,
+                r_bad_to_good: *r,
+                loss_bad: *loss_bad,
+                loss_good: *loss_good,
+                in_bad_state: false,
+                rng: rng(seed),
+            }),
+            Self::Duplicate { p, seed } => Box::new(Duplicate {
+                p: *p,
+                rng: rng(seed),
+            }),
+            Self::Corrupt { p, seed } => Box::new(Corrupt {
+                p: *p,
+                rng: rng(seed),
+            }),
+            Self::Rate {
+                bytes_per_s,
+                queue_bytes,
+            } => Box::new(RateLimit {
+                bytes_per_s: *bytes_per_s,
+                queue_bytes: *queue_bytes as f64,
+                busy_until_s: f64::NEG_INFINITY,
+            }),
+        }
+    }
+}
+
+/// Independent loss.
+#[derive(Debug, Clone)]
+pub struct BernoulliLoss {
+    p: f64,
+    rng: LinkRng,
+}
+
+impl Impairment for BernoulliLoss {
+    fn apply(&mut self, _now_s: f64, _packet: &mut InFlight) -> Verdict {
+        if self.rng.chance(self.p) {
+            Verdict::Drop(DropReason::Loss)
+        } else {
+            Verdict::Pass
+        }
+    }
+}
+
+/// Bursty loss: a two-state Markov chain stepped once per packet, then the state's loss draw.
+#[derive(Debug, Clone)]
+pub struct GilbertElliottLoss {
+    p_good_to_bad: f64,
+    r_bad_to_good: f64,
+    loss_bad: f64,
+    loss_good: f64,
+    in_bad_state: bool,
+    rng: LinkRng,
+}
+
+impl Impairment for GilbertElliottLoss {
+    fn apply(&mut self, _now_s: f64, _packet: &mut InFlight) -> Verdict {
+        let leave = if self.in_bad_state {
+            self.r_bad_to_good
+        } else {
+            self.p_good_to_bad
+        };
+        if self.rng.chance(leave) {
+            self.in_bad_state = !self.in_bad_state;
+        }
+        let loss = if self.in_bad_state {
+            self.loss_bad
+        } else {
+            self.loss_good
+        };
+        if self.rng.chance(loss) {
+            Verdict::Drop(DropReason::Loss)
+        } else {
+            Verdict::Pass
+        }
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct Duplicate {
+    p: f64,
+    rng: LinkRng,
+}
+
+impl Impairment for Duplicate {
+    fn apply(&mut self, _now_s: f64, _packet: &mut InFlight) -> Verdict {
+        if self.rng.chance(self.p) {
+            Verdict::Duplicate
+        } else {
+            Verdict::Pass
+        }
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct Corrupt {
+    p: f64,
+    rng: LinkRng,
+}
+
+/// The byte range a flip must hit for a MAVLink receiver to see a CRC failure rather than a
+/// lost start byte or a wrong length: payload and CRC (not the signature, which has its own
+/// check). Anything not recognisably MAVLink may be hit anywhere.
+fn crc_covered_range(frame: &[u8]) -> std::ops::Range<usize> {
+    let header_len = match frame.first() {
+        Some(0xFD) => 10,
+        Some(0xFE) => 6,
+        _ => return 0..frame.len(),
+    };
+    match frame.get(1) {
+        Some(&payload_len) if frame.len() > header_len => {
+            header_len..frame.len().min(header_len + usize::from(payload_len) + 2)
+        }
+        _ => 0..frame.len(),
+    }
+}
+
+/// Flips exactly one byte (XOR with a non-zero mask) in the CRC-covered part of `frame`.
+pub fn flip_one_byte(frame: &mut [u8], rng: &mut LinkRng) -> bool {
+    let range = crc_covered_range(frame);
+    if range.is_empty() {
+        return false;
+    }
+    let index = range.start + rng.below(range.len());
+    let mask = 1 + rng.below(255) as u8;
+    frame[index] ^= mask;
+    true
+}
+
+impl Impairment for Corrupt {
+    fn apply(&mut self, _now_s: f64, packet: &mut InFlight) -> Verdict {
+        if self.rng.chance(self.p) && flip_one_byte(&mut packet.frame, &mut self.rng) {
+            Verdict::Corrupted
+        } else {
+            Verdict::Pass
+        }
+    }
+}
+
+/// A serialising link: packets leave one after another at `bytes_per_s`.
+#[derive(Debug, Clone)]
+pub struct RateLimit {
+    bytes_per_s: f64,
+    queue_bytes: f64,
+    /// When the last accepted packet finishes transmitting.
+    busy_until_s: f64,
+}
+
+impl Impairment for RateLimit {
+    fn apply(&mut self, _now_s: f64, packet: &mut InFlight) -> Verdict {
+        let start_s = packet.ready_s;
+        let backlog_bytes = (self.busy_until_s - start_s).max(0.0) * self.bytes_per_s;
+        let len = packet.frame.len() as f64;
+        if backlog_bytes + len > self.queue_bytes {
+            return Verdict::Drop(DropReason::Rate);
+        }
+        let departure_s = self.busy_until_s.max(start_s) + len / self.bytes_per_s;
+        self.busy_until_s = departure_s;
+        packet.ready_s = departure_s;
+        Verdict::Pass
+    }
+}
