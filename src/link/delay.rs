@@ -88,59 +88,84 @@ pub enum DelayConfig {
     },
 }
 
-/// Checks one number of a config; `key` is its dotted path, for the error.
-fn check(origin: &str, key: &str, value: f64, ok: bool, want: &str) -> Result<(), LinkError> {
-    if value.is_finite() && ok {
-        Ok(())
-    } else {
-        Err(LinkError::Invalid {
-            origin: origin.to_string(),
-            key: key.to_string(),
-            message: format!("is {value}, must be {want}"),
-        })
+/// Checks the numbers of one config table, naming `prefix.key` and the file on error.
+pub(crate) struct KeyCheck<'a> {
+    origin: &'a str,
+    prefix: &'a str,
+}
+
+impl<'a> KeyCheck<'a> {
+    pub(crate) fn new(origin: &'a str, prefix: &'a str) -> Self {
+        Self { origin, prefix }
     }
-}
 
-/// `value` must be finite and ≥ 0.
-pub(crate) fn check_non_negative(origin: &str, key: &str, value: f64) -> Result<(), LinkError> {
-    check(origin, key, value, value >= 0.0, "finite and >= 0")
-}
+    pub(crate) fn fail(&self, name: &str, message: String) -> LinkError {
+        let key = if name.is_empty() {
+            self.prefix.to_string()
+        } else {
+            format!("{}.{name}", self.prefix)
+        };
+        LinkError::Invalid {
+            origin: self.origin.to_string(),
+            key,
+            message,
+        }
+    }
 
-fn check_positive(origin: &str, key: &str, value: f64) -> Result<(), LinkError> {
-    check(origin, key, value, value > 0.0, "finite and > 0")
-}
+    /// `value` must be finite and satisfy `ok` (described by `want`).
+    pub(crate) fn require(
+        &self,
+        name: &str,
+        value: f64,
+        ok: bool,
+        want: &str,
+    ) -> Result<(), LinkError> {
+        if value.is_finite() && ok {
+            Ok(())
+        } else {
+            Err(self.fail(name, format!("is {value}, must be {want}")))
+        }
+    }
 
-/// `value` must be a probability.
-pub(crate) fn check_probability(origin: &str, key: &str, value: f64) -> Result<(), LinkError> {
-    check(
-        origin,
-        key,
-        value,
-        (0.0..=1.0).contains(&value),
-        "in [0, 1]",
-    )
+    pub(crate) fn non_negative(&self, name: &str, value: f64) -> Result<(), LinkError> {
+        self.require(name, value, value >= 0.0, "finite and >= 0")
+    }
+
+    pub(crate) fn positive(&self, name: &str, value: f64) -> Result<(), LinkError> {
+        self.require(name, value, value > 0.0, "finite and > 0")
+    }
+
+    pub(crate) fn probability(&self, name: &str, value: f64) -> Result<(), LinkError> {
+        self.require(name, value, (0.0..=1.0).contains(&value), "in [0, 1]")
+    }
+
+    /// `value` must lie in `[low, high]`; `range` says so in words.
+    pub(crate) fn within(
+        &self,
+        name: &str,
+        value: f64,
+        low: f64,
+        high: f64,
+        range: &str,
+    ) -> Result<(), LinkError> {
+        self.require(name, value, value >= low && value <= high, range)
+    }
 }
 
 impl DelayConfig {
     /// Checks every number, naming `prefix.key` and `origin` (the file) on error; reads a trace
     /// file once so a bad one fails at load.
     pub fn validate(&self, origin: &str, prefix: &str) -> Result<(), LinkError> {
-        let key = |name: &str| format!("{prefix}.{name}");
+        let c = KeyCheck::new(origin, prefix);
         match self {
-            Self::Constant { delay_s } => check_non_negative(origin, &key("delay_s"), *delay_s),
+            Self::Constant { delay_s } => c.non_negative("delay_s", *delay_s),
             Self::Hold { max_s, hold_s, .. } | Self::Linear { max_s, hold_s, .. } => {
-                check_non_negative(origin, &key("max_s"), *max_s)?;
-                check_positive(origin, &key("hold_s"), *hold_s)
+                c.non_negative("max_s", *max_s)?;
+                c.positive("hold_s", *hold_s)
             }
             Self::Uniform { min_s, max_s, .. } => {
-                check_non_negative(origin, &key("min_s"), *min_s)?;
-                check(
-                    origin,
-                    &key("max_s"),
-                    *max_s,
-                    *max_s >= *min_s,
-                    "finite and >= min_s",
-                )
+                c.non_negative("min_s", *min_s)?;
+                c.within("max_s", *max_s, *min_s, f64::MAX, "finite and >= min_s")
             }
             Self::Normal {
                 mean_s,
@@ -148,16 +173,9 @@ impl DelayConfig {
                 correlation,
                 ..
             } => {
-                check_non_negative(origin, &key("mean_s"), *mean_s)?;
-                check_non_negative(origin, &key("jitter_s"), *jitter_s)?;
-                let c = *correlation;
-                check(
-                    origin,
-                    &key("correlation"),
-                    c,
-                    (0.0..1.0).contains(&c),
-                    "in [0, 1)",
-                )
+                c.non_negative("mean_s", *mean_s)?;
+                c.non_negative("jitter_s", *jitter_s)?;
+                c.within("correlation", *correlation, 0.0, 0.999_999, "in [0, 1)")
             }
             Self::RandomWalk {
                 start_s,
@@ -167,24 +185,11 @@ impl DelayConfig {
                 interval_s,
                 ..
             } => {
-                check_non_negative(origin, &key("min_s"), *min_s)?;
-                check(
-                    origin,
-                    &key("max_s"),
-                    *max_s,
-                    *max_s >= *min_s,
-                    "finite and >= min_s",
-                )?;
-                let s = *start_s;
-                check(
-                    origin,
-                    &key("start_s"),
-                    s,
-                    s >= *min_s && s <= *max_s,
-                    "in [min_s, max_s]",
-                )?;
-                check_non_negative(origin, &key("step_s"), *step_s)?;
-                check_positive(origin, &key("interval_s"), *interval_s)
+                c.non_negative("min_s", *min_s)?;
+                c.within("max_s", *max_s, *min_s, f64::MAX, "finite and >= min_s")?;
+                c.within("start_s", *start_s, *min_s, *max_s, "in [min_s, max_s]")?;
+                c.non_negative("step_s", *step_s)?;
+                c.positive("interval_s", *interval_s)
             }
             Self::Distance {
                 base_s,
@@ -192,10 +197,10 @@ impl DelayConfig {
                 max_range_km,
                 initial_range_km,
             } => {
-                check_non_negative(origin, &key("base_s"), *base_s)?;
-                check_non_negative(origin, &key("s_per_km"), *s_per_km)?;
-                check_non_negative(origin, &key("max_range_km"), *max_range_km)?;
-                check_non_negative(origin, &key("initial_range_km"), *initial_range_km)
+                c.non_negative("base_s", *base_s)?;
+                c.non_negative("s_per_km", *s_per_km)?;
+                c.non_negative("max_range_km", *max_range_km)?;
+                c.non_negative("initial_range_km", *initial_range_km)
             }
             Self::Trace { file, looped } => TraceDelay::load(file, *looped).map(|_| ()),
         }
@@ -225,24 +230,22 @@ impl DelayConfig {
                 max_s,
                 hold_s,
                 seed,
-            } => Box::new(HoldDelay {
-                knots: Knots {
-                    max_s: *max_s,
-                    hold_s: *hold_s,
-                    seed: seeded(seed),
-                },
-            }),
+            } => Box::new(KnotDelay::new(
+                KnotShape::Hold,
+                *max_s,
+                *hold_s,
+                seeded(seed),
+            )),
             Self::Linear {
                 max_s,
                 hold_s,
                 seed,
-            } => Box::new(LinearDelay {
-                knots: Knots {
-                    max_s: *max_s,
-                    hold_s: *hold_s,
-                    seed: seeded(seed),
-                },
-            }),
+            } => Box::new(KnotDelay::new(
+                KnotShape::Linear,
+                *max_s,
+                *hold_s,
+                seeded(seed),
+            )),
             Self::Uniform { min_s, max_s, seed } => Box::new(UniformDelay {
                 min_s: *min_s,
                 max_s: *max_s,
@@ -334,64 +337,48 @@ impl Knots {
     }
 }
 
-/// SPEC 3 `hold` (paper Fig. 4): piecewise constant.
-#[derive(Debug, Clone)]
-pub struct HoldDelay {
-    knots: Knots,
+/// How the value between two knots is formed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum KnotShape {
+    /// SPEC 3 `hold` (paper Fig. 4): knot j's value over the whole interval.
+    Hold,
+    /// SPEC 3 `linear`: straight lines between knots.
+    Linear,
 }
 
-impl HoldDelay {
-    pub fn new(max_s: f64, hold_s: f64, seed: u64) -> Self {
+/// The `hold` and `linear` processes: a pure function of time.
+#[derive(Debug, Clone)]
+pub struct KnotDelay {
+    knots: Knots,
+    shape: KnotShape,
+}
+
+impl KnotDelay {
+    pub fn new(shape: KnotShape, max_s: f64, hold_s: f64, seed: u64) -> Self {
         Self {
             knots: Knots {
                 max_s,
                 hold_s,
                 seed,
             },
+            shape,
         }
     }
-    fn at(&self, t_s: f64) -> f64 {
-        self.knots.value_s(self.knots.locate(t_s).0)
-    }
-}
 
-impl DelayProcess for HoldDelay {
-    fn delay_s(&mut self, t_s: f64) -> f64 {
-        self.at(t_s)
-    }
-    fn max_delay_s(&self) -> f64 {
-        self.knots.max_s
-    }
-    fn peek_delay_s(&self, t_s: f64) -> Option<f64> {
-        Some(self.at(t_s))
-    }
-}
-
-/// SPEC 3 `linear`: the `hold` knots joined by straight lines.
-#[derive(Debug, Clone)]
-pub struct LinearDelay {
-    knots: Knots,
-}
-
-impl LinearDelay {
-    pub fn new(max_s: f64, hold_s: f64, seed: u64) -> Self {
-        Self {
-            knots: Knots {
-                max_s,
-                hold_s,
-                seed,
-            },
-        }
-    }
     fn at(&self, t_s: f64) -> f64 {
         let (index, fraction) = self.knots.locate(t_s);
         let from = self.knots.value_s(index);
-        let to = self.knots.value_s(index.saturating_add(1));
-        from + (to - from) * fraction
+        match self.shape {
+            KnotShape::Hold => from,
+            KnotShape::Linear => {
+                let to = self.knots.value_s(index.saturating_add(1));
+                from + (to - from) * fraction
+            }
+        }
     }
 }
 
-impl DelayProcess for LinearDelay {
+impl DelayProcess for KnotDelay {
     fn delay_s(&mut self, t_s: f64) -> f64 {
         self.at(t_s)
     }

@@ -8,7 +8,7 @@ use std::collections::{BinaryHeap, VecDeque};
 use serde::{Deserialize, Serialize};
 
 use super::LinkError;
-use super::delay::{DelayConfig, DelayProcess};
+use super::delay::{DelayConfig, DelayProcess, KeyCheck};
 use super::impair::{DropReason, Impairment, ImpairmentConfig, InFlight, Verdict};
 use super::stats::DelayHistogram;
 
@@ -52,11 +52,8 @@ impl DirectionConfig {
             impairment.validate(origin, &format!("{section}.impairments[{index}]"))?;
         }
         if self.queue_limit == 0 {
-            return Err(LinkError::Invalid {
-                origin: origin.to_string(),
-                key: format!("{section}.queue_limit"),
-                message: "must be at least 1".to_string(),
-            });
+            let message = "must be at least 1".to_string();
+            return Err(KeyCheck::new(origin, section).fail("queue_limit", message));
         }
         Ok(())
     }

@@ -5,7 +5,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::LinkError;
-use super::delay::{check_non_negative, check_probability};
+use super::delay::KeyCheck;
 use super::rng::LinkRng;
 
 /// Why a packet never left a direction.
@@ -82,10 +82,10 @@ fn certain() -> f64 {
 impl ImpairmentConfig {
     /// Checks every number, naming `prefix.key` and `origin` on error.
     pub fn validate(&self, origin: &str, prefix: &str) -> Result<(), LinkError> {
-        let key = |name: &str| format!("{prefix}.{name}");
+        let c = KeyCheck::new(origin, prefix);
         match self {
             Self::Bernoulli { p, .. } | Self::Duplicate { p, .. } | Self::Corrupt { p, .. } => {
-                check_probability(origin, &key("p"), *p)
+                c.probability("p", *p)
             }
             Self::GilbertElliott {
                 p,
@@ -94,22 +94,18 @@ impl ImpairmentConfig {
                 loss_good,
                 ..
             } => {
-                check_probability(origin, &key("p"), *p)?;
-                check_probability(origin, &key("r"), *r)?;
-                check_probability(origin, &key("loss_bad"), *loss_bad)?;
-                check_probability(origin, &key("loss_good"), *loss_good)
+                c.probability("p", *p)?;
+                c.probability("r", *r)?;
+                c.probability("loss_bad", *loss_bad)?;
+                c.probability("loss_good", *loss_good)
             }
             Self::Rate {
                 bytes_per_s,
                 queue_bytes,
             } => {
-                check_non_negative(origin, &key("bytes_per_s"), *bytes_per_s)?;
-                if *bytes_per_s == 0.0 || *queue_bytes == 0 {
-                    return Err(LinkError::Invalid {
-                        origin: origin.to_string(),
-                        key: prefix.to_string(),
-                        message: "bytes_per_s and queue_bytes must be > 0".to_string(),
-                    });
+                c.positive("bytes_per_s", *bytes_per_s)?;
+                if *queue_bytes == 0 {
+                    return Err(c.fail("queue_bytes", "must be at least 1".to_string()));
                 }
                 Ok(())
             }
@@ -120,8 +116,9 @@ impl ImpairmentConfig {
     pub fn build(&self, seed_offset: u64) -> Box<dyn Impairment> {
         let rng = |seed: &u64| LinkRng::new(seed.wrapping_add(seed_offset));
         match self {
-            Self::Bernoulli { p, seed } => Box::new(BernoulliLoss {
+            Self::Bernoulli { p, seed } => Box::new(RandomVerdict {
                 p: *p,
+                verdict: Verdict::Drop(DropReason::Loss),
                 rng: rng(seed),
             }),
             Self::GilbertElliott {
@@ -138,8 +135,9 @@ impl ImpairmentConfig {
                 in_bad_state: false,
                 rng: rng(seed),
             }),
-            Self::Duplicate { p, seed } => Box::new(Duplicate {
+            Self::Duplicate { p, seed } => Box::new(RandomVerdict {
                 p: *p,
+                verdict: Verdict::Duplicate,
                 rng: rng(seed),
             }),
             Self::Corrupt { p, seed } => Box::new(Corrupt {
@@ -158,17 +156,18 @@ impl ImpairmentConfig {
     }
 }
 
-/// Independent loss.
+/// Independent loss (`bernoulli`) or duplication (`duplicate`): `verdict` with probability `p`.
 #[derive(Debug, Clone)]
-pub struct BernoulliLoss {
+pub struct RandomVerdict {
     p: f64,
+    verdict: Verdict,
     rng: LinkRng,
 }
 
-impl Impairment for BernoulliLoss {
+impl Impairment for RandomVerdict {
     fn apply(&mut self, _now_s: f64, _packet: &mut InFlight) -> Verdict {
         if self.rng.chance(self.p) {
-            Verdict::Drop(DropReason::Loss)
+            self.verdict
         } else {
             Verdict::Pass
         }
@@ -203,22 +202,6 @@ impl Impairment for GilbertElliottLoss {
         };
         if self.rng.chance(loss) {
             Verdict::Drop(DropReason::Loss)
-        } else {
-            Verdict::Pass
-        }
-    }
-}
-
-#[derive(Debug, Clone)]
-pub struct Duplicate {
-    p: f64,
-    rng: LinkRng,
-}
-
-impl Impairment for Duplicate {
-    fn apply(&mut self, _now_s: f64, _packet: &mut InFlight) -> Verdict {
-        if self.rng.chance(self.p) {
-            Verdict::Duplicate
         } else {
             Verdict::Pass
         }
