@@ -676,3 +676,291 @@ impl DelayProcess for SumDelay {
         self.parts.iter().map(|p| p.peek_delay_s(t_s)).sum()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The reference implementation's first five knots for seed 12345, max 0.6 s.
+    const REFERENCE_KNOTS_S: [f64; 5] = [
+        0.07984780119685637,
+        0.12288998001699547,
+        0.07172554980546927,
+        0.1056706843469767,
+        0.3041281293044736,
+    ];
+
+    fn paper_hold() -> Box<dyn DelayProcess> {
+        DelayConfig::Hold {
+            max_s: 0.6,
+            hold_s: 0.5,
+            seed: 12345,
+        }
+        .build(0)
+        .unwrap()
+    }
+
+    #[test]
+    fn hold_matches_reference_knots_bit_for_bit() {
+        let mut hold = paper_hold();
+        for (j, &knot_s) in REFERENCE_KNOTS_S.iter().enumerate() {
+            let start_s = j as f64 * 0.5;
+            for t_s in [start_s, start_s + 0.25, start_s + 0.499] {
+                assert_eq!(hold.delay_s(t_s).to_bits(), knot_s.to_bits(), "t = {t_s}");
+            }
+        }
+        assert_eq!(hold.delay_s(-3.0), REFERENCE_KNOTS_S[0]);
+        assert_eq!(hold.max_delay_s(), 0.6);
+    }
+
+    #[test]
+    fn hold_is_a_pure_function_of_time() {
+        let mut hold = paper_hold();
+        let forward: Vec<f64> = (0..400).map(|k| hold.delay_s(k as f64 * 0.01)).collect();
+        let backward: Vec<f64> = (0..400)
+            .rev()
+            .map(|k| hold.delay_s(k as f64 * 0.01))
+            .collect();
+        assert!(forward.iter().eq(backward.iter().rev()));
+        assert_eq!(hold.peek_delay_s(1.2), Some(REFERENCE_KNOTS_S[2]));
+    }
+
+    #[test]
+    fn linear_joins_the_hold_knots() {
+        let config = DelayConfig::Linear {
+            max_s: 0.6,
+            hold_s: 0.5,
+            seed: 12345,
+        };
+        let mut linear = config.build(0).unwrap();
+        for j in 0..4 {
+            let (here, next) = (REFERENCE_KNOTS_S[j], REFERENCE_KNOTS_S[j + 1]);
+            let t_s = j as f64 * 0.5;
+            assert!((linear.delay_s(t_s) - here).abs() < 1e-15);
+            assert!((linear.delay_s(t_s + 0.125) - (0.75 * here + 0.25 * next)).abs() < 1e-15);
+        }
+    }
+
+    #[test]
+    fn seed_offset_shifts_every_seed() {
+        let config = DelayConfig::Hold {
+            max_s: 0.6,
+            hold_s: 0.5,
+            seed: 12340,
+        };
+        let mut shifted = config.build(5).unwrap();
+        let mut reference = paper_hold();
+        for k in 0..20 {
+            let t_s = k as f64 * 0.3;
+            assert_eq!(shifted.delay_s(t_s), reference.delay_s(t_s));
+        }
+    }
+
+    #[test]
+    fn uniform_stays_in_range_and_repeats_with_its_seed() {
+        let config = DelayConfig::Uniform {
+            min_s: 0.1,
+            max_s: 0.3,
+            seed: 4,
+        };
+        let (mut a, mut b) = (config.build(0).unwrap(), config.build(0).unwrap());
+        let draws: Vec<f64> = (0..50_000).map(|k| a.delay_s(k as f64)).collect();
+        assert!(draws.iter().all(|d| (0.1..0.3).contains(d)));
+        let mean = draws.iter().sum::<f64>() / draws.len() as f64;
+        assert!((mean - 0.2).abs() < 0.002, "mean {mean}");
+        assert!(
+            draws
+                .iter()
+                .enumerate()
+                .all(|(k, &d)| b.delay_s(k as f64) == d)
+        );
+    }
+
+    #[test]
+    fn normal_has_its_mean_spread_and_correlation() {
+        let config = DelayConfig::Normal {
+            mean_s: 0.2,
+            jitter_s: 0.02,
+            correlation: 0.8,
+            seed: 11,
+        };
+        let mut normal = config.build(0).unwrap();
+        let n = 200_000;
+        let d: Vec<f64> = (0..n).map(|k| normal.delay_s(k as f64 * 1e-3)).collect();
+        let mean = d.iter().sum::<f64>() / n as f64;
+        let var = d.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n as f64;
+        let lag1 = d
+            .windows(2)
+            .map(|w| (w[0] - mean) * (w[1] - mean))
+            .sum::<f64>()
+            / (n - 1) as f64;
+        assert!((mean - 0.2).abs() < 1e-3, "mean {mean}");
+        assert!((var.sqrt() - 0.02).abs() < 1e-3, "std {}", var.sqrt());
+        assert!(
+            (lag1 / var - 0.8).abs() < 0.01,
+            "correlation {}",
+            lag1 / var
+        );
+        assert!(d.iter().all(|&x| (0.0..=normal.max_delay_s()).contains(&x)));
+    }
+
+    #[test]
+    fn normal_clips_at_zero() {
+        let config = DelayConfig::Normal {
+            mean_s: 0.0,
+            jitter_s: 0.01,
+            correlation: 0.0,
+            seed: 1,
+        };
+        let mut normal = config.build(0).unwrap();
+        let d: Vec<f64> = (0..10_000).map(|k| normal.delay_s(k as f64)).collect();
+        assert!(d.iter().all(|&x| x >= 0.0));
+        let zeros = d.iter().filter(|&&x| x == 0.0).count();
+        assert!((4_500..5_500).contains(&zeros), "{zeros} clipped of 10000");
+    }
+
+    #[test]
+    fn random_walk_is_bounded_continuous_and_seeded() {
+        let config = DelayConfig::RandomWalk {
+            start_s: 0.1,
+            min_s: 0.05,
+            max_s: 0.3,
+            step_s: 0.05,
+            interval_s: 0.1,
+            seed: 8,
+        };
+        let (mut a, mut b) = (config.build(0).unwrap(), config.build(0).unwrap());
+        let d: Vec<f64> = (0..100_000).map(|k| a.delay_s(k as f64 * 1e-3)).collect();
+        assert_eq!(d[0], 0.1);
+        assert!(d.iter().all(|x| (0.05..=0.3).contains(x)));
+        // Linear between steps: at most one reflected step (≤ the range) per 100 samples.
+        assert!(
+            d.windows(2)
+                .all(|w| (w[1] - w[0]).abs() <= 0.25 / 100.0 + 1e-12)
+        );
+        let spread =
+            d.iter().cloned().fold(f64::MIN, f64::max) - d.iter().cloned().fold(f64::MAX, f64::min);
+        assert!(spread > 0.15, "the walk explores its range: {spread}");
+        assert!(
+            d.iter()
+                .enumerate()
+                .all(|(k, &x)| b.delay_s(k as f64 * 1e-3) == x)
+        );
+    }
+
+    #[test]
+    fn distance_follows_the_range() {
+        let config = DelayConfig::Distance {
+            base_s: 0.01,
+            s_per_km: 0.002,
+            max_range_km: 100.0,
+            initial_range_km: 5.0,
+        };
+        let mut distance = config.build(0).unwrap();
+        assert!((distance.delay_s(0.0) - 0.02).abs() < 1e-15);
+        distance.observe_range_m(40_000.0);
+        assert!((distance.delay_s(1.0) - 0.09).abs() < 1e-15);
+        distance.observe_range_m(1e9);
+        assert!((distance.delay_s(2.0) - 0.21).abs() < 1e-15);
+        distance.observe_range_m(f64::NAN);
+        assert!((distance.delay_s(3.0) - 0.21).abs() < 1e-15);
+        assert!((distance.max_delay_s() - 0.21).abs() < 1e-15);
+    }
+
+    const TRACE: &str = "t_s,delay_s\n0,0.1\n1,0.3\n\n# a comment\n3, 0.2\n";
+
+    #[test]
+    fn trace_interpolates_linearly_and_holds_its_ends() {
+        let mut trace = TraceDelay::parse(TRACE, Path::new("t.csv"), false).unwrap();
+        for (t_s, expected) in [
+            (-1.0, 0.1),
+            (0.0, 0.1),
+            (0.5, 0.2),
+            (1.0, 0.3),
+            (2.0, 0.25),
+            (3.0, 0.2),
+            (9.0, 0.2),
+        ] {
+            assert!((trace.delay_s(t_s) - expected).abs() < 1e-15, "t = {t_s}");
+        }
+        assert_eq!(trace.max_delay_s(), 0.3);
+    }
+
+    #[test]
+    fn trace_loops_with_its_span() {
+        let mut trace = TraceDelay::parse(TRACE, Path::new("t.csv"), true).unwrap();
+        assert!((trace.delay_s(3.5) - 0.2).abs() < 1e-15);
+        assert!((trace.delay_s(3.0 * 7.0 + 2.0) - 0.25).abs() < 1e-12);
+    }
+
+    #[test]
+    fn malformed_trace_rows_name_file_and_line() {
+        let cases = [
+            ("t_s,delay_s\n0,0.1\n1,oops\n", 3),
+            ("0,0.1\n1,0.2,7\n", 2),
+            ("0,0.1\n0,0.2\n", 2),
+            ("0,0.1\n1,-0.2\n", 2),
+            ("0,0.1\nnan,0.2\n", 2),
+            ("t_s,delay_s\n", 0),
+        ];
+        for (text, line) in cases {
+            let error = TraceDelay::parse(text, Path::new("delays.csv"), false).unwrap_err();
+            match &error {
+                LinkError::Trace {
+                    file, line: got, ..
+                } => {
+                    assert_eq!(file, Path::new("delays.csv"));
+                    assert_eq!(*got, line, "{text:?}: {error}");
+                }
+                other => panic!("{text:?}: {other}"),
+            }
+            assert!(error.to_string().contains("delays.csv"));
+        }
+    }
+
+    #[test]
+    fn sum_adds_the_parts() {
+        let mut sum = SumDelay::new(vec![
+            Box::new(ConstantDelay { delay_s: 0.05 }),
+            paper_hold(),
+        ]);
+        assert!((sum.delay_s(1.1) - (0.05 + REFERENCE_KNOTS_S[2])).abs() < 1e-15);
+        assert!((sum.max_delay_s() - 0.65).abs() < 1e-15);
+        assert_eq!(sum.peek_delay_s(1.1), Some(0.05 + REFERENCE_KNOTS_S[2]));
+    }
+
+    #[test]
+    fn out_of_range_numbers_name_their_key() {
+        let bad = [
+            DelayConfig::Constant { delay_s: -1.0 },
+            DelayConfig::Hold {
+                max_s: 0.6,
+                hold_s: 0.0,
+                seed: 1,
+            },
+            DelayConfig::Normal {
+                mean_s: 0.1,
+                jitter_s: 0.01,
+                correlation: 1.0,
+                seed: 1,
+            },
+            DelayConfig::Uniform {
+                min_s: 0.3,
+                max_s: 0.1,
+                seed: 1,
+            },
+        ];
+        let keys = ["delay_s", "hold_s", "correlation", "max_s"];
+        for (config, key) in bad.iter().zip(keys) {
+            let message = config
+                .validate("f.toml", "uplink.delay")
+                .unwrap_err()
+                .to_string();
+            assert!(
+                message.contains(&format!("uplink.delay.{key}")),
+                "{message}"
+            );
+            assert!(message.contains("f.toml"), "{message}");
+        }
+    }
+}

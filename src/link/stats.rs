@@ -153,9 +153,8 @@ mod tests {
     #[test]
     fn buckets_are_monotone_and_cover_u64() {
         let mut previous = 0;
-        for shift in 0..64 {
-            for offset in [0u64, 1, 3] {
-                let value = (1u64 << shift).saturating_add(offset << shift.saturating_sub(2));
+        for shift in 0u32..64 {
+            for value in [1u64 << shift, (1u64 << shift) + ((1u64 << shift) >> 1)] {
                 let bucket = bucket_of(value);
                 assert!(bucket >= previous && bucket < BUCKETS, "value {value}");
                 previous = bucket;
