@@ -383,3 +383,228 @@ impl Direction {
         &self.stats
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::link::LinkProfile;
+    use crate::link::delay::{ConstantDelay, KnotDelay, KnotShape};
+
+    /// A delay swinging between 0 and 0.5 s every 50 ms: later packets often get shorter delays.
+    fn swinging_delay() -> Box<dyn DelayProcess> {
+        Box::new(KnotDelay::new(KnotShape::Linear, 0.5, 0.05, 99))
+    }
+
+    /// Pushes one packet per ms for `duration_s` and drains everything; returns the releases
+    /// and the delay each packet drew.
+    fn run_through(direction: &mut Direction, duration_s: f64) -> Vec<(f64, Released)> {
+        let mut released = Vec::new();
+        let steps = (duration_s * 1000.0) as u32;
+        for k in 0..steps + 2000 {
+            let now_s = f64::from(k) * 1e-3;
+            if k < steps {
+                direction.push(now_s, k.to_le_bytes().to_vec(), k);
+            }
+            while let Some(r) = direction.pop_due(now_s) {
+                released.push((now_s, r));
+            }
+        }
+        released
+    }
+
+    #[test]
+    fn fifo_never_reorders_under_a_varying_delay() {
+        let mut direction = Direction::from_parts(swinging_delay(), Vec::new(), false, 1 << 20);
+        let released = run_through(&mut direction, 10.0);
+        assert_eq!(released.len(), 10_000);
+        let mut probe = swinging_delay();
+        let mut held = 0;
+        for pair in released.windows(2) {
+            assert!(
+                pair[1].1.tag > pair[0].1.tag,
+                "tag {} after {}",
+                pair[1].1.tag,
+                pair[0].1.tag
+            );
+            assert!(pair[1].1.requested_release_s >= pair[0].1.requested_release_s);
+        }
+        for (popped_at_s, r) in &released {
+            let own_release_s = r.entered_s + probe.delay_s(r.entered_s);
+            assert!(r.requested_release_s >= own_release_s - 1e-12);
+            assert!(*popped_at_s >= r.requested_release_s);
+            held += usize::from(r.requested_release_s > own_release_s + 1e-9);
+        }
+        // The delay falls fast enough that FIFO really held packets back.
+        assert!(held > 1000, "held {held}");
+        assert_eq!(direction.stats().frames_out, 10_000);
+    }
+
+    #[test]
+    fn reorder_mode_lets_packets_pass() {
+        let mut direction = Direction::from_parts(swinging_delay(), Vec::new(), true, 1 << 20);
+        let released = run_through(&mut direction, 10.0);
+        assert_eq!(released.len(), 10_000);
+        let inversions = released
+            .windows(2)
+            .filter(|p| p[1].1.tag < p[0].1.tag)
+            .count();
+        assert!(inversions > 100, "inversions {inversions}");
+        let mut probe = swinging_delay();
+        for (_, r) in &released {
+            let own_release_s = r.entered_s + probe.delay_s(r.entered_s);
+            assert_eq!(r.requested_release_s, own_release_s);
+        }
+        assert!(
+            released
+                .windows(2)
+                .all(|p| p[1].1.requested_release_s >= p[0].1.requested_release_s)
+        );
+    }
+
+    #[test]
+    fn nothing_leaves_before_its_time() {
+        let delay = Box::new(ConstantDelay { delay_s: 0.25 });
+        let mut direction = Direction::from_parts(delay, Vec::new(), false, 16);
+        assert_eq!(
+            direction.push(1.0, vec![1, 2, 3], 7),
+            PushOutcome::Queued {
+                copies: 1,
+                release_s: 1.25
+            }
+        );
+        assert_eq!(direction.next_release_s(), Some(1.25));
+        assert!(direction.pop_due(1.249_999).is_none());
+        let released = direction.pop_due(1.25).unwrap();
+        assert_eq!(
+            released,
+            Released {
+                frame: vec![1, 2, 3],
+                tag: 7,
+                entered_s: 1.0,
+                requested_release_s: 1.25
+            }
+        );
+        assert_eq!(direction.next_release_s(), None);
+        assert_eq!(direction.current_delay_s(5.0), 0.25);
+    }
+
+    #[test]
+    fn queue_limit_holds_under_a_flood() {
+        let delay = Box::new(ConstantDelay { delay_s: 1.0 });
+        let mut direction = Direction::from_parts(delay, Vec::new(), false, 100);
+        let mut peak = 0;
+        for k in 0..100_000u32 {
+            let now_s = f64::from(k) * 1e-5; // 100k packets/s for 1 s
+            let outcome = direction.push(now_s, vec![0; 40], k);
+            if k >= 100 {
+                assert_eq!(outcome, PushOutcome::Dropped(DropReason::QueueFull));
+            }
+            while direction.pop_due(now_s).is_some() {}
+            peak = peak.max(direction.queue_len());
+        }
+        assert_eq!(peak, 100);
+        let stats = direction.stats();
+        assert_eq!(stats.dropped.queue_full, 99_900);
+        assert_eq!(stats.queue_peak, 100);
+        // After the first batch drains, the queue accepts again.
+        while direction.pop_due(10.0).is_some() {}
+        assert!(matches!(
+            direction.push(10.0, vec![0], 0),
+            PushOutcome::Queued { .. }
+        ));
+    }
+
+    fn direction_of(impairments: Vec<ImpairmentConfig>, seed_offset: u64) -> Direction {
+        let config = DirectionConfig {
+            impairments,
+            ..DirectionConfig::transparent()
+        };
+        Direction::new(&config, seed_offset).unwrap()
+    }
+
+    #[test]
+    fn duplicates_are_queued_and_counted() {
+        let mut direction = direction_of(vec![ImpairmentConfig::Duplicate { p: 1.0, seed: 1 }], 0);
+        assert_eq!(
+            direction.push(0.0, vec![9], 3),
+            PushOutcome::Queued {
+                copies: 2,
+                release_s: 0.0
+            }
+        );
+        let first = direction.pop_due(0.0).unwrap();
+        let second = direction.pop_due(0.0).unwrap();
+        assert_eq!((first.frame, first.tag), (second.frame, second.tag));
+        assert_eq!(direction.stats().duplicated, 1);
+        assert_eq!(direction.stats().frames_out, 2);
+    }
+
+    #[test]
+    fn impairments_apply_in_config_order() {
+        // Loss first: a lost packet is never duplicated. Duplicate first: both copies meet the
+        // loss independently.
+        let loss = ImpairmentConfig::Bernoulli { p: 0.5, seed: 4 };
+        let duplicate = ImpairmentConfig::Duplicate { p: 1.0, seed: 5 };
+        let mut loss_first = direction_of(vec![loss.clone(), duplicate.clone()], 0);
+        let mut duplicate_first = direction_of(vec![duplicate, loss], 0);
+        for k in 0..10_000 {
+            loss_first.push(0.0, vec![1], k);
+            duplicate_first.push(0.0, vec![1], k);
+        }
+        let (a, b) = (loss_first.stats(), duplicate_first.stats());
+        assert_eq!(a.duplicated, 10_000 - a.dropped.loss);
+        assert_eq!(b.duplicated, 10_000);
+        assert!(
+            (b.dropped.loss as f64 - 10_000.0).abs() < 400.0,
+            "{}",
+            b.dropped.loss
+        );
+        assert_eq!(loss_first.queue_len() as u64, 2 * (10_000 - a.dropped.loss));
+    }
+
+    /// Everything a run produces that a seed should fix.
+    fn outcome_of(seed_offset: u64) -> (Vec<(u32, Vec<u8>, u64)>, String) {
+        let profile = LinkProfile::load("lossy").unwrap();
+        let mut direction = Direction::new(&profile.downlink, seed_offset).unwrap();
+        let mut released = Vec::new();
+        for k in 0..20_000u32 {
+            let now_s = f64::from(k) * 1e-3;
+            direction.push(
+                now_s,
+                vec![0xFD, 4, 0, 0, 0, 1, 1, 0, 0, 0, 1, 2, 3, 4, 5, 6],
+                k,
+            );
+            while let Some(r) = direction.pop_due(now_s) {
+                released.push((r.tag, r.frame, r.requested_release_s.to_bits()));
+            }
+        }
+        (released, serde_json::to_string(direction.stats()).unwrap())
+    }
+
+    #[test]
+    fn same_seed_same_run() {
+        let (released, stats) = outcome_of(0);
+        assert_eq!((released.clone(), stats.clone()), outcome_of(0));
+        assert_ne!(released, outcome_of(1).0);
+        let stats: serde_json::Value = serde_json::from_str(&stats).unwrap();
+        // The lossy profile's 5 % loss, 1 % duplicate and 1 % corrupt all happened.
+        assert!(stats["dropped"]["loss"].as_u64().unwrap() > 800);
+        assert!(stats["duplicated"].as_u64().unwrap() > 100);
+        assert!(stats["corrupted"].as_u64().unwrap() > 100);
+    }
+
+    #[test]
+    fn stats_give_delay_percentiles() {
+        let mut direction = Direction::from_parts(swinging_delay(), Vec::new(), true, 1 << 20);
+        run_through(&mut direction, 20.0);
+        let summary = direction.stats().delay.summary();
+        assert_eq!(summary.count, 20_000);
+        // A linear interpolation of uniform knots on [0, 0.5]: median near 0.25.
+        assert!((summary.p50_s - 0.25).abs() < 0.03, "{summary:?}");
+        assert!(summary.p90_s > summary.p50_s && summary.p99_s >= summary.p90_s);
+        assert!(summary.max_s <= 0.5 && summary.p99_s <= summary.max_s);
+        let json = serde_json::to_value(direction.stats()).unwrap();
+        assert!(json["delay"]["p99_s"].is_f64());
+        assert_eq!(json["frames_in"], 20_000);
+    }
+}

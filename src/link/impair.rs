@@ -276,3 +276,191 @@ impl Impairment for RateLimit {
         Verdict::Pass
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run(config: &ImpairmentConfig, packets: usize) -> Vec<Verdict> {
+        let mut stage = config.build(0);
+        (0..packets)
+            .map(|k| {
+                let mut packet = InFlight {
+                    frame: vec![0xAA; 20],
+                    ready_s: k as f64 * 1e-3,
+                };
+                stage.apply(packet.ready_s, &mut packet)
+            })
+            .collect()
+    }
+
+    fn lost(verdicts: &[Verdict]) -> Vec<bool> {
+        verdicts
+            .iter()
+            .map(|v| *v == Verdict::Drop(DropReason::Loss))
+            .collect()
+    }
+
+    #[test]
+    fn bernoulli_loss_rate_converges_to_p() {
+        for p in [0.01, 0.1, 0.5] {
+            let losses = lost(&run(&ImpairmentConfig::Bernoulli { p, seed: 21 }, 400_000));
+            let rate = losses.iter().filter(|&&l| l).count() as f64 / losses.len() as f64;
+            // 4 standard errors of a binomial proportion.
+            let tolerance = 4.0 * (p * (1.0 - p) / losses.len() as f64).sqrt();
+            assert!((rate - p).abs() < tolerance, "p {p}: rate {rate}");
+        }
+    }
+
+    #[test]
+    fn same_seed_same_losses_other_seed_other_losses() {
+        let config = |seed| ImpairmentConfig::Bernoulli { p: 0.2, seed };
+        assert_eq!(run(&config(5), 10_000), run(&config(5), 10_000));
+        assert_ne!(run(&config(5), 10_000), run(&config(6), 10_000));
+    }
+
+    #[test]
+    fn gilbert_elliott_losses_come_in_bursts_of_mean_one_over_r() {
+        let (p, r) = (0.02, 0.25);
+        let config = ImpairmentConfig::GilbertElliott {
+            p,
+            r,
+            loss_bad: 1.0,
+            loss_good: 0.0,
+            seed: 3,
+        };
+        let losses = lost(&run(&config, 1_000_000));
+        let mut bursts = Vec::new();
+        let mut current = 0usize;
+        for &l in &losses {
+            if l {
+                current += 1;
+            } else if current > 0 {
+                bursts.push(current);
+                current = 0;
+            }
+        }
+        let mean_burst = bursts.iter().sum::<usize>() as f64 / bursts.len() as f64;
+        assert!(
+            (mean_burst - 1.0 / r).abs() / (1.0 / r) < 0.03,
+            "mean burst {mean_burst}"
+        );
+        let rate = losses.iter().filter(|&&l| l).count() as f64 / losses.len() as f64;
+        let stationary = p / (p + r);
+        assert!(
+            (rate - stationary).abs() / stationary < 0.03,
+            "rate {rate} vs {stationary}"
+        );
+        // Bursty: the same loss rate from Bernoulli would give bursts of 1/(1 − rate) ≈ 1.08.
+        assert!(mean_burst > 3.0);
+    }
+
+    #[test]
+    fn gilbert_elliott_good_state_losses() {
+        // Never entering the bad state: it is Bernoulli with loss_good.
+        let config = ImpairmentConfig::GilbertElliott {
+            p: 0.0,
+            r: 0.5,
+            loss_bad: 1.0,
+            loss_good: 0.1,
+            seed: 9,
+        };
+        let losses = lost(&run(&config, 200_000));
+        let rate = losses.iter().filter(|&&l| l).count() as f64 / losses.len() as f64;
+        assert!((rate - 0.1).abs() < 0.003, "rate {rate}");
+    }
+
+    /// A MAVLink 2 frame: header (10), payload, CRC (2), optional signature (13).
+    fn mavlink2_frame(payload_len: u8, signed: bool) -> Vec<u8> {
+        let mut frame = vec![0xFD, payload_len, u8::from(signed), 0, 7, 1, 1, 0, 0, 0];
+        frame.extend((0..payload_len).map(|k| k.wrapping_mul(37)));
+        frame.extend([0x12, 0x34]);
+        if signed {
+            frame.extend([0x5A; 13]);
+        }
+        frame
+    }
+
+    #[test]
+    fn corrupt_flips_exactly_one_byte_inside_payload_or_crc() {
+        let mut rng = LinkRng::new(17);
+        for (frame, covered) in [
+            (mavlink2_frame(30, false), 10..42),
+            (mavlink2_frame(30, true), 10..42),
+            (mavlink2_frame(0, false), 10..12),
+            (
+                vec![0xFE, 9, 0, 1, 1, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 0xAB, 0xCD],
+                6..17,
+            ),
+            (vec![1, 2, 3, 4, 5], 0..5),
+        ] {
+            for _ in 0..500 {
+                let mut corrupted = frame.clone();
+                assert!(flip_one_byte(&mut corrupted, &mut rng));
+                let changed: Vec<usize> = (0..frame.len())
+                    .filter(|&i| frame[i] != corrupted[i])
+                    .collect();
+                assert_eq!(changed.len(), 1, "{frame:?}");
+                assert!(
+                    covered.contains(&changed[0]),
+                    "byte {} of {frame:?}",
+                    changed[0]
+                );
+            }
+        }
+        assert!(!flip_one_byte(&mut [], &mut rng));
+    }
+
+    #[test]
+    fn corrupt_stage_reports_what_it_changed() {
+        let mut stage = ImpairmentConfig::Corrupt { p: 0.3, seed: 2 }.build(0);
+        let mut corrupted = 0;
+        for _ in 0..10_000 {
+            let original = mavlink2_frame(20, false);
+            let mut packet = InFlight {
+                frame: original.clone(),
+                ready_s: 0.0,
+            };
+            let verdict = stage.apply(0.0, &mut packet);
+            assert_eq!(verdict == Verdict::Corrupted, packet.frame != original);
+            corrupted += usize::from(verdict == Verdict::Corrupted);
+        }
+        assert!((2_800..3_200).contains(&corrupted), "{corrupted}");
+    }
+
+    #[test]
+    fn rate_limit_serialises_and_drops_beyond_its_queue() {
+        let mut stage = ImpairmentConfig::Rate {
+            bytes_per_s: 1000.0,
+            queue_bytes: 500,
+        }
+        .build(0);
+        let verdicts: Vec<(Verdict, f64)> = (0..8)
+            .map(|_| {
+                let mut packet = InFlight {
+                    frame: vec![0; 100],
+                    ready_s: 0.0,
+                };
+                (stage.apply(0.0, &mut packet), packet.ready_s)
+            })
+            .collect();
+        for (k, &(verdict, ready_s)) in verdicts.iter().enumerate() {
+            if k < 5 {
+                assert_eq!(verdict, Verdict::Pass);
+                assert!(
+                    (ready_s - 0.1 * (k + 1) as f64).abs() < 1e-12,
+                    "packet {k}: {ready_s}"
+                );
+            } else {
+                assert_eq!(verdict, Verdict::Drop(DropReason::Rate));
+            }
+        }
+        // Once the backlog drains, packets pass again, each 0.1 s of transmission.
+        let mut packet = InFlight {
+            frame: vec![0; 100],
+            ready_s: 0.45,
+        };
+        assert_eq!(stage.apply(0.45, &mut packet), Verdict::Pass);
+        assert!((packet.ready_s - 0.6).abs() < 1e-12);
+    }
+}
