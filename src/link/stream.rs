@@ -6,6 +6,10 @@ use std::collections::VecDeque;
 
 use super::delay::DelayProcess;
 
+/// How far `push` may run ahead of `delayed` (the history kept covers it, so memory is bounded
+/// by (max delay + this) × push rate even when nobody asks).
+pub const PUSH_AHEAD_ALLOWANCE_S: f64 = 1.0;
+
 /// What the ground side sees at one instant.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DelayedSample<const N: usize> {
@@ -52,11 +56,12 @@ impl<const N: usize> DelayedStream<N> {
             _ => self.history.push_back((t_s, values)),
         }
         self.initial.get_or_insert(values);
-        self.prune(t_s - self.delay.max_delay_s());
+        self.prune(t_s - self.delay.max_delay_s() - PUSH_AHEAD_ALLOWANCE_S);
     }
 
     /// Drops samples no future s_eff can reach: s_eff never goes below its current value, nor
-    /// below (newest time − max delay) for questions asked at the newest time.
+    /// below (asking time − max delay), and the asking time trails the newest push by at most
+    /// [`PUSH_AHEAD_ALLOWANCE_S`].
     fn prune(&mut self, horizon_s: f64) {
         let keep_from_s = horizon_s.max(self.effective_time_s);
         while self.history.len() >= 2 && self.history[1].0 <= keep_from_s {
@@ -115,5 +120,178 @@ impl<const N: usize> DelayedStream<N> {
     /// Samples held (bounded by max delay over the push interval, plus one).
     pub fn history_len(&self) -> usize {
         self.history.len()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::io::{BufRead, BufReader};
+
+    use super::*;
+    use crate::link::LinkProfile;
+    use crate::link::delay::{ConstantDelay, KnotDelay, KnotShape};
+
+    #[test]
+    fn zero_delay_passes_the_truth() {
+        let mut stream = DelayedStream::<2>::new(Box::new(ConstantDelay { delay_s: 0.0 }));
+        for k in 0..100 {
+            let t_s = f64::from(k) * 1e-3;
+            stream.push(t_s, [t_s.sin(), 3.0 * t_s]);
+            let sample = stream.delayed(t_s);
+            assert_eq!(sample.values, [t_s.sin(), 3.0 * t_s]);
+            assert_eq!((sample.sample_time_s, sample.delay_s), (t_s, 0.0));
+        }
+    }
+
+    #[test]
+    fn constant_delay_on_a_ramp_is_exact_with_the_start_value_before() {
+        let delay_s = 0.1234;
+        let mut stream = DelayedStream::<1>::new(Box::new(ConstantDelay { delay_s }));
+        for k in 0..2000 {
+            let t_s = f64::from(k) * 1e-3;
+            stream.push(t_s, [1.0 + 2.0 * t_s]);
+            let sample = stream.delayed(t_s);
+            let expected = if t_s < delay_s {
+                1.0
+            } else {
+                1.0 + 2.0 * (t_s - delay_s)
+            };
+            assert!((sample.values[0] - expected).abs() < 1e-12, "t = {t_s}");
+            assert!((sample.sample_time_s - (t_s - delay_s)).abs() < 1e-12);
+        }
+        assert!(
+            stream.history_len() <= 125,
+            "history {}",
+            stream.history_len()
+        );
+    }
+
+    #[test]
+    fn effective_time_never_goes_back_when_the_delay_jumps_up() {
+        // τ jumps between knots: t − τ falls at a jump up, s_eff holds instead.
+        let mut stream =
+            DelayedStream::<1>::new(Box::new(KnotDelay::new(KnotShape::Hold, 0.6, 0.5, 12345)));
+        let mut previous_s = f64::NEG_INFINITY;
+        let mut held = 0;
+        for k in 0..20_000 {
+            let t_s = f64::from(k) * 1e-3;
+            stream.push(t_s, [t_s]);
+            let sample = stream.delayed(t_s);
+            assert!(sample.sample_time_s >= previous_s);
+            held += usize::from(sample.sample_time_s == previous_s);
+            assert!(t_s - sample.sample_time_s <= sample.delay_s + 1e-12);
+            previous_s = sample.sample_time_s;
+            // A ramp interpolates exactly: the value is the sample time, or the t = 0 value.
+            assert!((sample.values[0] - sample.sample_time_s.max(0.0)).abs() < 1e-9);
+        }
+        assert!(held > 100, "held {held}");
+        assert!(stream.history_len() <= 1602);
+    }
+
+    #[test]
+    fn memory_is_bounded_even_when_nobody_asks() {
+        let mut stream = DelayedStream::<1>::new(Box::new(ConstantDelay { delay_s: 0.6 }));
+        for k in 0..100_000 {
+            stream.push(f64::from(k) * 1e-3, [0.0]);
+        }
+        assert!(
+            stream.history_len() <= 1602,
+            "history {}",
+            stream.history_len()
+        );
+    }
+
+    #[test]
+    fn nan_before_any_truth() {
+        let mut stream = DelayedStream::<3>::new(Box::new(ConstantDelay { delay_s: 0.1 }));
+        assert!(stream.delayed(0.0).values.iter().all(|v| v.is_nan()));
+    }
+
+    /// Columns of a reference CSV, by name.
+    fn reference_columns(airframe: &str, names: &[&str]) -> Vec<Vec<f64>> {
+        let path = format!("/work/shared/data/reference/ref_{airframe}_100Hz.csv.gz");
+        let file = std::fs::File::open(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
+        let mut lines = BufReader::new(flate2::read::GzDecoder::new(file)).lines();
+        let header = lines.next().unwrap().unwrap();
+        let index: Vec<usize> = names
+            .iter()
+            .map(|name| {
+                header
+                    .split(',')
+                    .position(|h| h == *name)
+                    .unwrap_or_else(|| panic!("{name}"))
+            })
+            .collect();
+        let mut columns = vec![Vec::new(); names.len()];
+        for line in lines {
+            let line = line.unwrap();
+            let fields: Vec<&str> = line.split(',').collect();
+            for (column, &i) in columns.iter_mut().zip(&index) {
+                column.push(fields[i].parse().unwrap());
+            }
+        }
+        columns
+    }
+
+    /// The paper link's round trip applied to the reference truth reproduces the reference's
+    /// delayed columns. The reference steps at 1 ms and we interpolate its 100 Hz truth, so
+    /// values agree to the interpolation error of a 10 ms grid (README: about 1e−3).
+    fn check_reference(airframe: &str) {
+        let names = [
+            "t",
+            "tau_d",
+            "tau_eff",
+            "true_H",
+            "true_Vy",
+            "true_ay",
+            "delayed_H",
+            "delayed_Vy",
+            "delayed_ay",
+        ];
+        let c = reference_columns(airframe, &names);
+        let profile = LinkProfile::load("paper").unwrap();
+        let mut stream = DelayedStream::<3>::new(profile.round_trip_delay(0).unwrap());
+        let mut worst = [0.0f64; 5];
+        let rows = c[0].len();
+        let truth = |k: usize| [c[3][k], c[4][k], c[5][k]];
+        stream.push(c[0][0], truth(0));
+        for k in 0..rows {
+            // The reference asks at every 1 ms step (s_eff is a running maximum over the steps
+            // asked), and compares at every 10th.
+            if k + 1 < rows {
+                stream.push(c[0][k + 1], truth(k + 1));
+            }
+            let t_s = (10 * k) as f64 * 1e-3;
+            let sample = stream.delayed(t_s);
+            for substep in 1..10 {
+                stream.delayed((10 * k + substep) as f64 * 1e-3);
+            }
+            let errors = [
+                (sample.delay_s - c[1][k]).abs(),
+                (t_s - sample.sample_time_s - c[2][k]).abs(),
+                (sample.values[0] - c[6][k]).abs(),
+                (sample.values[1] - c[7][k]).abs(),
+                (sample.values[2] - c[8][k]).abs(),
+            ];
+            for (w, e) in worst.iter_mut().zip(errors) {
+                *w = w.max(e);
+            }
+        }
+        eprintln!("{airframe}: worst |error| tau_d, tau_eff, H, Vy, ay = {worst:?}");
+        assert!(worst[0] < 1e-9 && worst[1] < 1e-8, "{airframe}: {worst:?}");
+        assert!(
+            worst[2] < 1e-3 && worst[3] < 1e-3 && worst[4] < 1e-3,
+            "{airframe}: {worst:?}"
+        );
+    }
+
+    #[test]
+    fn matches_reference_delayed_columns_ucav_a() {
+        check_reference("A");
+    }
+
+    #[test]
+    fn matches_reference_delayed_columns_ucav_b() {
+        check_reference("B");
     }
 }
