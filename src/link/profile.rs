@@ -128,3 +128,207 @@ impl LinkProfile {
         self.max_round_trip_s
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use std::path::PathBuf;
+
+    use super::*;
+    use crate::link::{DelayConfig, ImpairmentConfig};
+
+    /// A scratch file unique to this test process.
+    fn write_temp(name: &str, text: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("ucavlink-link-tests-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join(name);
+        std::fs::write(&path, text).unwrap();
+        path
+    }
+
+    const VALID: &str = r#"
+[link]
+name = "custom"
+
+[uplink]
+delay = { kind = "constant", delay_s = 0.1 }
+
+[downlink]
+delay = { kind = "hold", max_s = 0.3, hold_s = 0.5, seed = 1 }
+impairments = [ { kind = "bernoulli", p = 0.1, seed = 2 } ]
+reorder = true
+queue_limit = 500
+"#;
+
+    #[test]
+    fn every_builtin_loads_within_the_paper_bound() {
+        for name in LinkProfile::builtin_names() {
+            let profile = LinkProfile::load(name).unwrap_or_else(|e| panic!("{name}: {e}"));
+            assert_eq!(profile.name, name);
+            assert!(!profile.description.is_empty());
+            let bound_s = profile.max_round_trip_s();
+            assert!(bound_s <= 0.6 + 1e-12, "{name}: {bound_s}");
+            let mut delay = profile.round_trip_delay(0).unwrap();
+            for k in 0..10_000 {
+                let d = delay.delay_s(f64::from(k) * 1e-2);
+                assert!((0.0..=bound_s).contains(&d), "{name}: {d}");
+            }
+        }
+    }
+
+    #[test]
+    fn paper_round_trip_is_the_papers_hold_delay() {
+        let profile = LinkProfile::load("paper").unwrap();
+        assert_eq!(profile.max_round_trip_s(), 0.6);
+        let mut round_trip = profile.round_trip_delay(0).unwrap();
+        let mut hold = DelayConfig::Hold {
+            max_s: 0.6,
+            hold_s: 0.5,
+            seed: 12345,
+        }
+        .build(0)
+        .unwrap();
+        for k in 0..10_000 {
+            let t_s = f64::from(k) * 1e-2;
+            assert_eq!(
+                round_trip.delay_s(t_s).to_bits(),
+                hold.delay_s(t_s).to_bits()
+            );
+        }
+        assert_eq!(round_trip.delay_s(1.0), 0.07172554980546927);
+    }
+
+    #[test]
+    fn wsn_varies_in_both_directions_with_bursty_loss() {
+        let profile = LinkProfile::load("wsn").unwrap();
+        for direction in [&profile.uplink, &profile.downlink] {
+            let mut delay = direction.delay.build(0).unwrap();
+            let first = delay.delay_s(0.0);
+            assert!((1..100).any(|k| delay.delay_s(f64::from(k) * 0.1) != first));
+            assert!(matches!(
+                direction.impairments[0],
+                ImpairmentConfig::GilbertElliott { .. }
+            ));
+        }
+    }
+
+    #[test]
+    fn a_file_profile_loads_with_its_options() {
+        let path = write_temp("valid.toml", VALID);
+        let profile = LinkProfile::load(path.to_str().unwrap()).unwrap();
+        assert_eq!(profile.name, "custom");
+        assert!(profile.downlink.reorder && !profile.uplink.reorder);
+        assert_eq!(profile.downlink.queue_limit, 500);
+        assert_eq!(profile.uplink.queue_limit, crate::link::DEFAULT_QUEUE_LIMIT);
+        assert!((profile.max_round_trip_s() - 0.4).abs() < 1e-12);
+        assert_eq!(profile.origin, path.display().to_string());
+    }
+
+    /// Loads `text` from a file and returns the error message.
+    fn load_error(name: &str, text: &str) -> (String, String) {
+        let path = write_temp(name, text);
+        let error = LinkProfile::load(path.to_str().unwrap()).unwrap_err();
+        (error.to_string(), path.display().to_string())
+    }
+
+    #[test]
+    fn typos_and_missing_keys_are_named_with_the_file() {
+        let cases = [
+            (VALID.replace("reorder", "reoder"), "reoder"),
+            (VALID.replace("delay_s = 0.1", "delay_ms = 0.1"), "delay_ms"),
+            (VALID.replace("max_s = 0.3, ", ""), "max_s"),
+            (VALID.replace("\"hold\"", "\"hodl\""), "hodl"),
+            (VALID.replace("\"bernoulli\"", "\"bernouli\""), "bernouli"),
+            (VALID.replace("p = 0.1, seed = 2", "p = 0.1"), "seed"),
+            (
+                VALID.replace("name = \"custom\"", "name = \"custom\"\ncolour = 1"),
+                "colour",
+            ),
+            (VALID.replace("[uplink]\n", "[uplinks]\n"), "uplink"),
+            (
+                VALID.replace("queue_limit = 500", "queue_limit = -5"),
+                "queue_limit",
+            ),
+        ];
+        for (index, (text, key)) in cases.iter().enumerate() {
+            let (message, path) = load_error(&format!("typo{index}.toml"), text);
+            assert!(
+                message.contains(key),
+                "case {index}: `{key}` not in: {message}"
+            );
+            assert!(
+                message.contains(&path),
+                "case {index}: file not in: {message}"
+            );
+        }
+    }
+
+    #[test]
+    fn out_of_range_values_are_named_with_their_key_path() {
+        let cases = [
+            (
+                VALID.replace("p = 0.1", "p = 1.5"),
+                "downlink.impairments[0].p",
+            ),
+            (
+                VALID.replace("delay_s = 0.1", "delay_s = -0.1"),
+                "uplink.delay.delay_s",
+            ),
+            (
+                VALID.replace("hold_s = 0.5", "hold_s = 0.0"),
+                "downlink.delay.hold_s",
+            ),
+            (
+                VALID.replace("queue_limit = 500", "queue_limit = 0"),
+                "downlink.queue_limit",
+            ),
+            (
+                VALID.replace("delay_s = 0.1", "delay_s = nan"),
+                "uplink.delay.delay_s",
+            ),
+        ];
+        for (index, (text, key)) in cases.iter().enumerate() {
+            let (message, path) = load_error(&format!("range{index}.toml"), text);
+            assert!(
+                message.contains(key) && message.contains(&path),
+                "case {index}: {message}"
+            );
+        }
+    }
+
+    #[test]
+    fn unknown_names_list_the_builtins() {
+        let message = LinkProfile::load("no-such-link").unwrap_err().to_string();
+        assert!(
+            message.contains("no-such-link") && message.contains("paper, zero, wsn, lossy"),
+            "{message}"
+        );
+    }
+
+    #[test]
+    fn trace_paths_are_relative_to_the_profile() {
+        write_temp("delays.csv", "t_s,delay_s\n0,0.1\n10,0.2\n");
+        let text = VALID.replace(
+            "delay = { kind = \"constant\", delay_s = 0.1 }",
+            "delay = { kind = \"trace\", file = \"delays.csv\", loop = true }",
+        );
+        let path = write_temp("traced.toml", &text);
+        let profile = LinkProfile::load(path.to_str().unwrap()).unwrap();
+        let mut uplink = profile.uplink.delay.build(0).unwrap();
+        assert!((uplink.delay_s(5.0) - 0.15).abs() < 1e-12);
+        assert!((profile.max_round_trip_s() - 0.5).abs() < 1e-12);
+
+        let broken = write_temp("broken.csv", "t_s,delay_s\n0,0.1\n1,x\n");
+        let text = VALID.replace(
+            "delay = { kind = \"constant\", delay_s = 0.1 }",
+            &format!(
+                "delay = {{ kind = \"trace\", file = \"{}\" }}",
+                broken.display()
+            ),
+        );
+        let (message, _) = load_error("broken.toml", &text);
+        assert!(
+            message.contains("broken.csv") && message.contains("line 3"),
+            "{message}"
+        );
+    }
+}
