@@ -15,6 +15,7 @@
       <entry value="4" name="UCAV_PREDICTOR_ADAPTIVE_SMITH"><description>First-order model identified online by RLS.</description></entry>
       <entry value="5" name="UCAV_PREDICTOR_RBF"><description>Causal adaptive RBF observer-predictor.</description></entry>
       <entry value="6" name="UCAV_PREDICTOR_PAPER"><description>The paper's non-causal predictor (simulation only).</description></entry>
+      <entry value="7" name="UCAV_PREDICTOR_LEARNED"><description>Learned linear model of aircraft plus CAS identified online (RLS), hindcast-checked with fallback to the baselines; the default causal predictor.</description></entry>
     </enum>
     <enum name="UCAV_PREDICTION_FLAGS" bitmask="true">
       <description>State of a prediction.</description>

@@ -6,6 +6,25 @@
 //! - `EstimatorConfig::load(name_or_path)` / `EstimatorConfig::default()`,
 //! - `build(kind, &EstimatorConfig, initial: VerticalState, max_round_trip_delay_s)
 //!    -> Result<Box<dyn Predictor>, EstimateError>`, and `Predictor` (below).
+//!
+//! Files: `config` (the TOML parameters), `stream` (sample/command histories, RK4, RLS),
+//! `baseline` (none, cv, ca, smith, adaptive-smith), `rbf` (the RBF observer, `rbf`, `paper`),
+//! `learned` (the default causal predictor).
+
+mod baseline;
+mod config;
+mod learned;
+mod rbf;
+mod stream;
+#[cfg(test)]
+mod reference_tests;
+
+pub use config::{
+    AdaptiveSmithConfig, BUILTIN_ESTIMATOR_TOML, BasisKind, CaConfig, EstimatorConfig,
+    LearnedConfig, PaperConfig, RbfConfig, SignMode, SmithConfig,
+};
+
+use baseline::{AdaptiveFirstOrder, ConstantAcceleration, ConstantVelocity, FixedFirstOrder, Hold, ModelPredictor};
 
 /// The paper's universal state x = [H, V_y, a_y] (Eq. 2), SI, positive up.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -60,4 +79,313 @@ pub enum PredictorKind {
     AdaptiveSmith,
     Rbf,
     Paper,
+    /// The learned causal predictor (the default): a discrete-time linear model of the
+    /// aircraft-plus-CAS identified online, with hindcast-checked fallback to the baselines.
+    Learned,
 }
+
+impl PredictorKind {
+    /// Every predictor, causal ones first, in the order tables show them.
+    pub const ALL: [PredictorKind; 8] = [
+        PredictorKind::None,
+        PredictorKind::Cv,
+        PredictorKind::Ca,
+        PredictorKind::Smith,
+        PredictorKind::AdaptiveSmith,
+        PredictorKind::Rbf,
+        PredictorKind::Learned,
+        PredictorKind::Paper,
+    ];
+
+    /// The name used on the command line, in configs and in `summary.json`.
+    pub fn name(self) -> &'static str {
+        match self {
+            PredictorKind::None => "none",
+            PredictorKind::Cv => "cv",
+            PredictorKind::Ca => "ca",
+            PredictorKind::Smith => "smith",
+            PredictorKind::AdaptiveSmith => "adaptive-smith",
+            PredictorKind::Rbf => "rbf",
+            PredictorKind::Paper => "paper",
+            PredictorKind::Learned => "learned",
+        }
+    }
+
+    /// False for `paper`, which needs the undelayed state (simulation only).
+    pub fn is_causal(self) -> bool {
+        self != PredictorKind::Paper
+    }
+
+    /// The best causal predictor: what the gateway and `sim` use by default.
+    pub fn default_causal() -> PredictorKind {
+        PredictorKind::Learned
+    }
+
+    /// The value of the dialect's UCAV_PREDICTOR enum.
+    pub fn id(self) -> u8 {
+        match self {
+            PredictorKind::None => 0,
+            PredictorKind::Cv => 1,
+            PredictorKind::Ca => 2,
+            PredictorKind::Smith => 3,
+            PredictorKind::AdaptiveSmith => 4,
+            PredictorKind::Rbf => 5,
+            PredictorKind::Paper => 6,
+            PredictorKind::Learned => 7,
+        }
+    }
+
+    /// Parses a name as `name()` spells it; an unknown name lists the valid ones.
+    pub fn parse(name: &str) -> Result<PredictorKind, EstimateError> {
+        let wanted = name.trim().to_ascii_lowercase().replace('_', "-");
+        PredictorKind::ALL
+            .into_iter()
+            .find(|k| k.name() == wanted)
+            .ok_or_else(|| EstimateError::UnknownPredictor {
+                name: name.to_string(),
+                valid: PredictorKind::ALL.map(|k| k.name()).join(", "),
+            })
+    }
+}
+
+impl std::fmt::Display for PredictorKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for PredictorKind {
+    type Err = EstimateError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        PredictorKind::parse(s)
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum EstimateError {
+    #[error("unknown predictor `{name}`; valid predictors: {valid}")]
+    UnknownPredictor { name: String, valid: String },
+    #[error("estimator config {file}: {message}{location}")]
+    Config {
+        file: String,
+        message: String,
+        location: String,
+    },
+    #[error("cannot read estimator config {file}: {message}")]
+    Io { file: String, message: String },
+    #[error(
+        "predictor `{predictor}`: gain K{index} = {gain} with a round-trip delay of up to \
+         {max_delay_s} s gives K·τ = {product:.3} ≥ π/2: the delayed correction of Eq. 36 would \
+         oscillate; lower K{index} below {limit:.3} or the delay"
+    )]
+    DelayedGainUnstable {
+        predictor: &'static str,
+        index: usize,
+        gain: f64,
+        max_delay_s: f64,
+        product: f64,
+        limit: f64,
+    },
+    #[error("invalid maximum round-trip delay {0} s (must be finite and ≥ 0)")]
+    BadMaxDelay(f64),
+}
+
+/// How far back the causal predictors keep samples, beyond the longest delay.
+const HISTORY_MARGIN_S: f64 = 2.0;
+
+/// Builds a predictor. Fails when the delay makes the K correction unstable (K_i·τ_max ≥ π/2).
+pub fn build(
+    kind: PredictorKind,
+    cfg: &EstimatorConfig,
+    initial: VerticalState,
+    max_round_trip_delay_s: f64,
+) -> Result<Box<dyn Predictor>, EstimateError> {
+    if !(max_round_trip_delay_s.is_finite() && max_round_trip_delay_s >= 0.0) {
+        return Err(EstimateError::BadMaxDelay(max_round_trip_delay_s));
+    }
+    cfg.validate("estimator config")?;
+    let keep_s = max_round_trip_delay_s + HISTORY_MARGIN_S;
+    let step_s = cfg.integration_step_s;
+    Ok(match kind {
+        PredictorKind::None => Box::new(ModelPredictor::new(kind, Hold, initial, keep_s)),
+        PredictorKind::Cv => Box::new(ModelPredictor::new(kind, ConstantVelocity, initial, keep_s)),
+        PredictorKind::Ca => Box::new(ModelPredictor::new(
+            kind,
+            ConstantAcceleration {
+                jerk_window_s: cfg.ca.jerk_window_s,
+            },
+            initial,
+            keep_s,
+        )),
+        PredictorKind::Smith => Box::new(ModelPredictor::new(
+            kind,
+            FixedFirstOrder {
+                time_constant_s: cfg.smith.time_constant_s,
+                step_s,
+            },
+            initial,
+            keep_s,
+        )),
+        PredictorKind::AdaptiveSmith => Box::new(ModelPredictor::new(
+            kind,
+            AdaptiveFirstOrder::new(cfg),
+            initial,
+            keep_s,
+        )),
+        PredictorKind::Rbf | PredictorKind::Paper => {
+            check_delayed_gain(kind, &cfg.rbf.k, max_round_trip_delay_s)?;
+            if kind == PredictorKind::Rbf {
+                Box::new(rbf::CausalRbf::new(cfg, initial, keep_s))
+            } else {
+                Box::new(rbf::PaperPredictor::new(cfg, initial))
+            }
+        }
+        PredictorKind::Learned => Box::new(learned::LearnedPredictor::new(cfg, initial, keep_s)),
+    })
+}
+
+/// K_i·τ_max < π/2: the delayed loop x' = −K x(t − τ) is stable only then.
+fn check_delayed_gain(
+    kind: PredictorKind,
+    k: &[f64; 3],
+    max_delay_s: f64,
+) -> Result<(), EstimateError> {
+    for (i, &gain) in k.iter().enumerate() {
+        let product = gain * max_delay_s;
+        if product >= std::f64::consts::FRAC_PI_2 {
+            return Err(EstimateError::DelayedGainUnstable {
+                predictor: kind.name(),
+                index: i + 1,
+                gain,
+                max_delay_s,
+                product,
+                limit: std::f64::consts::FRAC_PI_2 / max_delay_s,
+            });
+        }
+    }
+    Ok(())
+}
+
+/// The SPEC 4 traps found in a configuration, as messages to show at load.
+pub fn load_warnings(cfg: &EstimatorConfig, initial: VerticalState) -> Vec<String> {
+    let mut warnings = Vec::new();
+    for (who, basis) in [("rbf", cfg.rbf.basis), ("paper", cfg.paper.basis)] {
+        let net = rbf::Basis::new(&cfg.rbf, basis);
+        let peak = net.peak_activation(&initial);
+        if peak < rbf::INACTIVE_BASIS_THRESHOLD {
+            warnings.push(format!(
+                "{who}: the {} RBF basis is inactive at the initial state (H = {} m, V_y = {} m/s, \
+                 a_y = {} m/s²): its largest Gaussian is {peak:.3e}, so the network contributes \
+                 nothing; use basis = \"normalised\"",
+                match basis {
+                    BasisKind::Paper => "paper's",
+                    BasisKind::Normalised => "normalised",
+                },
+                initial.altitude_m,
+                initial.climb_m_s,
+                initial.accel_m_s2
+            ));
+        }
+    }
+    if cfg.rbf.sign_mode == SignMode::Sampled {
+        warnings.push(
+            "rbf: sign_mode = \"sampled\" reuses sign(ỹ) of Eq. 33 sampled at the step start; \
+             it chatters every step and biases the forward prediction (about D·τ on a_y); use \
+             \"boundary-layer\" or \"step-average\""
+                .to_string(),
+        );
+    }
+    let k_max = cfg.rbf.k.iter().cloned().fold(0.0, f64::max);
+    if k_max > 0.0 {
+        warnings.push(format!(
+            "rbf/paper: K_i·τ_max < π/2 limits the round-trip delay to {:.3} s with K = {:?}; \
+             build() refuses longer delays",
+            std::f64::consts::FRAC_PI_2 / k_max,
+            cfg.rbf.k
+        ));
+    }
+    warnings
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_parse_back_and_ids_are_distinct() {
+        for kind in PredictorKind::ALL {
+            assert_eq!(PredictorKind::parse(kind.name()).unwrap(), kind);
+        }
+        let mut ids: Vec<u8> = PredictorKind::ALL.iter().map(|k| k.id()).collect();
+        ids.sort();
+        ids.dedup();
+        assert_eq!(ids.len(), PredictorKind::ALL.len());
+        assert!(!PredictorKind::Paper.is_causal());
+        assert!(PredictorKind::default_causal().is_causal());
+        assert_eq!(PredictorKind::parse("Adaptive_Smith").unwrap(), PredictorKind::AdaptiveSmith);
+    }
+
+    #[test]
+    fn unknown_name_lists_valid_names() {
+        let err = PredictorKind::parse("kalman").unwrap_err().to_string();
+        assert!(err.contains("kalman") && err.contains("adaptive-smith") && err.contains("learned"));
+    }
+
+    #[test]
+    fn ids_match_the_dialect() {
+        let xml = include_str!("../../dialects/message_definitions/ucav.xml");
+        for kind in PredictorKind::ALL {
+            let entry = format!(
+                "value=\"{}\" name=\"UCAV_PREDICTOR_{}\"",
+                kind.id(),
+                kind.name().to_ascii_uppercase().replace('-', "_")
+            );
+            assert!(xml.contains(&entry), "dialect lacks {entry}");
+        }
+    }
+
+    #[test]
+    fn delayed_gain_trap_is_refused_at_build() {
+        let cfg = EstimatorConfig::default();
+        let x0 = VerticalState::default();
+        // K1 = 2: τ_max must stay below π/4 ≈ 0.785 s.
+        assert!(build(PredictorKind::Rbf, &cfg, x0, 0.6).is_ok());
+        let err = build(PredictorKind::Rbf, &cfg, x0, 0.8).err().unwrap().to_string();
+        assert!(err.contains("K1") && err.contains("π/2"), "{err}");
+        assert!(build(PredictorKind::Paper, &cfg, x0, 1.0).is_err());
+        assert!(build(PredictorKind::AdaptiveSmith, &cfg, x0, 5.0).is_ok());
+        assert!(build(PredictorKind::None, &cfg, x0, f64::NAN).is_err());
+        let warnings = load_warnings(&cfg, x0);
+        assert!(warnings.iter().any(|w| w.contains("π/2")));
+    }
+
+    #[test]
+    fn vanishing_paper_basis_is_reported_at_load() {
+        let mut cfg = EstimatorConfig::default();
+        let x0 = VerticalState {
+            altitude_m: 8001.0,
+            climb_m_s: 0.5,
+            accel_m_s2: 0.1,
+        };
+        let warnings = load_warnings(&cfg, x0);
+        // `paper` uses the paper's basis by default; `rbf` the normalised one.
+        assert!(warnings.iter().any(|w| w.starts_with("paper:") && w.contains("inactive")));
+        assert!(!warnings.iter().any(|w| w.starts_with("rbf:") && w.contains("inactive")));
+        cfg.rbf.basis = BasisKind::Paper;
+        let warnings = load_warnings(&cfg, x0);
+        assert!(warnings.iter().any(|w| w.starts_with("rbf:") && w.contains("inactive")));
+        // Near the origin the paper's basis is active: no warning.
+        cfg.paper.basis = BasisKind::Paper;
+        let low = VerticalState::default();
+        assert!(!load_warnings(&cfg, low).iter().any(|w| w.contains("inactive")));
+    }
+
+    #[test]
+    fn sampled_sign_is_reported_at_load() {
+        let mut cfg = EstimatorConfig::default();
+        assert!(!load_warnings(&cfg, VerticalState::default()).iter().any(|w| w.contains("sign")));
+        cfg.rbf.sign_mode = SignMode::Sampled;
+        assert!(load_warnings(&cfg, VerticalState::default()).iter().any(|w| w.contains("sign_mode")));
+    }
+}
+

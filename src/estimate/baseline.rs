@@ -1,0 +1,357 @@
+//! The baseline predictors of SPEC 4: `none`, `cv`, `ca`, `smith` (fixed first-order CAS model)
+//! and `adaptive-smith` (first-order model identified online by RLS), each a [`Model`] that
+//! propagates a start state over the delay window; [`ModelPredictor`] wraps one as a predictor.
+
+use super::config::{AdaptiveSmithConfig, EstimatorConfig};
+use super::stream::{CommandHistory, Rls, SampleHistory, integrate_accel_model};
+use super::{Predictor, PredictorDiagnostics, PredictorKind, VerticalState};
+
+/// What a causal predictor has received: samples and commands.
+#[derive(Debug, Clone)]
+pub(crate) struct Received {
+    pub(crate) samples: SampleHistory,
+    pub(crate) commands: CommandHistory,
+}
+
+impl Received {
+    pub(crate) fn new(keep_s: f64) -> Self {
+        Self {
+            samples: SampleHistory::new(keep_s),
+            commands: CommandHistory::new(),
+        }
+    }
+
+    /// Stores a sample and forgets commands older than the history; false if not newer.
+    pub(crate) fn push_sample(&mut self, t_s: f64, sample: VerticalState) -> bool {
+        let fresh = self.samples.push(t_s, sample);
+        if fresh && let Some(oldest) = self.samples.oldest_time_s() {
+            self.commands.forget_before(oldest - 1.0);
+        }
+        fresh
+    }
+}
+
+/// A model that turns the state at `start_s` into the state at `now_s`.
+pub(crate) trait Model: Send {
+    /// Called after each new sample is stored (identification happens here).
+    fn observe(&mut self, _received: &Received) {}
+    fn propagate(
+        &self,
+        received: &Received,
+        start_s: f64,
+        start: VerticalState,
+        now_s: f64,
+    ) -> VerticalState;
+    fn diagnostics(&self) -> PredictorDiagnostics {
+        PredictorDiagnostics::default()
+    }
+}
+
+/// `none`: the newest sample as is.
+pub(crate) struct Hold;
+
+impl Model for Hold {
+    fn propagate(&self, _: &Received, _: f64, start: VerticalState, _: f64) -> VerticalState {
+        start
+    }
+}
+
+/// `cv`: constant climb rate over the sample's age.
+pub(crate) struct ConstantVelocity;
+
+impl Model for ConstantVelocity {
+    fn propagate(&self, _: &Received, start_s: f64, x: VerticalState, now_s: f64) -> VerticalState {
+        let age = (now_s - start_s).max(0.0);
+        VerticalState {
+            altitude_m: x.altitude_m + x.climb_m_s * age,
+            ..x
+        }
+    }
+}
+
+/// `ca`: constant acceleration plus the jerk of a backward difference of a_y.
+pub(crate) struct ConstantAcceleration {
+    pub(crate) jerk_window_s: f64,
+}
+
+impl Model for ConstantAcceleration {
+    fn propagate(&self, r: &Received, start_s: f64, x: VerticalState, now_s: f64) -> VerticalState {
+        let age = (now_s - start_s).max(0.0);
+        let jerk = match r.samples.oldest_time_s() {
+            Some(oldest) if start_s - oldest > 0.0 => {
+                let window = self.jerk_window_s.min(start_s - oldest);
+                let earlier = r.samples.at(start_s - window).unwrap_or(x);
+                (x.accel_m_s2 - earlier.accel_m_s2) / window
+            }
+            _ => 0.0,
+        };
+        VerticalState {
+            altitude_m: x.altitude_m
+                + x.climb_m_s * age
+                + x.accel_m_s2 * age * age / 2.0
+                + jerk * age.powi(3) / 6.0,
+            climb_m_s: x.climb_m_s + x.accel_m_s2 * age + jerk * age * age / 2.0,
+            accel_m_s2: x.accel_m_s2 + jerk * age,
+        }
+    }
+}
+
+/// `smith`: a_y' = (u − a_y)/T integrated with the buffered commands.
+pub(crate) struct FixedFirstOrder {
+    pub(crate) time_constant_s: f64,
+    pub(crate) step_s: f64,
+}
+
+impl Model for FixedFirstOrder {
+    fn propagate(&self, r: &Received, start_s: f64, x: VerticalState, now_s: f64) -> VerticalState {
+        let t = self.time_constant_s;
+        integrate_accel_model(x, start_s, now_s, self.step_s, |time, a| {
+            (r.commands.at(time) - a) / t
+        })
+    }
+}
+
+/// `adaptive-smith`: a_y' = c (u − a_y) + b with (c, b) from RLS on the state-variable-filtered
+/// delayed stream (filter w/(s + w)), commands aligned with the samples' vehicle times.
+pub(crate) struct AdaptiveFirstOrder {
+    cfg: AdaptiveSmithConfig,
+    step_s: f64,
+    rls: Rls<2>,
+    /// Time up to which the filters have run, and the filtered a_y and u there.
+    filtered_until_s: Option<f64>,
+    accel_f: f64,
+    command_f: f64,
+}
+
+impl AdaptiveFirstOrder {
+    pub(crate) fn new(cfg: &EstimatorConfig) -> Self {
+        let a = &cfg.adaptive_smith;
+        Self {
+            cfg: a.clone(),
+            step_s: cfg.integration_step_s,
+            rls: Rls::new(a.theta0, a.p0),
+            filtered_until_s: None,
+            accel_f: 0.0,
+            command_f: 0.0,
+        }
+    }
+
+    /// The identified (c, b), c clipped to [c_min, c_max].
+    pub(crate) fn parameters(&self) -> (f64, f64) {
+        (
+            self.rls.theta[0].clamp(self.cfg.c_min, self.cfg.c_max),
+            self.rls.theta[1],
+        )
+    }
+}
+
+/// Exact response of x' = w (in − x) over `h` when `in` moves linearly from `in0` to `in1`.
+pub(crate) fn first_order_filter_step(x0: f64, in0: f64, in1: f64, w: f64, h: f64) -> f64 {
+    let lag = (in1 - in0) / h / w;
+    in1 - lag + (x0 - in0 + lag) * (-w * h).exp()
+}
+
+impl Model for AdaptiveFirstOrder {
+    fn observe(&mut self, r: &Received) {
+        let Some((t_new, _)) = r.samples.newest() else {
+            return;
+        };
+        let w = self.cfg.filter_rad_s;
+        let Some(mut t) = self.filtered_until_s else {
+            let x = r.samples.at(t_new).unwrap_or_default();
+            self.accel_f = x.accel_m_s2;
+            self.command_f = r.commands.at(t_new);
+            self.filtered_until_s = Some(t_new);
+            return;
+        };
+        let n = ((t_new - t) / self.step_s).ceil().max(1.0);
+        let h = (t_new - t) / n;
+        for _ in 0..n as usize {
+            let a0 = r.samples.at(t).map_or(0.0, |x| x.accel_m_s2);
+            let a1 = r.samples.at(t + h).map_or(0.0, |x| x.accel_m_s2);
+            let u = r.commands.mean(t, t + h);
+            self.accel_f = first_order_filter_step(self.accel_f, a0, a1, w, h);
+            self.command_f = first_order_filter_step(self.command_f, u, u, w, h);
+            t += h;
+            // Filtered derivative: (w/(s+w)) s a = w (a − a_f).
+            let target = w * (a1 - self.accel_f);
+            let phi = [self.command_f - self.accel_f, 1.0];
+            let lambda = (-h / self.cfg.forgetting_time_s).exp();
+            self.rls.update(&phi, target, lambda);
+            self.rls.theta[0] = self.rls.theta[0].clamp(self.cfg.c_min, self.cfg.c_max);
+        }
+        self.filtered_until_s = Some(t_new);
+    }
+
+    fn propagate(&self, r: &Received, start_s: f64, x: VerticalState, now_s: f64) -> VerticalState {
+        let (c, b) = self.parameters();
+        integrate_accel_model(x, start_s, now_s, self.step_s, |time, a| {
+            c * (r.commands.at(time) - a) + b
+        })
+    }
+
+    fn diagnostics(&self) -> PredictorDiagnostics {
+        let (c, b) = self.parameters();
+        // In the paper's terms χ = f + g u: f = b − c a_y (shown at a_y = 0), g = c.
+        PredictorDiagnostics {
+            f_hat: b,
+            g_hat: c,
+            fallback: false,
+        }
+    }
+}
+
+/// A predictor that propagates the newest sample with one model.
+pub(crate) struct ModelPredictor<M: Model> {
+    kind: PredictorKind,
+    received: Received,
+    model: M,
+    initial: VerticalState,
+}
+
+impl<M: Model> ModelPredictor<M> {
+    pub(crate) fn new(kind: PredictorKind, model: M, initial: VerticalState, keep_s: f64) -> Self {
+        Self {
+            kind,
+            received: Received::new(keep_s),
+            model,
+            initial,
+        }
+    }
+}
+
+impl<M: Model> Predictor for ModelPredictor<M> {
+    fn kind(&self) -> PredictorKind {
+        self.kind
+    }
+
+    fn on_command(&mut self, t_s: f64, accel_cmd_m_s2: f64) {
+        self.received.commands.push(t_s, accel_cmd_m_s2);
+    }
+
+    fn on_sample(&mut self, sample_time_s: f64, sample: VerticalState) {
+        if self.received.push_sample(sample_time_s, sample) {
+            self.model.observe(&self.received);
+        }
+    }
+
+    fn predict(&mut self, now_s: f64) -> VerticalState {
+        match self.received.samples.newest() {
+            Some((s, x)) => self.model.propagate(&self.received, s, x, now_s.max(s)),
+            None => self.initial,
+        }
+    }
+
+    fn diagnostics(&self) -> PredictorDiagnostics {
+        self.model.diagnostics()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cfg() -> EstimatorConfig {
+        EstimatorConfig::default()
+    }
+
+    fn predictor(kind: PredictorKind) -> Box<dyn Predictor> {
+        super::super::build(kind, &cfg(), VerticalState::default(), 0.6).unwrap()
+    }
+
+    /// Feeds a plant given as closed-form state and command with a constant delay.
+    fn run(
+        p: &mut dyn Predictor,
+        truth: impl Fn(f64) -> VerticalState,
+        command: impl Fn(f64) -> f64,
+        delay_s: f64,
+        duration_s: f64,
+    ) -> f64 {
+        let dt = 0.001;
+        let mut worst: f64 = 0.0;
+        for k in 0..(duration_s / dt) as usize {
+            let t = k as f64 * dt;
+            p.on_command(t, command(t));
+            let s = (t - delay_s).max(0.0);
+            p.on_sample(s, truth(s));
+            let x = p.predict(t);
+            if t > duration_s / 2.0 {
+                let e = truth(t);
+                worst = worst
+                    .max((x.altitude_m - e.altitude_m).abs())
+                    .max((x.climb_m_s - e.climb_m_s).abs())
+                    .max((x.accel_m_s2 - e.accel_m_s2).abs());
+            }
+        }
+        worst
+    }
+
+    fn cubic(t: f64) -> VerticalState {
+        // Constant jerk 0.3 m/s³.
+        VerticalState {
+            altitude_m: 1000.0 + 5.0 * t + 0.5 * t * t + 0.05 * t.powi(3),
+            climb_m_s: 5.0 + t + 0.15 * t * t,
+            accel_m_s2: 1.0 + 0.3 * t,
+        }
+    }
+
+    #[test]
+    fn zero_delay_prediction_is_the_sample() {
+        for kind in [
+            PredictorKind::None,
+            PredictorKind::Cv,
+            PredictorKind::Ca,
+            PredictorKind::Smith,
+            PredictorKind::AdaptiveSmith,
+        ] {
+            let worst = run(predictor(kind).as_mut(), cubic, |t| t.sin(), 0.0, 2.0);
+            assert!(worst < 1e-9, "{kind:?}: {worst}");
+        }
+    }
+
+    #[test]
+    fn ca_is_exact_on_a_constant_jerk_plant() {
+        let worst = run(predictor(PredictorKind::Ca).as_mut(), cubic, |_| 0.0, 0.4, 3.0);
+        assert!(worst < 1e-6, "{worst}");
+        let none = run(predictor(PredictorKind::None).as_mut(), cubic, |_| 0.0, 0.4, 3.0);
+        assert!(none > 1.0);
+    }
+
+    /// a_y' = (u − a_y)/T with u = 2 from t = 0 and a_y(0) = 0: a_y = 2 (1 − e^{−t/T}).
+    fn first_order(t_const: f64) -> impl Fn(f64) -> VerticalState {
+        move |t: f64| {
+            let e = (-t / t_const).exp();
+            VerticalState {
+                altitude_m: 2.0 * (t * t / 2.0 - t_const * t + t_const * t_const * (1.0 - e)),
+                climb_m_s: 2.0 * (t - t_const * (1.0 - e)),
+                accel_m_s2: 2.0 * (1.0 - e),
+            }
+        }
+    }
+
+    #[test]
+    fn smith_is_exact_on_its_own_plant() {
+        let worst = run(predictor(PredictorKind::Smith).as_mut(), first_order(0.5), |_| 2.0, 0.3, 4.0);
+        assert!(worst < 1e-7, "{worst}");
+    }
+
+    #[test]
+    fn adaptive_smith_converges_to_the_plant_time_constant() {
+        let t_const = 0.25;
+        let mut model = AdaptiveFirstOrder::new(&cfg());
+        let mut received = Received::new(5.0);
+        // A rich command: a_y' = (u − a_y)/T integrated finely.
+        let (mut a, dt) = (0.0, 0.001);
+        let u = |t: f64| 2.0 * (0.7 * t).sin() + (2.3 * t).sin();
+        for k in 0..40_000 {
+            let t = k as f64 * dt;
+            received.commands.push(t, u(t));
+            received.push_sample(t, VerticalState { accel_m_s2: a, ..Default::default() });
+            model.observe(&received);
+            a += dt * (u(t) - a) / t_const;
+        }
+        let (c, b) = model.parameters();
+        assert!((c - 1.0 / t_const).abs() < 0.1, "c = {c}");
+        assert!(b.abs() < 0.05, "b = {b}");
+    }
+}

@@ -1,0 +1,322 @@
+//! `learned`, the default causal predictor: a discrete-time linear model of aircraft plus CAS
+//! (input u = a_yc, output a_y), identified online by RLS on the time-aligned delayed stream and
+//! iterated over the delay window with the buffered commands; a hindcast (predicting each newly
+//! arrived sample from older data) compares it with the baselines and falls back per state.
+
+use super::baseline::{AdaptiveFirstOrder, ConstantAcceleration, Hold, Model, Received};
+use super::config::{EstimatorConfig, LearnedConfig};
+use super::{Predictor, PredictorDiagnostics, PredictorKind, VerticalState};
+
+/// RLS with a run-time number of parameters.
+#[derive(Debug, Clone)]
+struct DynRls {
+    theta: Vec<f64>,
+    p: Vec<f64>,
+    n: usize,
+    p_max: f64,
+}
+
+impl DynRls {
+    fn new(n: usize, p0: f64) -> Self {
+        let mut p = vec![0.0; n * n];
+        for i in 0..n {
+            p[i * n + i] = p0;
+        }
+        Self {
+            theta: vec![0.0; n],
+            p,
+            n,
+            p_max: p0 * 10.0,
+        }
+    }
+
+    fn update(&mut self, phi: &[f64], y: f64, lambda: f64) {
+        let n = self.n;
+        let mut p_phi = vec![0.0; n];
+        for i in 0..n {
+            p_phi[i] = (0..n).map(|j| self.p[i * n + j] * phi[j]).sum();
+        }
+        let denom = lambda + (0..n).map(|i| phi[i] * p_phi[i]).sum::<f64>();
+        let err = y - (0..n).map(|i| self.theta[i] * phi[i]).sum::<f64>();
+        if !(denom.is_finite() && denom > 0.0 && err.is_finite()) {
+            return;
+        }
+        for i in 0..n {
+            self.theta[i] += p_phi[i] / denom * err;
+        }
+        for i in 0..n {
+            for j in 0..n {
+                self.p[i * n + j] = (self.p[i * n + j] - p_phi[i] * p_phi[j] / denom) / lambda;
+            }
+        }
+        for i in 0..n {
+            let pii = self.p[i * n + i];
+            if pii > self.p_max {
+                let s = (self.p_max / pii).sqrt();
+                for j in 0..n {
+                    self.p[i * n + j] *= s;
+                    self.p[j * n + i] *= s;
+                }
+            }
+        }
+    }
+}
+
+/// a_y on a grid of step Δ: the slope d_k = (a_k − a_{k−1})/Δ follows
+/// d_k = Σ α_i d_{k−i} + γ a_{k−1} + Σ β_j ū_{k−j} + c, ū_j the mean command over grid step j.
+pub(crate) struct GridModel {
+    cfg: LearnedConfig,
+    rls: DynRls,
+    /// Next grid index to learn from, and the number of updates so far.
+    next_k: Option<i64>,
+    pub(crate) updates: usize,
+}
+
+/// Beyond this the model's own forecast is not believed (a diverging identified model).
+const MAX_FORECAST_ACCEL_M_S2: f64 = 200.0;
+
+impl GridModel {
+    pub(crate) fn new(cfg: &EstimatorConfig) -> Self {
+        let c = &cfg.learned;
+        let n = c.accel_order + 1 + c.command_order + 1;
+        Self {
+            cfg: c.clone(),
+            rls: DynRls::new(n, c.p0),
+            next_k: None,
+            updates: 0,
+        }
+    }
+
+    fn regressor(&self, slopes: &[f64], accel_prev: f64, commands: &[f64]) -> Vec<f64> {
+        let mut phi = Vec::with_capacity(self.rls.n);
+        phi.extend_from_slice(slopes);
+        phi.push(accel_prev);
+        phi.extend_from_slice(commands);
+        phi.push(1.0);
+        phi
+    }
+
+    fn slope(&self, phi: &[f64]) -> f64 {
+        phi.iter().zip(&self.rls.theta).map(|(p, t)| p * t).sum()
+    }
+
+    pub(crate) fn trained(&self) -> bool {
+        self.updates >= self.cfg.warmup_updates
+    }
+}
+
+impl Model for GridModel {
+    fn observe(&mut self, r: &Received) {
+        let (Some((newest, _)), Some(oldest)) = (r.samples.newest(), r.samples.oldest_time_s())
+        else {
+            return;
+        };
+        let dt = self.cfg.grid_step_s;
+        let (na, nb) = (self.cfg.accel_order, self.cfg.command_order);
+        let lookback = (na.max(nb) + 1) as f64 * dt;
+        let first_k = ((oldest + lookback) / dt).ceil() as i64;
+        let mut k = self.next_k.unwrap_or(first_k).max(first_k);
+        let lambda = (-dt / self.cfg.forgetting_time_s).exp();
+        let max_gap = self.cfg.max_sample_gap_steps * dt;
+        while (k as f64) * dt <= newest {
+            let t_k = k as f64 * dt;
+            // Only densely sampled stretches teach the model (no interpolated gaps).
+            let dense = (0..=na + 1).all(|j| r.samples.gap_around_s(t_k - j as f64 * dt) <= max_gap);
+            if dense {
+                let a = |j: usize| r.samples.at(t_k - j as f64 * dt).map_or(0.0, |x| x.accel_m_s2);
+                let accel: Vec<f64> = (0..=na + 1).map(a).collect();
+                let slope = |j: usize| (accel[j] - accel[j + 1]) / dt;
+                let target = slope(0);
+                let slopes: Vec<f64> = (1..=na).map(slope).collect();
+                let commands: Vec<f64> = (1..=nb)
+                    .map(|j| r.commands.mean(t_k - j as f64 * dt, t_k - (j - 1) as f64 * dt))
+                    .collect();
+                let phi = self.regressor(&slopes, accel[1], &commands);
+                self.rls.update(&phi, target, lambda);
+                self.updates += 1;
+            }
+            k += 1;
+        }
+        self.next_k = Some(k);
+    }
+
+    fn propagate(&self, r: &Received, start_s: f64, x: VerticalState, now_s: f64) -> VerticalState {
+        let span = now_s - start_s;
+        if span <= 0.0 {
+            return x;
+        }
+        let dt = self.cfg.grid_step_s;
+        let (na, nb) = (self.cfg.accel_order, self.cfg.command_order);
+        let accel_at = |t: f64| r.samples.at(t).map_or(x.accel_m_s2, |s| s.accel_m_s2);
+        // Slopes before the start, newest first.
+        let past: Vec<f64> = (0..=na).map(|j| accel_at(start_s - j as f64 * dt)).collect();
+        let mut slopes: Vec<f64> = (0..na).map(|j| (past[j] - past[j + 1]) / dt).collect();
+        let mut commands: Vec<f64> = (1..=nb)
+            .map(|j| r.commands.mean(start_s - j as f64 * dt, start_s - (j - 1) as f64 * dt))
+            .collect();
+        let (mut h, mut v, mut a) = (x.altitude_m, x.climb_m_s, x.accel_m_s2);
+        let mut t = start_s;
+        while t < now_s {
+            // Shift in the command of the step [t, t + Δ).
+            commands.rotate_right(1);
+            commands[0] = r.commands.mean(t, t + dt);
+            let phi = self.regressor(&slopes, a, &commands);
+            let d = self.slope(&phi);
+            let step = dt.min(now_s - t);
+            // a is linear over the step: exact kinematics.
+            h += v * step + a * step * step / 2.0 + d * step.powi(3) / 6.0;
+            v += a * step + d * step * step / 2.0;
+            a += d * step;
+            slopes.rotate_right(1);
+            slopes[0] = d;
+            t += dt;
+            if !(a.is_finite() && a.abs() < MAX_FORECAST_ACCEL_M_S2) {
+                return ConstantAcceleration { jerk_window_s: dt }.propagate(r, start_s, x, now_s);
+            }
+        }
+        VerticalState {
+            altitude_m: h,
+            climb_m_s: v,
+            accel_m_s2: a,
+        }
+    }
+}
+
+/// The candidates the hindcast compares: the learned model first, then the baselines.
+const CANDIDATES: usize = 4;
+
+pub(crate) struct LearnedPredictor {
+    received: Received,
+    grid: GridModel,
+    adaptive: AdaptiveFirstOrder,
+    ca: ConstantAcceleration,
+    initial: VerticalState,
+    cfg: LearnedConfig,
+    /// Smoothed squared hindcast errors per candidate and state; None until the first hindcast.
+    hindcast_mse: Option<[[f64; 3]; CANDIDATES]>,
+    last_hindcast_s: f64,
+    /// Typical age of the newest sample when predictions are asked for (the hindcast horizon).
+    typical_age_s: f64,
+    chosen: [usize; 3],
+}
+
+impl LearnedPredictor {
+    pub(crate) fn new(cfg: &EstimatorConfig, initial: VerticalState, keep_s: f64) -> Self {
+        Self {
+            received: Received::new(keep_s),
+            grid: GridModel::new(cfg),
+            adaptive: AdaptiveFirstOrder::new(cfg),
+            ca: ConstantAcceleration {
+                jerk_window_s: cfg.ca.jerk_window_s,
+            },
+            initial,
+            cfg: cfg.learned.clone(),
+            hindcast_mse: None,
+            last_hindcast_s: f64::NEG_INFINITY,
+            typical_age_s: ((keep_s - 2.0) / 2.0).max(cfg.learned.grid_step_s),
+            chosen: [1; 3],
+        }
+    }
+
+    fn candidate(&self, i: usize) -> &dyn Model {
+        match i {
+            0 => &self.grid,
+            1 => &self.adaptive,
+            2 => &self.ca,
+            _ => &Hold,
+        }
+    }
+
+    fn hindcast(&mut self, s: f64, actual: VerticalState) {
+        let horizon = self.typical_age_s;
+        let start_s = s - horizon;
+        let r = &self.received;
+        if r.samples.oldest_time_s().is_none_or(|t| t > start_s - 0.2) {
+            return;
+        }
+        let Some(start) = r.samples.at(start_s) else {
+            return;
+        };
+        let alpha = 1.0 - (-self.cfg.hindcast_interval_s / self.cfg.hindcast_time_constant_s).exp();
+        let mut mse = self.hindcast_mse.unwrap_or([[f64::NAN; 3]; CANDIDATES]);
+        for (i, row) in mse.iter_mut().enumerate() {
+            let p = self.candidate(i).propagate(r, start_s, start, s);
+            let e = [
+                p.altitude_m - actual.altitude_m,
+                p.climb_m_s - actual.climb_m_s,
+                p.accel_m_s2 - actual.accel_m_s2,
+            ];
+            for j in 0..3 {
+                let e2 = if e[j].is_finite() { e[j] * e[j] } else { f64::INFINITY };
+                row[j] = if row[j].is_nan() { e2 } else { row[j] + alpha * (e2 - row[j]) };
+            }
+        }
+        self.hindcast_mse = Some(mse);
+        for j in 0..3 {
+            let best_baseline = (1..CANDIDATES)
+                .min_by(|&a, &b| mse[a][j].total_cmp(&mse[b][j]))
+                .unwrap_or(1);
+            let learned_ok = self.grid.trained()
+                && mse[0][j] <= self.cfg.fallback_ratio * mse[best_baseline][j];
+            self.chosen[j] = if learned_ok { 0 } else { best_baseline };
+        }
+    }
+}
+
+impl Predictor for LearnedPredictor {
+    fn kind(&self) -> PredictorKind {
+        PredictorKind::Learned
+    }
+
+    fn on_command(&mut self, t_s: f64, accel_cmd_m_s2: f64) {
+        self.received.commands.push(t_s, accel_cmd_m_s2);
+    }
+
+    fn on_sample(&mut self, sample_time_s: f64, sample: VerticalState) {
+        if !self.received.push_sample(sample_time_s, sample) {
+            return;
+        }
+        self.grid.observe(&self.received);
+        self.adaptive.observe(&self.received);
+        if sample_time_s - self.last_hindcast_s >= self.cfg.hindcast_interval_s {
+            self.last_hindcast_s = sample_time_s;
+            self.hindcast(sample_time_s, sample);
+        }
+    }
+
+    fn predict(&mut self, now_s: f64) -> VerticalState {
+        let Some((s, x)) = self.received.samples.newest() else {
+            return self.initial;
+        };
+        let now_s = now_s.max(s);
+        let age = now_s - s;
+        self.typical_age_s += 0.01 * (age.max(self.cfg.grid_step_s) - self.typical_age_s);
+        let mut out = [0.0; 3];
+        let mut done = [false; CANDIDATES];
+        for j in 0..3 {
+            let i = self.chosen[j];
+            if done[i] {
+                continue;
+            }
+            done[i] = true;
+            let p = self.candidate(i).propagate(&self.received, s, x, now_s);
+            for (k, value) in [p.altitude_m, p.climb_m_s, p.accel_m_s2].into_iter().enumerate() {
+                if self.chosen[k] == i {
+                    out[k] = value;
+                }
+            }
+        }
+        VerticalState {
+            altitude_m: out[0],
+            climb_m_s: out[1],
+            accel_m_s2: out[2],
+        }
+    }
+
+    fn diagnostics(&self) -> PredictorDiagnostics {
+        PredictorDiagnostics {
+            fallback: self.chosen.iter().any(|&i| i != 0),
+            ..self.adaptive.diagnostics()
+        }
+    }
+}

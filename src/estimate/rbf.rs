@@ -1,0 +1,580 @@
+//! The paper's adaptive RBF neural-network observer (Eqs. 24, 33, 34) and the two predictors
+//! built on it: the causal `rbf` (observer on the delayed stream, learned model integrated over
+//! the delay window, Eq. 36's K correction from delayed data) and the non-causal `paper` (Eq. 36).
+
+use std::collections::VecDeque;
+
+use super::baseline::Received;
+use super::config::{BasisKind, EstimatorConfig, RbfConfig, SignMode};
+use super::stream::{add, integrate_accel_model, lerp_state};
+use super::{Predictor, PredictorDiagnostics, PredictorKind, VerticalState};
+
+/// Below this, a basis counts as inactive (every Gaussian has underflowed).
+pub(crate) const INACTIVE_BASIS_THRESHOLD: f64 = 1e-12;
+
+/// Gaussian basis Φ_j(ξ) = exp(−‖ξ − η_j‖² / (2σ²)) (Eq. 6).
+#[derive(Debug, Clone)]
+pub(crate) struct Basis {
+    kind: BasisKind,
+    centres: Vec<[f64; 3]>,
+    inv_two_sigma2: f64,
+}
+
+impl Basis {
+    pub(crate) fn new(cfg: &RbfConfig, kind: BasisKind) -> Self {
+        let (centres, width) = match kind {
+            BasisKind::Paper => (
+                cfg.paper_centres_h_m
+                    .iter()
+                    .zip(&cfg.paper_centres_vy_m_s)
+                    .zip(&cfg.paper_centres_ay_m_s2)
+                    .map(|((&h, &v), &a)| [h, v, a])
+                    .collect(),
+                cfg.paper_width,
+            ),
+            BasisKind::Normalised => (
+                cfg.normalised_centres_m_s2
+                    .iter()
+                    .map(|&a| [0.0, 0.0, a])
+                    .collect(),
+                cfg.normalised_width_m_s2,
+            ),
+        };
+        Self {
+            kind,
+            centres,
+            inv_two_sigma2: 1.0 / (2.0 * width * width),
+        }
+    }
+
+    pub(crate) fn len(&self) -> usize {
+        self.centres.len()
+    }
+
+    pub(crate) fn eval(&self, x: &[f64; 3], out: &mut [f64]) {
+        for (o, c) in out.iter_mut().zip(&self.centres) {
+            let d2 = match self.kind {
+                BasisKind::Paper => (x[0] - c[0]).powi(2) + (x[1] - c[1]).powi(2) + (x[2] - c[2]).powi(2),
+                BasisKind::Normalised => (x[2] - c[2]).powi(2),
+            };
+            *o = (-d2 * self.inv_two_sigma2).exp();
+        }
+    }
+
+    pub(crate) fn peak_activation(&self, x: &VerticalState) -> f64 {
+        let mut phi = vec![0.0; self.len()];
+        self.eval(&to_array(x), &mut phi);
+        phi.into_iter().fold(0.0, f64::max)
+    }
+}
+
+fn to_array(x: &VerticalState) -> [f64; 3] {
+    [x.altitude_m, x.climb_m_s, x.accel_m_s2]
+}
+
+fn from_array(x: &[f64; 3]) -> VerticalState {
+    VerticalState {
+        altitude_m: x[0],
+        climb_m_s: x[1],
+        accel_m_s2: x[2],
+    }
+}
+
+/// Most neurons any configured basis may have (fixed-size state for RK4).
+const MAX_NEURONS: usize = 16;
+/// State: x̂ (3), W1, W2, filtered regressor Φ̄ (MAX_NEURONS each).
+const OBS_DIM: usize = 3 + 3 * MAX_NEURONS;
+
+/// Sliding-term weight s(ỹ) so that v_i = −D_i s (Eq. 33).
+fn sliding(mode: SignMode, y_err: f64, boundary_layer: f64) -> f64 {
+    match mode {
+        SignMode::BoundaryLayer => (y_err / boundary_layer).clamp(-1.0, 1.0),
+        SignMode::StepAverage | SignMode::Sampled => {
+            if y_err > 0.0 {
+                1.0
+            } else if y_err < 0.0 {
+                -1.0
+            } else {
+                0.0
+            }
+        }
+    }
+}
+
+/// The adaptive RBF observer of Eq. 24 with the adaptive law of Eq. 34.
+#[derive(Debug, Clone)]
+pub(crate) struct Observer {
+    cfg: RbfConfig,
+    basis: Basis,
+    n: usize,
+    state: [f64; OBS_DIM],
+    /// Step-averaged −v1 − v2 of the last step, and its smoothed value for the forward model.
+    sliding_step_avg: f64,
+    sliding_smoothed: f64,
+    /// −v1 − v2 sampled at the start of the last step (the trap's value).
+    sliding_sampled: f64,
+    f_hat: f64,
+    g_hat: f64,
+}
+
+/// Smoothing time of the sliding term handed to the forward model.
+const SLIDING_SMOOTHING_S: f64 = 0.1;
+
+impl Observer {
+    pub(crate) fn new(cfg: &RbfConfig, basis: BasisKind, initial: VerticalState) -> Self {
+        let basis = Basis::new(cfg, basis);
+        let n = basis.len().min(MAX_NEURONS);
+        let mut state = [0.0; OBS_DIM];
+        state[..3].copy_from_slice(&to_array(&initial));
+        Self {
+            cfg: cfg.clone(),
+            basis,
+            n,
+            state,
+            sliding_step_avg: 0.0,
+            sliding_smoothed: 0.0,
+            sliding_sampled: 0.0,
+            f_hat: 0.0,
+            g_hat: 0.0,
+        }
+    }
+
+    pub(crate) fn estimate(&self) -> VerticalState {
+        from_array(&[self.state[0], self.state[1], self.state[2]])
+    }
+
+    fn weights(&self) -> (&[f64], &[f64]) {
+        let n = self.n;
+        (
+            &self.state[3..3 + n],
+            &self.state[3 + MAX_NEURONS..3 + MAX_NEURONS + n],
+        )
+    }
+
+    /// f̂(x) and ĝ(x) of Eq. 18 with the current weights.
+    pub(crate) fn f_g(&self, x: &[f64; 3]) -> (f64, f64) {
+        let mut phi = [0.0; MAX_NEURONS];
+        self.basis.eval(x, &mut phi[..self.n]);
+        let (w1, w2) = self.weights();
+        let f = w1.iter().zip(&phi).map(|(w, p)| w * p).sum();
+        let g = w2.iter().zip(&phi).map(|(w, p)| w * p).sum();
+        (f, g)
+    }
+
+    /// The slope the forward model adds for the sliding term (the trap: the sampled value).
+    pub(crate) fn forward_sliding(&self) -> f64 {
+        match self.cfg.sign_mode {
+            SignMode::Sampled => self.sliding_sampled,
+            SignMode::BoundaryLayer | SignMode::StepAverage => self.sliding_smoothed,
+        }
+    }
+
+    /// Derivative of the observer state; `y` is the measurement, `fixed_sliding` the sampled
+    /// sliding weight (trap mode). Returns the derivative and this stage's −v1 − v2.
+    fn derivative(
+        &self,
+        s: &[f64; OBS_DIM],
+        y: &[f64; 3],
+        u: f64,
+        fixed_sliding: Option<f64>,
+    ) -> ([f64; OBS_DIM], f64) {
+        let c = &self.cfg;
+        let n = self.n;
+        let x = [s[0], s[1], s[2]];
+        let mut phi = [0.0; MAX_NEURONS];
+        self.basis.eval(&x, &mut phi[..n]);
+        let w1 = &s[3..3 + n];
+        let w2 = &s[3 + MAX_NEURONS..3 + MAX_NEURONS + n];
+        let phi_f = &s[3 + 2 * MAX_NEURONS..3 + 2 * MAX_NEURONS + n];
+        let f_hat: f64 = w1.iter().zip(&phi).map(|(w, p)| w * p).sum();
+        let g_hat: f64 = w2.iter().zip(&phi).map(|(w, p)| w * p).sum();
+        let y_err = y[2] - x[2]; // the scalar ỹ of Eqs. 33–34 is the a_y channel
+        let sl = fixed_sliding.unwrap_or_else(|| sliding(c.sign_mode, y_err, c.boundary_layer));
+        let minus_v = (c.d1 + c.d2) * sl; // −v1 − v2, Eq. 33
+        let mut d = [0.0; OBS_DIM];
+        // Eq. 24
+        d[0] = x[1] + c.gamma[0] * (y[0] - x[0]);
+        d[1] = x[2] + c.gamma[1] * (y[1] - x[1]);
+        d[2] = f_hat + g_hat * u + minus_v + c.gamma[2] * y_err;
+        for j in 0..n {
+            // Eq. 34 with the regressor filtered by L⁻¹(s) = 1/(s + p)
+            d[3 + j] = c.f1 * phi_f[j] * y_err - c.kappa * c.f1 * y_err.abs() * w1[j];
+            d[3 + MAX_NEURONS + j] =
+                c.f2 * phi_f[j] * y_err * u - c.kappa * c.f2 * y_err.abs() * w2[j];
+            d[3 + 2 * MAX_NEURONS + j] = -c.regressor_filter_pole * phi_f[j] + phi[j];
+        }
+        (d, minus_v)
+    }
+
+    /// One RK4 step of length `h`; `y0`/`y1` the measurement at the step's ends (linear between),
+    /// `u_at` the command at a time offset into the step.
+    pub(crate) fn step(&mut self, h: f64, y0: &[f64; 3], y1: &[f64; 3], u_at: impl Fn(f64) -> f64) {
+        let y_mid = [
+            0.5 * (y0[0] + y1[0]),
+            0.5 * (y0[1] + y1[1]),
+            0.5 * (y0[2] + y1[2]),
+        ];
+        let fixed = (self.cfg.sign_mode == SignMode::Sampled)
+            .then(|| sliding(SignMode::Sampled, y0[2] - self.state[2], 1.0));
+        let (u0, um, u1) = (u_at(0.0), u_at(h / 2.0), u_at(h));
+        let s0 = self.state;
+        let (k1, m1) = self.derivative(&s0, y0, u0, fixed);
+        let (k2, m2) = self.derivative(&add(&s0, &k1, h / 2.0), &y_mid, um, fixed);
+        let (k3, m3) = self.derivative(&add(&s0, &k2, h / 2.0), &y_mid, um, fixed);
+        let (k4, m4) = self.derivative(&add(&s0, &k3, h), y1, u1, fixed);
+        let mut next = s0;
+        for i in 0..OBS_DIM {
+            next[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+        }
+        if next.iter().all(|v| v.is_finite()) {
+            self.state = next;
+        }
+        self.sliding_sampled = m1;
+        self.sliding_step_avg = (m1 + 2.0 * m2 + 2.0 * m3 + m4) / 6.0;
+        let w = 1.0 - (-h / SLIDING_SMOOTHING_S).exp();
+        self.sliding_smoothed += w * (self.sliding_step_avg - self.sliding_smoothed);
+        let x = [self.state[0], self.state[1], self.state[2]];
+        (self.f_hat, self.g_hat) = self.f_g(&x);
+    }
+
+    pub(crate) fn diagnostics(&self) -> PredictorDiagnostics {
+        PredictorDiagnostics {
+            f_hat: self.f_hat,
+            g_hat: self.g_hat,
+            fallback: false,
+        }
+    }
+}
+
+/// `rbf`: the observer runs on the delayed stream with time-aligned commands; the prediction
+/// integrates its learned model a_y' = f̂ + ĝ u − v̄ from the newest sample over the delay
+/// window, plus the K correction of Eq. 36 computed from delayed data only.
+pub(crate) struct CausalRbf {
+    received: Received,
+    observer: Observer,
+    observed_until: Option<(f64, VerticalState)>,
+    k: [f64; 3],
+    obs_step_s: f64,
+    step_s: f64,
+    initial: VerticalState,
+    /// The K correction (integrated) and the predictor's own outputs, for x̂(t − τ).
+    correction: [f64; 3],
+    outputs: VecDeque<(f64, VerticalState)>,
+    keep_s: f64,
+}
+
+impl CausalRbf {
+    pub(crate) fn new(cfg: &EstimatorConfig, initial: VerticalState, keep_s: f64) -> Self {
+        Self {
+            received: Received::new(keep_s),
+            observer: Observer::new(&cfg.rbf, cfg.rbf.basis, initial),
+            observed_until: None,
+            k: cfg.rbf.k,
+            obs_step_s: cfg.rbf.observer_step_s,
+            step_s: cfg.integration_step_s,
+            initial,
+            correction: [0.0; 3],
+            outputs: VecDeque::new(),
+            keep_s,
+        }
+    }
+
+    fn output_at(&self, t_s: f64) -> Option<VerticalState> {
+        let (t_first, _) = *self.outputs.front()?;
+        if t_s < t_first {
+            return None;
+        }
+        let i = self.outputs.partition_point(|&(t, _)| t <= t_s);
+        if i >= self.outputs.len() {
+            return self.outputs.back().map(|&(_, x)| x);
+        }
+        let (t0, x0) = self.outputs[i - 1];
+        let (t1, x1) = self.outputs[i];
+        Some(lerp_state(&x0, &x1, (t_s - t0) / (t1 - t0)))
+    }
+}
+
+impl Predictor for CausalRbf {
+    fn kind(&self) -> PredictorKind {
+        PredictorKind::Rbf
+    }
+
+    fn on_command(&mut self, t_s: f64, accel_cmd_m_s2: f64) {
+        self.received.commands.push(t_s, accel_cmd_m_s2);
+    }
+
+    fn on_sample(&mut self, sample_time_s: f64, sample: VerticalState) {
+        if !self.received.push_sample(sample_time_s, sample) {
+            return;
+        }
+        let Some((t0, y0)) = self.observed_until else {
+            self.observed_until = Some((sample_time_s, sample));
+            return;
+        };
+        // Observer in sample time: y linear between samples, u aligned with the sample times.
+        let span = sample_time_s - t0;
+        let n = (span / self.obs_step_s).ceil().max(1.0) as usize;
+        let h = span / n as f64;
+        let (a0, a1) = (to_array(&y0), to_array(&sample));
+        for i in 0..n {
+            let w0 = i as f64 / n as f64;
+            let w1 = (i + 1) as f64 / n as f64;
+            let lerp = |w: f64| {
+                [
+                    a0[0] + w * (a1[0] - a0[0]),
+                    a0[1] + w * (a1[1] - a0[1]),
+                    a0[2] + w * (a1[2] - a0[2]),
+                ]
+            };
+            let t_start = t0 + i as f64 * h;
+            let commands = &self.received.commands;
+            self.observer
+                .step(h, &lerp(w0), &lerp(w1), |dt| commands.at(t_start + dt));
+        }
+        self.observed_until = Some((sample_time_s, sample));
+    }
+
+    fn predict(&mut self, now_s: f64) -> VerticalState {
+        let Some((s, sample)) = self.received.samples.newest() else {
+            return self.initial;
+        };
+        let now_s = now_s.max(s);
+        let obs = &self.observer;
+        let sliding = obs.forward_sliding();
+        let commands = &self.received.commands;
+        let forward = integrate_accel_model(sample, s, now_s, self.step_s, |t, a| {
+            let (f, g) = obs.f_g(&[0.0, 0.0, a]);
+            f + g * commands.at(t) + sliding
+        });
+        // Eq. 36's K (ȳ − x̂(t − τ)) with x̂ the predictor's own earlier output for time s.
+        if let (Some(past), Some(&(t_last, _))) = (self.output_at(s), self.outputs.back()) {
+            let dt = (now_s - t_last).max(0.0);
+            let err = [
+                sample.altitude_m - past.altitude_m,
+                sample.climb_m_s - past.climb_m_s,
+                sample.accel_m_s2 - past.accel_m_s2,
+            ];
+            for i in 0..3 {
+                self.correction[i] += dt * self.k[i] * err[i];
+            }
+        }
+        let out = VerticalState {
+            altitude_m: forward.altitude_m + self.correction[0],
+            climb_m_s: forward.climb_m_s + self.correction[1],
+            accel_m_s2: forward.accel_m_s2 + self.correction[2],
+        };
+        if self.outputs.back().is_none_or(|&(t, _)| now_s > t) {
+            self.outputs.push_back((now_s, out));
+        }
+        while self
+            .outputs
+            .front()
+            .is_some_and(|&(t, _)| now_s - t > self.keep_s)
+        {
+            self.outputs.pop_front();
+        }
+        out
+    }
+
+    fn diagnostics(&self) -> PredictorDiagnostics {
+        self.observer.diagnostics()
+    }
+}
+
+/// `paper` (non-causal): Eq. 36 as printed. The observer sees the undelayed y; the predictor
+/// state integrates A x̂ + b(f̂ + ĝ u − v1 − v2 + Γ3 (y − x̂3)) + K (ȳ − x̂(t − τ)).
+pub(crate) struct PaperPredictor {
+    observer: Observer,
+    commands: super::stream::CommandHistory,
+    state: [f64; 3],
+    initial: VerticalState,
+    truth: Option<(f64, VerticalState)>,
+    newest_sample: Option<(f64, VerticalState)>,
+    history: VecDeque<(f64, [f64; 3])>,
+    cfg: RbfConfig,
+    keep_s: f64,
+}
+
+impl PaperPredictor {
+    pub(crate) fn new(cfg: &EstimatorConfig, initial: VerticalState) -> Self {
+        Self {
+            observer: Observer::new(&cfg.rbf, cfg.paper.basis, initial),
+            commands: super::stream::CommandHistory::new(),
+            state: to_array(&initial),
+            initial,
+            truth: None,
+            newest_sample: None,
+            history: VecDeque::new(),
+            cfg: cfg.rbf.clone(),
+            keep_s: 5.0,
+        }
+    }
+
+    /// x̂(t) from the stored history; before it starts, the initial value (pre-history).
+    fn delayed_state(&self, t_s: f64) -> [f64; 3] {
+        let Some(&(t_first, x_first)) = self.history.front() else {
+            return self.state;
+        };
+        if t_s <= t_first {
+            return if t_first <= 1e-12 { to_array(&self.initial) } else { x_first };
+        }
+        let i = self.history.partition_point(|&(t, _)| t <= t_s);
+        if i >= self.history.len() {
+            return self.state;
+        }
+        let (t0, x0) = self.history[i - 1];
+        let (t1, x1) = self.history[i];
+        let w = (t_s - t0) / (t1 - t0);
+        [
+            x0[0] + w * (x1[0] - x0[0]),
+            x0[1] + w * (x1[1] - x0[1]),
+            x0[2] + w * (x1[2] - x0[2]),
+        ]
+    }
+
+    fn derivative(&self, x: &[f64; 3], y: &[f64; 3], u: f64, k_term: &[f64; 3], fixed: Option<f64>) -> [f64; 3] {
+        let c = &self.cfg;
+        let (f, g) = self.observer.f_g(x);
+        let y_err = y[2] - x[2];
+        let sl = fixed.unwrap_or_else(|| sliding(c.sign_mode, y_err, c.boundary_layer));
+        [
+            x[1] + k_term[0],
+            x[2] + k_term[1],
+            f + g * u + (c.d1 + c.d2) * sl + c.gamma[2] * y_err + k_term[2],
+        ]
+    }
+
+    fn advance(&mut self, t0: f64, y0: VerticalState, t1: f64, y1: VerticalState) {
+        let span = t1 - t0;
+        let n = (span / self.cfg.observer_step_s).ceil().max(1.0) as usize;
+        let h = span / n as f64;
+        let (a0, a1) = (to_array(&y0), to_array(&y1));
+        for i in 0..n {
+            let ts = t0 + i as f64 * h;
+            let lerp = |w: f64| {
+                [
+                    a0[0] + w * (a1[0] - a0[0]),
+                    a0[1] + w * (a1[1] - a0[1]),
+                    a0[2] + w * (a1[2] - a0[2]),
+                ]
+            };
+            let (ys, ye) = (lerp(i as f64 / n as f64), lerp((i + 1) as f64 / n as f64));
+            let ym = lerp((i as f64 + 0.5) / n as f64);
+            let u = |t: f64| self.commands.at(t);
+            // K (ȳ − x̂(t − τ)) held over the step (Eq. 36).
+            let k_term = match self.newest_sample {
+                Some((s, bar)) => {
+                    let past = self.delayed_state(s);
+                    let bar = to_array(&bar);
+                    [
+                        self.cfg.k[0] * (bar[0] - past[0]),
+                        self.cfg.k[1] * (bar[1] - past[1]),
+                        self.cfg.k[2] * (bar[2] - past[2]),
+                    ]
+                }
+                None => [0.0; 3],
+            };
+            let fixed = (self.cfg.sign_mode == SignMode::Sampled)
+                .then(|| sliding(SignMode::Sampled, ys[2] - self.state[2], 1.0));
+            let x = self.state;
+            let k1 = self.derivative(&x, &ys, u(ts), &k_term, fixed);
+            let k2 = self.derivative(&add(&x, &k1, h / 2.0), &ym, u(ts + h / 2.0), &k_term, fixed);
+            let k3 = self.derivative(&add(&x, &k2, h / 2.0), &ym, u(ts + h / 2.0), &k_term, fixed);
+            let k4 = self.derivative(&add(&x, &k3, h), &ye, u(ts + h), &k_term, fixed);
+            let mut next = x;
+            for j in 0..3 {
+                next[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j]);
+            }
+            let commands = &self.commands;
+            self.observer.step(h, &ys, &ye, |dt| commands.at(ts + dt));
+            if next.iter().all(|v| v.is_finite()) {
+                self.state = next;
+            }
+            self.history.push_back((ts + h, self.state));
+        }
+        while self
+            .history
+            .front()
+            .is_some_and(|&(t, _)| t1 - t > self.keep_s)
+        {
+            self.history.pop_front();
+        }
+    }
+}
+
+impl Predictor for PaperPredictor {
+    fn kind(&self) -> PredictorKind {
+        PredictorKind::Paper
+    }
+
+    fn on_command(&mut self, t_s: f64, accel_cmd_m_s2: f64) {
+        self.commands.push(t_s, accel_cmd_m_s2);
+        self.commands.forget_before(t_s - 1.0);
+    }
+
+    fn on_sample(&mut self, sample_time_s: f64, sample: VerticalState) {
+        if self.newest_sample.is_none_or(|(s, _)| sample_time_s > s) {
+            self.newest_sample = Some((sample_time_s, sample));
+        }
+    }
+
+    fn on_truth(&mut self, t_s: f64, truth: VerticalState) {
+        match self.truth {
+            None => {
+                self.history.push_back((t_s, self.state));
+                self.truth = Some((t_s, truth));
+            }
+            Some((t0, y0)) if t_s > t0 => {
+                self.advance(t0, y0, t_s, truth);
+                self.truth = Some((t_s, truth));
+            }
+            Some(_) => {}
+        }
+    }
+
+    fn predict(&mut self, _now_s: f64) -> VerticalState {
+        from_array(&self.state)
+    }
+
+    fn diagnostics(&self) -> PredictorDiagnostics {
+        self.observer.diagnostics()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn paper_basis_underflows_at_8000_m_and_normalised_does_not() {
+        let cfg = EstimatorConfig::default();
+        let x = VerticalState {
+            altitude_m: 8000.0,
+            climb_m_s: 0.0,
+            accel_m_s2: 0.0,
+        };
+        assert_eq!(Basis::new(&cfg.rbf, BasisKind::Paper).peak_activation(&x), 0.0);
+        assert!(Basis::new(&cfg.rbf, BasisKind::Normalised).peak_activation(&x) > 0.5);
+    }
+
+    /// Observer fed an exact plant a_y' = f + g u: it tracks, and the learned f̂ + ĝ u follows.
+    #[test]
+    fn observer_tracks_a_known_plant() {
+        let cfg = EstimatorConfig::default();
+        let mut obs = Observer::new(&cfg.rbf, BasisKind::Normalised, VerticalState::default());
+        let (dt, mut x) = (0.001, [0.0f64; 3]);
+        let u = |t: f64| 2.0 * (0.5 * t).sin();
+        let mut worst: f64 = 0.0;
+        for k in 0..20_000 {
+            let t = k as f64 * dt;
+            let rate = 2.0 * (u(t) - x[2]);
+            let next = [x[0] + dt * x[1], x[1] + dt * x[2], x[2] + dt * rate];
+            obs.step(dt, &x, &next, |h| u(t + h));
+            x = next;
+            if t > 10.0 {
+                worst = worst.max((obs.estimate().accel_m_s2 - x[2]).abs());
+            }
+        }
+        assert!(worst < 0.01, "{worst}");
+    }
+}

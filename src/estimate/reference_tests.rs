@@ -1,0 +1,168 @@
+//! Runs the predictors over the reference trajectories of an independent implementation
+//! (`data/reference/ref_{A,B}_100Hz.csv.gz`, paper scenario, hold delay seed 12345): truth
+//! interpolated to 1 kHz, the delayed stream rebuilt with the SPEC 3 rule, RMS for t ≥ 3 s.
+
+use std::io::Read;
+
+use super::{EstimatorConfig, PredictorKind, VerticalState, build};
+
+const REFERENCE_DIR: &str = "/work/shared/data/reference";
+
+pub(crate) struct Reference {
+    pub(crate) columns: Vec<String>,
+    pub(crate) rows: Vec<Vec<f64>>,
+}
+
+impl Reference {
+    pub(crate) fn load(airframe: char) -> Option<Reference> {
+        let path = format!("{REFERENCE_DIR}/ref_{airframe}_100Hz.csv.gz");
+        let file = std::fs::File::open(&path).ok()?;
+        let mut text = String::new();
+        flate2::read::GzDecoder::new(file)
+            .read_to_string(&mut text)
+            .ok()?;
+        let mut lines = text.lines();
+        let columns = lines.next()?.split(',').map(str::to_string).collect();
+        let rows = lines
+            .map(|l| l.split(',').map(|v| v.parse().unwrap_or(f64::NAN)).collect())
+            .collect();
+        Some(Reference { columns, rows })
+    }
+
+    pub(crate) fn column(&self, name: &str) -> usize {
+        self.columns
+            .iter()
+            .position(|c| c == name)
+            .unwrap_or_else(|| panic!("no column {name}"))
+    }
+
+    fn state(&self, prefix: &str, row: usize) -> VerticalState {
+        let r = &self.rows[row];
+        VerticalState {
+            altitude_m: r[self.column(&format!("{prefix}_H"))],
+            climb_m_s: r[self.column(&format!("{prefix}_Vy"))],
+            accel_m_s2: r[self.column(&format!("{prefix}_ay"))],
+        }
+    }
+
+    /// Truth at any time, linear between the 100 Hz rows.
+    pub(crate) fn truth_at(&self, t_s: f64) -> VerticalState {
+        let pos = (t_s * 100.0).clamp(0.0, (self.rows.len() - 1) as f64);
+        let i = (pos.floor() as usize).min(self.rows.len() - 2);
+        let w = pos - i as f64;
+        let (a, b) = (self.state("true", i), self.state("true", i + 1));
+        super::stream::lerp_state(&a, &b, w)
+    }
+
+    /// RMS over t ≥ 3 s of a reference column family against the truth.
+    pub(crate) fn rms(&self, prefix: &str) -> [f64; 3] {
+        let mut acc = [0.0; 3];
+        let mut n = 0.0;
+        for row in 300..self.rows.len() {
+            let (p, t) = (self.state(prefix, row), self.state("true", row));
+            acc[0] += (p.altitude_m - t.altitude_m).powi(2);
+            acc[1] += (p.climb_m_s - t.climb_m_s).powi(2);
+            acc[2] += (p.accel_m_s2 - t.accel_m_s2).powi(2);
+            n += 1.0;
+        }
+        acc.map(|a| (a / n).sqrt())
+    }
+}
+
+/// The paper's hold delay (SPEC 3): knot j covers [j·0.5, (j+1)·0.5), value 0.6·U_j.
+pub(crate) fn hold_delays(seed: u64, count: usize) -> Vec<f64> {
+    let mut state = seed;
+    (0..count)
+        .map(|_| {
+            state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut z = state;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            z ^= z >> 31;
+            0.6 * ((z >> 11) as f64 * 2f64.powi(-53))
+        })
+        .collect()
+}
+
+fn command(t: f64) -> f64 {
+    3.0 * (0.25 * t).sin() + 3.0 * (0.01 * t).sin()
+}
+
+/// RMS (H, V_y, a_y) over t ≥ 3 s of each predictor on the reference flight, to `duration_s`.
+pub(crate) fn run(
+    reference: &Reference,
+    kinds: &[PredictorKind],
+    cfg: &EstimatorConfig,
+    duration_s: f64,
+) -> Vec<[f64; 3]> {
+    let dt = 0.001;
+    let knots = hold_delays(12345, (duration_s / 0.5) as usize + 2);
+    let x0 = reference.truth_at(0.0);
+    let initial = VerticalState {
+        altitude_m: x0.altitude_m + 1.0,
+        climb_m_s: x0.climb_m_s + 0.5,
+        accel_m_s2: x0.accel_m_s2 + 0.1,
+    };
+    let mut predictors: Vec<_> = kinds
+        .iter()
+        .map(|&k| build(k, cfg, initial, 0.6).unwrap())
+        .collect();
+    let mut acc = vec![[0.0; 3]; kinds.len()];
+    let mut count = 0.0;
+    let mut s_eff: f64 = 0.0;
+    let steps = (duration_s / dt).round() as usize;
+    for k in 0..=steps {
+        let t = k as f64 * dt;
+        let tau = knots[((t / 0.5).floor() as usize).min(knots.len() - 1)];
+        s_eff = s_eff.max(t - tau);
+        let sample = reference.truth_at(s_eff.max(0.0));
+        let truth = reference.truth_at(t);
+        for p in predictors.iter_mut() {
+            p.on_command(t, command(t));
+            p.on_sample(s_eff, sample);
+            p.on_truth(t, truth);
+        }
+        let scored = t >= 3.0;
+        if scored {
+            count += 1.0;
+        }
+        for (p, a) in predictors.iter_mut().zip(acc.iter_mut()) {
+            let x = p.predict(t);
+            if scored {
+                a[0] += (x.altitude_m - truth.altitude_m).powi(2);
+                a[1] += (x.climb_m_s - truth.climb_m_s).powi(2);
+                a[2] += (x.accel_m_s2 - truth.accel_m_s2).powi(2);
+            }
+        }
+    }
+    acc.into_iter().map(|a| a.map(|v| (v / count).sqrt())).collect()
+}
+
+#[test]
+fn hold_delay_knots_match_the_spec() {
+    let k = hold_delays(12345, 5);
+    for (got, want) in k.iter().zip([0.0798478, 0.1229, 0.0717, 0.1057, 0.3041]) {
+        assert!((got - want).abs() < 1e-4, "{got} vs {want}");
+    }
+}
+
+/// Prints the full comparison (100 s, both airframes): `cargo test --lib reference_table -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn reference_table() {
+    let cfg = EstimatorConfig::default();
+    for airframe in ['A', 'B'] {
+        let Some(reference) = Reference::load(airframe) else {
+            eprintln!("reference data not found");
+            return;
+        };
+        let rms = run(&reference, &PredictorKind::ALL, &cfg, 100.0);
+        for (kind, r) in PredictorKind::ALL.iter().zip(rms) {
+            println!("{airframe} {:15} H {:9.4e}  Vy {:9.4e}  ay {:9.4e}", kind.name(), r[0], r[1], r[2]);
+        }
+        for prefix in ["delayed", "pred_ca", "pred_adaptive_smith", "pred_causal_fwd_ay", "pred_causal_k_ay", "pred_paper_literal"] {
+            let r = reference.rms(prefix);
+            println!("{airframe} ref {:22} H {:9.4e}  Vy {:9.4e}  ay {:9.4e}", prefix, r[0], r[1], r[2]);
+        }
+    }
+}

@@ -1,0 +1,330 @@
+//! What every causal predictor knows: the delayed samples received so far (with their vehicle
+//! timestamps) and the pilot commands sent, both as short time-ordered histories, plus the
+//! forward integration of a model over the delay window with the buffered commands.
+
+use std::collections::VecDeque;
+
+use super::VerticalState;
+
+/// Delayed samples, oldest first; only strictly newer samples are kept.
+#[derive(Debug, Clone)]
+pub(crate) struct SampleHistory {
+    samples: VecDeque<(f64, VerticalState)>,
+    keep_s: f64,
+}
+
+impl SampleHistory {
+    pub(crate) fn new(keep_s: f64) -> Self {
+        Self {
+            samples: VecDeque::new(),
+            keep_s,
+        }
+    }
+
+    /// Adds a sample; returns false (and keeps nothing) when it is not newer than the newest.
+    pub(crate) fn push(&mut self, t_s: f64, sample: VerticalState) -> bool {
+        if !t_s.is_finite() || !is_finite_state(&sample) {
+            return false;
+        }
+        if let Some(&(newest, _)) = self.samples.back()
+            && t_s <= newest
+        {
+            return false;
+        }
+        self.samples.push_back((t_s, sample));
+        while self.samples.len() > 2
+            && self.samples.get(1).is_some_and(|&(t1, _)| t_s - t1 > self.keep_s)
+        {
+            self.samples.pop_front();
+        }
+        true
+    }
+
+    pub(crate) fn newest(&self) -> Option<(f64, VerticalState)> {
+        self.samples.back().copied()
+    }
+
+    pub(crate) fn oldest_time_s(&self) -> Option<f64> {
+        self.samples.front().map(|&(t, _)| t)
+    }
+
+    pub(crate) fn len(&self) -> usize {
+        self.samples.len()
+    }
+
+    /// The sample just before the newest one, if any.
+    pub(crate) fn previous(&self) -> Option<(f64, VerticalState)> {
+        let n = self.samples.len();
+        (n >= 2).then(|| self.samples[n - 2])
+    }
+
+    /// Linear interpolation of the history at `t_s`, clamped to the ends.
+    pub(crate) fn at(&self, t_s: f64) -> Option<VerticalState> {
+        let (first_t, first) = *self.samples.front()?;
+        let (last_t, last) = *self.samples.back()?;
+        if t_s <= first_t {
+            return Some(first);
+        }
+        if t_s >= last_t {
+            return Some(last);
+        }
+        let i = self.samples.partition_point(|&(t, _)| t <= t_s);
+        let (t0, x0) = self.samples[i - 1];
+        let (t1, x1) = self.samples[i];
+        let w = (t_s - t0) / (t1 - t0);
+        Some(lerp_state(&x0, &x1, w))
+    }
+
+    /// The gap between the samples that bracket `t_s` (0 outside the history).
+    pub(crate) fn gap_around_s(&self, t_s: f64) -> f64 {
+        let i = self.samples.partition_point(|&(t, _)| t <= t_s);
+        if i == 0 || i >= self.samples.len() {
+            return 0.0;
+        }
+        self.samples[i].0 - self.samples[i - 1].0
+    }
+}
+
+pub(crate) fn lerp_state(x0: &VerticalState, x1: &VerticalState, w: f64) -> VerticalState {
+    VerticalState {
+        altitude_m: x0.altitude_m + w * (x1.altitude_m - x0.altitude_m),
+        climb_m_s: x0.climb_m_s + w * (x1.climb_m_s - x0.climb_m_s),
+        accel_m_s2: x0.accel_m_s2 + w * (x1.accel_m_s2 - x0.accel_m_s2),
+    }
+}
+
+pub(crate) fn is_finite_state(x: &VerticalState) -> bool {
+    x.altitude_m.is_finite() && x.climb_m_s.is_finite() && x.accel_m_s2.is_finite()
+}
+
+/// Pilot commands as a piecewise-constant signal: each value holds from its time on.
+#[derive(Debug, Clone)]
+pub(crate) struct CommandHistory {
+    commands: VecDeque<(f64, f64)>,
+}
+
+impl CommandHistory {
+    pub(crate) fn new() -> Self {
+        Self {
+            commands: VecDeque::new(),
+        }
+    }
+
+    pub(crate) fn push(&mut self, t_s: f64, accel_cmd_m_s2: f64) {
+        if !t_s.is_finite() || !accel_cmd_m_s2.is_finite() {
+            return;
+        }
+        // A command for an earlier time rewrites what follows it (a corrected schedule).
+        while self.commands.back().is_some_and(|&(t, _)| t >= t_s) {
+            self.commands.pop_back();
+        }
+        self.commands.push_back((t_s, accel_cmd_m_s2));
+    }
+
+    /// Drops commands no longer needed for times at or after `t_s` (keeps the one in effect).
+    pub(crate) fn forget_before(&mut self, t_s: f64) {
+        while self.commands.len() > 1 && self.commands.get(1).is_some_and(|&(t, _)| t <= t_s) {
+            self.commands.pop_front();
+        }
+    }
+
+    /// The command in effect at `t_s` (0 before the first command: the vehicle's default).
+    pub(crate) fn at(&self, t_s: f64) -> f64 {
+        let i = self.commands.partition_point(|&(t, _)| t <= t_s);
+        if i == 0 {
+            0.0
+        } else {
+            self.commands[i - 1].1
+        }
+    }
+
+    /// Mean command over [t0, t1] (the exact integral of the piecewise-constant signal).
+    pub(crate) fn mean(&self, t0_s: f64, t1_s: f64) -> f64 {
+        if t1_s <= t0_s {
+            return self.at(t0_s);
+        }
+        let mut i = self.commands.partition_point(|&(t, _)| t <= t0_s);
+        let mut value = if i == 0 {
+            0.0
+        } else {
+            self.commands[i - 1].1
+        };
+        let mut t = t0_s;
+        let mut integral = 0.0;
+        while i < self.commands.len() && self.commands[i].0 < t1_s {
+            let (ti, ui) = self.commands[i];
+            integral += value * (ti - t);
+            t = ti;
+            value = ui;
+            i += 1;
+        }
+        integral += value * (t1_s - t);
+        integral / (t1_s - t0_s)
+    }
+}
+
+/// Integrates a_y' = `accel_rate(t, a_y)` together with V_y' = a_y, H' = V_y from `start` at
+/// `t0_s` to `t1_s` by RK4 with steps no longer than `max_step_s`.
+pub(crate) fn integrate_accel_model(
+    start: VerticalState,
+    t0_s: f64,
+    t1_s: f64,
+    max_step_s: f64,
+    accel_rate: impl Fn(f64, f64) -> f64,
+) -> VerticalState {
+    let span = t1_s - t0_s;
+    if span <= 0.0 {
+        return start;
+    }
+    let n = (span / max_step_s).ceil().max(1.0);
+    let h = span / n;
+    let mut x = [start.altitude_m, start.climb_m_s, start.accel_m_s2];
+    let f = |t: f64, x: &[f64; 3]| [x[1], x[2], accel_rate(t, x[2])];
+    let mut t = t0_s;
+    for _ in 0..n as usize {
+        let k1 = f(t, &x);
+        let k2 = f(t + h / 2.0, &add(&x, &k1, h / 2.0));
+        let k3 = f(t + h / 2.0, &add(&x, &k2, h / 2.0));
+        let k4 = f(t + h, &add(&x, &k3, h));
+        for i in 0..3 {
+            x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+        }
+        t += h;
+    }
+    VerticalState {
+        altitude_m: x[0],
+        climb_m_s: x[1],
+        accel_m_s2: x[2],
+    }
+}
+
+pub(crate) fn add<const N: usize>(x: &[f64; N], k: &[f64; N], h: f64) -> [f64; N] {
+    let mut out = *x;
+    for i in 0..N {
+        out[i] += h * k[i];
+    }
+    out
+}
+
+/// Recursive least squares with exponential forgetting, for small fixed-size models.
+#[derive(Debug, Clone)]
+pub(crate) struct Rls<const N: usize> {
+    pub(crate) theta: [f64; N],
+    p: [[f64; N]; N],
+    p_max: f64,
+}
+
+impl<const N: usize> Rls<N> {
+    pub(crate) fn new(theta0: [f64; N], p0_diag: [f64; N]) -> Self {
+        let mut p = [[0.0; N]; N];
+        for i in 0..N {
+            p[i][i] = p0_diag[i];
+        }
+        let p_max = p0_diag.iter().cloned().fold(0.0, f64::max) * 10.0;
+        Self {
+            theta: theta0,
+            p,
+            p_max,
+        }
+    }
+
+    /// One update with regressor `phi`, target `y` and forgetting factor `lambda` (0 < λ ≤ 1).
+    pub(crate) fn update(&mut self, phi: &[f64; N], y: f64, lambda: f64) {
+        let mut p_phi = [0.0; N];
+        for i in 0..N {
+            p_phi[i] = (0..N).map(|j| self.p[i][j] * phi[j]).sum();
+        }
+        let denom = lambda + (0..N).map(|i| phi[i] * p_phi[i]).sum::<f64>();
+        if !denom.is_finite() || denom <= 0.0 {
+            return;
+        }
+        let err = y - (0..N).map(|i| self.theta[i] * phi[i]).sum::<f64>();
+        if !err.is_finite() {
+            return;
+        }
+        for i in 0..N {
+            self.theta[i] += p_phi[i] / denom * err;
+        }
+        for i in 0..N {
+            for j in 0..N {
+                self.p[i][j] = (self.p[i][j] - p_phi[i] * p_phi[j] / denom) / lambda;
+            }
+        }
+        // Bounded covariance: forgetting without excitation must not blow P up.
+        for i in 0..N {
+            if self.p[i][i] > self.p_max {
+                let s = self.p_max / self.p[i][i];
+                for j in 0..N {
+                    self.p[i][j] *= s.sqrt();
+                    self.p[j][i] *= s.sqrt();
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn state(a: f64) -> VerticalState {
+        VerticalState {
+            altitude_m: 10.0 * a,
+            climb_m_s: a,
+            accel_m_s2: -a,
+        }
+    }
+
+    #[test]
+    fn history_ignores_non_newer_samples_and_interpolates() {
+        let mut h = SampleHistory::new(10.0);
+        assert!(h.push(1.0, state(1.0)));
+        assert!(!h.push(1.0, state(5.0)));
+        assert!(!h.push(0.5, state(5.0)));
+        assert!(h.push(2.0, state(3.0)));
+        let mid = h.at(1.5).unwrap();
+        assert!((mid.climb_m_s - 2.0).abs() < 1e-12);
+        assert_eq!(h.at(0.0).unwrap(), state(1.0));
+        assert_eq!(h.at(9.0).unwrap(), state(3.0));
+        assert!(!h.push(f64::NAN, state(1.0)));
+    }
+
+    #[test]
+    fn command_mean_is_the_exact_integral() {
+        let mut c = CommandHistory::new();
+        c.push(0.0, 1.0);
+        c.push(1.0, 3.0);
+        assert_eq!(c.at(-1.0), 0.0);
+        assert_eq!(c.at(0.5), 1.0);
+        assert_eq!(c.at(1.0), 3.0);
+        assert!((c.mean(0.5, 1.5) - 2.0).abs() < 1e-12);
+        assert!((c.mean(-1.0, 1.0) - 0.5).abs() < 1e-12);
+        c.forget_before(1.2);
+        assert_eq!(c.at(1.1), 3.0);
+    }
+
+    #[test]
+    fn rk4_integrates_constant_jerk_exactly() {
+        let x0 = VerticalState {
+            altitude_m: 100.0,
+            climb_m_s: 2.0,
+            accel_m_s2: 1.0,
+        };
+        let x = integrate_accel_model(x0, 0.0, 0.37, 0.01, |_, _| 0.5);
+        let t: f64 = 0.37;
+        let h = 100.0 + 2.0 * t + 0.5 * t * t + 0.5 * t.powi(3) / 6.0;
+        assert!((x.altitude_m - h).abs() < 1e-10);
+        assert!((x.accel_m_s2 - (1.0 + 0.5 * t)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn rls_identifies_a_linear_map() {
+        let mut rls = Rls::new([0.0, 0.0], [100.0, 100.0]);
+        for k in 0..200 {
+            let x = (k as f64 * 0.37).sin();
+            rls.update(&[x, 1.0], 2.5 * x - 0.7, 1.0);
+        }
+        assert!((rls.theta[0] - 2.5).abs() < 1e-3);
+        assert!((rls.theta[1] + 0.7).abs() < 1e-3);
+    }
+}
