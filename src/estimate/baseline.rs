@@ -86,10 +86,8 @@ impl Model for ConstantAcceleration {
             _ => 0.0,
         };
         VerticalState {
-            altitude_m: x.altitude_m
-                + x.climb_m_s * age
-                + x.accel_m_s2 * age * age / 2.0
-                + jerk * age.powi(3) / 6.0,
+            // The jerk term stays out of H, as in the reference implementation (SPEC 4 figures).
+            altitude_m: x.altitude_m + x.climb_m_s * age + x.accel_m_s2 * age * age / 2.0,
             climb_m_s: x.climb_m_s + x.accel_m_s2 * age + jerk * age * age / 2.0,
             accel_m_s2: x.accel_m_s2 + jerk * age,
         }
@@ -116,7 +114,7 @@ impl Model for FixedFirstOrder {
 pub(crate) struct AdaptiveFirstOrder {
     cfg: AdaptiveSmithConfig,
     step_s: f64,
-    rls: Rls<2>,
+    rls: Rls,
     /// Time up to which the filters have run, and the filtered a_y and u there.
     filtered_until_s: Option<f64>,
     accel_f: f64,
@@ -129,7 +127,7 @@ impl AdaptiveFirstOrder {
         Self {
             cfg: a.clone(),
             step_s: cfg.integration_step_s,
-            rls: Rls::new(a.theta0, a.p0),
+            rls: Rls::new(&a.theta0, &a.p0),
             filtered_until_s: None,
             accel_f: 0.0,
             command_f: 0.0,
@@ -310,10 +308,36 @@ mod tests {
     }
 
     #[test]
-    fn ca_is_exact_on_a_constant_jerk_plant() {
-        let worst = run(predictor(PredictorKind::Ca).as_mut(), cubic, |_| 0.0, 0.4, 3.0);
-        assert!(worst < 1e-6, "{worst}");
-        let none = run(predictor(PredictorKind::None).as_mut(), cubic, |_| 0.0, 0.4, 3.0);
+    fn ca_is_exact_on_a_constant_acceleration_plant() {
+        let parabola = |t: f64| VerticalState {
+            altitude_m: 1000.0 + 5.0 * t + 0.75 * t * t,
+            climb_m_s: 5.0 + 1.5 * t,
+            accel_m_s2: 1.5,
+        };
+        let worst = run(
+            predictor(PredictorKind::Ca).as_mut(),
+            parabola,
+            |_| 0.0,
+            0.4,
+            3.0,
+        );
+        assert!(worst < 1e-9, "{worst}");
+        // With constant jerk only H misses, by j τ³/6 (the jerk term stays out of H).
+        let worst = run(
+            predictor(PredictorKind::Ca).as_mut(),
+            cubic,
+            |_| 0.0,
+            0.4,
+            3.0,
+        );
+        assert!((worst - 0.3 * 0.4f64.powi(3) / 6.0).abs() < 1e-6, "{worst}");
+        let none = run(
+            predictor(PredictorKind::None).as_mut(),
+            cubic,
+            |_| 0.0,
+            0.4,
+            3.0,
+        );
         assert!(none > 1.0);
     }
 
@@ -331,7 +355,13 @@ mod tests {
 
     #[test]
     fn smith_is_exact_on_its_own_plant() {
-        let worst = run(predictor(PredictorKind::Smith).as_mut(), first_order(0.5), |_| 2.0, 0.3, 4.0);
+        let worst = run(
+            predictor(PredictorKind::Smith).as_mut(),
+            first_order(0.5),
+            |_| 2.0,
+            0.3,
+            4.0,
+        );
         assert!(worst < 1e-7, "{worst}");
     }
 
@@ -346,7 +376,13 @@ mod tests {
         for k in 0..40_000 {
             let t = k as f64 * dt;
             received.commands.push(t, u(t));
-            received.push_sample(t, VerticalState { accel_m_s2: a, ..Default::default() });
+            received.push_sample(
+                t,
+                VerticalState {
+                    accel_m_s2: a,
+                    ..Default::default()
+                },
+            );
             model.observe(&received);
             a += dt * (u(t) - a) / t_const;
         }

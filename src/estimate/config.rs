@@ -108,6 +108,8 @@ pub struct RbfConfig {
 pub struct PaperConfig {
     /// The non-causal `paper` predictor's basis (the paper's own by default).
     pub basis: BasisKind,
+    /// The sliding term's evaluation for `paper` (the observer and the predictor state).
+    pub sign_mode: SignMode,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -173,12 +175,13 @@ impl Default for EstimatorConfig {
             },
             paper: PaperConfig {
                 basis: BasisKind::Paper,
+                sign_mode: SignMode::BoundaryLayer,
             },
             learned: LearnedConfig {
                 grid_step_s: 0.01,
                 accel_order: 4,
                 command_order: 4,
-                forgetting_time_s: 30.0,
+                forgetting_time_s: 3.0,
                 p0: 100.0,
                 max_sample_gap_steps: 2.5,
                 warmup_updates: 200,
@@ -194,7 +197,9 @@ impl EstimatorConfig {
     /// `paper` / `default` (the built-in file) or a path to a TOML file.
     pub fn load(name_or_path: &str) -> Result<Self, EstimateError> {
         match name_or_path {
-            "paper" | "default" => Self::from_toml_str(BUILTIN_ESTIMATOR_TOML, "built-in estimator"),
+            "paper" | "default" => {
+                Self::from_toml_str(BUILTIN_ESTIMATOR_TOML, "built-in estimator")
+            }
             path => {
                 let text =
                     std::fs::read_to_string(Path::new(path)).map_err(|e| EstimateError::Io {
@@ -237,27 +242,48 @@ impl EstimatorConfig {
         let positive = [
             ("estimator.integration_step_s", self.integration_step_s),
             ("estimator.ca.jerk_window_s", self.ca.jerk_window_s),
-            ("estimator.smith.time_constant_s", self.smith.time_constant_s),
-            ("estimator.adaptive_smith.filter_rad_s", self.adaptive_smith.filter_rad_s),
+            (
+                "estimator.smith.time_constant_s",
+                self.smith.time_constant_s,
+            ),
+            (
+                "estimator.adaptive_smith.filter_rad_s",
+                self.adaptive_smith.filter_rad_s,
+            ),
             (
                 "estimator.adaptive_smith.forgetting_time_s",
                 self.adaptive_smith.forgetting_time_s,
             ),
             ("estimator.adaptive_smith.c_min", self.adaptive_smith.c_min),
             ("estimator.rbf.paper_width", self.rbf.paper_width),
-            ("estimator.rbf.normalised_width_m_s2", self.rbf.normalised_width_m_s2),
+            (
+                "estimator.rbf.normalised_width_m_s2",
+                self.rbf.normalised_width_m_s2,
+            ),
             ("estimator.rbf.boundary_layer", self.rbf.boundary_layer),
             ("estimator.rbf.observer_step_s", self.rbf.observer_step_s),
             ("estimator.learned.grid_step_s", self.learned.grid_step_s),
-            ("estimator.learned.forgetting_time_s", self.learned.forgetting_time_s),
+            (
+                "estimator.learned.forgetting_time_s",
+                self.learned.forgetting_time_s,
+            ),
             ("estimator.learned.p0", self.learned.p0),
-            ("estimator.learned.max_sample_gap_steps", self.learned.max_sample_gap_steps),
-            ("estimator.learned.hindcast_interval_s", self.learned.hindcast_interval_s),
+            (
+                "estimator.learned.max_sample_gap_steps",
+                self.learned.max_sample_gap_steps,
+            ),
+            (
+                "estimator.learned.hindcast_interval_s",
+                self.learned.hindcast_interval_s,
+            ),
             (
                 "estimator.learned.hindcast_time_constant_s",
                 self.learned.hindcast_time_constant_s,
             ),
-            ("estimator.learned.fallback_ratio", self.learned.fallback_ratio),
+            (
+                "estimator.learned.fallback_ratio",
+                self.learned.fallback_ratio,
+            ),
         ];
         for (key, v) in positive {
             if !(v.is_finite() && v > 0.0) {
@@ -271,12 +297,27 @@ impl EstimatorConfig {
             return bad("estimator.adaptive_smith.c_max", "must be at least c_min");
         }
         let finite_lists: [(&str, &[f64]); 9] = [
-            ("estimator.adaptive_smith.theta0", &self.adaptive_smith.theta0),
+            (
+                "estimator.adaptive_smith.theta0",
+                &self.adaptive_smith.theta0,
+            ),
             ("estimator.adaptive_smith.p0", &self.adaptive_smith.p0),
-            ("estimator.rbf.paper_centres_h_m", &self.rbf.paper_centres_h_m),
-            ("estimator.rbf.paper_centres_vy_m_s", &self.rbf.paper_centres_vy_m_s),
-            ("estimator.rbf.paper_centres_ay_m_s2", &self.rbf.paper_centres_ay_m_s2),
-            ("estimator.rbf.normalised_centres_m_s2", &self.rbf.normalised_centres_m_s2),
+            (
+                "estimator.rbf.paper_centres_h_m",
+                &self.rbf.paper_centres_h_m,
+            ),
+            (
+                "estimator.rbf.paper_centres_vy_m_s",
+                &self.rbf.paper_centres_vy_m_s,
+            ),
+            (
+                "estimator.rbf.paper_centres_ay_m_s2",
+                &self.rbf.paper_centres_ay_m_s2,
+            ),
+            (
+                "estimator.rbf.normalised_centres_m_s2",
+                &self.rbf.normalised_centres_m_s2,
+            ),
             ("estimator.rbf.gamma", &self.rbf.gamma),
             ("estimator.rbf.k", &self.rbf.k),
             (
@@ -345,15 +386,21 @@ mod tests {
         let err = EstimatorConfig::from_toml_str(&text, "my.toml")
             .unwrap_err()
             .to_string();
-        assert!(err.contains("my.toml") && err.contains("time_constant_s"), "{err}");
+        assert!(
+            err.contains("my.toml") && err.contains("time_constant_s"),
+            "{err}"
+        );
     }
 
     #[test]
     fn bad_values_are_rejected() {
-        let text = BUILTIN_ESTIMATOR_TOML.replace("integration_step_s = 0.01", "integration_step_s = 0.05");
+        let text = BUILTIN_ESTIMATOR_TOML
+            .replace("integration_step_s = 0.01", "integration_step_s = 0.05");
         assert!(EstimatorConfig::from_toml_str(&text, "x").is_err());
         let text = BUILTIN_ESTIMATOR_TOML.replace("f1 = 15000.0", "f1 = nan");
-        let err = EstimatorConfig::from_toml_str(&text, "x").unwrap_err().to_string();
+        let err = EstimatorConfig::from_toml_str(&text, "x")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("f1"), "{err}");
         assert!(EstimatorConfig::load("/nonexistent/estimator.toml").is_err());
     }

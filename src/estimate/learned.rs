@@ -5,68 +5,14 @@
 
 use super::baseline::{AdaptiveFirstOrder, ConstantAcceleration, Hold, Model, Received};
 use super::config::{EstimatorConfig, LearnedConfig};
+use super::stream::Rls;
 use super::{Predictor, PredictorDiagnostics, PredictorKind, VerticalState};
-
-/// RLS with a run-time number of parameters.
-#[derive(Debug, Clone)]
-struct DynRls {
-    theta: Vec<f64>,
-    p: Vec<f64>,
-    n: usize,
-    p_max: f64,
-}
-
-impl DynRls {
-    fn new(n: usize, p0: f64) -> Self {
-        let mut p = vec![0.0; n * n];
-        for i in 0..n {
-            p[i * n + i] = p0;
-        }
-        Self {
-            theta: vec![0.0; n],
-            p,
-            n,
-            p_max: p0 * 10.0,
-        }
-    }
-
-    fn update(&mut self, phi: &[f64], y: f64, lambda: f64) {
-        let n = self.n;
-        let mut p_phi = vec![0.0; n];
-        for i in 0..n {
-            p_phi[i] = (0..n).map(|j| self.p[i * n + j] * phi[j]).sum();
-        }
-        let denom = lambda + (0..n).map(|i| phi[i] * p_phi[i]).sum::<f64>();
-        let err = y - (0..n).map(|i| self.theta[i] * phi[i]).sum::<f64>();
-        if !(denom.is_finite() && denom > 0.0 && err.is_finite()) {
-            return;
-        }
-        for i in 0..n {
-            self.theta[i] += p_phi[i] / denom * err;
-        }
-        for i in 0..n {
-            for j in 0..n {
-                self.p[i * n + j] = (self.p[i * n + j] - p_phi[i] * p_phi[j] / denom) / lambda;
-            }
-        }
-        for i in 0..n {
-            let pii = self.p[i * n + i];
-            if pii > self.p_max {
-                let s = (self.p_max / pii).sqrt();
-                for j in 0..n {
-                    self.p[i * n + j] *= s;
-                    self.p[j * n + i] *= s;
-                }
-            }
-        }
-    }
-}
 
 /// a_y on a grid of step Δ: the slope d_k = (a_k − a_{k−1})/Δ follows
 /// d_k = Σ α_i d_{k−i} + γ a_{k−1} + Σ β_j ū_{k−j} + c, ū_j the mean command over grid step j.
 pub(crate) struct GridModel {
     cfg: LearnedConfig,
-    rls: DynRls,
+    rls: Rls,
     /// Next grid index to learn from, and the number of updates so far.
     next_k: Option<i64>,
     pub(crate) updates: usize,
@@ -81,14 +27,14 @@ impl GridModel {
         let n = c.accel_order + 1 + c.command_order + 1;
         Self {
             cfg: c.clone(),
-            rls: DynRls::new(n, c.p0),
+            rls: Rls::new(&vec![0.0; n], &vec![c.p0; n]),
             next_k: None,
             updates: 0,
         }
     }
 
     fn regressor(&self, slopes: &[f64], accel_prev: f64, commands: &[f64]) -> Vec<f64> {
-        let mut phi = Vec::with_capacity(self.rls.n);
+        let mut phi = Vec::with_capacity(self.rls.len());
         phi.extend_from_slice(slopes);
         phi.push(accel_prev);
         phi.extend_from_slice(commands);
@@ -121,15 +67,23 @@ impl Model for GridModel {
         while (k as f64) * dt <= newest {
             let t_k = k as f64 * dt;
             // Only densely sampled stretches teach the model (no interpolated gaps).
-            let dense = (0..=na + 1).all(|j| r.samples.gap_around_s(t_k - j as f64 * dt) <= max_gap);
+            let dense =
+                (0..=na + 1).all(|j| r.samples.gap_around_s(t_k - j as f64 * dt) <= max_gap);
             if dense {
-                let a = |j: usize| r.samples.at(t_k - j as f64 * dt).map_or(0.0, |x| x.accel_m_s2);
+                let a = |j: usize| {
+                    r.samples
+                        .at(t_k - j as f64 * dt)
+                        .map_or(0.0, |x| x.accel_m_s2)
+                };
                 let accel: Vec<f64> = (0..=na + 1).map(a).collect();
                 let slope = |j: usize| (accel[j] - accel[j + 1]) / dt;
                 let target = slope(0);
                 let slopes: Vec<f64> = (1..=na).map(slope).collect();
                 let commands: Vec<f64> = (1..=nb)
-                    .map(|j| r.commands.mean(t_k - j as f64 * dt, t_k - (j - 1) as f64 * dt))
+                    .map(|j| {
+                        r.commands
+                            .mean(t_k - j as f64 * dt, t_k - (j - 1) as f64 * dt)
+                    })
                     .collect();
                 let phi = self.regressor(&slopes, accel[1], &commands);
                 self.rls.update(&phi, target, lambda);
@@ -149,10 +103,15 @@ impl Model for GridModel {
         let (na, nb) = (self.cfg.accel_order, self.cfg.command_order);
         let accel_at = |t: f64| r.samples.at(t).map_or(x.accel_m_s2, |s| s.accel_m_s2);
         // Slopes before the start, newest first.
-        let past: Vec<f64> = (0..=na).map(|j| accel_at(start_s - j as f64 * dt)).collect();
+        let past: Vec<f64> = (0..=na)
+            .map(|j| accel_at(start_s - j as f64 * dt))
+            .collect();
         let mut slopes: Vec<f64> = (0..na).map(|j| (past[j] - past[j + 1]) / dt).collect();
         let mut commands: Vec<f64> = (1..=nb)
-            .map(|j| r.commands.mean(start_s - j as f64 * dt, start_s - (j - 1) as f64 * dt))
+            .map(|j| {
+                r.commands
+                    .mean(start_s - j as f64 * dt, start_s - (j - 1) as f64 * dt)
+            })
             .collect();
         let (mut h, mut v, mut a) = (x.altitude_m, x.climb_m_s, x.accel_m_s2);
         let mut t = start_s;
@@ -247,8 +206,16 @@ impl LearnedPredictor {
                 p.accel_m_s2 - actual.accel_m_s2,
             ];
             for j in 0..3 {
-                let e2 = if e[j].is_finite() { e[j] * e[j] } else { f64::INFINITY };
-                row[j] = if row[j].is_nan() { e2 } else { row[j] + alpha * (e2 - row[j]) };
+                let e2 = if e[j].is_finite() {
+                    e[j] * e[j]
+                } else {
+                    f64::INFINITY
+                };
+                row[j] = if row[j].is_nan() {
+                    e2
+                } else {
+                    row[j] + alpha * (e2 - row[j])
+                };
             }
         }
         self.hindcast_mse = Some(mse);
@@ -256,8 +223,8 @@ impl LearnedPredictor {
             let best_baseline = (1..CANDIDATES)
                 .min_by(|&a, &b| mse[a][j].total_cmp(&mse[b][j]))
                 .unwrap_or(1);
-            let learned_ok = self.grid.trained()
-                && mse[0][j] <= self.cfg.fallback_ratio * mse[best_baseline][j];
+            let learned_ok =
+                self.grid.trained() && mse[0][j] <= self.cfg.fallback_ratio * mse[best_baseline][j];
             self.chosen[j] = if learned_ok { 0 } else { best_baseline };
         }
     }
@@ -300,7 +267,10 @@ impl Predictor for LearnedPredictor {
             }
             done[i] = true;
             let p = self.candidate(i).propagate(&self.received, s, x, now_s);
-            for (k, value) in [p.altitude_m, p.climb_m_s, p.accel_m_s2].into_iter().enumerate() {
+            for (k, value) in [p.altitude_m, p.climb_m_s, p.accel_m_s2]
+                .into_iter()
+                .enumerate()
+            {
                 if self.chosen[k] == i {
                     out[k] = value;
                 }
@@ -318,5 +288,102 @@ impl Predictor for LearnedPredictor {
             fallback: self.chosen.iter().any(|&i| i != 0),
             ..self.adaptive.diagnostics()
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::{Predictor, build};
+    use super::*;
+
+    /// Second-order plant a'' = ω² (u − a) − 2ζω a', exact enough at 0.1 ms sub-steps.
+    struct SecondOrder {
+        x: VerticalState,
+        rate: f64,
+    }
+
+    impl SecondOrder {
+        fn step(&mut self, dt: f64, u: f64) {
+            let (w, zeta) = (4.0, 0.6);
+            for _ in 0..10 {
+                let h = dt / 10.0;
+                let acc = w * w * (u - self.x.accel_m_s2) - 2.0 * zeta * w * self.rate;
+                self.x.altitude_m += h * self.x.climb_m_s + h * h / 2.0 * self.x.accel_m_s2;
+                self.x.climb_m_s += h * self.x.accel_m_s2 + h * h / 2.0 * self.rate;
+                self.x.accel_m_s2 += h * self.rate;
+                self.rate += h * acc;
+            }
+        }
+    }
+
+    /// Runs `kinds` on the plant with a constant delay and samples every `sample_every` steps;
+    /// returns each predictor's a_y RMS over the second half, and the last diagnostics.
+    fn run(kinds: &[PredictorKind], delay_s: f64, sample_every: usize) -> Vec<(f64, bool)> {
+        let cfg = EstimatorConfig::default();
+        let mut predictors: Vec<Box<dyn Predictor>> = kinds
+            .iter()
+            .map(|&k| build(k, &cfg, VerticalState::default(), 0.6).unwrap())
+            .collect();
+        let mut plant = SecondOrder {
+            x: VerticalState::default(),
+            rate: 0.0,
+        };
+        let dt = 0.001;
+        let steps = 60_000;
+        let lag = (delay_s / dt).round() as usize;
+        let mut history = Vec::with_capacity(steps);
+        let mut sq = vec![0.0; kinds.len()];
+        for k in 0..steps {
+            let t = k as f64 * dt;
+            let u = 2.0 * (0.9 * t).sin() + 1.5 * (0.23 * t).sin();
+            history.push(plant.x);
+            let s_k = k.saturating_sub(lag) / sample_every * sample_every;
+            for p in predictors.iter_mut() {
+                p.on_command(t, u);
+                p.on_sample(s_k as f64 * dt, history[s_k]);
+            }
+            for (p, e) in predictors.iter_mut().zip(sq.iter_mut()) {
+                let x = p.predict(t);
+                if k > steps / 2 {
+                    *e += (x.accel_m_s2 - plant.x.accel_m_s2).powi(2);
+                }
+            }
+            plant.step(dt, u);
+        }
+        predictors
+            .iter()
+            .zip(sq)
+            .map(|(p, e)| ((e / (steps / 2) as f64).sqrt(), p.diagnostics().fallback))
+            .collect()
+    }
+
+    #[test]
+    fn learned_model_identifies_a_linear_second_order_plant() {
+        let r = run(
+            &[PredictorKind::Learned, PredictorKind::AdaptiveSmith],
+            0.3,
+            1,
+        );
+        let (learned, fallback) = r[0];
+        let (adaptive, _) = r[1];
+        assert!(
+            !fallback,
+            "the learned model should be trusted on its own model class"
+        );
+        assert!(learned < 1e-3, "learned a_y RMS {learned}");
+        assert!(
+            learned < 0.1 * adaptive,
+            "learned {learned} vs adaptive-smith {adaptive}"
+        );
+    }
+
+    #[test]
+    fn sparse_telemetry_falls_back_and_does_not_harm() {
+        // 4 Hz samples: too sparse to identify on a 10 ms grid.
+        let r = run(&[PredictorKind::Learned, PredictorKind::None], 0.3, 250);
+        let (learned, fallback) = r[0];
+        let (none, _) = r[1];
+        assert!(fallback, "no model can be learned from 4 Hz samples");
+        assert!(learned < none, "learned {learned} vs none {none}");
     }
 }

@@ -11,20 +11,26 @@
 //! `baseline` (none, cv, ca, smith, adaptive-smith), `rbf` (the RBF observer, `rbf`, `paper`),
 //! `learned` (the default causal predictor).
 
+// Numerical code indexes state vectors by component on purpose.
+#![allow(clippy::needless_range_loop)]
+
 mod baseline;
 mod config;
 mod learned;
 mod rbf;
-mod stream;
 #[cfg(test)]
 mod reference_tests;
+mod stream;
 
 pub use config::{
     AdaptiveSmithConfig, BUILTIN_ESTIMATOR_TOML, BasisKind, CaConfig, EstimatorConfig,
     LearnedConfig, PaperConfig, RbfConfig, SignMode, SmithConfig,
 };
 
-use baseline::{AdaptiveFirstOrder, ConstantAcceleration, ConstantVelocity, FixedFirstOrder, Hold, ModelPredictor};
+use baseline::{
+    AdaptiveFirstOrder, ConstantAcceleration, ConstantVelocity, FixedFirstOrder, Hold,
+    ModelPredictor,
+};
 
 /// The paper's universal state x = [H, V_y, a_y] (Eq. 2), SI, positive up.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -322,13 +328,18 @@ mod tests {
         assert_eq!(ids.len(), PredictorKind::ALL.len());
         assert!(!PredictorKind::Paper.is_causal());
         assert!(PredictorKind::default_causal().is_causal());
-        assert_eq!(PredictorKind::parse("Adaptive_Smith").unwrap(), PredictorKind::AdaptiveSmith);
+        assert_eq!(
+            PredictorKind::parse("Adaptive_Smith").unwrap(),
+            PredictorKind::AdaptiveSmith
+        );
     }
 
     #[test]
     fn unknown_name_lists_valid_names() {
         let err = PredictorKind::parse("kalman").unwrap_err().to_string();
-        assert!(err.contains("kalman") && err.contains("adaptive-smith") && err.contains("learned"));
+        assert!(
+            err.contains("kalman") && err.contains("adaptive-smith") && err.contains("learned")
+        );
     }
 
     #[test]
@@ -350,7 +361,10 @@ mod tests {
         let x0 = VerticalState::default();
         // K1 = 2: τ_max must stay below π/4 ≈ 0.785 s.
         assert!(build(PredictorKind::Rbf, &cfg, x0, 0.6).is_ok());
-        let err = build(PredictorKind::Rbf, &cfg, x0, 0.8).err().unwrap().to_string();
+        let err = build(PredictorKind::Rbf, &cfg, x0, 0.8)
+            .err()
+            .unwrap()
+            .to_string();
         assert!(err.contains("K1") && err.contains("π/2"), "{err}");
         assert!(build(PredictorKind::Paper, &cfg, x0, 1.0).is_err());
         assert!(build(PredictorKind::AdaptiveSmith, &cfg, x0, 5.0).is_ok());
@@ -369,23 +383,46 @@ mod tests {
         };
         let warnings = load_warnings(&cfg, x0);
         // `paper` uses the paper's basis by default; `rbf` the normalised one.
-        assert!(warnings.iter().any(|w| w.starts_with("paper:") && w.contains("inactive")));
-        assert!(!warnings.iter().any(|w| w.starts_with("rbf:") && w.contains("inactive")));
+        assert!(
+            warnings
+                .iter()
+                .any(|w| w.starts_with("paper:") && w.contains("inactive"))
+        );
+        assert!(
+            !warnings
+                .iter()
+                .any(|w| w.starts_with("rbf:") && w.contains("inactive"))
+        );
         cfg.rbf.basis = BasisKind::Paper;
         let warnings = load_warnings(&cfg, x0);
-        assert!(warnings.iter().any(|w| w.starts_with("rbf:") && w.contains("inactive")));
+        assert!(
+            warnings
+                .iter()
+                .any(|w| w.starts_with("rbf:") && w.contains("inactive"))
+        );
         // Near the origin the paper's basis is active: no warning.
         cfg.paper.basis = BasisKind::Paper;
         let low = VerticalState::default();
-        assert!(!load_warnings(&cfg, low).iter().any(|w| w.contains("inactive")));
+        assert!(
+            !load_warnings(&cfg, low)
+                .iter()
+                .any(|w| w.contains("inactive"))
+        );
     }
 
     #[test]
     fn sampled_sign_is_reported_at_load() {
         let mut cfg = EstimatorConfig::default();
-        assert!(!load_warnings(&cfg, VerticalState::default()).iter().any(|w| w.contains("sign")));
+        assert!(
+            !load_warnings(&cfg, VerticalState::default())
+                .iter()
+                .any(|w| w.contains("sign"))
+        );
         cfg.rbf.sign_mode = SignMode::Sampled;
-        assert!(load_warnings(&cfg, VerticalState::default()).iter().any(|w| w.contains("sign_mode")));
+        assert!(
+            load_warnings(&cfg, VerticalState::default())
+                .iter()
+                .any(|w| w.contains("sign_mode"))
+        );
     }
 }
-

@@ -54,7 +54,9 @@ impl Basis {
     pub(crate) fn eval(&self, x: &[f64; 3], out: &mut [f64]) {
         for (o, c) in out.iter_mut().zip(&self.centres) {
             let d2 = match self.kind {
-                BasisKind::Paper => (x[0] - c[0]).powi(2) + (x[1] - c[1]).powi(2) + (x[2] - c[2]).powi(2),
+                BasisKind::Paper => {
+                    (x[0] - c[0]).powi(2) + (x[1] - c[1]).powi(2) + (x[2] - c[2]).powi(2)
+                }
                 BasisKind::Normalised => (x[2] - c[2]).powi(2),
             };
             *o = (-d2 * self.inv_two_sigma2).exp();
@@ -137,10 +139,6 @@ impl Observer {
             f_hat: 0.0,
             g_hat: 0.0,
         }
-    }
-
-    pub(crate) fn estimate(&self) -> VerticalState {
-        from_array(&[self.state[0], self.state[1], self.state[2]])
     }
 
     fn weights(&self) -> (&[f64], &[f64]) {
@@ -397,16 +395,20 @@ pub(crate) struct PaperPredictor {
 
 impl PaperPredictor {
     pub(crate) fn new(cfg: &EstimatorConfig, initial: VerticalState) -> Self {
+        let rbf = RbfConfig {
+            sign_mode: cfg.paper.sign_mode,
+            ..cfg.rbf.clone()
+        };
         Self {
-            observer: Observer::new(&cfg.rbf, cfg.paper.basis, initial),
+            observer: Observer::new(&rbf, cfg.paper.basis, initial),
             commands: super::stream::CommandHistory::new(),
             state: to_array(&initial),
             initial,
             truth: None,
             newest_sample: None,
             history: VecDeque::new(),
-            cfg: cfg.rbf.clone(),
             keep_s: 5.0,
+            cfg: rbf,
         }
     }
 
@@ -416,7 +418,11 @@ impl PaperPredictor {
             return self.state;
         };
         if t_s <= t_first {
-            return if t_first <= 1e-12 { to_array(&self.initial) } else { x_first };
+            return if t_first <= 1e-12 {
+                to_array(&self.initial)
+            } else {
+                x_first
+            };
         }
         let i = self.history.partition_point(|&(t, _)| t <= t_s);
         if i >= self.history.len() {
@@ -432,7 +438,14 @@ impl PaperPredictor {
         ]
     }
 
-    fn derivative(&self, x: &[f64; 3], y: &[f64; 3], u: f64, k_term: &[f64; 3], fixed: Option<f64>) -> [f64; 3] {
+    fn derivative(
+        &self,
+        x: &[f64; 3],
+        y: &[f64; 3],
+        u: f64,
+        k_term: &[f64; 3],
+        fixed: Option<f64>,
+    ) -> [f64; 3] {
         let c = &self.cfg;
         let (f, g) = self.observer.f_g(x);
         let y_err = y[2] - x[2];
@@ -553,7 +566,10 @@ mod tests {
             climb_m_s: 0.0,
             accel_m_s2: 0.0,
         };
-        assert_eq!(Basis::new(&cfg.rbf, BasisKind::Paper).peak_activation(&x), 0.0);
+        assert_eq!(
+            Basis::new(&cfg.rbf, BasisKind::Paper).peak_activation(&x),
+            0.0
+        );
         assert!(Basis::new(&cfg.rbf, BasisKind::Normalised).peak_activation(&x) > 0.5);
     }
 
@@ -572,9 +588,78 @@ mod tests {
             obs.step(dt, &x, &next, |h| u(t + h));
             x = next;
             if t > 10.0 {
-                worst = worst.max((obs.estimate().accel_m_s2 - x[2]).abs());
+                worst = worst.max((obs.state[2] - x[2]).abs());
             }
         }
         assert!(worst < 0.01, "{worst}");
+    }
+
+    /// First-order plant a' = 2 (u − a), 1 ms steps, constant delay: (a_y RMS over the second
+    /// half, mean a_y error) of a predictor built from `cfg`.
+    fn run_first_order(cfg: &EstimatorConfig, kind: PredictorKind, delay_s: f64) -> (f64, f64) {
+        let mut p = super::super::build(kind, cfg, VerticalState::default(), 0.6).unwrap();
+        let dt = 0.001;
+        let steps = 40_000;
+        let lag = (delay_s / dt).round() as usize;
+        let mut x = VerticalState::default();
+        let mut history = Vec::with_capacity(steps);
+        let (mut sq, mut sum) = (0.0, 0.0);
+        for k in 0..steps {
+            let t = k as f64 * dt;
+            let u = 2.0 * (0.5 * t).sin() + 1.0;
+            history.push(x);
+            let s = k.saturating_sub(lag);
+            p.on_command(t, u);
+            p.on_sample(s as f64 * dt, history[s]);
+            p.on_truth(t, x);
+            let e = p.predict(t).accel_m_s2 - x.accel_m_s2;
+            if k > steps / 2 {
+                sq += e * e;
+                sum += e;
+            }
+            let rate = 2.0 * (u - x.accel_m_s2);
+            x.altitude_m += dt * x.climb_m_s + dt * dt / 2.0 * x.accel_m_s2;
+            x.climb_m_s += dt * x.accel_m_s2 + dt * dt / 2.0 * rate;
+            x.accel_m_s2 += dt * rate;
+        }
+        let n = (steps - steps / 2 - 1) as f64;
+        ((sq / n).sqrt(), sum / n)
+    }
+
+    /// SPEC 4 trap: sign(ỹ) sampled at the step start and reused in the forward model throws
+    /// the prediction off by up to (D1 + D2)·τ; the boundary layer does not.
+    #[test]
+    fn sampled_sign_biases_the_forward_prediction_and_the_boundary_layer_does_not() {
+        let mut cfg = EstimatorConfig::default();
+        let (rms_layer, bias_layer) = run_first_order(&cfg, PredictorKind::Rbf, 0.4);
+        cfg.rbf.sign_mode = SignMode::Sampled;
+        let (rms_sampled, _) = run_first_order(&cfg, PredictorKind::Rbf, 0.4);
+        let (rms_none, _) = run_first_order(&cfg, PredictorKind::None, 0.4);
+        assert!(
+            rms_sampled > 2.0 * rms_layer,
+            "sampled {rms_sampled} vs layer {rms_layer}"
+        );
+        // The sampled sign flips every step: the forward model carries ±(D1 + D2) over τ.
+        assert!(
+            rms_sampled > 0.25 * (cfg.rbf.d1 + cfg.rbf.d2) * 0.4,
+            "{rms_sampled}"
+        );
+        assert!(bias_layer.abs() < 0.05, "{bias_layer}");
+        assert!(
+            rms_layer < rms_none,
+            "boundary layer {rms_layer} vs none {rms_none}"
+        );
+    }
+
+    /// The non-causal `paper` form (observer on the undelayed y) converges: near-zero errors.
+    #[test]
+    fn paper_predictor_errors_converge_to_near_zero() {
+        let cfg = EstimatorConfig::default();
+        let (rms_paper, _) = run_first_order(&cfg, PredictorKind::Paper, 0.4);
+        let (rms_none, _) = run_first_order(&cfg, PredictorKind::None, 0.4);
+        assert!(
+            rms_paper < 0.03 * rms_none,
+            "paper {rms_paper} vs none {rms_none}"
+        );
     }
 }

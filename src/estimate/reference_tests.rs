@@ -24,7 +24,11 @@ impl Reference {
         let mut lines = text.lines();
         let columns = lines.next()?.split(',').map(str::to_string).collect();
         let rows = lines
-            .map(|l| l.split(',').map(|v| v.parse().unwrap_or(f64::NAN)).collect())
+            .map(|l| {
+                l.split(',')
+                    .map(|v| v.parse().unwrap_or(f64::NAN))
+                    .collect()
+            })
             .collect();
         Some(Reference { columns, rows })
     }
@@ -135,7 +139,9 @@ pub(crate) fn run(
             }
         }
     }
-    acc.into_iter().map(|a| a.map(|v| (v / count).sqrt())).collect()
+    acc.into_iter()
+        .map(|a| a.map(|v| (v / count).sqrt()))
+        .collect()
 }
 
 #[test]
@@ -158,11 +164,65 @@ fn reference_table() {
         };
         let rms = run(&reference, &PredictorKind::ALL, &cfg, 100.0);
         for (kind, r) in PredictorKind::ALL.iter().zip(rms) {
-            println!("{airframe} {:15} H {:9.4e}  Vy {:9.4e}  ay {:9.4e}", kind.name(), r[0], r[1], r[2]);
+            print_rms(airframe, kind.name(), &r);
         }
-        for prefix in ["delayed", "pred_ca", "pred_adaptive_smith", "pred_causal_fwd_ay", "pred_causal_k_ay", "pred_paper_literal"] {
+        for prefix in [
+            "delayed",
+            "pred_ca",
+            "pred_adaptive_smith",
+            "pred_causal_fwd_ay",
+            "pred_causal_k_ay",
+            "pred_paper_literal",
+        ] {
             let r = reference.rms(prefix);
-            println!("{airframe} ref {:22} H {:9.4e}  Vy {:9.4e}  ay {:9.4e}", prefix, r[0], r[1], r[2]);
+            println!(
+                "{airframe} ref {:22} H {:9.4e}  Vy {:9.4e}  ay {:9.4e}",
+                prefix, r[0], r[1], r[2]
+            );
         }
     }
+}
+
+/// Tuning aid: `UCAV_EXP="learned.accel_order=6;paper.sign_mode=\"step-average\""` overrides
+/// keys of the built-in config; prints learned/paper/adaptive-smith RMS on A and B.
+#[test]
+#[ignore]
+fn reference_experiment() {
+    let mut text = super::BUILTIN_ESTIMATOR_TOML.to_string();
+    for item in std::env::var("UCAV_EXP")
+        .unwrap_or_default()
+        .split(';')
+        .filter(|s| !s.is_empty())
+    {
+        let (key, value) = item.split_once('=').unwrap();
+        let (section, name) = key.rsplit_once('.').unwrap();
+        let header = format!("[estimator.{section}]\n");
+        let start = text.find(&header).unwrap() + header.len();
+        let line_start = start
+            + text[start..]
+                .find(&format!("\n{name} = "))
+                .map_or(0, |i| i + 1);
+        let line_end = line_start + text[line_start..].find('\n').unwrap();
+        text.replace_range(line_start..line_end, &format!("{name} = {value}"));
+    }
+    let cfg = EstimatorConfig::from_toml_str(&text, "experiment").unwrap();
+    let kinds: Vec<PredictorKind> = std::env::var("UCAV_KINDS")
+        .unwrap_or_else(|_| "learned,adaptive-smith".into())
+        .split(',')
+        .map(|k| PredictorKind::parse(k).unwrap())
+        .collect();
+    for airframe in ['A', 'B'] {
+        let reference = Reference::load(airframe).unwrap();
+        let rms = run(&reference, &kinds, &cfg, 100.0);
+        for (kind, r) in kinds.iter().zip(rms) {
+            print_rms(airframe, kind.name(), &r);
+        }
+    }
+}
+
+fn print_rms(airframe: char, name: &str, r: &[f64; 3]) {
+    println!(
+        "{airframe} {name:22} H {:9.4e}  Vy {:9.4e}  ay {:9.4e}",
+        r[0], r[1], r[2]
+    );
 }

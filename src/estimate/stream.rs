@@ -33,7 +33,10 @@ impl SampleHistory {
         }
         self.samples.push_back((t_s, sample));
         while self.samples.len() > 2
-            && self.samples.get(1).is_some_and(|&(t1, _)| t_s - t1 > self.keep_s)
+            && self
+                .samples
+                .get(1)
+                .is_some_and(|&(t1, _)| t_s - t1 > self.keep_s)
         {
             self.samples.pop_front();
         }
@@ -46,16 +49,6 @@ impl SampleHistory {
 
     pub(crate) fn oldest_time_s(&self) -> Option<f64> {
         self.samples.front().map(|&(t, _)| t)
-    }
-
-    pub(crate) fn len(&self) -> usize {
-        self.samples.len()
-    }
-
-    /// The sample just before the newest one, if any.
-    pub(crate) fn previous(&self) -> Option<(f64, VerticalState)> {
-        let n = self.samples.len();
-        (n >= 2).then(|| self.samples[n - 2])
     }
 
     /// Linear interpolation of the history at `t_s`, clamped to the ends.
@@ -131,11 +124,7 @@ impl CommandHistory {
     /// The command in effect at `t_s` (0 before the first command: the vehicle's default).
     pub(crate) fn at(&self, t_s: f64) -> f64 {
         let i = self.commands.partition_point(|&(t, _)| t <= t_s);
-        if i == 0 {
-            0.0
-        } else {
-            self.commands[i - 1].1
-        }
+        if i == 0 { 0.0 } else { self.commands[i - 1].1 }
     }
 
     /// Mean command over [t0, t1] (the exact integral of the piecewise-constant signal).
@@ -144,11 +133,7 @@ impl CommandHistory {
             return self.at(t0_s);
         }
         let mut i = self.commands.partition_point(|&(t, _)| t <= t0_s);
-        let mut value = if i == 0 {
-            0.0
-        } else {
-            self.commands[i - 1].1
-        };
+        let mut value = if i == 0 { 0.0 } else { self.commands[i - 1].1 };
         let mut t = t0_s;
         let mut integral = 0.0;
         while i < self.commands.len() && self.commands[i].0 < t1_s {
@@ -206,57 +191,61 @@ pub(crate) fn add<const N: usize>(x: &[f64; N], k: &[f64; N], h: f64) -> [f64; N
     out
 }
 
-/// Recursive least squares with exponential forgetting, for small fixed-size models.
+/// Recursive least squares with exponential forgetting and a bounded covariance.
 #[derive(Debug, Clone)]
-pub(crate) struct Rls<const N: usize> {
-    pub(crate) theta: [f64; N],
-    p: [[f64; N]; N],
+pub(crate) struct Rls {
+    pub(crate) theta: Vec<f64>,
+    p: Vec<f64>,
+    n: usize,
     p_max: f64,
 }
 
-impl<const N: usize> Rls<N> {
-    pub(crate) fn new(theta0: [f64; N], p0_diag: [f64; N]) -> Self {
-        let mut p = [[0.0; N]; N];
-        for i in 0..N {
-            p[i][i] = p0_diag[i];
+impl Rls {
+    pub(crate) fn new(theta0: &[f64], p0_diag: &[f64]) -> Self {
+        let n = theta0.len();
+        let mut p = vec![0.0; n * n];
+        for i in 0..n {
+            p[i * n + i] = p0_diag[i];
         }
-        let p_max = p0_diag.iter().cloned().fold(0.0, f64::max) * 10.0;
         Self {
-            theta: theta0,
+            theta: theta0.to_vec(),
             p,
-            p_max,
+            n,
+            p_max: p0_diag.iter().cloned().fold(0.0, f64::max) * 10.0,
         }
     }
 
+    pub(crate) fn len(&self) -> usize {
+        self.n
+    }
+
     /// One update with regressor `phi`, target `y` and forgetting factor `lambda` (0 < λ ≤ 1).
-    pub(crate) fn update(&mut self, phi: &[f64; N], y: f64, lambda: f64) {
-        let mut p_phi = [0.0; N];
-        for i in 0..N {
-            p_phi[i] = (0..N).map(|j| self.p[i][j] * phi[j]).sum();
-        }
-        let denom = lambda + (0..N).map(|i| phi[i] * p_phi[i]).sum::<f64>();
-        if !denom.is_finite() || denom <= 0.0 {
+    pub(crate) fn update(&mut self, phi: &[f64], y: f64, lambda: f64) {
+        let n = self.n;
+        let p_phi: Vec<f64> = (0..n)
+            .map(|i| (0..n).map(|j| self.p[i * n + j] * phi[j]).sum())
+            .collect();
+        let denom = lambda + phi.iter().zip(&p_phi).map(|(a, b)| a * b).sum::<f64>();
+        let err = y - phi.iter().zip(&self.theta).map(|(a, b)| a * b).sum::<f64>();
+        if !(denom.is_finite() && denom > 0.0 && err.is_finite()) {
             return;
         }
-        let err = y - (0..N).map(|i| self.theta[i] * phi[i]).sum::<f64>();
-        if !err.is_finite() {
-            return;
+        for (theta, k) in self.theta.iter_mut().zip(&p_phi) {
+            *theta += k / denom * err;
         }
-        for i in 0..N {
-            self.theta[i] += p_phi[i] / denom * err;
-        }
-        for i in 0..N {
-            for j in 0..N {
-                self.p[i][j] = (self.p[i][j] - p_phi[i] * p_phi[j] / denom) / lambda;
+        for i in 0..n {
+            for j in 0..n {
+                self.p[i * n + j] = (self.p[i * n + j] - p_phi[i] * p_phi[j] / denom) / lambda;
             }
         }
-        // Bounded covariance: forgetting without excitation must not blow P up.
-        for i in 0..N {
-            if self.p[i][i] > self.p_max {
-                let s = self.p_max / self.p[i][i];
-                for j in 0..N {
-                    self.p[i][j] *= s.sqrt();
-                    self.p[j][i] *= s.sqrt();
+        // Forgetting without excitation must not blow the covariance up.
+        for i in 0..n {
+            let pii = self.p[i * n + i];
+            if pii > self.p_max {
+                let s = (self.p_max / pii).sqrt();
+                for j in 0..n {
+                    self.p[i * n + j] *= s;
+                    self.p[j * n + i] *= s;
                 }
             }
         }
@@ -319,7 +308,7 @@ mod tests {
 
     #[test]
     fn rls_identifies_a_linear_map() {
-        let mut rls = Rls::new([0.0, 0.0], [100.0, 100.0]);
+        let mut rls = Rls::new(&[0.0, 0.0], &[100.0, 100.0]);
         for k in 0..200 {
             let x = (k as f64 * 0.37).sin();
             rls.update(&[x, 1.0], 2.5 * x - 0.7, 1.0);
