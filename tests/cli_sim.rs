@@ -94,7 +94,10 @@ fn unknown_predictor_is_refused_with_the_valid_names() {
 fn malformed_and_mistyped_airframes_are_refused() {
     let dir = temp_dir("bad");
     let malformed = write(&dir, "malformed.toml", "[airframe\nname = ");
-    assert_clean_failure(&ucavlink(&["sim", "--airframe", &malformed]), "malformed.toml");
+    assert_clean_failure(
+        &ucavlink(&["sim", "--airframe", &malformed]),
+        "malformed.toml",
+    );
 
     let good = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/ucav-a.toml"))
         .unwrap();
@@ -123,7 +126,15 @@ fn leaving_the_flight_envelope_is_an_error_not_a_panic() {
          command = [ { amp = 400.0, omega = 0.5 } ]\n\
          disturbance = { amp = 0.0, omega = 1.0 }\n",
     );
-    let out = ucavlink(&["sim", "--scenario", &scenario, "--predictor", "none", "--out", dir.to_str().unwrap()]);
+    let out = ucavlink(&[
+        "sim",
+        "--scenario",
+        &scenario,
+        "--predictor",
+        "none",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
     assert_clean_failure(&out, "envelope");
     std::fs::remove_dir_all(&dir).ok();
 }

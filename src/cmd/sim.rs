@@ -158,9 +158,9 @@ pub fn run(args: SimArgs) -> Result<()> {
 /// The paper's Fig. 3 shows both airframes: plot the built-ins beside the chosen one.
 fn comparison_steps(
     airframe: &Airframe,
-    own: &ucavlink::sim::step_response::StepResponse,
+    own: &ucavlink::sim::StepResponse,
     step_m_s2: f64,
-) -> Vec<ucavlink::sim::step_response::StepResponse> {
+) -> Vec<ucavlink::sim::StepResponse> {
     let mut steps = vec![own.clone()];
     for name in ["ucav-a", "ucav-b", "ucav-c"] {
         if let Ok(other) = Airframe::load(name)
@@ -176,7 +176,7 @@ fn comparison_steps(
 fn run_step_only(
     args: &SimArgs,
     airframe: &Airframe,
-    step: &ucavlink::sim::step_response::StepResponse,
+    step: &ucavlink::sim::StepResponse,
 ) -> Result<()> {
     #[derive(serde::Serialize)]
     struct StepOnly<'a> {
@@ -201,7 +201,7 @@ fn run_step_only(
         args.step_size,
         step.rise_time_s,
         step.overshoot_pct,
-        step.chatter_p2p_m_s2
+        step.chatter_peak_to_peak_m_s2
     );
     Ok(())
 }
@@ -211,9 +211,9 @@ fn progress_bar() -> indicatif::ProgressBar {
         return indicatif::ProgressBar::hidden();
     }
     let bar = indicatif::ProgressBar::new(1000);
-    if let Ok(style) =
-        indicatif::ProgressStyle::with_template("{spinner} simulating [{bar:40}] {percent}% {elapsed}")
-    {
+    if let Ok(style) = indicatif::ProgressStyle::with_template(
+        "{spinner} simulating [{bar:40}] {percent}% {elapsed}",
+    ) {
         bar.set_style(style);
     }
     bar

@@ -11,7 +11,7 @@ use crate::estimate::{PredictorKind, VerticalState};
 use crate::offline::plot::{self, PALETTE, Panel, Series};
 use crate::offline::run::ExperimentResult;
 use crate::offline::score::StateErrors;
-use crate::sim::step_response::StepResponse;
+use crate::sim::StepResponse;
 
 #[derive(Debug, thiserror::Error)]
 pub enum OutputError {
@@ -89,7 +89,7 @@ impl From<&StepResponse> for StepSummary {
         StepSummary {
             rise_time_s: s.rise_time_s,
             overshoot_pct: s.overshoot_pct,
-            chatter_p2p_m_s2: s.chatter_p2p_m_s2,
+            chatter_p2p_m_s2: s.chatter_peak_to_peak_m_s2,
             step_m_s2: s.step_m_s2,
         }
     }
@@ -133,7 +133,10 @@ fn improvement_pct(base: &StateErrors, other: &StateErrors) -> BTreeMap<&'static
 impl Summary {
     pub fn new(result: &ExperimentResult, seed: u64, step: Option<&StepResponse>) -> Self {
         let mut errors = BTreeMap::new();
-        errors.insert(PredictorKind::None.name().to_string(), result.delayed_errors);
+        errors.insert(
+            PredictorKind::None.name().to_string(),
+            result.delayed_errors,
+        );
         let mut predictors = BTreeMap::new();
         for (kind, e) in result.predictors.iter().zip(&result.errors) {
             errors.insert(kind.name().to_string(), *e);
@@ -194,7 +197,11 @@ pub fn error_table(result: &ExperimentResult) -> String {
             e.altitude_m.rms,
             e.climb_m_s.rms,
             e.accel_m_s2.rms,
-            if causal { "yes" } else { "NO (uses undelayed data)" }
+            if causal {
+                "yes"
+            } else {
+                "NO (uses undelayed data)"
+            }
         ));
     };
     if result.errors_of(PredictorKind::None).is_none() {
@@ -237,7 +244,14 @@ pub fn write_step_plot(dir: &Path, steps: &[StepResponse]) -> Result<PathBuf, Ou
                     "{}: rise {:.2} s, overshoot {:.1} %",
                     s.airframe, s.rise_time_s, s.overshoot_pct
                 ),
-                plot::decimate(s.trace.clone(), MAX_PLOT_POINTS),
+                plot::decimate(
+                    s.trace_time_s
+                        .iter()
+                        .copied()
+                        .zip(s.trace_accel_m_s2.iter().copied())
+                        .collect(),
+                    MAX_PLOT_POINTS,
+                ),
                 PALETTE[(i + 1) % PALETTE.len()],
             )
             .thick()
@@ -266,14 +280,22 @@ pub fn write_plots(
 ) -> Result<Vec<PathBuf>, OutputError> {
     let tr = &result.trace;
     let mut written = Vec::new();
-    let title = format!("{} — {} scenario, {} link", result.airframe, result.scenario, result.link);
+    let title = format!(
+        "{} — {} scenario, {} link",
+        result.airframe, result.scenario, result.link
+    );
 
     if !steps.is_empty() {
         written.push(write_step_plot(dir, steps)?);
     }
 
     let path = dir.join("delay.png");
-    let delay: Vec<(f64, f64)> = tr.t_s.iter().copied().zip(tr.delay_s.iter().copied()).collect();
+    let delay: Vec<(f64, f64)> = tr
+        .t_s
+        .iter()
+        .copied()
+        .zip(tr.delay_s.iter().copied())
+        .collect();
     plot::stacked_chart(
         &path,
         &format!("Round-trip delay τ_d (paper Fig. 4) — {title}"),
@@ -298,7 +320,11 @@ pub fn write_plots(
         .map(|(name, unit, pick)| {
             let mut series = vec![
                 Series::new("true", series_of(&tr.t_s, &tr.truth, *pick), PALETTE[0]).thick(),
-                Series::new("delayed", series_of(&tr.t_s, &tr.delayed, *pick), PALETTE[8]),
+                Series::new(
+                    "delayed",
+                    series_of(&tr.t_s, &tr.delayed, *pick),
+                    PALETTE[8],
+                ),
             ];
             for (i, kind) in result.predictors.iter().enumerate() {
                 if *kind == PredictorKind::None {
@@ -317,7 +343,13 @@ pub fn write_plots(
             }
         })
         .collect();
-    plot::stacked_chart(&path, &format!("Predicted vs true — {title}"), "t [s]", &panels, 1400)?;
+    plot::stacked_chart(
+        &path,
+        &format!("Predicted vs true — {title}"),
+        "t [s]",
+        &panels,
+        1400,
+    )?;
     written.push(path);
 
     // Errors (paper Fig. 6, right column): prediction minus truth, delayed minus truth.
@@ -358,14 +390,22 @@ pub fn write_plots(
             }
         })
         .collect();
-    plot::stacked_chart(&path, &format!("Prediction errors — {title}"), "t [s]", &panels, 1400)?;
+    plot::stacked_chart(
+        &path,
+        &format!("Prediction errors — {title}"),
+        "t [s]",
+        &panels,
+        1400,
+    )?;
     written.push(path);
 
     // f̂ and ĝ of the learned predictors (paper Fig. 7).
     let mut fg_panels = Vec::new();
     for (i, kind) in result.predictors.iter().enumerate() {
         let d = &tr.diagnostics[i];
-        if d.iter().all(|x| !x.f_hat.is_finite() && !x.g_hat.is_finite()) {
+        if d.iter()
+            .all(|x| !x.f_hat.is_finite() && !x.g_hat.is_finite())
+        {
             continue;
         }
         let pts = |pick: fn(&crate::estimate::PredictorDiagnostics) -> f64| {

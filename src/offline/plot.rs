@@ -83,7 +83,11 @@ fn finite_range(values: impl Iterator<Item = f64>) -> Option<(f64, f64)> {
         return None;
     }
     if hi - lo < 1e-12 {
-        let pad = if lo.abs() > 1.0 { lo.abs() * 1e-3 } else { 1e-3 };
+        let pad = if lo.abs() > 1.0 {
+            lo.abs() * 1e-3
+        } else {
+            1e-3
+        };
         return Some((lo - pad, hi + pad));
     }
     let pad = (hi - lo) * 0.05;
@@ -109,7 +113,10 @@ pub fn stacked_chart(
     let root = BitMapBackend::new(path, (width, height)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(&e))?;
     let root = root
-        .titled(figure_title, ("sans-serif", 26).into_font().style(FontStyle::Bold))
+        .titled(
+            figure_title,
+            ("sans-serif", 26).into_font().style(FontStyle::Bold),
+        )
         .map_err(|e| err(&e))?;
     let areas = root.split_evenly((panels.len().max(1), 1));
     let (x_min, x_max) = finite_range(
@@ -210,7 +217,10 @@ mod tests {
         stacked_chart(&path, "test", "t [s]", &panels, 800).unwrap();
         let bytes = std::fs::read(&path).unwrap();
         assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
-        assert!(bytes.len() > 5_000, "a chart with text and lines is not tiny");
+        assert!(
+            bytes.len() > 5_000,
+            "a chart with text and lines is not tiny"
+        );
         std::fs::remove_dir_all(&dir).ok();
     }
 

@@ -107,8 +107,7 @@ pub fn run_experiment(
     let steps = (duration_s / dt_s).round() as usize;
     let start_altitude_m = spec.scenario.h_init_m.unwrap_or(spec.airframe.h0_m());
     let mut vehicle = Vehicle::trimmed(&spec.airframe, start_altitude_m)?;
-    let mut stream: DelayedStream<3> =
-        DelayedStream::new(spec.link.round_trip_delay(spec.seed)?);
+    let mut stream: DelayedStream<3> = DelayedStream::new(spec.link.round_trip_delay(spec.seed)?);
     let max_delay_s = spec.link.max_round_trip_s();
 
     let initial_truth = vertical(&vehicle.state());
@@ -214,14 +213,10 @@ impl ExperimentResult {
             .zip(&self.errors)
             .filter(|(k, e)| k.is_causal() && e.accel_m_s2.rms.is_finite())
             .min_by(|(_, a), (_, b)| {
-                let key = |e: &StateErrors| {
-                    (
-                        e.accel_m_s2.rms,
-                        e.climb_m_s.rms,
-                        e.altitude_m.rms,
-                    )
-                };
-                key(a).partial_cmp(&key(b)).unwrap_or(std::cmp::Ordering::Equal)
+                let key = |e: &StateErrors| (e.accel_m_s2.rms, e.climb_m_s.rms, e.altitude_m.rms);
+                key(a)
+                    .partial_cmp(&key(b))
+                    .unwrap_or(std::cmp::Ordering::Equal)
             })
             .map(|(k, _)| *k)
     }
