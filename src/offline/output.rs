@@ -214,19 +214,40 @@ pub fn error_table(result: &ExperimentResult) -> String {
 }
 
 const MAX_PLOT_POINTS: usize = 4000;
+const ZOOM_START_S: f64 = 20.0;
+const ZOOM_LENGTH_S: f64 = 10.0;
 
-fn series_of(
-    t: &[f64],
-    values: &[VerticalState],
-    pick: fn(&VerticalState) -> f64,
-) -> Vec<(f64, f64)> {
-    plot::decimate(
-        t.iter().zip(values).map(|(t, v)| (*t, pick(v))).collect(),
-        MAX_PLOT_POINTS,
-    )
+/// One colour per predictor, the same in every plot.
+pub fn color_of(kind: PredictorKind) -> plotters::style::RGBColor {
+    const COLORS: [usize; 10] = [8, 2, 3, 4, 5, 6, 1, 9, 7, 0];
+    let i = PredictorKind::ALL
+        .iter()
+        .position(|k| *k == kind)
+        .unwrap_or(0);
+    PALETTE[COLORS[i % COLORS.len()]]
 }
 
-const PICKS: [(&str, &str, fn(&VerticalState) -> f64); 3] = [
+/// RMS of `errors` over the trailing `window_s` at each sample (a running sum of squares).
+pub fn rolling_rms(errors: &[(f64, f64)], window_s: f64) -> Vec<(f64, f64)> {
+    let mut out = Vec::with_capacity(errors.len());
+    let mut sum_sq = 0.0;
+    let mut first = 0;
+    for (i, &(t, e)) in errors.iter().enumerate() {
+        sum_sq += e * e;
+        while errors[first].0 < t - window_s {
+            sum_sq -= errors[first].1 * errors[first].1;
+            first += 1;
+        }
+        let n = (i + 1 - first) as f64;
+        out.push((t, (sum_sq.max(0.0) / n).sqrt()));
+    }
+    out
+}
+
+/// Picks one state out of a `VerticalState`.
+type Pick = fn(&VerticalState) -> f64;
+
+const PICKS: [(&str, &str, Pick); 3] = [
     ("Altitude H", "H [m]", |s| s.altitude_m),
     ("Climb rate V_y", "V_y [m/s]", |s| s.climb_m_s),
     ("Vertical acceleration a_y", "a_y [m/s²]", |s| s.accel_m_s2),
@@ -262,11 +283,7 @@ pub fn write_step_plot(dir: &Path, steps: &[StepResponse]) -> Result<PathBuf, Ou
         &path,
         &format!("{step_m_s2} m/s² step response with the CAS (paper Fig. 3)"),
         "t [s]",
-        &[Panel {
-            title: "a_y".into(),
-            y_label: "a_y [m/s²]".into(),
-            series,
-        }],
+        &[Panel::new("a_y", "a_y [m/s²]", series)],
         1200,
     )?;
     Ok(path)
@@ -300,94 +317,101 @@ pub fn write_plots(
         &path,
         &format!("Round-trip delay τ_d (paper Fig. 4) — {title}"),
         "t [s]",
-        &[Panel {
-            title: "τ_d(t)".into(),
-            y_label: "delay [s]".into(),
-            series: vec![Series::new(
+        &[Panel::new(
+            "τ_d(t)",
+            "delay [s]",
+            vec![Series::new(
                 "tau_d",
                 plot::decimate(delay, MAX_PLOT_POINTS),
                 PALETTE[2],
             )],
-        }],
+        )],
         1200,
     )?;
     written.push(path);
 
-    // Predicted vs true (paper Figs. 5/6): truth thick black, delayed grey, predictors coloured.
+    // Predicted vs true (paper Figs. 5/6) over a 10 s window, where the curves can be told
+    // apart: truth thick black, delayed grey, predictors in their colours.
     let path = dir.join("states.png");
+    let zoom_start_s = ZOOM_START_S.min((result.duration_s - ZOOM_LENGTH_S).max(0.0));
+    let in_zoom = |t: f64| t >= zoom_start_s && t <= zoom_start_s + ZOOM_LENGTH_S;
+    let zoomed = |values: &[VerticalState], pick: fn(&VerticalState) -> f64| {
+        tr.t_s
+            .iter()
+            .zip(values)
+            .filter(|(t, _)| in_zoom(**t))
+            .map(|(t, v)| (*t, pick(v)))
+            .collect::<Vec<_>>()
+    };
     let panels: Vec<Panel> = PICKS
         .iter()
         .map(|(name, unit, pick)| {
             let mut series = vec![
-                Series::new("true", series_of(&tr.t_s, &tr.truth, *pick), PALETTE[0]).thick(),
+                Series::new("true", zoomed(&tr.truth, *pick), PALETTE[0]).thick(),
                 Series::new(
                     "delayed",
-                    series_of(&tr.t_s, &tr.delayed, *pick),
-                    PALETTE[8],
+                    zoomed(&tr.delayed, *pick),
+                    color_of(PredictorKind::None),
                 ),
             ];
             for (i, kind) in result.predictors.iter().enumerate() {
-                if *kind == PredictorKind::None {
-                    continue;
+                if *kind != PredictorKind::None {
+                    series.push(Series::new(
+                        kind.name(),
+                        zoomed(&tr.predictions[i], *pick),
+                        color_of(*kind),
+                    ));
                 }
-                series.push(Series::new(
-                    kind.name(),
-                    series_of(&tr.t_s, &tr.predictions[i], *pick),
-                    PALETTE[(i + 1) % PALETTE.len()],
-                ));
             }
-            Panel {
-                title: (*name).into(),
-                y_label: (*unit).into(),
-                series,
-            }
+            Panel::new(*name, *unit, series)
         })
         .collect();
     plot::stacked_chart(
         &path,
-        &format!("Predicted vs true — {title}"),
+        &format!(
+            "Predicted vs true, {zoom_start_s}–{} s — {title}",
+            zoom_start_s + ZOOM_LENGTH_S
+        ),
         "t [s]",
         &panels,
         1400,
     )?;
     written.push(path);
 
-    // Errors (paper Fig. 6, right column): prediction minus truth, delayed minus truth.
+    // Errors (paper Fig. 6): 1 s rolling RMS of estimate minus truth on a log scale, so the raw
+    // delayed stream and predictors orders of magnitude better fit on one chart.
     let path = dir.join("errors.png");
-    let error_series = |values: &[VerticalState], pick: fn(&VerticalState) -> f64| {
-        plot::decimate(
-            tr.t_s
-                .iter()
-                .zip(values.iter().zip(&tr.truth))
-                .filter(|(t, _)| **t >= result.window_start_s)
-                .map(|(t, (v, truth))| (*t, pick(v) - pick(truth)))
-                .collect(),
-            MAX_PLOT_POINTS,
-        )
+    let rolling = |values: &[VerticalState], pick: fn(&VerticalState) -> f64| {
+        let errors: Vec<(f64, f64)> = tr
+            .t_s
+            .iter()
+            .zip(values.iter().zip(&tr.truth))
+            .filter(|(t, _)| **t >= result.window_start_s)
+            .map(|(t, (v, truth))| (*t, pick(v) - pick(truth)))
+            .collect();
+        plot::decimate(rolling_rms(&errors, 1.0), MAX_PLOT_POINTS)
     };
     let panels: Vec<Panel> = PICKS
         .iter()
         .map(|(name, unit, pick)| {
-            let mut series = vec![Series::new(
-                "delayed (no prediction)",
-                error_series(&tr.delayed, *pick),
-                PALETTE[8],
-            )];
+            let mut series = vec![
+                Series::new(
+                    "delayed (none)",
+                    rolling(&tr.delayed, *pick),
+                    color_of(PredictorKind::None),
+                )
+                .thick(),
+            ];
             for (i, kind) in result.predictors.iter().enumerate() {
-                if *kind == PredictorKind::None {
-                    continue;
+                if *kind != PredictorKind::None {
+                    series.push(Series::new(
+                        kind.name(),
+                        rolling(&tr.predictions[i], *pick),
+                        color_of(*kind),
+                    ));
                 }
-                series.push(Series::new(
-                    kind.name(),
-                    error_series(&tr.predictions[i], *pick),
-                    PALETTE[(i + 1) % PALETTE.len()],
-                ));
             }
-            Panel {
-                title: format!("{name} error (t ≥ {} s)", result.window_start_s),
-                y_label: (*unit).into(),
-                series,
-            }
+            Panel::new(format!("{name}: 1 s rolling RMS error"), *unit, series).log10()
         })
         .collect();
     plot::stacked_chart(
@@ -414,14 +438,14 @@ pub fn write_plots(
                 MAX_PLOT_POINTS,
             )
         };
-        fg_panels.push(Panel {
-            title: format!("{}: learned f̂(x̂) and ĝ(x̂)·u", kind.name()),
-            y_label: "[m/s³]".into(),
-            series: vec![
+        fg_panels.push(Panel::new(
+            format!("{}: learned f̂(x̂) and ĝ(x̂)", kind.name()),
+            "f̂ [m/s³], ĝ [1/s]",
+            vec![
                 Series::new("f_hat", pts(|x| x.f_hat), PALETTE[1]),
                 Series::new("g_hat", pts(|x| x.g_hat), PALETTE[2]),
             ],
-        });
+        ));
     }
     if !fg_panels.is_empty() {
         let path = dir.join("learned_model.png");

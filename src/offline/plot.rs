@@ -43,7 +43,41 @@ pub struct Panel {
     pub title: String,
     pub y_label: String,
     pub series: Vec<Series>,
+    /// Plot log10 of the values (non-positive values are left out), ticks labelled 1e-3 etc.:
+    /// errors that differ by orders of magnitude stay readable side by side.
+    pub log10: bool,
 }
+
+impl Panel {
+    pub fn new(title: impl Into<String>, y_label: impl Into<String>, series: Vec<Series>) -> Self {
+        Panel {
+            title: title.into(),
+            y_label: y_label.into(),
+            series,
+            log10: false,
+        }
+    }
+
+    pub fn log10(mut self) -> Self {
+        self.log10 = true;
+        self
+    }
+
+    fn transformed(&self, s: &Series) -> Vec<(f64, f64)> {
+        if self.log10 {
+            s.points
+                .iter()
+                .filter(|p| p.1 > 0.0)
+                .map(|p| (p.0, p.1.log10()))
+                .collect()
+        } else {
+            s.points.clone()
+        }
+    }
+}
+
+/// Width of the legend column right of each panel, pixels.
+const LEGEND_WIDTH_PX: u32 = 190;
 
 /// Distinct colours for up to ten series, in the order predictors are listed.
 pub const PALETTE: [RGBColor; 10] = [
@@ -127,50 +161,62 @@ pub fn stacked_chart(
     )
     .unwrap_or((0.0, 1.0));
     for (panel, area) in panels.iter().zip(areas.iter()) {
-        let (y_min, y_max) = finite_range(
-            panel
-                .series
-                .iter()
-                .flat_map(|s| s.points.iter().map(|p| p.1)),
-        )
-        .unwrap_or((-1.0, 1.0));
-        let mut chart = ChartBuilder::on(area)
+        let lines: Vec<Vec<(f64, f64)>> =
+            panel.series.iter().map(|s| panel.transformed(s)).collect();
+        let (y_min, y_max) =
+            finite_range(lines.iter().flat_map(|l| l.iter().map(|p| p.1))).unwrap_or((-1.0, 1.0));
+        let (plot_area, legend_area) =
+            area.split_horizontally(width.saturating_sub(LEGEND_WIDTH_PX));
+        let mut chart = ChartBuilder::on(&plot_area)
             .caption(&panel.title, ("sans-serif", 20))
             .margin(8)
             .x_label_area_size(40)
             .y_label_area_size(80)
             .build_cartesian_2d(x_min..x_max, y_min..y_max)
             .map_err(|e| err(&e))?;
+        let log10 = panel.log10;
+        let y_fmt = move |v: &f64| {
+            if log10 {
+                format!("1e{v:.1}")
+            } else {
+                format!("{v}")
+            }
+        };
         chart
             .configure_mesh()
             .x_desc(x_label)
             .y_desc(panel.y_label.as_str())
+            .y_label_formatter(&y_fmt)
             .label_style(("sans-serif", 14))
             .light_line_style(RGBColor(235, 235, 235))
             .draw()
             .map_err(|e| err(&e))?;
-        for s in &panel.series {
-            let color = s.color;
-            let style = ShapeStyle::from(&color).stroke_width(s.width);
+        for (s, line) in panel.series.iter().zip(lines) {
+            let style = ShapeStyle::from(&s.color).stroke_width(s.width);
             chart
                 .draw_series(LineSeries::new(
-                    s.points.iter().copied().filter(|p| p.1.is_finite()),
+                    line.into_iter().filter(|p| p.1.is_finite()),
                     style,
                 ))
-                .map_err(|e| err(&e))?
-                .label(s.label.as_str())
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(3))
-                });
+                .map_err(|e| err(&e))?;
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 14))
-            .position(SeriesLabelPosition::UpperRight)
-            .draw()
-            .map_err(|e| err(&e))?;
+        // The legend sits in its own column so it never hides data.
+        for (i, s) in panel.series.iter().enumerate() {
+            let y = 40 + 20 * i as i32;
+            legend_area
+                .draw(&PathElement::new(
+                    vec![(5, y), (30, y)],
+                    s.color.stroke_width(3),
+                ))
+                .map_err(|e| err(&e))?;
+            legend_area
+                .draw(&Text::new(
+                    s.label.clone(),
+                    (36, y - 8),
+                    ("sans-serif", 14).into_font(),
+                ))
+                .map_err(|e| err(&e))?;
+        }
     }
     root.present().map_err(|e| err(&e))?;
     Ok(())
@@ -199,20 +245,21 @@ mod tests {
             .map(|i| (i as f64 * 0.01, (i as f64 * 0.01).sin()))
             .collect();
         let panels = [
-            Panel {
-                title: "sine".into(),
-                y_label: "y".into(),
-                series: vec![Series::new("sin", sine.clone(), PALETTE[1]).thick()],
-            },
-            Panel {
-                title: "with a NaN".into(),
-                y_label: "y".into(),
-                series: vec![Series::new(
+            Panel::new(
+                "sine",
+                "y",
+                vec![Series::new("sin", sine.clone(), PALETTE[1]).thick()],
+            ),
+            Panel::new(
+                "with a NaN, log scale",
+                "y",
+                vec![Series::new(
                     "nan",
-                    vec![(0.0, 1.0), (1.0, f64::NAN), (2.0, 3.0)],
+                    vec![(0.0, 1.0), (1.0, f64::NAN), (2.0, 3.0), (3.0, 0.0)],
                     PALETTE[2],
                 )],
-            },
+            )
+            .log10(),
         ];
         stacked_chart(&path, "test", "t [s]", &panels, 800).unwrap();
         let bytes = std::fs::read(&path).unwrap();
