@@ -76,7 +76,10 @@ impl Aero {
 
     /// SM(Ma) = SM_sub + dSM ½(1 + tanh((Ma − 1)/w)); negative means statically unstable.
     pub fn static_margin(&self, mach: f64) -> f64 {
-        self.sm_sub + self.dsm * 0.5 * (1.0 + ((mach - 1.0) / self.ma_trans_w).tanh())
+        // ½(1 + tanh x) = 1 − 1/(e^{2x} + 1): one exp instead of libm's slower tanh (this
+        // runs at every RK4 stage); e^{2x} overflowing to inf still gives the limit 1.
+        let e2x = (2.0 * (mach - 1.0) / self.ma_trans_w).exp();
+        self.sm_sub + self.dsm * (1.0 - 1.0 / (e2x + 1.0))
     }
 
     /// C_L with the cubic stall softening alpha − alpha³/(3 alpha_s²).

@@ -4,6 +4,11 @@
 
 use super::{Airframe, SimError, Vehicle};
 
+/// The step SPEC 2 measures (paper Fig. 3), and a run long enough for the integrator to settle
+/// and the chatter window (second half) to be steady.
+pub const STEP_COMMAND_M_S2: f64 = 5.0;
+pub const STEP_DURATION_S: f64 = 10.0;
+
 /// Integration step of the measurement (SPEC 2: 1 ms RK4).
 const DT_S: f64 = 0.001;
 /// The trace keeps every 10th step (100 Hz).
@@ -107,8 +112,18 @@ mod tests {
 
     #[test]
     fn step_figures_match_the_paper() {
-        let a = step_response(&Airframe::load("ucav-a").unwrap(), 5.0, 10.0).unwrap();
-        let b = step_response(&Airframe::load("ucav-b").unwrap(), 5.0, 10.0).unwrap();
+        let a = step_response(
+            &Airframe::load("ucav-a").unwrap(),
+            STEP_COMMAND_M_S2,
+            STEP_DURATION_S,
+        )
+        .unwrap();
+        let b = step_response(
+            &Airframe::load("ucav-b").unwrap(),
+            STEP_COMMAND_M_S2,
+            STEP_DURATION_S,
+        )
+        .unwrap();
         eprintln!(
             "A rise {:.4} s overshoot {:.2} % chatter {:.4}; B rise {:.4} s overshoot {:.2} % chatter {:.4}",
             a.rise_time_s,
