@@ -9,6 +9,10 @@ use serde::{Deserialize, Serialize};
 use super::LinkError;
 use super::rng::{LinkRng, SplitMix64};
 
+/// The largest delay bound a profile may have: anything longer is a typo (ms for s, ...), and
+/// an infinite bound would make the history and queue bounds meaningless.
+pub const MAX_DELAY_BOUND_S: f64 = 86_400.0;
+
 /// One direction's delay as a function of the time a packet enters it.
 pub trait DelayProcess: Send {
     /// The delay, in seconds, of a packet entering at `t_s`. Random processes draw here.
@@ -157,6 +161,18 @@ impl DelayConfig {
     /// file once so a bad one fails at load.
     pub fn validate(&self, origin: &str, prefix: &str) -> Result<(), LinkError> {
         let c = KeyCheck::new(origin, prefix);
+        self.validate_fields(&c)?;
+        let bound_s = self.build(0)?.max_delay_s();
+        c.within(
+            "",
+            bound_s,
+            0.0,
+            MAX_DELAY_BOUND_S,
+            "at most one day (its delay bound)",
+        )
+    }
+
+    fn validate_fields(&self, c: &KeyCheck) -> Result<(), LinkError> {
         match self {
             Self::Constant { delay_s } => c.non_negative("delay_s", *delay_s),
             Self::Hold { max_s, hold_s, .. } | Self::Linear { max_s, hold_s, .. } => {
@@ -314,6 +330,14 @@ impl DelayProcess for ConstantDelay {
     }
 }
 
+/// Where `t_s` falls on a grid of `interval_s` steps, in steps: 0 before the start (and for
+/// NaN), and at most 2⁵³ so that absurd times keep an exact, finite step index.
+fn step_position(t_s: f64, interval_s: f64) -> f64 {
+    const LAST_EXACT_STEP: f64 = (1u64 << 53) as f64;
+    // max/min (unlike clamp) map NaN to 0.
+    (t_s / interval_s).max(0.0).min(LAST_EXACT_STEP)
+}
+
 /// The knot sequence shared by `hold` and `linear`: knot j is `max_s·U_j` at `t = j·hold_s`.
 #[derive(Debug, Clone)]
 struct Knots {
@@ -326,9 +350,8 @@ impl Knots {
     /// The knot index covering `t_s` and the fraction of the way to the next knot; times
     /// before 0 use knot 0.
     fn locate(&self, t_s: f64) -> (u64, f64) {
-        let position = (t_s / self.hold_s).max(0.0);
+        let position = step_position(t_s, self.hold_s);
         let index = position.floor();
-        // `as` saturates, so absurd times stay finite instead of wrapping.
         (index as u64, position - index)
     }
 
@@ -436,6 +459,9 @@ impl DelayProcess for NormalDelay {
     }
 }
 
+/// The most steps a random walk draws to catch up with one asked time.
+const MAX_CATCH_UP_STEPS: u64 = 1_000_000;
+
 /// Reflected random walk in time (see [`DelayConfig::RandomWalk`]). Walks forward as time is
 /// asked for; a time earlier than the current step is answered from the current step.
 #[derive(Debug, Clone)]
@@ -474,8 +500,13 @@ impl RandomWalkDelay {
 
 impl DelayProcess for RandomWalkDelay {
     fn delay_s(&mut self, t_s: f64) -> f64 {
-        let position = (t_s / self.interval_s).max(0.0);
+        let position = step_position(t_s, self.interval_s);
         let target_index = position.floor() as u64;
+        if target_index - self.knot_index.min(target_index) > MAX_CATCH_UP_STEPS {
+            // A jump far ahead (a clock step, a bad timestamp): the walk resumes from where it
+            // was rather than drawing millions of steps.
+            self.knot_index = target_index - 1;
+        }
         while self.knot_index < target_index {
             let next = match self.next_knot_s.take() {
                 Some(next) => next,
@@ -961,6 +992,101 @@ mod tests {
                 "{message}"
             );
             assert!(message.contains("f.toml"), "{message}");
+        }
+    }
+
+    mod properties {
+        use proptest::prelude::*;
+
+        use super::*;
+
+        /// Any number TOML can hold, weighted towards the edges.
+        fn number() -> impl Strategy<Value = f64> {
+            prop_oneof![
+                -2.0..2.0f64,
+                0.0..1e6f64,
+                Just(0.0),
+                Just(1e308),
+                Just(f64::NAN),
+                Just(f64::INFINITY),
+                Just(-1e-300),
+            ]
+        }
+
+        fn config() -> impl Strategy<Value = DelayConfig> {
+            let (n, seed) = (number, any::<u64>);
+            prop_oneof![
+                n().prop_map(|delay_s| DelayConfig::Constant { delay_s }),
+                (n(), n(), seed()).prop_map(|(max_s, hold_s, seed)| DelayConfig::Hold {
+                    max_s,
+                    hold_s,
+                    seed
+                }),
+                (n(), n(), seed()).prop_map(|(max_s, hold_s, seed)| DelayConfig::Linear {
+                    max_s,
+                    hold_s,
+                    seed
+                }),
+                (n(), n(), seed()).prop_map(|(min_s, max_s, seed)| DelayConfig::Uniform {
+                    min_s,
+                    max_s,
+                    seed
+                }),
+                (n(), n(), n(), seed()).prop_map(|(mean_s, jitter_s, correlation, seed)| {
+                    DelayConfig::Normal {
+                        mean_s,
+                        jitter_s,
+                        correlation,
+                        seed,
+                    }
+                }),
+                (n(), n(), n(), n(), n(), seed()).prop_map(
+                    |(start_s, min_s, max_s, step_s, interval_s, seed)| {
+                        DelayConfig::RandomWalk {
+                            start_s,
+                            min_s,
+                            max_s,
+                            step_s,
+                            interval_s,
+                            seed,
+                        }
+                    }
+                ),
+                (n(), n(), n(), n()).prop_map(
+                    |(base_s, s_per_km, max_range_km, initial_range_km)| {
+                        DelayConfig::Distance {
+                            base_s,
+                            s_per_km,
+                            max_range_km,
+                            initial_range_km,
+                        }
+                    }
+                ),
+            ]
+        }
+
+        proptest! {
+            #![proptest_config(ProptestConfig::with_cases(2000))]
+
+            /// A config that validates gives delays in [0, bound] at any time and range, and
+            /// one that does not is an error, never a panic.
+            #[test]
+            fn validated_delays_stay_within_their_bound(
+                config in config(),
+                times in proptest::collection::vec(number(), 1..40),
+                range_m in number(),
+            ) {
+                if config.validate("prop.toml", "downlink.delay").is_ok() {
+                    let mut process = config.build(0).unwrap();
+                    let bound_s = process.max_delay_s();
+                    prop_assert!(bound_s.is_finite() && bound_s >= 0.0);
+                    process.observe_range_m(range_m);
+                    for t_s in times {
+                        let d = process.delay_s(t_s);
+                        prop_assert!((0.0..=bound_s).contains(&d), "{config:?} at {t_s}: {d}");
+                    }
+                }
+            }
         }
     }
 }

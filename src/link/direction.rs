@@ -607,4 +607,48 @@ mod tests {
         assert!(json["delay"]["p99_s"].is_f64());
         assert_eq!(json["frames_in"], 20_000);
     }
+
+    mod properties {
+        use proptest::prelude::*;
+
+        use super::*;
+
+        fn time() -> impl Strategy<Value = f64> {
+            prop_oneof![8 => 0.0..5.0f64, 1 => Just(f64::NAN), 1 => -1e9..1e9f64]
+        }
+
+        proptest! {
+            #![proptest_config(ProptestConfig::with_cases(300))]
+
+            /// Whatever the times and sizes, the queue bound holds and every packet is
+            /// accounted for: in + duplicated = out + dropped + still queued.
+            #[test]
+            fn packets_are_conserved_and_the_bound_holds(
+                reorder in any::<bool>(),
+                seed in any::<u64>(),
+                steps in proptest::collection::vec((time(), 0usize..300, any::<bool>()), 1..400),
+            ) {
+                let profile = LinkProfile::load("lossy").unwrap();
+                let mut config = profile.downlink.clone();
+                config.reorder = reorder;
+                config.queue_limit = 50;
+                config.impairments.push(ImpairmentConfig::Rate { bytes_per_s: 20_000.0, queue_bytes: 4_000 });
+                let mut direction = Direction::new(&config, seed).unwrap();
+                for (k, (now_s, len, pop)) in steps.into_iter().enumerate() {
+                    direction.push(now_s, vec![0xFD; len], k as u32);
+                    if pop {
+                        while direction.pop_due(now_s).is_some() {}
+                    }
+                    prop_assert!(direction.queue_len() <= 50);
+                    let stats = direction.stats();
+                    prop_assert_eq!(
+                        stats.frames_in + stats.duplicated,
+                        stats.frames_out + stats.dropped.total() + direction.queue_len() as u64
+                    );
+                }
+                while direction.pop_due(f64::INFINITY).is_some() {}
+                prop_assert_eq!(direction.queue_len(), 0);
+            }
+        }
+    }
 }

@@ -331,4 +331,32 @@ queue_limit = 500
             "{message}"
         );
     }
+
+    mod properties {
+        use proptest::prelude::*;
+
+        use super::*;
+
+        proptest! {
+            #![proptest_config(ProptestConfig::with_cases(500))]
+
+            /// Arbitrary text, and the valid profile with one span replaced by arbitrary text,
+            /// load or fail with an error; never a panic.
+            #[test]
+            fn any_text_loads_or_errs(
+                noise in "\\PC{0,200}",
+                at in 0usize..400,
+                cut in 0usize..20,
+            ) {
+                let _ = LinkProfile::from_toml_str(&noise, "noise.toml", None);
+                let mut text = VALID.to_string();
+                let start = text.char_indices().map(|(i, _)| i).find(|&i| i >= at.min(text.len() - 1)).unwrap_or(0);
+                let end = text.char_indices().map(|(i, _)| i).find(|&i| i >= start + cut).unwrap_or(text.len());
+                text.replace_range(start..end, &noise);
+                if let Ok(profile) = LinkProfile::from_toml_str(&text, "mutated.toml", None) {
+                    prop_assert!(profile.max_round_trip_s().is_finite());
+                }
+            }
+        }
+    }
 }
