@@ -334,8 +334,12 @@ impl DelayProcess for ConstantDelay {
 /// NaN), and at most 2⁵³ so that absurd times keep an exact, finite step index.
 fn step_position(t_s: f64, interval_s: f64) -> f64 {
     const LAST_EXACT_STEP: f64 = (1u64 << 53) as f64;
-    // max/min (unlike clamp) map NaN to 0.
-    (t_s / interval_s).max(0.0).min(LAST_EXACT_STEP)
+    let position = t_s / interval_s;
+    if position.is_nan() {
+        0.0
+    } else {
+        position.clamp(0.0, LAST_EXACT_STEP)
+    }
 }
 
 /// The knot sequence shared by `hold` and `linear`: knot j is `max_s·U_j` at `t = j·hold_s`.
