@@ -462,6 +462,12 @@ mod tests {
     }
 
     #[test]
+    fn a_direction_can_move_to_the_timer_thread() {
+        fn assert_send<T: Send>() {}
+        assert_send::<Direction>();
+    }
+
+    #[test]
     fn nothing_leaves_before_its_time() {
         let delay = Box::new(ConstantDelay { delay_s: 0.25 });
         let mut direction = Direction::from_parts(delay, Vec::new(), false, 16);

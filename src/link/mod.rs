@@ -2,18 +2,29 @@
 //! per direction, and the ordered release queue the gateway drains. Sans-IO: time is an input.
 //!
 //! CONTRACT (owned by the link work; other modules rely on these):
-//! - `trait DelayProcess { fn delay_s(&mut self, t_s: f64) -> f64; fn max_delay_s(&self) -> f64;
-//!    fn observe_range_m(&mut self, _range_m: f64) {} }`
+//! - `trait DelayProcess: Send { fn delay_s(&mut self, t_s: f64) -> f64; fn max_delay_s(&self)
+//!    -> f64; fn observe_range_m(&mut self, _range_m: f64) {} fn peek_delay_s(&self, _t_s: f64)
+//!    -> Option<f64> { None } }` (peek: the delay now without drawing, where that is possible).
 //! - `LinkProfile::load(name_or_path) -> Result<LinkProfile, LinkError>` (built-ins `paper`,
-//!   `zero`, ...), fields `name`, `uplink: DirectionConfig`, `downlink: DirectionConfig`;
-//!   `profile.round_trip_delay(seed_offset) -> Result<Box<dyn DelayProcess>, LinkError>` (sum of
-//!   both directions' delays, for the offline form) and `profile.max_round_trip_s()`.
+//!   `zero`, `wsn`, `lossy`: `LinkProfile::builtin_names()`), `LinkProfile::from_toml_str(text,
+//!   origin, base_dir)`, fields `name`, `description`, `origin`, `uplink: DirectionConfig`,
+//!   `downlink: DirectionConfig`; `profile.round_trip_delay(seed_offset) -> Result<Box<dyn
+//!   DelayProcess>, LinkError>` (sum of both directions' delays, for the offline form) and
+//!   `profile.max_round_trip_s() -> f64`.
 //! - `DelayedStream<const N: usize>` — the offline ȳ(t) = y(s_eff(t)) rule: `new(delay)`,
-//!   `push(t_s, [f64; N])`, `delayed(t_s) -> DelayedSample<N> { sample_time_s, values, delay_s }`.
-//! - `Direction` — one direction of the gateway: `Direction::new(&DirectionConfig, seed)`,
-//!   `push(now_s, frame: Vec<u8>, tag: u32) -> PushOutcome`, `pop_due(now_s) -> Option<Released>`
-//!   (`Released { frame, tag, entered_s, requested_release_s }`), `next_release_s()`,
-//!   `current_delay_s(now_s)`, `queue_len()`, `stats() -> &DirectionStats`.
+//!   `push(t_s, [f64; N])`, `delayed(t_s) -> DelayedSample<N> { sample_time_s, values, delay_s }`
+//!   (`delay_s` = τ_d(t); the sample's age is `t − sample_time_s`). Ask `delayed` at every
+//!   simulation step: s_eff is a running maximum over the steps asked.
+//! - `Direction` — one direction of the gateway: `Direction::new(&DirectionConfig, seed_offset)
+//!   -> Result<Direction, LinkError>` (seeds shifted exactly as `round_trip_delay` shifts them),
+//!   `push(now_s, frame: Vec<u8>, tag: u32) -> PushOutcome` (`Queued { copies, release_s }` or
+//!   `Dropped(DropReason)`), `pop_due(now_s) -> Option<Released>` (`Released { frame, tag,
+//!   entered_s, requested_release_s }`), `next_release_s() -> Option<f64>`,
+//!   `current_delay_s(now_s)`, `observe_range_m(m)`, `queue_len()`, `stats() -> &DirectionStats`
+//!   (serde::Serialize: frames/bytes in/out, `dropped.{loss,queue_full,rate}`, duplicated,
+//!   corrupted, queue_len/peak, `delay` as `{count, mean_s, p50_s, p90_s, p99_s, max_s}`).
+//! - `DelayHistogram` (`record_s`, `quantile_s`, `summary`) is reusable, e.g. for the gateway's
+//!   release error.
 //!
 //! Files: [`rng`] (SplitMix64 and the draws built on it), [`delay`] (the delay processes),
 //! [`impair`] (loss, duplicate, corrupt, rate limit), [`direction`] (the release queue and its
