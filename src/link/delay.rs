@@ -533,6 +533,15 @@ impl DelayProcess for RandomWalkDelay {
     fn max_delay_s(&self) -> f64 {
         self.max_s
     }
+    /// Known without drawing while `t_s` lies in the current step and its end is drawn.
+    fn peek_delay_s(&self, t_s: f64) -> Option<f64> {
+        let position = step_position(t_s, self.interval_s);
+        let next = self.next_knot_s?;
+        let fraction = position - self.knot_index as f64;
+        (0.0..1.0)
+            .contains(&fraction)
+            .then(|| self.knot_s + (next - self.knot_s) * fraction)
+    }
 }
 
 /// Delay growing with the vehicle's range (the paper: WSN delay varies with flight distance).

@@ -296,6 +296,20 @@ queue_limit = 500
     }
 
     #[test]
+    fn the_example_trace_profile_loads_from_the_repository() {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/configs/links/trace-example.toml"
+        );
+        let profile = LinkProfile::load(path).unwrap();
+        let mut downlink = profile.downlink.delay.build(0).unwrap();
+        let expected_s = 0.08 + 0.05 * (1.0 - (std::f64::consts::TAU * 0.7).cos()) + 0.1;
+        assert!((downlink.delay_s(7.0) - expected_s).abs() < 1e-4);
+        assert_eq!(downlink.delay_s(17.0), downlink.delay_s(7.0));
+        assert!((profile.max_round_trip_s() - 0.02 - downlink.max_delay_s()).abs() < 1e-12);
+    }
+
+    #[test]
     fn unknown_names_list_the_builtins() {
         let message = LinkProfile::load("no-such-link").unwrap_err().to_string();
         assert!(
