@@ -540,7 +540,7 @@ impl DelayProcess for RandomWalkDelay {
         let fraction = position - self.knot_index as f64;
         (0.0..1.0)
             .contains(&fraction)
-            .then(|| self.knot_s + (next - self.knot_s) * fraction)
+            .then_some(self.knot_s + (next - self.knot_s) * fraction)
     }
 }
 
