@@ -260,12 +260,18 @@ impl Direction {
     }
 
     /// A packet enters at `now_s`. The delay is drawn first, for every packet, so the delay
-    /// sequence of a seed does not depend on what the loss models decide.
+    /// sequence of a seed does not depend on what the loss models or the queue bound decide.
     pub fn push(&mut self, now_s: f64, frame: Vec<u8>, tag: u32) -> PushOutcome {
         self.stats.frames_in += 1;
         self.stats.bytes_in += frame.len() as u64;
         let delay_s = self.delay.delay_s(now_s);
         self.last_delay_s = delay_s;
+        if self.queue.len() >= self.queue_limit {
+            // Full at the door: refused before the impairments (a rate limiter must not count
+            // it as sent), and cheaply, since this is the flood path.
+            self.stats.dropped.count(DropReason::QueueFull);
+            return PushOutcome::Dropped(DropReason::QueueFull);
+        }
 
         let mut batch = std::mem::take(&mut self.batch);
         batch.clear();
@@ -526,6 +532,44 @@ mod tests {
             ..DirectionConfig::transparent()
         };
         Direction::new(&config, seed_offset).unwrap()
+    }
+
+    #[test]
+    fn a_packet_refused_at_a_full_queue_costs_no_rate_budget() {
+        let rate = ImpairmentConfig::Rate {
+            bytes_per_s: 1000.0,
+            queue_bytes: 10_000,
+        };
+        let config = DirectionConfig {
+            impairments: vec![rate],
+            queue_limit: 1,
+            ..DirectionConfig::transparent()
+        };
+        let mut direction = Direction::new(&config, 0).unwrap();
+        assert_eq!(
+            direction.push(0.0, vec![0; 100], 0),
+            PushOutcome::Queued {
+                copies: 1,
+                release_s: 0.1
+            }
+        );
+        assert_eq!(
+            direction.push(0.0, vec![0; 100], 1),
+            PushOutcome::Dropped(DropReason::QueueFull)
+        );
+        assert_eq!(direction.pop_due(0.1).map(|r| r.tag), Some(0));
+        let outcome = direction.push(0.1, vec![0; 100], 2);
+        assert!(
+            matches!(outcome, PushOutcome::Queued { release_s, .. } if (release_s - 0.2).abs() < 1e-12)
+        );
+        assert_eq!(
+            direction.stats().dropped,
+            DropCounts {
+                loss: 0,
+                queue_full: 1,
+                rate: 0
+            }
+        );
     }
 
     #[test]
