@@ -47,14 +47,15 @@ pub enum DelayConfig {
         hold_s: f64,
         seed: u64,
     },
-    /// Independent uniform draw on `[min_s, max_s)` per packet.
+    /// An independent uniform draw on `[min_s, max_s)` each time it is asked: per packet in a
+    /// direction, per step in the offline stream.
     Uniform {
         min_s: f64,
         max_s: f64,
         seed: u64,
     },
     /// netem-like jitter: `mean_s + jitter_s·z`, z an AR(1) standard normal with lag-one
-    /// correlation `correlation` per packet (stationary spread stays `jitter_s`, unlike netem's
+    /// correlation `correlation` between draws (stationary spread stays `jitter_s`, unlike netem's
     /// blend which shrinks it), clipped to `[0, mean_s + 4·jitter_s]`.
     Normal {
         mean_s: f64,

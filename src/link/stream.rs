@@ -16,8 +16,9 @@ pub struct DelayedSample<const N: usize> {
     /// s_eff: the vehicle time the values belong to (negative at the start: pre-history).
     pub sample_time_s: f64,
     pub values: [f64; N],
-    /// τ_d at the asking time, as the delay process gave it; the sample's age is
-    /// `t − sample_time_s`, which is smaller when an earlier packet is the newest (FIFO).
+    /// τ_d at the asking time, as the delay process gave it. The sample's age `t −
+    /// sample_time_s` is smaller while s_eff holds after τ_d grew (the newest sample seen is one
+    /// that came in faster).
     pub delay_s: f64,
 }
 
@@ -55,7 +56,9 @@ impl<const N: usize> DelayedStream<N> {
             Some((last_t_s, _)) if t_s < *last_t_s => {}
             _ => self.history.push_back((t_s, values)),
         }
-        self.initial.get_or_insert(values);
+        if self.history.len() == 1 && !self.pruned {
+            self.initial = Some(self.history[0].1);
+        }
         self.prune(t_s - self.delay.max_delay_s() - PUSH_AHEAD_ALLOWANCE_S);
     }
 
