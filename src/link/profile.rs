@@ -296,6 +296,20 @@ queue_limit = 500
     }
 
     #[test]
+    fn the_example_trace_profile_loads_from_the_repository() {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/configs/links/trace-example.toml"
+        );
+        let profile = LinkProfile::load(path).unwrap();
+        let mut downlink = profile.downlink.delay.build(0).unwrap();
+        let expected_s = 0.08 + 0.05 * (1.0 - (std::f64::consts::TAU * 0.7).cos()) + 0.1;
+        assert!((downlink.delay_s(7.0) - expected_s).abs() < 1e-4);
+        assert_eq!(downlink.delay_s(17.0), downlink.delay_s(7.0));
+        assert!((profile.max_round_trip_s() - 0.02 - downlink.max_delay_s()).abs() < 1e-12);
+    }
+
+    #[test]
     fn unknown_names_list_the_builtins() {
         let message = LinkProfile::load("no-such-link").unwrap_err().to_string();
         assert!(
@@ -330,5 +344,33 @@ queue_limit = 500
             message.contains("broken.csv") && message.contains("line 3"),
             "{message}"
         );
+    }
+
+    mod properties {
+        use proptest::prelude::*;
+
+        use super::*;
+
+        proptest! {
+            #![proptest_config(ProptestConfig::with_cases(500))]
+
+            /// Arbitrary text, and the valid profile with one span replaced by arbitrary text,
+            /// load or fail with an error; never a panic.
+            #[test]
+            fn any_text_loads_or_errs(
+                noise in "\\PC{0,200}",
+                at in 0usize..400,
+                cut in 0usize..20,
+            ) {
+                let _ = LinkProfile::from_toml_str(&noise, "noise.toml", None);
+                let mut text = VALID.to_string();
+                let start = text.char_indices().map(|(i, _)| i).find(|&i| i >= at.min(text.len() - 1)).unwrap_or(0);
+                let end = text.char_indices().map(|(i, _)| i).find(|&i| i >= start + cut).unwrap_or(text.len());
+                text.replace_range(start..end, &noise);
+                if let Ok(profile) = LinkProfile::from_toml_str(&text, "mutated.toml", None) {
+                    prop_assert!(profile.max_round_trip_s().is_finite());
+                }
+            }
+        }
     }
 }
