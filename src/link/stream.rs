@@ -212,7 +212,10 @@ mod tests {
 
     /// Columns of a reference CSV, by name.
     fn reference_columns(airframe: &str, names: &[&str]) -> Vec<Vec<f64>> {
-        let path = format!("/work/shared/data/reference/ref_{airframe}_100Hz.csv.gz");
+        let path = format!(
+            "{}/data/reference/ref_{airframe}_100Hz.csv.gz",
+            env!("CARGO_MANIFEST_DIR")
+        );
         let file = std::fs::File::open(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
         let mut lines = BufReader::new(flate2::read::GzDecoder::new(file)).lines();
         let header = lines.next().unwrap().unwrap();

@@ -17,7 +17,7 @@ fn reference_dir() -> PathBuf {
     let candidates = [
         std::env::var_os("UCAVLINK_REFERENCE_DIR").map(PathBuf::from),
         Some(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/reference")),
-        Some(PathBuf::from("/work/shared/data/reference")),
+        Some(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data/reference")),
     ];
     candidates
         .into_iter()
