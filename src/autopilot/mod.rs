@@ -1,2 +1,1198 @@
-//! The built-in vehicle's MAVLink behaviour (SPEC 5), sans-IO: it owns a `sim::Vehicle`, is fed
-//! time and uplink frames, and is polled for downlink frames.
+//! The built-in vehicle's MAVLink behaviour (SPEC 5), sans-IO: [`SimAutopilot`] owns a
+//! `sim::Vehicle`, is fed time and raw uplink frames, and is polled for raw downlink frames.
+//! No sockets, no clock reads: the gateway runs it in real time, tests run it on fake time.
+//!
+//! API (the gateway codes against it):
+//! - `SimAutopilot::new(airframe, AutopilotConfig) -> Result<SimAutopilot, AutopilotError>`:
+//!   trims the airframe at `initial_altitude_m` (default the airframe's `h0_m`); the vehicle
+//!   boots at `now_s = cfg.boot_time_s` (default 0).
+//! - `handle_frame(now_s, frame)`: one raw MAVLink v1/v2 uplink frame (already through the
+//!   emulated uplink). Replies (COMMAND_ACK, PARAM_VALUE, ...) are queued at once.
+//! - `advance(now_s)`: steps the sim in `sim_dt_s` (1 ms) RK4 steps up to `now_s` and queues
+//!   every stream sample due on the way, stamped with its own sim time. Errors once, when the
+//!   sim leaves the flight envelope (see "Failure" below).
+//! - `poll_transmit() -> Option<Vec<u8>>`: the next downlink frame (MAVLink 2).
+//! - `next_deadline_s()`: the `now_s` at which `advance` next has a frame to emit.
+//! - `truth()`, `applied_command_m_s2()`, `stats()`, `failure()`.
+//!
+//! Behaviour: HEARTBEAT (MAV_TYPE_FIXED_WING, MAV_AUTOPILOT_GENERIC, armed + manual input +
+//! stabilised — the aircraft is airborne — MAV_STATE_ACTIVE, mavlink_version 3) and SYS_STATUS at
+//! 1 Hz, VFR_HUD at 10 Hz, SYSTEM_TIME, ATTITUDE, GLOBAL_POSITION_INT, LOCAL_POSITION_NED,
+//! ALTITUDE, HIGHRES_IMU and UCAV_STATE at 50 Hz; MAV_CMD_SET_MESSAGE_INTERVAL /
+//! GET_MESSAGE_INTERVAL / REQUEST_MESSAGE / REQUEST_AUTOPILOT_CAPABILITIES /
+//! REQUEST_PROTOCOL_VERSION / COMPONENT_ARM_DISARM via COMMAND_LONG or COMMAND_INT, every other
+//! command ACKed UNSUPPORTED (even ids the dialect does not know); the parameter protocol over
+//! [`params::Param`]; a mission protocol with zero items; TIMESYNC. Pilot commands
+//! (SET_POSITION_TARGET_LOCAL_NED acceleration-only, MANUAL_CONTROL x axis, UCAV_ACCEL_COMMAND)
+//! set a_yc; one older than `command_timeout_s` falls back to a_yc = 0. Only frames addressed to
+//! us (target 0 or ours) are acted on; every frame is counted in [`AutopilotStats`].
+//!
+//! Failure: when the sim leaves the envelope, `advance` returns `AutopilotError::Envelope` once;
+//! the vehicle then stays frozen at its last valid state, sends one STATUSTEXT (EMERGENCY),
+//! keeps HEARTBEAT (MAV_STATE_FLIGHT_TERMINATION) and SYS_STATUS going, stops the other
+//! streams, and still answers commands and parameters.
+
+mod params;
+mod standin;
+mod streams;
+mod wire;
+
+use std::collections::{BTreeMap, VecDeque};
+
+use ucavlink_dialect::ucav::{
+    ALTITUDE_DATA, ATTITUDE_DATA, AUTOPILOT_VERSION_DATA, COMMAND_ACK_DATA, COMMAND_INT_DATA,
+    COMMAND_LONG_DATA, GLOBAL_POSITION_INT_DATA, HEARTBEAT_DATA, HIGHRES_IMU_DATA,
+    HighresImuUpdatedFlags, LOCAL_POSITION_NED_DATA, MANUAL_CONTROL_DATA, MESSAGE_INTERVAL_DATA,
+    MISSION_ACK_DATA, MISSION_COUNT_DATA, MavAutopilot, MavCmd, MavMessage, MavMissionResult,
+    MavMissionType, MavModeFlag, MavParamType, MavProtocolCapability, MavResult, MavSeverity,
+    MavState, MavSysStatusSensor, MavSysStatusSensorExtended, MavType, PARAM_VALUE_DATA,
+    SET_POSITION_TARGET_LOCAL_NED_DATA, STATUSTEXT_DATA, SYS_STATUS_DATA, SYSTEM_TIME_DATA,
+    TIMESYNC_DATA, UCAV_ACCEL_COMMAND_DATA, UCAV_STATE_DATA, VFR_HUD_DATA,
+};
+
+pub use params::Param;
+pub use standin::{Airframe, CasGains, SimError, Vehicle};
+pub use streams::StreamKind;
+
+// Deprecated in common.xml but still asked for by ground stations in the field.
+#[allow(deprecated)]
+use ucavlink_dialect::ucav::PROTOCOL_VERSION_DATA;
+use ucavlink_dialect::{Message as _, MessageData as _};
+
+use crate::sim::VehicleState;
+use streams::{StreamTable, TIME_EPS_S};
+use wire::{Encoder, Frame, FrameError};
+
+/// SET_POSITION_TARGET_LOCAL_NED type mask of an acceleration-only setpoint (SPEC 5): position,
+/// velocity, yaw and yaw rate ignored, acceleration used, not a force.
+pub const ACCEL_ONLY_TYPE_MASK: u16 = 3135;
+/// MANUAL_CONTROL axis full scale.
+const MANUAL_FULL_SCALE: f64 = 1000.0;
+/// Downlink frames held when nobody polls; the oldest are dropped (and counted) beyond this.
+const OUTBOX_LIMIT: usize = 4096;
+/// A stream that falls further behind than this (a stalled caller) skips the missed samples
+/// instead of emitting them in a burst.
+const CATCH_UP_WINDOW_S: f64 = 0.5;
+const EARTH_RADIUS_M: f64 = 6_378_137.0;
+/// MAVLink protocol version of HEARTBEAT.mavlink_version.
+const MAVLINK_VERSION: u8 = 3;
+
+/// How the built-in vehicle presents itself and flies.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AutopilotConfig {
+    /// MAVLink system id (1..=255).
+    pub sysid: u8,
+    pub compid: u8,
+    /// A pilot command older than this falls back to a_yc = 0 (SPEC 5: 3 s).
+    pub command_timeout_s: f64,
+    /// MANUAL_CONTROL x = ±1000 commands ±this acceleration.
+    pub manual_accel_max_m_s2: f64,
+    /// Trim altitude; `None` = the airframe's design altitude `h0_m`.
+    pub initial_altitude_m: Option<f64>,
+    /// The `now_s` at which the vehicle boots (its time since boot is `now_s − boot_time_s`).
+    pub boot_time_s: f64,
+    /// Unix time at boot in µs for SYSTEM_TIME; 0 = unknown (sent as 0, as MAVLink allows).
+    pub unix_time_at_boot_us: u64,
+    /// Integration step (SPEC 2: 1 ms RK4).
+    pub sim_dt_s: f64,
+    /// Where the flight starts; the aircraft flies a straight track from here.
+    pub origin_lat_deg: f64,
+    pub origin_lon_deg: f64,
+    /// Track heading, degrees clockwise from north.
+    pub heading_deg: f64,
+}
+
+impl Default for AutopilotConfig {
+    fn default() -> Self {
+        AutopilotConfig {
+            sysid: 1,
+            compid: 1,
+            command_timeout_s: 3.0,
+            manual_accel_max_m_s2: 5.0,
+            initial_altitude_m: None,
+            boot_time_s: 0.0,
+            unix_time_at_boot_us: 0,
+            sim_dt_s: 0.001,
+            origin_lat_deg: 47.397742,
+            origin_lon_deg: 8.545594,
+            heading_deg: 90.0,
+        }
+    }
+}
+
+/// What can go wrong starting or flying the vehicle.
+#[derive(Debug, thiserror::Error)]
+pub enum AutopilotError {
+    #[error("vehicle {sysid}: config `{key}` = {value}: {reason}")]
+    Config {
+        sysid: u8,
+        key: &'static str,
+        value: f64,
+        reason: &'static str,
+    },
+    #[error("vehicle {sysid}: cannot start: {source}")]
+    Start {
+        sysid: u8,
+        #[source]
+        source: SimError,
+    },
+    /// The sim left the flight envelope; the vehicle is frozen at its last valid state.
+    #[error(
+        "vehicle {sysid} left the flight envelope (frozen, HEARTBEAT now FLIGHT_TERMINATION): {source}"
+    )]
+    Envelope {
+        sysid: u8,
+        #[source]
+        source: SimError,
+    },
+}
+
+/// Which message set the pilot command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CommandSource {
+    SetPositionTarget,
+    ManualControl,
+    UcavAccelCommand,
+}
+
+/// Counters of everything the autopilot saw and did.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct AutopilotStats {
+    pub frames_in: u64,
+    /// Frames addressed to another system or component.
+    pub frames_for_others: u64,
+    /// Not a single well-formed frame, bad CRC, or a payload that does not decode.
+    pub frames_malformed: u64,
+    /// Message ids the dialect does not know.
+    pub frames_unknown_id: u64,
+    /// Valid frames for us that need no action (GCS HEARTBEAT, REQUEST_DATA_STREAM, ...).
+    pub frames_unhandled: u64,
+    /// COMMAND_LONG/COMMAND_INT answered ACCEPTED, and answered otherwise.
+    pub commands_accepted: u64,
+    pub commands_rejected: u64,
+    /// Pilot commands applied, and refused (bad type mask, non-finite value, invalid axis).
+    pub pilot_commands_accepted: u64,
+    pub pilot_commands_rejected: u64,
+    /// Times a pilot command expired and a_yc fell back to 0.
+    pub command_timeouts: u64,
+    pub params_set: u64,
+    /// PARAM_SET with a value outside the parameter's range (answered with the old value).
+    pub params_refused: u64,
+    /// PARAM_SET / PARAM_REQUEST_READ naming no parameter (not answered, as the protocol says).
+    pub params_unknown: u64,
+    pub frames_out: u64,
+    pub bytes_out: u64,
+    pub frames_out_by_id: BTreeMap<u32, u64>,
+    /// Downlink frames dropped because nobody polled.
+    pub outbox_dropped: u64,
+    /// Stream samples skipped because `advance` was called too late to emit them.
+    pub stream_samples_skipped: u64,
+    pub sim_steps: u64,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct PilotCommand {
+    /// Vehicle time at which it arrived.
+    received_s: f64,
+    accel_m_s2: f64,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Sender {
+    sysid: u8,
+    compid: u8,
+}
+
+/// The built-in vehicle: the sim plus its MAVLink behaviour. See the module docs.
+pub struct SimAutopilot {
+    cfg: AutopilotConfig,
+    vehicle: Vehicle,
+    encoder: Encoder,
+    streams: StreamTable,
+    outbox: VecDeque<Vec<u8>>,
+    stats: AutopilotStats,
+    start_altitude_m: f64,
+    /// The command in force and the ones received for a time the sim has not reached yet.
+    active_command: Option<PilotCommand>,
+    pending_commands: VecDeque<PilotCommand>,
+    /// Along-track distance flown, m, and the time/horizontal speed it was integrated to.
+    track_m: f64,
+    track_time_s: f64,
+    track_speed_m_s: f64,
+    /// Set once the sim left the envelope: the vehicle is frozen.
+    failure: Option<String>,
+    /// Vehicle time of the last `advance` once frozen (streams keep time without the sim).
+    frozen_clock_s: f64,
+    due_scratch: Vec<StreamKind>,
+}
+
+impl SimAutopilot {
+    pub fn new(airframe: Airframe, cfg: AutopilotConfig) -> Result<Self, AutopilotError> {
+        validate_config(&cfg)?;
+        let altitude_m = cfg.initial_altitude_m.unwrap_or_else(|| airframe.h0_m());
+        let vehicle =
+            Vehicle::trimmed(&airframe, altitude_m).map_err(|source| AutopilotError::Start {
+                sysid: cfg.sysid,
+                source,
+            })?;
+        let state = vehicle.state();
+        Ok(SimAutopilot {
+            encoder: Encoder {
+                sysid: cfg.sysid,
+                compid: cfg.compid,
+                seq: 0,
+            },
+            streams: StreamTable::with_defaults(),
+            outbox: VecDeque::new(),
+            stats: AutopilotStats::default(),
+            start_altitude_m: state.altitude_m,
+            active_command: None,
+            pending_commands: VecDeque::new(),
+            track_m: 0.0,
+            track_time_s: state.time_s,
+            track_speed_m_s: horizontal_speed_m_s(&state),
+            failure: None,
+            frozen_clock_s: 0.0,
+            due_scratch: Vec::new(),
+            vehicle,
+            cfg,
+        })
+    }
+
+    pub fn config(&self) -> &AutopilotConfig {
+        &self.cfg
+    }
+
+    /// The true state of the vehicle at its current sim time.
+    pub fn truth(&self) -> VehicleState {
+        self.vehicle.state()
+    }
+
+    /// The acceleration command a_yc in force at the vehicle's current sim time.
+    pub fn applied_command_m_s2(&self) -> f64 {
+        self.command_at(self.vehicle.time_s())
+    }
+
+    pub fn stats(&self) -> &AutopilotStats {
+        &self.stats
+    }
+
+    /// Why the vehicle is frozen, once it left the envelope.
+    pub fn failure(&self) -> Option<&str> {
+        self.failure.as_deref()
+    }
+
+    /// The interval of a stream, `None` when disabled.
+    pub fn stream_interval_s(&self, kind: StreamKind) -> Option<f64> {
+        self.streams.interval_s(kind)
+    }
+
+    /// The `now_s` at which `advance` next has work (a stream sample due); `f64::INFINITY`
+    /// when every stream is disabled.
+    pub fn next_deadline_s(&self) -> f64 {
+        let Some(due_s) = self.streams.next_due_s() else {
+            return f64::INFINITY;
+        };
+        if self.failure.is_some() {
+            return self.cfg.boot_time_s + due_s;
+        }
+        // Samples are taken at step boundaries: the first one at or after the due time.
+        let dt = self.cfg.sim_dt_s;
+        self.cfg.boot_time_s + ((due_s / dt) - TIME_EPS_S).ceil().max(0.0) * dt
+    }
+
+    /// The next downlink frame, oldest first.
+    pub fn poll_transmit(&mut self) -> Option<Vec<u8>> {
+        self.outbox.pop_front()
+    }
+
+    /// Steps the sim up to `now_s` and queues every stream sample due on the way.
+    pub fn advance(&mut self, now_s: f64) -> Result<(), AutopilotError> {
+        let now_vehicle_s = now_s - self.cfg.boot_time_s;
+        if self.failure.is_some() {
+            self.advance_frozen(now_vehicle_s);
+            return Ok(());
+        }
+        let dt = self.cfg.sim_dt_s;
+        let target_steps = step_count(now_vehicle_s, dt);
+        let mut steps = step_count(self.vehicle.time_s(), dt);
+        loop {
+            let stop = match self.streams.next_due_s() {
+                Some(due_s) => target_steps.min(step_count_ceil(due_s, dt)),
+                None => target_steps,
+            };
+            while steps < stop {
+                if let Err(source) = self.step_once(steps as f64 * dt) {
+                    return Err(self.fail(source, now_vehicle_s));
+                }
+                steps += 1;
+            }
+            let t_s = steps as f64 * dt;
+            let due_now = self
+                .streams
+                .next_due_s()
+                .is_some_and(|due_s| due_s <= t_s + TIME_EPS_S);
+            if !due_now {
+                break;
+            }
+            self.emit_due(t_s, now_vehicle_s);
+            if steps >= target_steps
+                && self
+                    .streams
+                    .next_due_s()
+                    .is_none_or(|due_s| due_s > t_s + TIME_EPS_S)
+            {
+                break;
+            }
+        }
+        Ok(())
+    }
+
+    /// One uplink frame, as raw bytes.
+    pub fn handle_frame(&mut self, now_s: f64, frame: &[u8]) {
+        self.stats.frames_in += 1;
+        let parsed = match Frame::parse(frame) {
+            Ok(parsed) => parsed,
+            Err(FrameError::UnknownId(_)) => {
+                self.stats.frames_unknown_id += 1;
+                return;
+            }
+            Err(FrameError::Malformed | FrameError::BadCrc) => {
+                self.stats.frames_malformed += 1;
+                return;
+            }
+        };
+        let sender = Sender {
+            sysid: parsed.sysid,
+            compid: parsed.compid,
+        };
+        let t_s = now_s - self.cfg.boot_time_s;
+        let Some(message) = parsed.decode() else {
+            // A command id this dialect lacks still deserves an answer (the GCS would retry).
+            if parsed.msgid == COMMAND_LONG_DATA::ID || parsed.msgid == COMMAND_INT_DATA::ID {
+                self.answer_unknown_command(sender, parsed.payload);
+            } else {
+                self.stats.frames_malformed += 1;
+            }
+            return;
+        };
+        self.dispatch(t_s, sender, message);
+    }
+
+    #[allow(deprecated)] // MISSION_REQUEST: older ground stations still send it.
+    fn dispatch(&mut self, t_s: f64, sender: Sender, message: MavMessage) {
+        use MavMessage as M;
+        if let Some(target_system) = message.target_system_id() {
+            let target_component = message.target_component_id().unwrap_or(0);
+            if !self.addressed(target_system, target_component) {
+                self.stats.frames_for_others += 1;
+                return;
+            }
+        }
+        match message {
+            M::COMMAND_LONG(d) => {
+                let params = [
+                    d.param1, d.param2, d.param3, d.param4, d.param5, d.param6, d.param7,
+                ];
+                self.command(t_s, sender, d.command, params);
+            }
+            M::COMMAND_INT(d) => {
+                let params = [
+                    d.param1, d.param2, d.param3, d.param4, d.x as f32, d.y as f32, d.z,
+                ];
+                self.command(t_s, sender, d.command, params);
+            }
+            M::PARAM_REQUEST_LIST(_) => {
+                for param in Param::ALL {
+                    self.send_param(param);
+                }
+            }
+            M::PARAM_REQUEST_READ(d) => {
+                let param = if d.param_index >= 0 {
+                    Param::from_index(i64::from(d.param_index))
+                } else {
+                    d.param_id.to_str().ok().and_then(Param::from_name)
+                };
+                match param {
+                    Some(param) => self.send_param(param),
+                    None => self.stats.params_unknown += 1,
+                }
+            }
+            M::PARAM_SET(d) => match d.param_id.to_str().ok().and_then(Param::from_name) {
+                Some(param) => self.set_param(param, f64::from(d.param_value)),
+                None => self.stats.params_unknown += 1,
+            },
+            M::MISSION_REQUEST_LIST(d) => self.send(&M::MISSION_COUNT(MISSION_COUNT_DATA {
+                count: 0,
+                target_system: sender.sysid,
+                target_component: sender.compid,
+                mission_type: d.mission_type,
+                opaque_id: 0,
+            })),
+            // There are no items to hand out.
+            M::MISSION_REQUEST_INT(d) => self.mission_ack(
+                sender,
+                d.mission_type,
+                MavMissionResult::MAV_MISSION_INVALID_SEQUENCE,
+            ),
+            M::MISSION_REQUEST(d) => self.mission_ack(
+                sender,
+                d.mission_type,
+                MavMissionResult::MAV_MISSION_INVALID_SEQUENCE,
+            ),
+            M::MISSION_COUNT(d) => {
+                // Uploading nothing clears the (empty) mission; anything else has no storage.
+                let result = if d.count == 0 {
+                    MavMissionResult::MAV_MISSION_ACCEPTED
+                } else {
+                    MavMissionResult::MAV_MISSION_UNSUPPORTED
+                };
+                self.mission_ack(sender, d.mission_type, result);
+            }
+            M::MISSION_CLEAR_ALL(d) => self.mission_ack(
+                sender,
+                d.mission_type,
+                MavMissionResult::MAV_MISSION_ACCEPTED,
+            ),
+            // tc1 = 0 is a request; tc1 != 0 would answer a request we never send.
+            M::TIMESYNC(d) if d.tc1 == 0 => self.send(&M::TIMESYNC(TIMESYNC_DATA {
+                tc1: (t_s * 1e9).round() as i64,
+                ts1: d.ts1,
+                target_system: sender.sysid,
+                target_component: sender.compid,
+            })),
+            M::SET_POSITION_TARGET_LOCAL_NED(d) => self.set_position_target(t_s, &d),
+            M::MANUAL_CONTROL(d) => self.manual_control(t_s, &d),
+            M::UCAV_ACCEL_COMMAND(d) => self.ucav_accel_command(t_s, &d),
+            _ => self.stats.frames_unhandled += 1,
+        }
+    }
+
+    fn addressed(&self, target_system: u8, target_component: u8) -> bool {
+        (target_system == 0 || target_system == self.cfg.sysid)
+            && (target_component == 0 || target_component == self.cfg.compid)
+    }
+
+    // ---- pilot commands ----
+
+    fn set_position_target(&mut self, t_s: f64, d: &SET_POSITION_TARGET_LOCAL_NED_DATA) {
+        if d.type_mask.bits() == ACCEL_ONLY_TYPE_MASK {
+            // NED: a_z is down, a_yc is up.
+            self.accept_pilot_command(t_s, -f64::from(d.afz), CommandSource::SetPositionTarget);
+        } else {
+            self.stats.pilot_commands_rejected += 1;
+        }
+    }
+
+    fn manual_control(&mut self, t_s: f64, d: &MANUAL_CONTROL_DATA) {
+        // INT16_MAX marks an unused axis.
+        if d.x == i16::MAX {
+            self.stats.pilot_commands_rejected += 1;
+            return;
+        }
+        let stick = (f64::from(d.x) / MANUAL_FULL_SCALE).clamp(-1.0, 1.0);
+        let accel_m_s2 = stick * self.cfg.manual_accel_max_m_s2;
+        self.accept_pilot_command(t_s, accel_m_s2, CommandSource::ManualControl);
+    }
+
+    fn ucav_accel_command(&mut self, t_s: f64, d: &UCAV_ACCEL_COMMAND_DATA) {
+        self.accept_pilot_command(
+            t_s,
+            f64::from(d.accel_cmd_m_s2),
+            CommandSource::UcavAccelCommand,
+        );
+    }
+
+    fn accept_pilot_command(&mut self, t_s: f64, accel_m_s2: f64, _source: CommandSource) {
+        if !accel_m_s2.is_finite() {
+            self.stats.pilot_commands_rejected += 1;
+            return;
+        }
+        self.stats.pilot_commands_accepted += 1;
+        let command = PilotCommand {
+            received_s: t_s,
+            accel_m_s2,
+        };
+        if t_s <= self.vehicle.time_s() + TIME_EPS_S {
+            self.active_command = Some(command);
+        } else {
+            // The sim has not reached the arrival time yet: apply it when it does.
+            self.pending_commands.push_back(command);
+        }
+    }
+
+    /// a_yc at vehicle time `t_s` from the command in force (0 once it is too old).
+    fn command_at(&self, t_s: f64) -> f64 {
+        match self.active_command {
+            Some(c) if t_s - c.received_s <= self.cfg.command_timeout_s => c.accel_m_s2,
+            _ => 0.0,
+        }
+    }
+
+    // ---- simulation ----
+
+    fn step_once(&mut self, t0_s: f64) -> Result<(), SimError> {
+        while let Some(next) = self.pending_commands.front() {
+            if next.received_s > t0_s + TIME_EPS_S {
+                break;
+            }
+            self.active_command = self.pending_commands.pop_front();
+        }
+        if let Some(c) = self.active_command
+            && t0_s - c.received_s > self.cfg.command_timeout_s
+        {
+            self.active_command = None;
+            self.stats.command_timeouts += 1;
+        }
+        let active = self.active_command;
+        let timeout_s = self.cfg.command_timeout_s;
+        let command = move |t: f64| match active {
+            Some(c) if t - c.received_s <= timeout_s => c.accel_m_s2,
+            _ => 0.0,
+        };
+        self.vehicle.step(self.cfg.sim_dt_s, &command, &|_| 0.0)?;
+        self.stats.sim_steps += 1;
+        Ok(())
+    }
+
+    fn fail(&mut self, source: SimError, now_vehicle_s: f64) -> AutopilotError {
+        let text = source.to_string();
+        self.failure = Some(text.clone());
+        self.frozen_clock_s = now_vehicle_s.max(self.vehicle.time_s());
+        self.send(&MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+            severity: MavSeverity::MAV_SEVERITY_EMERGENCY,
+            text: truncate_text(&format!("sim envelope exit: {text}"))
+                .as_str()
+                .into(),
+            id: 0,
+            chunk_seq: 0,
+        }));
+        AutopilotError::Envelope {
+            sysid: self.cfg.sysid,
+            source,
+        }
+    }
+
+    fn advance_frozen(&mut self, now_vehicle_s: f64) {
+        self.frozen_clock_s = self.frozen_clock_s.max(now_vehicle_s);
+        let t_s = self.frozen_clock_s;
+        while self
+            .streams
+            .next_due_s()
+            .is_some_and(|due_s| due_s <= t_s + TIME_EPS_S)
+        {
+            self.emit_due(t_s, t_s);
+        }
+    }
+
+    // ---- telemetry ----
+
+    fn emit_due(&mut self, t_s: f64, now_vehicle_s: f64) {
+        let mut due = std::mem::take(&mut self.due_scratch);
+        due.clear();
+        // Samples older than the catch-up window are skipped, not sent in a burst.
+        let lag_s = (now_vehicle_s - t_s).max(0.0);
+        self.stats.stream_samples_skipped += self.streams.take_due(
+            t_s,
+            CATCH_UP_WINDOW_S.max(lag_s + CATCH_UP_WINDOW_S),
+            &mut due,
+        );
+        let state = self.vehicle.state();
+        self.integrate_track(&state);
+        for &kind in &due {
+            if self.failure.is_some()
+                && !matches!(kind, StreamKind::Heartbeat | StreamKind::SysStatus)
+            {
+                continue;
+            }
+            let message = self.stream_message(kind, t_s, &state);
+            self.send(&message);
+        }
+        self.due_scratch = due;
+    }
+
+    fn integrate_track(&mut self, state: &VehicleState) {
+        let speed_m_s = horizontal_speed_m_s(state);
+        let dt = state.time_s - self.track_time_s;
+        if dt > 0.0 {
+            // Trapezoid between samples (≤ 20 ms apart at the default rates).
+            self.track_m += 0.5 * (speed_m_s + self.track_speed_m_s) * dt;
+            self.track_time_s = state.time_s;
+            self.track_speed_m_s = speed_m_s;
+        }
+    }
+
+    /// North/east displacement of the track from the origin, m.
+    fn north_east_m(&self) -> (f64, f64) {
+        let heading = self.cfg.heading_deg.to_radians();
+        (self.track_m * heading.cos(), self.track_m * heading.sin())
+    }
+
+    fn lat_lon_deg(&self) -> (f64, f64) {
+        let (north_m, east_m) = self.north_east_m();
+        let lat0 = self.cfg.origin_lat_deg;
+        let lat = (lat0 + (north_m / EARTH_RADIUS_M).to_degrees()).clamp(-90.0, 90.0);
+        let lon = self.cfg.origin_lon_deg
+            + (east_m / (EARTH_RADIUS_M * lat0.to_radians().cos().max(1e-6))).to_degrees();
+        (lat, (lon + 180.0).rem_euclid(360.0) - 180.0)
+    }
+
+    fn stream_message(&self, kind: StreamKind, t_s: f64, s: &VehicleState) -> MavMessage {
+        let time_boot_ms = (t_s * 1e3).round() as u32;
+        let time_usec = (t_s * 1e6).round() as u64;
+        let heading_rad = self.cfg.heading_deg.to_radians();
+        let ground_speed_m_s = horizontal_speed_m_s(s);
+        let (north_m, east_m) = self.north_east_m();
+        let relative_alt_m = s.altitude_m - self.start_altitude_m;
+        match kind {
+            StreamKind::Heartbeat => self.heartbeat(),
+            StreamKind::SysStatus => self.sys_status(),
+            StreamKind::SystemTime => MavMessage::SYSTEM_TIME(SYSTEM_TIME_DATA {
+                time_unix_usec: if self.cfg.unix_time_at_boot_us == 0 {
+                    0
+                } else {
+                    self.cfg.unix_time_at_boot_us + time_usec
+                },
+                time_boot_ms,
+            }),
+            StreamKind::Attitude => MavMessage::ATTITUDE(ATTITUDE_DATA {
+                time_boot_ms,
+                roll: 0.0,
+                pitch: s.pitch_rad as f32,
+                yaw: wrap_pi(heading_rad) as f32,
+                rollspeed: 0.0,
+                pitchspeed: s.pitch_rate_rad_s as f32,
+                yawspeed: 0.0,
+            }),
+            StreamKind::GlobalPositionInt => {
+                let (lat, lon) = self.lat_lon_deg();
+                MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA {
+                    time_boot_ms,
+                    lat: (lat * 1e7).round() as i32,
+                    lon: (lon * 1e7).round() as i32,
+                    alt: (s.altitude_m * 1e3).round() as i32,
+                    relative_alt: (relative_alt_m * 1e3).round() as i32,
+                    vx: cm_s(ground_speed_m_s * heading_rad.cos()),
+                    vy: cm_s(ground_speed_m_s * heading_rad.sin()),
+                    vz: cm_s(-s.climb_m_s),
+                    hdg: (self.cfg.heading_deg.rem_euclid(360.0) * 100.0).round() as u16 % 36000,
+                })
+            }
+            StreamKind::LocalPositionNed => {
+                MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+                    time_boot_ms,
+                    x: north_m as f32,
+                    y: east_m as f32,
+                    z: -relative_alt_m as f32,
+                    vx: (ground_speed_m_s * heading_rad.cos()) as f32,
+                    vy: (ground_speed_m_s * heading_rad.sin()) as f32,
+                    vz: -s.climb_m_s as f32,
+                })
+            }
+            StreamKind::VfrHud => MavMessage::VFR_HUD(VFR_HUD_DATA {
+                airspeed: s.airspeed_m_s as f32,
+                groundspeed: ground_speed_m_s as f32,
+                alt: s.altitude_m as f32,
+                climb: s.climb_m_s as f32,
+                heading: self.cfg.heading_deg.rem_euclid(360.0).round() as i16 % 360,
+                throttle: 0,
+            }),
+            StreamKind::Altitude => MavMessage::ALTITUDE(ALTITUDE_DATA {
+                time_usec,
+                altitude_monotonic: s.altitude_m as f32,
+                altitude_amsl: s.altitude_m as f32,
+                altitude_local: relative_alt_m as f32,
+                altitude_relative: relative_alt_m as f32,
+                // No terrain model: unknown (NaN) and no bottom-clearance sensor (negative).
+                altitude_terrain: f32::NAN,
+                bottom_clearance: -1.0,
+            }),
+            StreamKind::HighresImu => {
+                let (xacc, zacc) = body_specific_force_m_s2(s);
+                MavMessage::HIGHRES_IMU(HIGHRES_IMU_DATA {
+                    time_usec,
+                    xacc: xacc as f32,
+                    yacc: 0.0,
+                    zacc: zacc as f32,
+                    xgyro: 0.0,
+                    ygyro: s.pitch_rate_rad_s as f32,
+                    zgyro: 0.0,
+                    pressure_alt: s.altitude_m as f32,
+                    fields_updated: HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_XACC
+                        | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_YACC
+                        | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_ZACC
+                        | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_XGYRO
+                        | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_YGYRO
+                        | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_ZGYRO
+                        | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_PRESSURE_ALT,
+                    ..HIGHRES_IMU_DATA::default()
+                })
+            }
+            StreamKind::UcavState => MavMessage::UCAV_STATE(UCAV_STATE_DATA {
+                time_usec,
+                altitude_m: s.altitude_m as f32,
+                climb_m_s: s.climb_m_s as f32,
+                accel_m_s2: s.accel_m_s2 as f32,
+                alpha_rad: s.alpha_rad as f32,
+                pitch_rate_rad_s: s.pitch_rate_rad_s as f32,
+                pitch_rad: s.pitch_rad as f32,
+                elevator_rad: s.elevator_rad as f32,
+                applied_accel_cmd_m_s2: self.command_at(s.time_s) as f32,
+            }),
+        }
+    }
+
+    fn heartbeat(&self) -> MavMessage {
+        // Airborne: armed, flown through the CAS from the pilot's acceleration command.
+        let base_mode = MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED
+            | MavModeFlag::MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+            | MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED;
+        let system_status = if self.failure.is_some() {
+            MavState::MAV_STATE_FLIGHT_TERMINATION
+        } else {
+            MavState::MAV_STATE_ACTIVE
+        };
+        MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: 0,
+            mavtype: MavType::MAV_TYPE_FIXED_WING,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_GENERIC,
+            base_mode,
+            system_status,
+            mavlink_version: MAVLINK_VERSION,
+        })
+    }
+
+    fn sys_status(&self) -> MavMessage {
+        let sensors = MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_3D_GYRO
+            | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_3D_ACCEL
+            | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+            | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_GPS
+            | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+            | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION;
+        let health = if self.failure.is_some() {
+            MavSysStatusSensor::empty()
+        } else {
+            sensors
+        };
+        MavMessage::SYS_STATUS(SYS_STATUS_DATA {
+            onboard_control_sensors_present: sensors,
+            onboard_control_sensors_enabled: sensors,
+            onboard_control_sensors_health: health,
+            load: 0,
+            // No battery model: unknown voltage, current and charge, as MAVLink encodes them.
+            voltage_battery: u16::MAX,
+            current_battery: -1,
+            battery_remaining: -1,
+            drop_rate_comm: 0,
+            errors_comm: 0,
+            errors_count1: 0,
+            errors_count2: 0,
+            errors_count3: 0,
+            errors_count4: 0,
+            onboard_control_sensors_present_extended: MavSysStatusSensorExtended::empty(),
+            onboard_control_sensors_enabled_extended: MavSysStatusSensorExtended::empty(),
+            onboard_control_sensors_health_extended: MavSysStatusSensorExtended::empty(),
+        })
+    }
+
+    fn autopilot_version(&self) -> MavMessage {
+        #[allow(deprecated)] // PARAM_FLOAT: older ground stations still look for it.
+        let param_float = MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT;
+        let capabilities = MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MAVLINK2
+            | param_float
+            | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+            | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+            | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MISSION_INT
+            | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED;
+        MavMessage::AUTOPILOT_VERSION(AUTOPILOT_VERSION_DATA {
+            capabilities,
+            uid: 0x5543_4156_0000_0000 | u64::from(self.cfg.sysid),
+            flight_sw_version: crate_version_word(),
+            middleware_sw_version: 0,
+            os_sw_version: 0,
+            board_version: 0,
+            vendor_id: 0,
+            product_id: 0,
+            flight_custom_version: [0; 8],
+            middleware_custom_version: [0; 8],
+            os_custom_version: [0; 8],
+            uid2: [0; 18],
+        })
+    }
+
+    #[allow(deprecated)] // PROTOCOL_VERSION: MAVSDK < 2 still asks for it.
+    fn protocol_version() -> MavMessage {
+        MavMessage::PROTOCOL_VERSION(PROTOCOL_VERSION_DATA {
+            version: 200,
+            min_version: 100,
+            max_version: 200,
+            spec_version_hash: [0; 8],
+            library_version_hash: [0; 8],
+        })
+    }
+
+    // ---- commands ----
+
+    fn command(&mut self, t_s: f64, sender: Sender, command: MavCmd, p: [f32; 7]) {
+        let (result, follow_up) = self.run_command(t_s, command, p);
+        if result == MavResult::MAV_RESULT_ACCEPTED {
+            self.stats.commands_accepted += 1;
+        } else {
+            self.stats.commands_rejected += 1;
+        }
+        self.send(&MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+            command,
+            result,
+            progress: 0,
+            result_param2: 0,
+            target_system: sender.sysid,
+            target_component: sender.compid,
+        }));
+        if let Some(message) = follow_up {
+            self.send(&message);
+        }
+    }
+
+    /// The result of `command` and the message it asks for, if any (sent after the ACK).
+    #[allow(deprecated)] // GET_MESSAGE_INTERVAL etc.: superseded, still sent by MAVProxy/QGC.
+    fn run_command(
+        &mut self,
+        t_s: f64,
+        command: MavCmd,
+        p: [f32; 7],
+    ) -> (MavResult, Option<MavMessage>) {
+        use MavResult::{MAV_RESULT_ACCEPTED as ACCEPTED, MAV_RESULT_DENIED as DENIED};
+        match command {
+            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => {
+                let Some(kind) = message_id(p[0]).and_then(StreamKind::from_msgid) else {
+                    return (DENIED, None);
+                };
+                let interval_us = f64::from(p[1]);
+                let interval_s = if interval_us == -1.0 {
+                    None
+                } else if interval_us == 0.0 {
+                    Some(kind.default_interval_s())
+                } else if interval_us > 0.0 && interval_us.is_finite() {
+                    Some((interval_us * 1e-6).max(self.cfg.sim_dt_s))
+                } else {
+                    return (DENIED, None);
+                };
+                self.streams
+                    .set_interval(kind, interval_s, self.stream_clock_s(t_s));
+                (ACCEPTED, None)
+            }
+            MavCmd::MAV_CMD_GET_MESSAGE_INTERVAL => {
+                let Some(msgid) = message_id(p[0]) else {
+                    return (DENIED, None);
+                };
+                // -1 disabled, 0 not available, else the interval in µs.
+                let interval_us = match StreamKind::from_msgid(msgid) {
+                    Some(kind) => match self.streams.interval_s(kind) {
+                        Some(s) => (s * 1e6).round() as i32,
+                        None => -1,
+                    },
+                    None => 0,
+                };
+                let reply = MavMessage::MESSAGE_INTERVAL(MESSAGE_INTERVAL_DATA {
+                    interval_us,
+                    message_id: msgid as u16,
+                });
+                (ACCEPTED, Some(reply))
+            }
+            MavCmd::MAV_CMD_REQUEST_MESSAGE => {
+                let Some(msgid) = message_id(p[0]) else {
+                    return (DENIED, None);
+                };
+                match self.one_shot(msgid, p[1]) {
+                    Some(message) => (ACCEPTED, Some(message)),
+                    None => (DENIED, None),
+                }
+            }
+            MavCmd::MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES => {
+                (ACCEPTED, Some(self.autopilot_version()))
+            }
+            MavCmd::MAV_CMD_REQUEST_PROTOCOL_VERSION => {
+                (ACCEPTED, Some(SimAutopilot::protocol_version()))
+            }
+            // Airborne and always armed: arming is a no-op, disarming in flight is refused.
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM if p[0] == 1.0 => (ACCEPTED, None),
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => (DENIED, None),
+            _ => (MavResult::MAV_RESULT_UNSUPPORTED, None),
+        }
+    }
+
+    /// The message MAV_CMD_REQUEST_MESSAGE asks for, `None` when we cannot produce it.
+    #[allow(deprecated)]
+    fn one_shot(&self, msgid: u32, param2: f32) -> Option<MavMessage> {
+        if msgid == AUTOPILOT_VERSION_DATA::ID {
+            return Some(self.autopilot_version());
+        }
+        if msgid == PROTOCOL_VERSION_DATA::ID {
+            return Some(SimAutopilot::protocol_version());
+        }
+        if msgid == MESSAGE_INTERVAL_DATA::ID {
+            let asked = message_id(param2)?;
+            let interval_us = StreamKind::from_msgid(asked).map_or(0, |kind| {
+                self.streams
+                    .interval_s(kind)
+                    .map_or(-1, |s| (s * 1e6).round() as i32)
+            });
+            return Some(MavMessage::MESSAGE_INTERVAL(MESSAGE_INTERVAL_DATA {
+                interval_us,
+                message_id: asked as u16,
+            }));
+        }
+        let kind = StreamKind::from_msgid(msgid)?;
+        let state = self.vehicle.state();
+        Some(self.stream_message(kind, self.stream_clock_s(state.time_s), &state))
+    }
+
+    /// The vehicle time streams are scheduled in: the sim time, or the wall time once frozen.
+    fn stream_clock_s(&self, t_s: f64) -> f64 {
+        if self.failure.is_some() {
+            self.frozen_clock_s.max(t_s)
+        } else {
+            self.vehicle.time_s()
+        }
+    }
+
+    /// COMMAND_LONG/COMMAND_INT whose command id the dialect does not know: ACK UNSUPPORTED,
+    /// written by hand because `MavCmd` cannot hold the id.
+    fn answer_unknown_command(&mut self, sender: Sender, payload: &[u8]) {
+        // Both messages put command (u16) at 28 and the target system/component at 30/31.
+        let mut full = [0u8; 33];
+        let len = payload.len().min(full.len());
+        full[..len].copy_from_slice(&payload[..len]);
+        if !self.addressed(full[30], full[31]) {
+            self.stats.frames_for_others += 1;
+            return;
+        }
+        self.stats.commands_rejected += 1;
+        let ack = [
+            full[28],
+            full[29],
+            MavResult::MAV_RESULT_UNSUPPORTED as u8,
+            0,
+            0,
+            0,
+            0,
+            0,
+            sender.sysid,
+            sender.compid,
+        ];
+        let bytes = self.encoder.encode_raw(COMMAND_ACK_DATA::ID, &ack);
+        self.push_out(COMMAND_ACK_DATA::ID, bytes);
+    }
+
+    // ---- parameters ----
+
+    fn param_value(&self, param: Param) -> f64 {
+        let gains = self.vehicle.airframe().cas_gains();
+        match param {
+            Param::CasKq => gains.kq,
+            Param::CasKa => gains.ka,
+            Param::CasKi => gains.ki,
+            Param::CasKp => gains.kp,
+            Param::CasKff => gains.kff,
+            Param::CommandTimeout => self.cfg.command_timeout_s,
+            Param::ManualAccelMax => self.cfg.manual_accel_max_m_s2,
+        }
+    }
+
+    /// The value of a parameter as the vehicle uses it now.
+    pub fn param(&self, param: Param) -> f64 {
+        self.param_value(param)
+    }
+
+    fn set_param(&mut self, param: Param, value: f64) {
+        if param.accepts(value) && self.apply_param(param, value) {
+            self.stats.params_set += 1;
+        } else {
+            self.stats.params_refused += 1;
+        }
+        // Broadcast the value now in force (the new one, or the old one when refused).
+        self.send_param(param);
+    }
+
+    fn apply_param(&mut self, param: Param, value: f64) -> bool {
+        let mut gains = *self.vehicle.airframe().cas_gains();
+        match param {
+            Param::CasKq => gains.kq = value,
+            Param::CasKa => gains.ka = value,
+            Param::CasKi => gains.ki = value,
+            Param::CasKp => gains.kp = value,
+            Param::CasKff => gains.kff = value,
+            Param::CommandTimeout => {
+                self.cfg.command_timeout_s = value;
+                return true;
+            }
+            Param::ManualAccelMax => {
+                self.cfg.manual_accel_max_m_s2 = value;
+                return true;
+            }
+        }
+        self.vehicle.set_cas_gains(gains).is_ok()
+    }
+
+    fn send_param(&mut self, param: Param) {
+        self.send(&MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
+            param_value: self.param_value(param) as f32,
+            param_count: Param::ALL.len() as u16,
+            param_index: param.index(),
+            param_id: param.name().into(),
+            param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+        }));
+    }
+
+    // ---- missions ----
+
+    fn mission_ack(
+        &mut self,
+        sender: Sender,
+        mission_type: MavMissionType,
+        result: MavMissionResult,
+    ) {
+        self.send(&MavMessage::MISSION_ACK(MISSION_ACK_DATA {
+            target_system: sender.sysid,
+            target_component: sender.compid,
+            mavtype: result,
+            mission_type,
+            opaque_id: 0,
+        }));
+    }
+
+    // ---- output ----
+
+    fn send(&mut self, message: &MavMessage) {
+        let bytes = self.encoder.encode(message);
+        self.push_out(message.message_id(), bytes);
+    }
+
+    fn push_out(&mut self, msgid: u32, bytes: Vec<u8>) {
+        self.stats.frames_out += 1;
+        self.stats.bytes_out += bytes.len() as u64;
+        *self.stats.frames_out_by_id.entry(msgid).or_default() += 1;
+        if self.outbox.len() >= OUTBOX_LIMIT {
+            self.outbox.pop_front();
+            self.stats.outbox_dropped += 1;
+        }
+        self.outbox.push_back(bytes);
+    }
+}
+
+fn validate_config(cfg: &AutopilotConfig) -> Result<(), AutopilotError> {
+    let bad = |key, value, reason| AutopilotError::Config {
+        sysid: cfg.sysid,
+        key,
+        value,
+        reason,
+    };
+    if cfg.sysid == 0 {
+        return Err(bad("sysid", 0.0, "0 is the broadcast id"));
+    }
+    let positive = [
+        ("command_timeout_s", cfg.command_timeout_s),
+        ("manual_accel_max_m_s2", cfg.manual_accel_max_m_s2),
+    ];
+    for (key, value) in positive {
+        if !(value.is_finite() && value > 0.0) {
+            return Err(bad(key, value, "must be finite and positive"));
+        }
+    }
+    if !(cfg.sim_dt_s.is_finite() && cfg.sim_dt_s > 0.0 && cfg.sim_dt_s <= 0.01) {
+        return Err(bad("sim_dt_s", cfg.sim_dt_s, "must be in (0, 0.01] s"));
+    }
+    if !cfg.boot_time_s.is_finite() {
+        return Err(bad("boot_time_s", cfg.boot_time_s, "must be finite"));
+    }
+    if cfg.origin_lat_deg.is_nan() || cfg.origin_lat_deg.abs() >= 90.0 {
+        return Err(bad(
+            "origin_lat_deg",
+            cfg.origin_lat_deg,
+            "must be inside (-90, 90)",
+        ));
+    }
+    if cfg.origin_lon_deg.is_nan() || cfg.origin_lon_deg.abs() > 180.0 {
+        return Err(bad(
+            "origin_lon_deg",
+            cfg.origin_lon_deg,
+            "must be inside [-180, 180]",
+        ));
+    }
+    if !cfg.heading_deg.is_finite() {
+        return Err(bad("heading_deg", cfg.heading_deg, "must be finite"));
+    }
+    if let Some(h) = cfg.initial_altitude_m
+        && !h.is_finite()
+    {
+        return Err(bad("initial_altitude_m", h, "must be finite"));
+    }
+    Ok(())
+}
+
+/// Whole steps of `dt` contained in `t_s` (tolerant of floating-point noise).
+fn step_count(t_s: f64, dt: f64) -> u64 {
+    ((t_s / dt) + TIME_EPS_S).floor().max(0.0) as u64
+}
+
+/// The first step boundary at or after `t_s`.
+fn step_count_ceil(t_s: f64, dt: f64) -> u64 {
+    ((t_s / dt) - TIME_EPS_S).ceil().max(0.0) as u64
+}
+
+/// A MAVLink message id carried in a float command parameter.
+fn message_id(param: f32) -> Option<u32> {
+    let value = f64::from(param);
+    (value.is_finite() && value >= 0.0 && value.fract() == 0.0 && value <= 16_777_215.0)
+        .then_some(value as u32)
+}
+
+/// Speed over ground: the airspeed V0 times cos(gamma), gamma = asin(V_y / V0).
+fn horizontal_speed_m_s(s: &VehicleState) -> f64 {
+    (s.airspeed_m_s * s.airspeed_m_s - s.climb_m_s * s.climb_m_s)
+        .max(0.0)
+        .sqrt()
+}
+
+/// Accelerometer specific force (forward, down) in body axes: along the path g·sin(gamma)
+/// keeps V constant, normal to it a_y + g·cos(gamma); rotated by alpha into the body.
+fn body_specific_force_m_s2(s: &VehicleState) -> (f64, f64) {
+    let v = s.airspeed_m_s.max(1.0);
+    let gamma = (s.climb_m_s / v).clamp(-1.0, 1.0).asin();
+    let along_m_s2 = crate::G0_M_S2 * gamma.sin();
+    let normal_up_m_s2 = s.accel_m_s2 + crate::G0_M_S2 * gamma.cos();
+    let (sin_a, cos_a) = s.alpha_rad.sin_cos();
+    let forward = along_m_s2 * cos_a + normal_up_m_s2 * sin_a;
+    let body_up = -along_m_s2 * sin_a + normal_up_m_s2 * cos_a;
+    (forward, -body_up)
+}
+
+fn cm_s(v_m_s: f64) -> i16 {
+    (v_m_s * 100.0)
+        .round()
+        .clamp(f64::from(i16::MIN), f64::from(i16::MAX)) as i16
+}
+
+fn wrap_pi(angle_rad: f64) -> f64 {
+    (angle_rad + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
+}
+
+/// STATUSTEXT holds 50 bytes; cut on a character boundary.
+fn truncate_text(text: &str) -> String {
+    let mut end = text.len().min(50);
+    while !text.is_char_boundary(end) {
+        end -= 1;
+    }
+    text[..end].to_string()
+}
+
+/// The crate version as AUTOPILOT_VERSION encodes it: major, minor, patch, type (dev = 0).
+fn crate_version_word() -> u32 {
+    let part = |s: &str| s.parse::<u32>().unwrap_or(0) & 0xff;
+    part(env!("CARGO_PKG_VERSION_MAJOR")) << 24
+        | part(env!("CARGO_PKG_VERSION_MINOR")) << 16
+        | part(env!("CARGO_PKG_VERSION_PATCH")) << 8
+}
+
+#[cfg(test)]
+mod tests;

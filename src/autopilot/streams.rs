@@ -1,0 +1,180 @@
+//! The telemetry stream schedule: which messages the vehicle emits, at which interval, and when
+//! each is next due (MAV_CMD_SET_MESSAGE_INTERVAL changes it).
+
+use ucavlink_dialect::MessageData as _;
+use ucavlink_dialect::ucav::{
+    ALTITUDE_DATA, ATTITUDE_DATA, GLOBAL_POSITION_INT_DATA, HEARTBEAT_DATA, HIGHRES_IMU_DATA,
+    LOCAL_POSITION_NED_DATA, SYS_STATUS_DATA, SYSTEM_TIME_DATA, UCAV_STATE_DATA, VFR_HUD_DATA,
+};
+
+/// A message the vehicle can stream.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum StreamKind {
+    Heartbeat,
+    SysStatus,
+    SystemTime,
+    Attitude,
+    GlobalPositionInt,
+    LocalPositionNed,
+    VfrHud,
+    Altitude,
+    HighresImu,
+    UcavState,
+}
+
+impl StreamKind {
+    pub const ALL: [StreamKind; 10] = [
+        StreamKind::Heartbeat,
+        StreamKind::SysStatus,
+        StreamKind::SystemTime,
+        StreamKind::Attitude,
+        StreamKind::GlobalPositionInt,
+        StreamKind::LocalPositionNed,
+        StreamKind::VfrHud,
+        StreamKind::Altitude,
+        StreamKind::HighresImu,
+        StreamKind::UcavState,
+    ];
+
+    pub fn msgid(self) -> u32 {
+        match self {
+            StreamKind::Heartbeat => HEARTBEAT_DATA::ID,
+            StreamKind::SysStatus => SYS_STATUS_DATA::ID,
+            StreamKind::SystemTime => SYSTEM_TIME_DATA::ID,
+            StreamKind::Attitude => ATTITUDE_DATA::ID,
+            StreamKind::GlobalPositionInt => GLOBAL_POSITION_INT_DATA::ID,
+            StreamKind::LocalPositionNed => LOCAL_POSITION_NED_DATA::ID,
+            StreamKind::VfrHud => VFR_HUD_DATA::ID,
+            StreamKind::Altitude => ALTITUDE_DATA::ID,
+            StreamKind::HighresImu => HIGHRES_IMU_DATA::ID,
+            StreamKind::UcavState => UCAV_STATE_DATA::ID,
+        }
+    }
+
+    pub fn from_msgid(msgid: u32) -> Option<StreamKind> {
+        StreamKind::ALL
+            .into_iter()
+            .find(|kind| kind.msgid() == msgid)
+    }
+
+    /// SPEC 5: HEARTBEAT and SYS_STATUS 1 Hz, VFR_HUD 10 Hz, everything else 50 Hz.
+    pub fn default_interval_s(self) -> f64 {
+        match self {
+            StreamKind::Heartbeat | StreamKind::SysStatus => 1.0,
+            StreamKind::VfrHud => 0.1,
+            _ => 0.02,
+        }
+    }
+}
+
+/// One stream's schedule; `interval_s = None` is disabled.
+#[derive(Debug, Clone, Copy)]
+struct Stream {
+    kind: StreamKind,
+    interval_s: Option<f64>,
+    next_due_s: f64,
+}
+
+/// The schedule of every stream, in vehicle time (seconds since boot).
+#[derive(Debug, Clone)]
+pub struct StreamTable {
+    streams: Vec<Stream>,
+}
+
+impl StreamTable {
+    /// Every stream at its default rate, the first sample of each due at boot.
+    pub fn with_defaults() -> StreamTable {
+        StreamTable {
+            streams: StreamKind::ALL
+                .into_iter()
+                .map(|kind| Stream {
+                    kind,
+                    interval_s: Some(kind.default_interval_s()),
+                    next_due_s: 0.0,
+                })
+                .collect(),
+        }
+    }
+
+    /// The earliest due time of an enabled stream.
+    pub fn next_due_s(&self) -> Option<f64> {
+        self.streams
+            .iter()
+            .filter(|stream| stream.interval_s.is_some())
+            .map(|stream| stream.next_due_s)
+            .min_by(f64::total_cmp)
+    }
+
+    /// Pops the streams due at or before `t_s` into `due`, rescheduling each one interval
+    /// later. A stream that fell more than `catch_up_s` behind skips the missed samples.
+    pub fn take_due(&mut self, t_s: f64, catch_up_s: f64, due: &mut Vec<StreamKind>) -> u64 {
+        let mut skipped = 0;
+        for stream in &mut self.streams {
+            let Some(interval_s) = stream.interval_s else {
+                continue;
+            };
+            if stream.next_due_s > t_s + TIME_EPS_S {
+                continue;
+            }
+            due.push(stream.kind);
+            stream.next_due_s += interval_s;
+            if stream.next_due_s < t_s - catch_up_s {
+                let missed = ((t_s - stream.next_due_s) / interval_s).ceil();
+                skipped += missed as u64;
+                stream.next_due_s += missed * interval_s;
+            }
+        }
+        skipped
+    }
+
+    /// The interval of `kind`, `None` when disabled.
+    pub fn interval_s(&self, kind: StreamKind) -> Option<f64> {
+        self.streams
+            .iter()
+            .find(|stream| stream.kind == kind)
+            .and_then(|stream| stream.interval_s)
+    }
+
+    /// Sets the interval of `kind` (`None` disables it); the next sample is due one interval
+    /// after `t_s`.
+    pub fn set_interval(&mut self, kind: StreamKind, interval_s: Option<f64>, t_s: f64) {
+        if let Some(stream) = self.streams.iter_mut().find(|stream| stream.kind == kind) {
+            stream.interval_s = interval_s;
+            if let Some(interval_s) = interval_s {
+                stream.next_due_s = t_s + interval_s;
+            }
+        }
+    }
+}
+
+/// Tolerance when comparing due times with step-quantised time.
+pub const TIME_EPS_S: f64 = 1e-9;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn msgids_round_trip_and_defaults_follow_spec() {
+        for kind in StreamKind::ALL {
+            assert_eq!(StreamKind::from_msgid(kind.msgid()), Some(kind));
+        }
+        assert_eq!(StreamKind::Heartbeat.default_interval_s(), 1.0);
+        assert_eq!(StreamKind::VfrHud.default_interval_s(), 0.1);
+        assert_eq!(StreamKind::UcavState.default_interval_s(), 0.02);
+    }
+
+    #[test]
+    fn far_behind_streams_skip_instead_of_bursting() {
+        let mut table = StreamTable::with_defaults();
+        let mut due = Vec::new();
+        table.take_due(0.0, 0.5, &mut due);
+        assert_eq!(due.len(), StreamKind::ALL.len());
+        due.clear();
+        // 10 s later: every stream emits once and jumps to the present.
+        let skipped = table.take_due(10.0, 0.5, &mut due);
+        assert_eq!(due.len(), StreamKind::ALL.len());
+        assert!(skipped > 0);
+        assert!(table.next_due_s().unwrap() >= 10.0 - 0.5);
+    }
+}
