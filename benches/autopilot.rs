@@ -1,0 +1,104 @@
+//! CPU cost of the built-in vehicle per vehicle-second: `advance` driven by its own deadlines
+//! (as the gateway runs it) at the default stream rates, the outbox drained, a pilot command
+//! every 100 ms; one vehicle, and 50 vehicles (issue 5's formation) side by side.
+
+use std::hint::black_box;
+
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use ucavlink::autopilot::{Airframe, AutopilotConfig, SimAutopilot};
+use ucavlink_dialect::ucav::{MavMessage, UCAV_ACCEL_COMMAND_DATA};
+use ucavlink_dialect::{MAVLinkV2MessageRaw, MavHeader};
+
+/// One UCAV_ACCEL_COMMAND frame from a ground station.
+fn command_frame(target: u8, accel_m_s2: f32) -> Vec<u8> {
+    let mut raw = MAVLinkV2MessageRaw::new();
+    let header = MavHeader {
+        system_id: 255,
+        component_id: 190,
+        sequence: 0,
+    };
+    raw.serialize_message(
+        header,
+        &MavMessage::UCAV_ACCEL_COMMAND(UCAV_ACCEL_COMMAND_DATA {
+            time_usec: 0,
+            accel_cmd_m_s2: accel_m_s2,
+            target_system: target,
+            target_component: 1,
+        }),
+    );
+    raw.raw_bytes().to_vec()
+}
+
+fn vehicle(sysid: u8) -> SimAutopilot {
+    let airframe = Airframe::load("ucav-a").expect("built-in airframe");
+    let cfg = AutopilotConfig {
+        sysid,
+        initial_altitude_m: Some(8000.0),
+        ..AutopilotConfig::default()
+    };
+    SimAutopilot::new(airframe, cfg).expect("trim")
+}
+
+/// Flies `ap` from `start_s` for one second; returns the downlink bytes.
+fn fly_one_second(ap: &mut SimAutopilot, start_s: f64) -> usize {
+    let end_s = start_s + 1.0;
+    let mut next_command_s = start_s;
+    let mut bytes = 0;
+    loop {
+        let deadline_s = ap.next_deadline_s().min(next_command_s);
+        if deadline_s > end_s {
+            break;
+        }
+        ap.advance(deadline_s).expect("inside the envelope");
+        if deadline_s >= next_command_s {
+            // A pilot holding altitude around a sine: bounded for any run length.
+            let s = ap.truth();
+            let u = 3.0 * (0.25 * deadline_s).sin()
+                - 0.02 * (s.altitude_m - 8000.0)
+                - 0.3 * s.climb_m_s;
+            ap.handle_frame(deadline_s, &command_frame(ap.config().sysid, u as f32));
+            next_command_s += 0.1;
+        }
+        while let Some(frame) = ap.poll_transmit() {
+            bytes += black_box(frame).len();
+        }
+    }
+    bytes
+}
+
+fn autopilot(c: &mut Criterion) {
+    let mut group = c.benchmark_group("autopilot_vehicle_second");
+    group.throughput(Throughput::Elements(1));
+    group.bench_function("one_vehicle", |b| {
+        let mut ap = vehicle(1);
+        let mut t_s = 0.0;
+        b.iter(|| {
+            let bytes = fly_one_second(&mut ap, t_s);
+            t_s += 1.0;
+            bytes
+        })
+    });
+    group.sample_size(10);
+    group.throughput(Throughput::Elements(50));
+    group.bench_function("fifty_vehicles", |b| {
+        let mut fleet: Vec<SimAutopilot> = (1..=50).map(vehicle).collect();
+        let mut t_s = 0.0;
+        b.iter(|| {
+            let bytes: usize = fleet.iter_mut().map(|ap| fly_one_second(ap, t_s)).sum();
+            t_s += 1.0;
+            bytes
+        })
+    });
+    group.finish();
+
+    let mut ap = vehicle(1);
+    let bytes = fly_one_second(&mut ap, 0.0);
+    let stats = ap.stats();
+    println!(
+        "per vehicle-second: {} frames, {} bytes downlink, {} sim steps",
+        stats.frames_out, bytes, stats.sim_steps
+    );
+}
+
+criterion_group!(benches, autopilot);
+criterion_main!(benches);
