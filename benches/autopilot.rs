@@ -5,28 +5,19 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use ucavlink::autopilot::{Airframe, AutopilotConfig, SimAutopilot};
+use ucavlink::autopilot::{AutopilotConfig, SimAutopilot};
+use ucavlink::proto::Encoder;
+use ucavlink::sim::Airframe;
 use ucavlink_dialect::ucav::{MavMessage, UCAV_ACCEL_COMMAND_DATA};
-use ucavlink_dialect::{MAVLinkV2MessageRaw, MavHeader};
 
 /// One UCAV_ACCEL_COMMAND frame from a ground station.
-fn command_frame(target: u8, accel_m_s2: f32) -> Vec<u8> {
-    let mut raw = MAVLinkV2MessageRaw::new();
-    let header = MavHeader {
-        system_id: 255,
-        component_id: 190,
-        sequence: 0,
-    };
-    raw.serialize_message(
-        header,
-        &MavMessage::UCAV_ACCEL_COMMAND(UCAV_ACCEL_COMMAND_DATA {
-            time_usec: 0,
-            accel_cmd_m_s2: accel_m_s2,
-            target_system: target,
-            target_component: 1,
-        }),
-    );
-    raw.raw_bytes().to_vec()
+fn command_frame(gcs: &mut Encoder, target: u8, accel_m_s2: f32) -> Vec<u8> {
+    gcs.encode(&MavMessage::UCAV_ACCEL_COMMAND(UCAV_ACCEL_COMMAND_DATA {
+        time_usec: 0,
+        accel_cmd_m_s2: accel_m_s2,
+        target_system: target,
+        target_component: 1,
+    }))
 }
 
 fn vehicle(sysid: u8) -> SimAutopilot {
@@ -44,6 +35,7 @@ fn fly_one_second(ap: &mut SimAutopilot, start_s: f64) -> usize {
     let end_s = start_s + 1.0;
     let mut next_command_s = start_s;
     let mut bytes = 0;
+    let mut gcs = Encoder::new(255, 190);
     loop {
         let deadline_s = ap.next_deadline_s().min(next_command_s);
         if deadline_s > end_s {
@@ -56,7 +48,8 @@ fn fly_one_second(ap: &mut SimAutopilot, start_s: f64) -> usize {
             let u = 3.0 * (0.25 * deadline_s).sin()
                 - 0.02 * (s.altitude_m - 8000.0)
                 - 0.3 * s.climb_m_s;
-            ap.handle_frame(deadline_s, &command_frame(ap.config().sysid, u as f32));
+            let frame = command_frame(&mut gcs, ap.config().sysid, u as f32);
+            ap.handle_frame(deadline_s, &frame);
             next_command_s += 0.1;
         }
         while let Some(frame) = ap.poll_transmit() {

@@ -34,10 +34,8 @@
 
 mod params;
 mod services;
-mod standin;
 mod streams;
 mod telemetry;
-mod wire;
 
 use std::collections::{BTreeMap, VecDeque};
 
@@ -53,7 +51,6 @@ use ucavlink_dialect::ucav::{
 };
 
 pub use params::Param;
-pub use standin::{Airframe, CasGains, SimError, Vehicle};
 pub use streams::StreamKind;
 
 // Deprecated in common.xml but still asked for by ground stations in the field.
@@ -61,10 +58,10 @@ pub use streams::StreamKind;
 use ucavlink_dialect::ucav::PROTOCOL_VERSION_DATA;
 use ucavlink_dialect::{Message as _, MessageData as _};
 
-use crate::sim::VehicleState;
+use crate::proto::{CrcCheck, Encoder, FrameView, check_crc, decode};
+use crate::sim::{Airframe, SimError, Vehicle, VehicleState};
 use streams::{StreamTable, TIME_EPS_S};
 use telemetry::horizontal_speed_m_s;
-use wire::{Encoder, Frame, FrameError};
 
 /// SET_POSITION_TARGET_LOCAL_NED type mask of an acceleration-only setpoint (SPEC 5): position,
 /// velocity, yaw and yaw rate ignored, acceleration used, not a force.
@@ -240,11 +237,7 @@ impl SimAutopilot {
             })?;
         let state = vehicle.state();
         Ok(SimAutopilot {
-            encoder: Encoder {
-                sysid: cfg.sysid,
-                compid: cfg.compid,
-                seq: 0,
-            },
+            encoder: Encoder::new(cfg.sysid, cfg.compid),
             streams: StreamTable::with_defaults(),
             outbox: VecDeque::new(),
             stats: AutopilotStats::default(),
@@ -354,26 +347,34 @@ impl SimAutopilot {
     /// One uplink frame, as raw bytes.
     pub fn handle_frame(&mut self, now_s: f64, frame: &[u8]) {
         self.stats.frames_in += 1;
-        let parsed = match Frame::parse(frame) {
-            Ok(parsed) => parsed,
-            Err(FrameError::UnknownId(_)) => {
-                self.stats.frames_unknown_id += 1;
-                return;
-            }
-            Err(FrameError::Malformed | FrameError::BadCrc) => {
+        let Ok(view) = FrameView::new(frame) else {
+            self.stats.frames_malformed += 1;
+            return;
+        };
+        match check_crc(&view) {
+            CrcCheck::Valid => {}
+            CrcCheck::Invalid => {
                 self.stats.frames_malformed += 1;
                 return;
             }
-        };
+            CrcCheck::UnknownId => {
+                self.stats.frames_unknown_id += 1;
+                return;
+            }
+        }
         let sender = Sender {
-            sysid: parsed.sysid,
-            compid: parsed.compid,
+            sysid: view.sysid(),
+            compid: view.compid(),
         };
         let t_s = now_s - self.cfg.boot_time_s;
-        let Some(message) = parsed.decode() else {
-            // A command id this dialect lacks still deserves an answer (the GCS would retry).
-            if parsed.msgid == COMMAND_LONG_DATA::ID || parsed.msgid == COMMAND_INT_DATA::ID {
-                self.answer_unknown_command(sender, parsed.payload);
+        let Some(message) = decode(&view) else {
+            let msgid = view.msgid();
+            if msgid == COMMAND_LONG_DATA::ID || msgid == COMMAND_INT_DATA::ID {
+                // A command id this dialect lacks still deserves an answer (the GCS would retry).
+                self.answer_unknown_command(sender, view.payload());
+            } else if MavMessage::default_message_from_id(msgid).is_none() {
+                // Valid in ArduPilot's dialect, not in ours.
+                self.stats.frames_unknown_id += 1;
             } else {
                 self.stats.frames_malformed += 1;
             }

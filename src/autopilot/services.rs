@@ -130,7 +130,7 @@ impl SimAutopilot {
     }
 
     /// COMMAND_LONG/COMMAND_INT whose command id the dialect does not know: ACK UNSUPPORTED,
-    /// written by hand because `MavCmd` cannot hold the id.
+    /// patched in by hand because `MavCmd` cannot hold the id.
     pub(super) fn answer_unknown_command(&mut self, sender: Sender, payload: &[u8]) {
         // Both messages put command (u16) at 28 and the target system/component at 30/31.
         let mut full = [0u8; 33];
@@ -141,19 +141,21 @@ impl SimAutopilot {
             return;
         }
         self.stats.commands_rejected += 1;
-        let ack = [
-            full[28],
-            full[29],
-            MavResult::MAV_RESULT_UNSUPPORTED as u8,
-            0,
-            0,
-            0,
-            0,
-            0,
-            sender.sysid,
-            sender.compid,
-        ];
-        let bytes = self.encoder.encode_raw(COMMAND_ACK_DATA::ID, &ack);
+        // Encode with a stand-in command, then write the real id over it (payload bytes 0-1;
+        // the non-zero result at byte 2 keeps them inside the zero-trimmed payload).
+        let mut bytes = self
+            .encoder
+            .encode(&MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+                command: MavCmd::MAV_CMD_NAV_WAYPOINT,
+                result: MavResult::MAV_RESULT_UNSUPPORTED,
+                progress: 0,
+                result_param2: 0,
+                target_system: sender.sysid,
+                target_component: sender.compid,
+            }));
+        let at = crate::proto::V2_HEADER_LEN;
+        bytes[at..at + 2].copy_from_slice(&[full[28], full[29]]);
+        crate::proto::fix_crc(&mut bytes);
         self.push_out(COMMAND_ACK_DATA::ID, bytes);
     }
 

@@ -3,6 +3,7 @@
 //! messages (HEARTBEAT, SYS_STATUS, AUTOPILOT_VERSION).
 
 use super::*;
+use crate::sim::Atmosphere;
 
 impl SimAutopilot {
     pub(super) fn integrate_track(&mut self, state: &VehicleState) {
@@ -108,6 +109,23 @@ impl SimAutopilot {
             }),
             StreamKind::HighresImu => {
                 let (xacc, zacc) = body_specific_force_m_s2(s);
+                let mut updated = HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_XACC
+                    | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_YACC
+                    | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_ZACC
+                    | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_XGYRO
+                    | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_YGYRO
+                    | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_ZGYRO
+                    | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_PRESSURE_ALT;
+                // The sim's ISA gives the static pressure and temperature (the state is inside
+                // the ISA range whenever the sim accepted it).
+                let (abs_pressure_hpa, temperature_c) = match Atmosphere::at(s.altitude_m) {
+                    Ok(air) => {
+                        updated |= HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_ABS_PRESSURE
+                            | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_TEMPERATURE;
+                        (air.pressure_pa / 100.0, air.temperature_k - 273.15)
+                    }
+                    Err(_) => (0.0, 0.0),
+                };
                 MavMessage::HIGHRES_IMU(HIGHRES_IMU_DATA {
                     time_usec,
                     xacc: xacc as f32,
@@ -116,14 +134,10 @@ impl SimAutopilot {
                     xgyro: 0.0,
                     ygyro: s.pitch_rate_rad_s as f32,
                     zgyro: 0.0,
+                    abs_pressure: abs_pressure_hpa as f32,
                     pressure_alt: s.altitude_m as f32,
-                    fields_updated: HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_XACC
-                        | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_YACC
-                        | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_ZACC
-                        | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_XGYRO
-                        | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_YGYRO
-                        | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_ZGYRO
-                        | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_PRESSURE_ALT,
+                    temperature: temperature_c as f32,
+                    fields_updated: updated,
                     ..HIGHRES_IMU_DATA::default()
                 })
             }

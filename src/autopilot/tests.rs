@@ -8,7 +8,6 @@ use ucavlink_dialect::ucav::{
     MISSION_REQUEST_INT_DATA, MISSION_REQUEST_LIST_DATA, PARAM_REQUEST_LIST_DATA,
     PARAM_REQUEST_READ_DATA, PARAM_SET_DATA, PositionTargetTypemask,
 };
-use ucavlink_dialect::{MAVLinkV1MessageRaw, MavHeader};
 
 const GCS_SYSID: u8 = 255;
 const GCS_COMPID: u8 = 190;
@@ -21,11 +20,7 @@ struct Gcs {
 impl Gcs {
     fn new() -> Gcs {
         Gcs {
-            encoder: Encoder {
-                sysid: GCS_SYSID,
-                compid: GCS_COMPID,
-                seq: 0,
-            },
+            encoder: Encoder::new(GCS_SYSID, GCS_COMPID),
         }
     }
     fn frame(&mut self, message: MavMessage) -> Vec<u8> {
@@ -67,12 +62,12 @@ struct Received {
 
 fn decode_all(ap: &mut SimAutopilot, now_s: f64, out: &mut Vec<Received>) {
     while let Some(bytes) = ap.poll_transmit() {
-        let frame = Frame::parse(&bytes).expect("the vehicle sends valid frames");
+        let frame = FrameView::new(&bytes).expect("the vehicle sends whole frames");
         out.push(Received {
             now_s,
-            sysid: frame.sysid,
-            compid: frame.compid,
-            message: frame.decode().expect("the vehicle sends decodable frames"),
+            sysid: frame.sysid(),
+            compid: frame.compid(),
+            message: decode(&frame).expect("the vehicle sends valid, decodable frames"),
         });
     }
 }
@@ -242,6 +237,13 @@ fn streams_carry_consistent_vertical_state() {
         imu.zacc,
         truth.accel_m_s2
     );
+    // ISA at about 8000 m: 356.5 hPa, −37 °C.
+    assert!(
+        (imu.abs_pressure - 356.5).abs() < 2.0,
+        "{}",
+        imu.abs_pressure
+    );
+    assert!((imu.temperature + 36.9).abs() < 0.5, "{}", imu.temperature);
 }
 
 #[test]
@@ -395,18 +397,14 @@ fn a_command_id_the_dialect_lacks_is_still_acknowledged() {
     // Rewrite the command field (payload offset 28) to an id no dialect here defines.
     let unknown_cmd: u16 = 65_000;
     frame[10 + 28..10 + 30].copy_from_slice(&unknown_cmd.to_le_bytes());
-    let crc_at = frame.len() - 2;
-    let crc = ucavlink_dialect::calculate_crc(
-        &frame[1..crc_at],
-        MavMessage::extra_crc(COMMAND_LONG_DATA::ID),
-    );
-    frame[crc_at..].copy_from_slice(&crc.to_le_bytes());
+    assert!(crate::proto::fix_crc(&mut frame));
     ap.handle_frame(0.0, &frame);
     let bytes = ap.poll_transmit().expect("an ACK");
-    let ack = Frame::parse(&bytes).unwrap();
-    assert_eq!(ack.msgid, COMMAND_ACK_DATA::ID);
+    let ack = FrameView::new(&bytes).unwrap();
+    assert_eq!(check_crc(&ack), CrcCheck::Valid);
+    assert_eq!(ack.msgid(), COMMAND_ACK_DATA::ID);
     assert_eq!(
-        &ack.payload[..3],
+        &ack.payload()[..3],
         &[0xe8, 0xfd, MavResult::MAV_RESULT_UNSUPPORTED as u8]
     );
     assert_eq!(ap.stats().commands_rejected, 1);
@@ -640,21 +638,17 @@ fn ucav_accel_command_commands_the_cas() {
 #[test]
 fn pilot_commands_from_mavlink1_ground_stations_work_too() {
     let mut ap = vehicle(1);
-    let mut raw = MAVLinkV1MessageRaw::new();
-    let header = MavHeader {
-        system_id: u32::from(GCS_SYSID),
-        component_id: GCS_COMPID,
-        sequence: 0,
-    };
-    raw.serialize_message(
-        header,
-        &MavMessage::MANUAL_CONTROL(MANUAL_CONTROL_DATA {
+    let mut gcs = Gcs::new();
+    let v1 = gcs
+        .encoder
+        .encode_v1(&MavMessage::MANUAL_CONTROL(MANUAL_CONTROL_DATA {
             x: -1000,
             target: 1,
             ..MANUAL_CONTROL_DATA::default()
-        }),
-    );
-    ap.handle_frame(0.0, raw.raw_bytes());
+        }))
+        .unwrap();
+    assert_eq!(v1[0], crate::proto::STX_V1);
+    ap.handle_frame(0.0, &v1);
     ap.advance(0.01).unwrap();
     assert_eq!(ap.applied_command_m_s2(), -5.0);
 }
