@@ -260,12 +260,18 @@ impl Direction {
     }
 
     /// A packet enters at `now_s`. The delay is drawn first, for every packet, so the delay
-    /// sequence of a seed does not depend on what the loss models decide.
+    /// sequence of a seed does not depend on what the loss models or the queue bound decide.
     pub fn push(&mut self, now_s: f64, frame: Vec<u8>, tag: u32) -> PushOutcome {
         self.stats.frames_in += 1;
         self.stats.bytes_in += frame.len() as u64;
         let delay_s = self.delay.delay_s(now_s);
         self.last_delay_s = delay_s;
+        if self.queue.len() >= self.queue_limit {
+            // Full at the door: refused before the impairments (a rate limiter must not count
+            // it as sent), and cheaply, since this is the flood path.
+            self.stats.dropped.count(DropReason::QueueFull);
+            return PushOutcome::Dropped(DropReason::QueueFull);
+        }
 
         let mut batch = std::mem::take(&mut self.batch);
         batch.clear();
@@ -462,6 +468,12 @@ mod tests {
     }
 
     #[test]
+    fn a_direction_can_move_to_the_timer_thread() {
+        fn assert_send<T: Send>() {}
+        assert_send::<Direction>();
+    }
+
+    #[test]
     fn nothing_leaves_before_its_time() {
         let delay = Box::new(ConstantDelay { delay_s: 0.25 });
         let mut direction = Direction::from_parts(delay, Vec::new(), false, 16);
@@ -520,6 +532,44 @@ mod tests {
             ..DirectionConfig::transparent()
         };
         Direction::new(&config, seed_offset).unwrap()
+    }
+
+    #[test]
+    fn a_packet_refused_at_a_full_queue_costs_no_rate_budget() {
+        let rate = ImpairmentConfig::Rate {
+            bytes_per_s: 1000.0,
+            queue_bytes: 10_000,
+        };
+        let config = DirectionConfig {
+            impairments: vec![rate],
+            queue_limit: 1,
+            ..DirectionConfig::transparent()
+        };
+        let mut direction = Direction::new(&config, 0).unwrap();
+        assert_eq!(
+            direction.push(0.0, vec![0; 100], 0),
+            PushOutcome::Queued {
+                copies: 1,
+                release_s: 0.1
+            }
+        );
+        assert_eq!(
+            direction.push(0.0, vec![0; 100], 1),
+            PushOutcome::Dropped(DropReason::QueueFull)
+        );
+        assert_eq!(direction.pop_due(0.1).map(|r| r.tag), Some(0));
+        let outcome = direction.push(0.1, vec![0; 100], 2);
+        assert!(
+            matches!(outcome, PushOutcome::Queued { release_s, .. } if (release_s - 0.2).abs() < 1e-12)
+        );
+        assert_eq!(
+            direction.stats().dropped,
+            DropCounts {
+                loss: 0,
+                queue_full: 1,
+                rate: 0
+            }
+        );
     }
 
     #[test]
@@ -606,5 +656,49 @@ mod tests {
         let json = serde_json::to_value(direction.stats()).unwrap();
         assert!(json["delay"]["p99_s"].is_f64());
         assert_eq!(json["frames_in"], 20_000);
+    }
+
+    mod properties {
+        use proptest::prelude::*;
+
+        use super::*;
+
+        fn time() -> impl Strategy<Value = f64> {
+            prop_oneof![8 => 0.0..5.0f64, 1 => Just(f64::NAN), 1 => -1e9..1e9f64]
+        }
+
+        proptest! {
+            #![proptest_config(ProptestConfig::with_cases(300))]
+
+            /// Whatever the times and sizes, the queue bound holds and every packet is
+            /// accounted for: in + duplicated = out + dropped + still queued.
+            #[test]
+            fn packets_are_conserved_and_the_bound_holds(
+                reorder in any::<bool>(),
+                seed in any::<u64>(),
+                steps in proptest::collection::vec((time(), 0usize..300, any::<bool>()), 1..400),
+            ) {
+                let profile = LinkProfile::load("lossy").unwrap();
+                let mut config = profile.downlink.clone();
+                config.reorder = reorder;
+                config.queue_limit = 50;
+                config.impairments.push(ImpairmentConfig::Rate { bytes_per_s: 20_000.0, queue_bytes: 4_000 });
+                let mut direction = Direction::new(&config, seed).unwrap();
+                for (k, (now_s, len, pop)) in steps.into_iter().enumerate() {
+                    direction.push(now_s, vec![0xFD; len], k as u32);
+                    if pop {
+                        while direction.pop_due(now_s).is_some() {}
+                    }
+                    prop_assert!(direction.queue_len() <= 50);
+                    let stats = direction.stats();
+                    prop_assert_eq!(
+                        stats.frames_in + stats.duplicated,
+                        stats.frames_out + stats.dropped.total() + direction.queue_len() as u64
+                    );
+                }
+                while direction.pop_due(f64::INFINITY).is_some() {}
+                prop_assert_eq!(direction.queue_len(), 0);
+            }
+        }
     }
 }

@@ -11,7 +11,7 @@ use crate::estimate::{PredictorKind, VerticalState};
 use crate::offline::plot::{self, PALETTE, Panel, Series};
 use crate::offline::run::ExperimentResult;
 use crate::offline::score::StateErrors;
-use crate::sim::step_response::StepResponse;
+use crate::sim::StepResponse;
 
 #[derive(Debug, thiserror::Error)]
 pub enum OutputError {
@@ -89,7 +89,7 @@ impl From<&StepResponse> for StepSummary {
         StepSummary {
             rise_time_s: s.rise_time_s,
             overshoot_pct: s.overshoot_pct,
-            chatter_p2p_m_s2: s.chatter_p2p_m_s2,
+            chatter_p2p_m_s2: s.chatter_peak_to_peak_m_s2,
             step_m_s2: s.step_m_s2,
         }
     }
@@ -133,7 +133,10 @@ fn improvement_pct(base: &StateErrors, other: &StateErrors) -> BTreeMap<&'static
 impl Summary {
     pub fn new(result: &ExperimentResult, seed: u64, step: Option<&StepResponse>) -> Self {
         let mut errors = BTreeMap::new();
-        errors.insert(PredictorKind::None.name().to_string(), result.delayed_errors);
+        errors.insert(
+            PredictorKind::None.name().to_string(),
+            result.delayed_errors,
+        );
         let mut predictors = BTreeMap::new();
         for (kind, e) in result.predictors.iter().zip(&result.errors) {
             errors.insert(kind.name().to_string(), *e);
@@ -194,7 +197,11 @@ pub fn error_table(result: &ExperimentResult) -> String {
             e.altitude_m.rms,
             e.climb_m_s.rms,
             e.accel_m_s2.rms,
-            if causal { "yes" } else { "NO (uses undelayed data)" }
+            if causal {
+                "yes"
+            } else {
+                "NO (uses undelayed data)"
+            }
         ));
     };
     if result.errors_of(PredictorKind::None).is_none() {
@@ -207,19 +214,40 @@ pub fn error_table(result: &ExperimentResult) -> String {
 }
 
 const MAX_PLOT_POINTS: usize = 4000;
+const ZOOM_START_S: f64 = 20.0;
+const ZOOM_LENGTH_S: f64 = 10.0;
 
-fn series_of(
-    t: &[f64],
-    values: &[VerticalState],
-    pick: fn(&VerticalState) -> f64,
-) -> Vec<(f64, f64)> {
-    plot::decimate(
-        t.iter().zip(values).map(|(t, v)| (*t, pick(v))).collect(),
-        MAX_PLOT_POINTS,
-    )
+/// One colour per predictor, the same in every plot.
+pub fn color_of(kind: PredictorKind) -> plotters::style::RGBColor {
+    const COLORS: [usize; 10] = [8, 2, 3, 4, 5, 6, 1, 9, 7, 0];
+    let i = PredictorKind::ALL
+        .iter()
+        .position(|k| *k == kind)
+        .unwrap_or(0);
+    PALETTE[COLORS[i % COLORS.len()]]
 }
 
-const PICKS: [(&str, &str, fn(&VerticalState) -> f64); 3] = [
+/// RMS of `errors` over the trailing `window_s` at each sample (a running sum of squares).
+pub fn rolling_rms(errors: &[(f64, f64)], window_s: f64) -> Vec<(f64, f64)> {
+    let mut out = Vec::with_capacity(errors.len());
+    let mut sum_sq = 0.0;
+    let mut first = 0;
+    for (i, &(t, e)) in errors.iter().enumerate() {
+        sum_sq += e * e;
+        while errors[first].0 < t - window_s {
+            sum_sq -= errors[first].1 * errors[first].1;
+            first += 1;
+        }
+        let n = (i + 1 - first) as f64;
+        out.push((t, (sum_sq.max(0.0) / n).sqrt()));
+    }
+    out
+}
+
+/// Picks one state out of a `VerticalState`.
+type Pick = fn(&VerticalState) -> f64;
+
+const PICKS: [(&str, &str, Pick); 3] = [
     ("Altitude H", "H [m]", |s| s.altitude_m),
     ("Climb rate V_y", "V_y [m/s]", |s| s.climb_m_s),
     ("Vertical acceleration a_y", "a_y [m/s²]", |s| s.accel_m_s2),
@@ -237,7 +265,14 @@ pub fn write_step_plot(dir: &Path, steps: &[StepResponse]) -> Result<PathBuf, Ou
                     "{}: rise {:.2} s, overshoot {:.1} %",
                     s.airframe, s.rise_time_s, s.overshoot_pct
                 ),
-                plot::decimate(s.trace.clone(), MAX_PLOT_POINTS),
+                plot::decimate(
+                    s.trace_time_s
+                        .iter()
+                        .copied()
+                        .zip(s.trace_accel_m_s2.iter().copied())
+                        .collect(),
+                    MAX_PLOT_POINTS,
+                ),
                 PALETTE[(i + 1) % PALETTE.len()],
             )
             .thick()
@@ -248,11 +283,7 @@ pub fn write_step_plot(dir: &Path, steps: &[StepResponse]) -> Result<PathBuf, Ou
         &path,
         &format!("{step_m_s2} m/s² step response with the CAS (paper Fig. 3)"),
         "t [s]",
-        &[Panel {
-            title: "a_y".into(),
-            y_label: "a_y [m/s²]".into(),
-            series,
-        }],
+        &[Panel::new("a_y", "a_y [m/s²]", series)],
         1200,
     )?;
     Ok(path)
@@ -266,106 +297,139 @@ pub fn write_plots(
 ) -> Result<Vec<PathBuf>, OutputError> {
     let tr = &result.trace;
     let mut written = Vec::new();
-    let title = format!("{} — {} scenario, {} link", result.airframe, result.scenario, result.link);
+    let title = format!(
+        "{} — {} scenario, {} link",
+        result.airframe, result.scenario, result.link
+    );
 
     if !steps.is_empty() {
         written.push(write_step_plot(dir, steps)?);
     }
 
     let path = dir.join("delay.png");
-    let delay: Vec<(f64, f64)> = tr.t_s.iter().copied().zip(tr.delay_s.iter().copied()).collect();
+    let delay: Vec<(f64, f64)> = tr
+        .t_s
+        .iter()
+        .copied()
+        .zip(tr.delay_s.iter().copied())
+        .collect();
     plot::stacked_chart(
         &path,
         &format!("Round-trip delay τ_d (paper Fig. 4) — {title}"),
         "t [s]",
-        &[Panel {
-            title: "τ_d(t)".into(),
-            y_label: "delay [s]".into(),
-            series: vec![Series::new(
+        &[Panel::new(
+            "τ_d(t)",
+            "delay [s]",
+            vec![Series::new(
                 "tau_d",
                 plot::decimate(delay, MAX_PLOT_POINTS),
                 PALETTE[2],
             )],
-        }],
+        )],
         1200,
     )?;
     written.push(path);
 
-    // Predicted vs true (paper Figs. 5/6): truth thick black, delayed grey, predictors coloured.
+    // Predicted vs true (paper Figs. 5/6) over a 10 s window, where the curves can be told
+    // apart: truth thick black, delayed grey, predictors in their colours.
     let path = dir.join("states.png");
-    let panels: Vec<Panel> = PICKS
-        .iter()
-        .map(|(name, unit, pick)| {
-            let mut series = vec![
-                Series::new("true", series_of(&tr.t_s, &tr.truth, *pick), PALETTE[0]).thick(),
-                Series::new("delayed", series_of(&tr.t_s, &tr.delayed, *pick), PALETTE[8]),
-            ];
-            for (i, kind) in result.predictors.iter().enumerate() {
-                if *kind == PredictorKind::None {
-                    continue;
-                }
-                series.push(Series::new(
-                    kind.name(),
-                    series_of(&tr.t_s, &tr.predictions[i], *pick),
-                    PALETTE[(i + 1) % PALETTE.len()],
-                ));
-            }
-            Panel {
-                title: (*name).into(),
-                y_label: (*unit).into(),
-                series,
-            }
-        })
-        .collect();
-    plot::stacked_chart(&path, &format!("Predicted vs true — {title}"), "t [s]", &panels, 1400)?;
-    written.push(path);
-
-    // Errors (paper Fig. 6, right column): prediction minus truth, delayed minus truth.
-    let path = dir.join("errors.png");
-    let error_series = |values: &[VerticalState], pick: fn(&VerticalState) -> f64| {
-        plot::decimate(
-            tr.t_s
-                .iter()
-                .zip(values.iter().zip(&tr.truth))
-                .filter(|(t, _)| **t >= result.window_start_s)
-                .map(|(t, (v, truth))| (*t, pick(v) - pick(truth)))
-                .collect(),
-            MAX_PLOT_POINTS,
-        )
+    let zoom_start_s = ZOOM_START_S.min((result.duration_s - ZOOM_LENGTH_S).max(0.0));
+    let in_zoom = |t: f64| t >= zoom_start_s && t <= zoom_start_s + ZOOM_LENGTH_S;
+    let zoomed = |values: &[VerticalState], pick: fn(&VerticalState) -> f64| {
+        tr.t_s
+            .iter()
+            .zip(values)
+            .filter(|(t, _)| in_zoom(**t))
+            .map(|(t, v)| (*t, pick(v)))
+            .collect::<Vec<_>>()
     };
     let panels: Vec<Panel> = PICKS
         .iter()
         .map(|(name, unit, pick)| {
-            let mut series = vec![Series::new(
-                "delayed (no prediction)",
-                error_series(&tr.delayed, *pick),
-                PALETTE[8],
-            )];
+            let mut series = vec![
+                Series::new("true", zoomed(&tr.truth, *pick), PALETTE[0]).thick(),
+                Series::new(
+                    "delayed",
+                    zoomed(&tr.delayed, *pick),
+                    color_of(PredictorKind::None),
+                ),
+            ];
             for (i, kind) in result.predictors.iter().enumerate() {
-                if *kind == PredictorKind::None {
-                    continue;
+                if *kind != PredictorKind::None {
+                    series.push(Series::new(
+                        kind.name(),
+                        zoomed(&tr.predictions[i], *pick),
+                        color_of(*kind),
+                    ));
                 }
-                series.push(Series::new(
-                    kind.name(),
-                    error_series(&tr.predictions[i], *pick),
-                    PALETTE[(i + 1) % PALETTE.len()],
-                ));
             }
-            Panel {
-                title: format!("{name} error (t ≥ {} s)", result.window_start_s),
-                y_label: (*unit).into(),
-                series,
-            }
+            Panel::new(*name, *unit, series)
         })
         .collect();
-    plot::stacked_chart(&path, &format!("Prediction errors — {title}"), "t [s]", &panels, 1400)?;
+    plot::stacked_chart(
+        &path,
+        &format!(
+            "Predicted vs true, {zoom_start_s}–{} s — {title}",
+            zoom_start_s + ZOOM_LENGTH_S
+        ),
+        "t [s]",
+        &panels,
+        1400,
+    )?;
+    written.push(path);
+
+    // Errors (paper Fig. 6): 1 s rolling RMS of estimate minus truth on a log scale, so the raw
+    // delayed stream and predictors orders of magnitude better fit on one chart.
+    let path = dir.join("errors.png");
+    let rolling = |values: &[VerticalState], pick: fn(&VerticalState) -> f64| {
+        let errors: Vec<(f64, f64)> = tr
+            .t_s
+            .iter()
+            .zip(values.iter().zip(&tr.truth))
+            .filter(|(t, _)| **t >= result.window_start_s)
+            .map(|(t, (v, truth))| (*t, pick(v) - pick(truth)))
+            .collect();
+        plot::decimate(rolling_rms(&errors, 1.0), MAX_PLOT_POINTS)
+    };
+    let panels: Vec<Panel> = PICKS
+        .iter()
+        .map(|(name, unit, pick)| {
+            let mut series = vec![
+                Series::new(
+                    "delayed (none)",
+                    rolling(&tr.delayed, *pick),
+                    color_of(PredictorKind::None),
+                )
+                .thick(),
+            ];
+            for (i, kind) in result.predictors.iter().enumerate() {
+                if *kind != PredictorKind::None {
+                    series.push(Series::new(
+                        kind.name(),
+                        rolling(&tr.predictions[i], *pick),
+                        color_of(*kind),
+                    ));
+                }
+            }
+            Panel::new(format!("{name}: 1 s rolling RMS error"), *unit, series).log10()
+        })
+        .collect();
+    plot::stacked_chart(
+        &path,
+        &format!("Prediction errors — {title}"),
+        "t [s]",
+        &panels,
+        1400,
+    )?;
     written.push(path);
 
     // f̂ and ĝ of the learned predictors (paper Fig. 7).
     let mut fg_panels = Vec::new();
     for (i, kind) in result.predictors.iter().enumerate() {
         let d = &tr.diagnostics[i];
-        if d.iter().all(|x| !x.f_hat.is_finite() && !x.g_hat.is_finite()) {
+        if d.iter()
+            .all(|x| !x.f_hat.is_finite() && !x.g_hat.is_finite())
+        {
             continue;
         }
         let pts = |pick: fn(&crate::estimate::PredictorDiagnostics) -> f64| {
@@ -374,14 +438,14 @@ pub fn write_plots(
                 MAX_PLOT_POINTS,
             )
         };
-        fg_panels.push(Panel {
-            title: format!("{}: learned f̂(x̂) and ĝ(x̂)·u", kind.name()),
-            y_label: "[m/s³]".into(),
-            series: vec![
+        fg_panels.push(Panel::new(
+            format!("{}: learned f̂(x̂) and ĝ(x̂)", kind.name()),
+            "f̂ [m/s³], ĝ [1/s]",
+            vec![
                 Series::new("f_hat", pts(|x| x.f_hat), PALETTE[1]),
                 Series::new("g_hat", pts(|x| x.g_hat), PALETTE[2]),
             ],
-        });
+        ));
     }
     if !fg_panels.is_empty() {
         let path = dir.join("learned_model.png");
