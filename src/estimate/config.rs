@@ -108,7 +108,8 @@ pub struct RbfConfig {
 pub struct PaperConfig {
     /// The non-causal `paper` predictor's basis (the paper's own by default).
     pub basis: BasisKind,
-    /// The sliding term's evaluation for `paper` (the observer and the predictor state).
+    /// The sliding term's evaluation inside `paper`'s observer. `sampled` is safe here: the
+    /// predictor reuses only the observer's step-averaged a_y slope, never the sampled sign.
     pub sign_mode: SignMode,
 }
 
@@ -175,7 +176,7 @@ impl Default for EstimatorConfig {
             },
             paper: PaperConfig {
                 basis: BasisKind::Paper,
-                sign_mode: SignMode::BoundaryLayer,
+                sign_mode: SignMode::Sampled,
             },
             learned: LearnedConfig {
                 grid_step_s: 0.01,

@@ -380,7 +380,8 @@ impl Predictor for CausalRbf {
 }
 
 /// `paper` (non-causal): Eq. 36 as printed. The observer sees the undelayed y; the predictor
-/// state integrates A x̂ + b(f̂ + ĝ u − v1 − v2 + Γ3 (y − x̂3)) + K (ȳ − x̂(t − τ)).
+/// state integrates A x̂ + b χ̂ + K (ȳ − x̂(t − τ)), χ̂ = f̂ + ĝ u − v1 − v2 + Γ3 (y − x̂3) of
+/// Eq. 35 as the observer computes it.
 pub(crate) struct PaperPredictor {
     observer: Observer,
     commands: super::stream::CommandHistory,
@@ -438,44 +439,23 @@ impl PaperPredictor {
         ]
     }
 
-    fn derivative(
-        &self,
-        x: &[f64; 3],
-        y: &[f64; 3],
-        u: f64,
-        k_term: &[f64; 3],
-        fixed: Option<f64>,
-    ) -> [f64; 3] {
-        let c = &self.cfg;
-        let (f, g) = self.observer.f_g(x);
-        let y_err = y[2] - x[2];
-        let sl = fixed.unwrap_or_else(|| sliding(c.sign_mode, y_err, c.boundary_layer));
-        [
-            x[1] + k_term[0],
-            x[2] + k_term[1],
-            f + g * u + (c.d1 + c.d2) * sl + c.gamma[2] * y_err + k_term[2],
-        ]
-    }
-
     fn advance(&mut self, t0: f64, y0: VerticalState, t1: f64, y1: VerticalState) {
         let span = t1 - t0;
         let n = (span / self.cfg.observer_step_s).ceil().max(1.0) as usize;
         let h = span / n as f64;
         let (a0, a1) = (to_array(&y0), to_array(&y1));
+        let lerp = |w: f64| {
+            [
+                a0[0] + w * (a1[0] - a0[0]),
+                a0[1] + w * (a1[1] - a0[1]),
+                a0[2] + w * (a1[2] - a0[2]),
+            ]
+        };
         for i in 0..n {
             let ts = t0 + i as f64 * h;
-            let lerp = |w: f64| {
-                [
-                    a0[0] + w * (a1[0] - a0[0]),
-                    a0[1] + w * (a1[1] - a0[1]),
-                    a0[2] + w * (a1[2] - a0[2]),
-                ]
-            };
             let (ys, ye) = (lerp(i as f64 / n as f64), lerp((i + 1) as f64 / n as f64));
-            let ym = lerp((i as f64 + 0.5) / n as f64);
-            let u = |t: f64| self.commands.at(t);
             // K (ȳ − x̂(t − τ)) held over the step (Eq. 36).
-            let k_term = match self.newest_sample {
+            let k = match self.newest_sample {
                 Some((s, bar)) => {
                     let past = self.delayed_state(s);
                     let bar = to_array(&bar);
@@ -487,19 +467,20 @@ impl PaperPredictor {
                 }
                 None => [0.0; 3],
             };
-            let fixed = (self.cfg.sign_mode == SignMode::Sampled)
-                .then(|| sliding(SignMode::Sampled, ys[2] - self.state[2], 1.0));
-            let x = self.state;
-            let k1 = self.derivative(&x, &ys, u(ts), &k_term, fixed);
-            let k2 = self.derivative(&add(&x, &k1, h / 2.0), &ym, u(ts + h / 2.0), &k_term, fixed);
-            let k3 = self.derivative(&add(&x, &k2, h / 2.0), &ym, u(ts + h / 2.0), &k_term, fixed);
-            let k4 = self.derivative(&add(&x, &k3, h), &ye, u(ts + h), &k_term, fixed);
-            let mut next = x;
-            for j in 0..3 {
-                next[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j]);
-            }
+            // χ̂ of Eq. 35 is the observer's own a_y slope (f̂ + ĝ u − v1 − v2 + Γ3 ỹ), taken
+            // as its step average.
+            let before = self.observer.state[2];
             let commands = &self.commands;
             self.observer.step(h, &ys, &ye, |dt| commands.at(ts + dt));
+            let chi = (self.observer.state[2] - before) / h;
+            // Exact over the step: a_y moves linearly with slope χ̂ + K3 (…).
+            let x = self.state;
+            let jerk = chi + k[2];
+            let next = [
+                x[0] + (x[1] + k[0]) * h + (x[2] + k[1]) * h * h / 2.0 + jerk * h.powi(3) / 6.0,
+                x[1] + (x[2] + k[1]) * h + jerk * h * h / 2.0,
+                x[2] + jerk * h,
+            ];
             if next.iter().all(|v| v.is_finite()) {
                 self.state = next;
             }

@@ -226,3 +226,138 @@ fn print_rms(airframe: char, name: &str, r: &[f64; 3]) {
         r[0], r[1], r[2]
     );
 }
+
+/// The offline runner (1 kHz sim, paper link) on a shortened paper flight, `t ≥ 3 s` to
+/// `duration_s`: RMS (H, V_y, a_y) per predictor, in the order of `kinds`.
+pub(crate) fn run_offline(
+    airframe: &str,
+    kinds: &[PredictorKind],
+    duration_s: f64,
+) -> Vec<[f64; 3]> {
+    use crate::offline::run::{ExperimentSpec, run_experiment};
+    let spec = ExperimentSpec {
+        airframe: crate::sim::Airframe::load(airframe).unwrap(),
+        scenario: crate::sim::Scenario::load("paper").unwrap(),
+        link: crate::link::LinkProfile::load("paper").unwrap(),
+        estimator: EstimatorConfig::default(),
+        predictors: kinds.to_vec(),
+        seed: 0,
+        window_start_s: 3.0,
+        record_every: 1000,
+        duration_s: Some(duration_s),
+    };
+    let result = run_experiment(&spec, &mut |_| {}).unwrap();
+    result
+        .errors
+        .iter()
+        .map(|e| [e.altitude_m.rms, e.climb_m_s.rms, e.accel_m_s2.rms])
+        .collect()
+}
+
+impl Reference {
+    /// RMS of a column family over 3 s ≤ t ≤ `end_s` (the 100 Hz rows).
+    fn rms_until(&self, prefix: &str, end_s: f64) -> [f64; 3] {
+        let mut acc = [0.0; 3];
+        let mut n = 0.0;
+        for row in 300..=((end_s * 100.0).round() as usize).min(self.rows.len() - 1) {
+            let (p, t) = (self.state(prefix, row), self.state("true", row));
+            acc[0] += (p.altitude_m - t.altitude_m).powi(2);
+            acc[1] += (p.climb_m_s - t.climb_m_s).powi(2);
+            acc[2] += (p.accel_m_s2 - t.accel_m_s2).powi(2);
+            n += 1.0;
+        }
+        acc.map(|a| (a / n).sqrt())
+    }
+}
+
+/// SPEC 4: on the real 1 kHz runner, `none`, `ca` and `adaptive-smith` match the independent
+/// implementation within ±5 % (same window, 3–35 s), `paper` shows its near-zero errors, and
+/// the default causal predictor beats every baseline on every state and `adaptive-smith` on
+/// a_y by at least 20 %, on both airframes.
+#[test]
+fn offline_runner_reproduces_the_reference_and_the_default_wins() {
+    let duration_s = 35.0;
+    let best = PredictorKind::default_causal();
+    let kinds = [
+        PredictorKind::None,
+        PredictorKind::Cv,
+        PredictorKind::Ca,
+        PredictorKind::Smith,
+        PredictorKind::AdaptiveSmith,
+        PredictorKind::Paper,
+        best,
+    ];
+    for (airframe, letter) in [("ucav-a", 'A'), ("ucav-b", 'B')] {
+        let reference = Reference::load(letter).expect("reference data in /work/shared/data");
+        let rms = run_offline(airframe, &kinds, duration_s);
+        for (kind, prefix) in [(0, "delayed"), (2, "pred_ca"), (4, "pred_adaptive_smith")] {
+            let want = reference.rms_until(prefix, duration_s);
+            for s in 0..3 {
+                let ratio = rms[kind][s] / want[s];
+                assert!(
+                    (0.95..=1.05).contains(&ratio),
+                    "{airframe} {} state {s}: {} vs reference {}",
+                    kinds[kind].name(),
+                    rms[kind][s],
+                    want[s]
+                );
+            }
+        }
+        let paper = reference.rms_until("pred_paper_literal", duration_s);
+        for s in 0..3 {
+            assert!(
+                rms[5][s] < 1.3 * paper[s],
+                "{airframe} paper state {s}: {}",
+                rms[5][s]
+            );
+            assert!(
+                rms[5][s] < 0.06 * rms[0][s],
+                "{airframe} paper state {s}: {:?} vs none {:?}",
+                rms[5],
+                rms[0]
+            );
+        }
+        let learned = rms[6];
+        for (i, baseline) in rms[..5].iter().enumerate() {
+            for s in 0..3 {
+                assert!(
+                    learned[s] < baseline[s],
+                    "{airframe} {best} state {s}: {} vs {} {}",
+                    learned[s],
+                    kinds[i].name(),
+                    baseline[s]
+                );
+            }
+        }
+        assert!(
+            learned[2] < 0.8 * rms[4][2],
+            "{airframe}: a_y {} vs adaptive-smith {}",
+            learned[2],
+            rms[4][2]
+        );
+    }
+}
+
+/// The third airframe (`ucav-c`, not used for tuning): the same ranking.
+#[test]
+fn default_predictor_wins_on_the_untuned_airframe() {
+    let kinds = [
+        PredictorKind::None,
+        PredictorKind::Cv,
+        PredictorKind::Ca,
+        PredictorKind::Smith,
+        PredictorKind::AdaptiveSmith,
+        PredictorKind::default_causal(),
+    ];
+    let rms = run_offline("ucav-c", &kinds, 35.0);
+    for baseline in &rms[..5] {
+        for s in 0..3 {
+            assert!(
+                rms[5][s] < baseline[s],
+                "state {s}: {:?} vs {:?}",
+                rms[5],
+                baseline
+            );
+        }
+    }
+}
