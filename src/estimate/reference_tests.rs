@@ -6,7 +6,7 @@ use std::io::Read;
 
 use super::{EstimatorConfig, PredictorKind, VerticalState, build};
 
-const REFERENCE_DIR: &str = "/work/shared/data/reference";
+const REFERENCE_DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/data/reference");
 
 pub(crate) struct Reference {
     pub(crate) columns: Vec<String>,
@@ -60,16 +60,7 @@ impl Reference {
 
     /// RMS over t ≥ 3 s of a reference column family against the truth.
     pub(crate) fn rms(&self, prefix: &str) -> [f64; 3] {
-        let mut acc = [0.0; 3];
-        let mut n = 0.0;
-        for row in 300..self.rows.len() {
-            let (p, t) = (self.state(prefix, row), self.state("true", row));
-            acc[0] += (p.altitude_m - t.altitude_m).powi(2);
-            acc[1] += (p.climb_m_s - t.climb_m_s).powi(2);
-            acc[2] += (p.accel_m_s2 - t.accel_m_s2).powi(2);
-            n += 1.0;
-        }
-        acc.map(|a| (a / n).sqrt())
+        self.rms_until(prefix, f64::INFINITY)
     }
 }
 
@@ -259,7 +250,7 @@ impl Reference {
     fn rms_until(&self, prefix: &str, end_s: f64) -> [f64; 3] {
         let mut acc = [0.0; 3];
         let mut n = 0.0;
-        for row in 300..=((end_s * 100.0).round() as usize).min(self.rows.len() - 1) {
+        for row in 300..=((end_s * 100.0).round().min(1e9) as usize).min(self.rows.len() - 1) {
             let (p, t) = (self.state(prefix, row), self.state("true", row));
             acc[0] += (p.altitude_m - t.altitude_m).powi(2);
             acc[1] += (p.climb_m_s - t.climb_m_s).powi(2);
