@@ -11,14 +11,23 @@ use super::{Predictor, PredictorDiagnostics, PredictorKind, VerticalState};
 pub(crate) struct Received {
     pub(crate) samples: SampleHistory,
     pub(crate) commands: CommandHistory,
+    max_horizon_s: f64,
 }
 
 impl Received {
+    /// Keeps `keep_s` of samples; predictions extrapolate at most that far past the newest
+    /// sample (stale telemetry is held there, not extrapolated without bound).
     pub(crate) fn new(keep_s: f64) -> Self {
         Self {
             samples: SampleHistory::new(keep_s),
             commands: CommandHistory::new(),
+            max_horizon_s: keep_s,
         }
+    }
+
+    /// The time a prediction for `now_s` is made for, given the newest sample time `s`.
+    pub(crate) fn horizon_end(&self, s: f64, now_s: f64) -> f64 {
+        now_s.clamp(s, s + self.max_horizon_s)
     }
 
     /// Stores a sample and forgets commands older than the history; false if not newer.
@@ -235,7 +244,10 @@ impl<M: Model> Predictor for ModelPredictor<M> {
 
     fn predict(&mut self, now_s: f64) -> VerticalState {
         match self.received.samples.newest() {
-            Some((s, x)) => self.model.propagate(&self.received, s, x, now_s.max(s)),
+            Some((s, x)) => {
+                let end = self.received.horizon_end(s, now_s);
+                self.model.propagate(&self.received, s, x, end)
+            }
             None => self.initial,
         }
     }
@@ -389,5 +401,21 @@ mod tests {
         let (c, b) = model.parameters();
         assert!((c - 1.0 / t_const).abs() < 0.1, "c = {c}");
         assert!(b.abs() < 0.05, "b = {b}");
+    }
+
+    #[test]
+    fn stale_telemetry_is_held_at_the_horizon_not_extrapolated_forever() {
+        for kind in super::super::PredictorKind::ALL
+            .into_iter()
+            .filter(|k| k.is_causal())
+        {
+            let mut p = predictor(kind);
+            run(p.as_mut(), cubic, |t| t.sin(), 0.2, 2.0);
+            // The newest sample is at 1.8 s; the horizon is 0.6 + 2 s past it.
+            let far = p.predict(3600.0);
+            let edge = p.predict(1.8 + 2.6);
+            assert_eq!(far, edge, "{kind:?}");
+            assert!(far.altitude_m.is_finite());
+        }
     }
 }

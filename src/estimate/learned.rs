@@ -173,7 +173,8 @@ impl LearnedPredictor {
             hindcast_mse: None,
             last_hindcast_s: f64::NEG_INFINITY,
             typical_age_s: ((keep_s - 2.0) / 2.0).max(cfg.learned.grid_step_s),
-            chosen: [1; 3],
+            // Until the first hindcast: the newest sample as is (a predictor must not harm).
+            chosen: [CANDIDATES - 1; 3],
         }
     }
 
@@ -255,7 +256,7 @@ impl Predictor for LearnedPredictor {
         let Some((s, x)) = self.received.samples.newest() else {
             return self.initial;
         };
-        let now_s = now_s.max(s);
+        let now_s = self.received.horizon_end(s, now_s);
         let age = now_s - s;
         self.typical_age_s += 0.01 * (age.max(self.cfg.grid_step_s) - self.typical_age_s);
         let mut out = [0.0; 3];

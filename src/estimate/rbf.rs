@@ -336,7 +336,7 @@ impl Predictor for CausalRbf {
         let Some((s, sample)) = self.received.samples.newest() else {
             return self.initial;
         };
-        let now_s = now_s.max(s);
+        let now_s = self.received.horizon_end(s, now_s);
         let obs = &self.observer;
         let sliding = obs.forward_sliding();
         let commands = &self.received.commands;
