@@ -1,7 +1,150 @@
-//! `ucavlink gateway` (being built).
-#[derive(clap::Args, Debug, Default)]
-pub struct GatewayArgs {}
+//! `ucavlink gateway`: the UDP gateway between ground stations and a vehicle (the main job).
+//! Flags override the `[gateway]` table of `--config FILE`, which overrides the defaults.
+use std::path::PathBuf;
 
-pub fn run(_args: GatewayArgs) -> anyhow::Result<()> {
-    anyhow::bail!("`ucavlink gateway` is not built yet")
+use anyhow::Context;
+use clap::ValueEnum;
+
+use ucavlink::gateway::{self, GatewayConfig, PilotKind};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum OnOff {
+    On,
+    Off,
+}
+
+#[derive(clap::Args, Debug, Default)]
+pub struct GatewayArgs {
+    /// TOML file with a [gateway] table holding the same options (flags win).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Ground-station endpoint, repeatable: udpout:HOST:PORT (send to a listening GCS) or
+    /// udpin:ADDR:PORT (serve every client that sends). Default: udpout:127.0.0.1:14550 and
+    /// udpin:0.0.0.0:14551.
+    #[arg(long = "gcs", value_name = "ENDPOINT")]
+    pub gcs: Vec<String>,
+    /// The vehicle: sim:NAME (built-in UCAV, e.g. sim:ucav-a) or udpout:H:P / udpin:A:P.
+    #[arg(long, value_name = "SPEC")]
+    pub vehicle: Option<String>,
+    /// Link profile: a built-in name (paper, zero, ...) or a TOML file.
+    #[arg(long, value_name = "NAME|FILE")]
+    pub link: Option<String>,
+    /// Predictor for compensation (causal only; default: the best causal one).
+    #[arg(long, value_name = "NAME")]
+    pub predictor: Option<String>,
+    /// Estimator parameters: built-in name or TOML file.
+    #[arg(long, value_name = "NAME|FILE")]
+    pub estimator: Option<String>,
+    /// Rewrite altitude/climb with the predicted present state (on) or forward untouched (off).
+    #[arg(long, value_enum)]
+    pub compensate: Option<OnOff>,
+    /// A ground-side virtual pilot: `paper` flies u(t) = 3 sin(0.25t) + 3 sin(0.01t).
+    #[arg(long, value_enum)]
+    pub pilot: Option<PilotKind>,
+    /// MAVLink 2 signing key file (32 bytes raw, or 64 hex digits).
+    #[arg(long, value_name = "FILE", conflicts_with = "signing_passphrase")]
+    pub signing_key: Option<PathBuf>,
+    /// MAVLink 2 signing passphrase (key = SHA-256 of it, as MAVProxy does).
+    #[arg(long, value_name = "TEXT")]
+    pub signing_passphrase: Option<String>,
+    /// Write the statistics as JSON here on exit.
+    #[arg(long, value_name = "FILE")]
+    pub stats: Option<PathBuf>,
+    /// After binding, write the actual bound addresses of every endpoint here (JSON).
+    #[arg(long, value_name = "FILE")]
+    pub ready_file: Option<PathBuf>,
+    /// Exit after this many seconds.
+    #[arg(long, value_name = "S")]
+    pub duration: Option<f64>,
+    /// Seed of every random element of the link.
+    #[arg(long, value_name = "N")]
+    pub seed: Option<u64>,
+    /// Directory for .tlog captures (accepted; recording is not built yet).
+    #[arg(long, value_name = "DIR")]
+    pub tlog: Option<PathBuf>,
+    /// Idle time after which a udpin: client is dropped, s.
+    #[arg(long, value_name = "S")]
+    pub client_timeout: Option<f64>,
+    /// Log debug detail (each refused frame, each send failure).
+    #[arg(long, short)]
+    pub verbose: bool,
+}
+
+impl GatewayArgs {
+    /// The configuration these flags describe: defaults, then `--config`, then the flags.
+    pub fn to_config(&self) -> anyhow::Result<GatewayConfig> {
+        let mut c = match &self.config {
+            Some(path) => GatewayConfig::load(path)?,
+            None => GatewayConfig::default(),
+        };
+        if !self.gcs.is_empty() {
+            c.gcs = self.gcs.clone();
+        }
+        let set = |dst: &mut String, src: &Option<String>| {
+            if let Some(v) = src {
+                dst.clone_from(v);
+            }
+        };
+        set(&mut c.vehicle, &self.vehicle);
+        set(&mut c.link, &self.link);
+        if self.predictor.is_some() {
+            c.predictor.clone_from(&self.predictor);
+        }
+        if self.estimator.is_some() {
+            c.estimator.clone_from(&self.estimator);
+        }
+        if let Some(v) = self.compensate {
+            c.compensate = v == OnOff::On;
+        }
+        if let Some(p) = self.pilot {
+            c.pilot = p;
+        }
+        if self.signing_key.is_some() || self.signing_passphrase.is_some() {
+            c.signing_key.clone_from(&self.signing_key);
+            c.signing_passphrase.clone_from(&self.signing_passphrase);
+        }
+        for (dst, src) in [
+            (&mut c.stats, &self.stats),
+            (&mut c.ready_file, &self.ready_file),
+            (&mut c.tlog, &self.tlog),
+        ] {
+            if src.is_some() {
+                dst.clone_from(src);
+            }
+        }
+        if self.duration.is_some() {
+            c.duration_s = self.duration;
+        }
+        if let Some(s) = self.seed {
+            c.seed = s;
+        }
+        if let Some(t) = self.client_timeout {
+            c.client_timeout_s = t;
+        }
+        Ok(c)
+    }
+}
+
+pub fn run(args: GatewayArgs) -> anyhow::Result<()> {
+    let level = if args.verbose {
+        tracing::Level::DEBUG
+    } else {
+        tracing::Level::INFO
+    };
+    let _ = tracing_subscriber::fmt()
+        .with_max_level(level)
+        .with_writer(std::io::stderr)
+        .try_init();
+    let config = args.to_config()?;
+    let report = gateway::run(&config).context("ucavlink gateway")?;
+    if let Some(e) = &report.shown_error {
+        tracing::info!(
+            compensated_altitude_rms_m = format_args!("{:.3}", e.compensated_altitude_rms_m),
+            delayed_altitude_rms_m = format_args!("{:.3}", e.delayed_altitude_rms_m),
+            compensated_climb_rms_m_s = format_args!("{:.3}", e.compensated_climb_rms_m_s),
+            delayed_climb_rms_m_s = format_args!("{:.3}", e.delayed_climb_rms_m_s),
+            "shown altitude/climb error against the built-in vehicle's truth"
+        );
+    }
+    Ok(())
 }

@@ -1,1 +1,279 @@
-//! (being built)
+//! The UDP gateway between ground stations and a vehicle (SPEC 0, 3, 5): a sans-IO routing core
+//! (`GatewayCore`: clients, link directions, vehicle, signing, compensation) and a thin shell
+//! that owns the sockets and one precise timer thread.
+//!
+//! - [`core`] — `GatewayCore`, fed `(now, peer, datagram)`, polled for `Transmit`s and deadlines.
+//! - [`clients`] — the ground-station table (`udpout:` fixed, `udpin:` learned, expiry, moves).
+//! - [`compensate`] — samples from the delayed downlink, commands from the uplink, the predictor.
+//! - [`endpoint`] — `udpout:`/`udpin:`/`sim:` specifications.
+//! - [`shell`] — tokio receivers and the release thread (clock_nanosleep-grade timing).
+//! - [`stats`] — counters and the `--stats` JSON report.
+
+pub mod clients;
+pub mod compensate;
+pub mod core;
+pub mod endpoint;
+pub mod shell;
+pub mod stats;
+
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+pub use self::core::{CoreOptions, GatewayCore, Peer, Transmit, VehicleSetup};
+pub use endpoint::{UdpEndpoint, VehicleSpec};
+pub use shell::{ShellOptions, run};
+pub use stats::GatewayReport;
+
+use crate::estimate::{EstimatorConfig, PredictorKind};
+use crate::link::LinkProfile;
+use crate::proto::signing::SigningKey;
+
+/// A learned `udpin:` client silent this long is dropped (MAVProxy and QGC send HEARTBEAT at
+/// 1 Hz; a script that only listens must send something at least this often).
+pub const DEFAULT_CLIENT_TIMEOUT_S: f64 = 30.0;
+/// Default GCS endpoints (SPEC 6).
+pub const DEFAULT_GCS: [&str; 2] = ["udpout:127.0.0.1:14550", "udpin:0.0.0.0:14551"];
+/// SO_RCVBUF asked for on every socket (the default holds ~256 small datagrams).
+pub const DEFAULT_RCVBUF_BYTES: usize = 8 << 20;
+
+#[derive(Debug, thiserror::Error)]
+pub enum GatewayError {
+    #[error("endpoint {spec:?}: {why}")]
+    Endpoint { spec: String, why: String },
+    #[error(
+        "predictor {0:?} is not causal (it needs the undelayed state, which a ground station \
+         never has): the gateway refuses it; use it in `ucavlink sim` only"
+    )]
+    NonCausalPredictor(String),
+    #[error("unknown predictor {0:?}")]
+    UnknownPredictor(String),
+    #[error("gateway config {file}: {why}")]
+    Config { file: String, why: String },
+    #[error("link: {0}")]
+    Link(#[from] crate::link::LinkError),
+    #[error("estimator: {0}")]
+    Estimate(#[from] crate::estimate::EstimateError),
+    #[error("built-in vehicle: {0}")]
+    Sim(#[from] crate::sim::SimError),
+    #[error("built-in vehicle: {0}")]
+    Autopilot(#[from] crate::autopilot::AutopilotError),
+    #[error("signing key: {0}")]
+    SigningKey(#[from] crate::proto::signing::SigningKeyError),
+    #[error("{what}: {source}")]
+    Io {
+        what: String,
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+impl GatewayError {
+    pub fn io(what: impl Into<String>, source: std::io::Error) -> Self {
+        Self::Io {
+            what: what.into(),
+            source,
+        }
+    }
+}
+
+/// `--pilot`: who flies the built-in vehicle when no ground station does.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum PilotKind {
+    #[default]
+    None,
+    /// The paper's command u(t) = 3 sin(0.25 t) + 3 sin(0.01 t) as UCAV_ACCEL_COMMAND at 50 Hz,
+    /// sent from the ground side through the uplink.
+    Paper,
+}
+
+/// Every option of `ucavlink gateway`, as the CLI and the `[gateway]` table of `--config`
+/// give them (strings resolved by [`GatewayConfig::resolve`]).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GatewayConfig {
+    pub gcs: Vec<String>,
+    pub vehicle: String,
+    pub link: String,
+    /// Predictor name; `None` is the default causal predictor.
+    pub predictor: Option<String>,
+    /// Estimator parameters (built-in name or TOML file); `None` is the built-in default.
+    pub estimator: Option<String>,
+    pub compensate: bool,
+    pub pilot: PilotKind,
+    pub signing_key: Option<PathBuf>,
+    pub signing_passphrase: Option<String>,
+    pub stats: Option<PathBuf>,
+    pub ready_file: Option<PathBuf>,
+    pub duration_s: Option<f64>,
+    pub seed: u64,
+    pub tlog: Option<PathBuf>,
+    pub client_timeout_s: f64,
+    pub prediction_rate_hz: f64,
+    pub link_status_rate_hz: f64,
+    pub stats_log_interval_s: f64,
+    pub rcvbuf_bytes: usize,
+}
+
+impl Default for GatewayConfig {
+    fn default() -> Self {
+        Self {
+            gcs: DEFAULT_GCS.iter().map(|s| s.to_string()).collect(),
+            vehicle: "sim:ucav-a".to_string(),
+            link: "paper".to_string(),
+            predictor: None,
+            estimator: None,
+            compensate: true,
+            pilot: PilotKind::None,
+            signing_key: None,
+            signing_passphrase: None,
+            stats: None,
+            ready_file: None,
+            duration_s: None,
+            seed: 0,
+            tlog: None,
+            client_timeout_s: DEFAULT_CLIENT_TIMEOUT_S,
+            prediction_rate_hz: 10.0,
+            link_status_rate_hz: 2.0,
+            stats_log_interval_s: 10.0,
+            rcvbuf_bytes: DEFAULT_RCVBUF_BYTES,
+        }
+    }
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ConfigFile {
+    gateway: GatewayConfig,
+}
+
+impl GatewayConfig {
+    /// Reads the `[gateway]` table of a TOML file; unknown keys are errors naming the file.
+    pub fn load(path: &Path) -> Result<Self, GatewayError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| GatewayError::io(format!("reading {}", path.display()), e))?;
+        Self::from_toml_str(&text, &path.display().to_string())
+    }
+
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, GatewayError> {
+        toml::from_str::<ConfigFile>(text)
+            .map(|f| f.gateway)
+            .map_err(|e| GatewayError::Config {
+                file: origin.to_string(),
+                why: e.to_string(),
+            })
+    }
+
+    /// The predictor this config runs (refusing non-causal ones).
+    pub fn predictor_kind(&self) -> Result<PredictorKind, GatewayError> {
+        let kind = match &self.predictor {
+            None => PredictorKind::default_causal(),
+            Some(name) => PredictorKind::parse(name)
+                .map_err(|_| GatewayError::UnknownPredictor(name.clone()))?,
+        };
+        if !kind.is_causal() {
+            return Err(GatewayError::NonCausalPredictor(kind.name().to_string()));
+        }
+        Ok(kind)
+    }
+
+    pub fn signing_key(&self) -> Result<Option<SigningKey>, GatewayError> {
+        match (&self.signing_key, &self.signing_passphrase) {
+            (Some(_), Some(_)) => Err(GatewayError::Config {
+                file: "command line".to_string(),
+                why: "give --signing-key or --signing-passphrase, not both".to_string(),
+            }),
+            (Some(file), None) => Ok(Some(SigningKey::from_file(file)?)),
+            (None, Some(phrase)) => Ok(Some(SigningKey::from_passphrase(phrase))),
+            (None, None) => Ok(None),
+        }
+    }
+
+    /// Loads everything the names refer to: the core's options and the shell's.
+    pub fn resolve(
+        &self,
+        unix_time_at_zero_s: f64,
+    ) -> Result<(CoreOptions, ShellOptions), GatewayError> {
+        let gcs = self
+            .gcs
+            .iter()
+            .map(|s| UdpEndpoint::parse(s))
+            .collect::<Result<Vec<_>, _>>()?;
+        let vehicle_spec = VehicleSpec::parse(&self.vehicle)?;
+        let vehicle = match &vehicle_spec {
+            VehicleSpec::Sim(name) => {
+                VehicleSetup::Builtin(Box::new(self::core::builtin_vehicle(name)?))
+            }
+            VehicleSpec::External(UdpEndpoint::Out(addr)) => {
+                VehicleSetup::External { fixed: Some(*addr) }
+            }
+            VehicleSpec::External(UdpEndpoint::In(_)) => VehicleSetup::External { fixed: None },
+        };
+        let mut core = CoreOptions::new(gcs.clone(), vehicle, LinkProfile::load(&self.link)?);
+        core.seed = self.seed;
+        core.predictor = self.predictor_kind()?;
+        core.estimator = match &self.estimator {
+            Some(name) => EstimatorConfig::load(name)?,
+            None => EstimatorConfig::default(),
+        };
+        core.compensate = self.compensate;
+        core.pilot = self.pilot;
+        core.signing_key = self.signing_key()?;
+        core.unix_time_at_zero_s = unix_time_at_zero_s;
+        core.client_timeout_s = self.client_timeout_s;
+        core.prediction_rate_hz = self.prediction_rate_hz;
+        core.link_status_rate_hz = self.link_status_rate_hz;
+        core.stats_log_interval_s = self.stats_log_interval_s;
+        let shell = ShellOptions {
+            gcs,
+            vehicle: match vehicle_spec {
+                VehicleSpec::Sim(_) => None,
+                VehicleSpec::External(e) => Some(e),
+            },
+            stats_file: self.stats.clone(),
+            ready_file: self.ready_file.clone(),
+            duration_s: self.duration_s,
+            rcvbuf_bytes: self.rcvbuf_bytes,
+        };
+        Ok((core, shell))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn toml_config_with_unknown_key_is_refused() {
+        let ok = GatewayConfig::from_toml_str(
+            "[gateway]\ngcs = [\"udpin:127.0.0.1:0\"]\npilot = \"paper\"\nseed = 7\n",
+            "t.toml",
+        )
+        .unwrap();
+        assert_eq!(ok.gcs, vec!["udpin:127.0.0.1:0".to_string()]);
+        assert_eq!(ok.pilot, PilotKind::Paper);
+        assert_eq!(ok.seed, 7);
+        assert_eq!(ok.link, "paper");
+        let err = GatewayConfig::from_toml_str("[gateway]\nlnk = \"paper\"\n", "t.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("t.toml") && err.contains("lnk"), "{err}");
+    }
+
+    #[test]
+    fn paper_predictor_is_refused_with_a_reason() {
+        let cfg = GatewayConfig {
+            predictor: Some("paper".to_string()),
+            ..GatewayConfig::default()
+        };
+        let err = cfg.predictor_kind().unwrap_err().to_string();
+        assert!(err.contains("not causal"), "{err}");
+        assert!(
+            GatewayConfig::default()
+                .predictor_kind()
+                .unwrap()
+                .is_causal()
+        );
+    }
+}

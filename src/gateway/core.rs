@@ -1,0 +1,894 @@
+//! `GatewayCore`: the gateway's deterministic heart (quinn-proto style). It owns the client
+//! table, one link `Direction` per direction, the vehicle (built in, or an external address),
+//! signing and compensation. Fed `(now, peer, datagram)`, polled for `Transmit`s and for its
+//! next deadline; it never reads a clock and owns no socket.
+
+use std::collections::VecDeque;
+use std::net::SocketAddr;
+
+use tracing::{debug, info, warn};
+use ucavlink_dialect::ucav::{self, MavMessage};
+
+use crate::autopilot::SimAutopilot;
+use crate::estimate::{EstimatorConfig, PredictorKind};
+use crate::link::{Direction, LinkProfile, PushOutcome, Released};
+use crate::proto::rewrite::{self, VerticalTarget};
+use crate::proto::signing::{Signer, SigningKey, SigningVerifier};
+use crate::proto::{self, Chunk, CrcCheck, Encoder, FrameView};
+use crate::sim::{Airframe, Scenario};
+
+use super::clients::{ClientEvent, ClientTable};
+use super::compensate::{Compensator, Sample, SampleAssembler, command_of};
+use super::endpoint::UdpEndpoint;
+use super::stats::{DirectionCounters, DirectionReport, GatewayReport, ShownError};
+use super::{GatewayError, PilotKind};
+
+/// The gateway's own MAVLink component (MAV_COMP_ID_UDP_BRIDGE).
+pub const GATEWAY_COMPID: u8 = 240;
+/// The virtual pilot speaks as a ground station (sysid 255, MAV_COMP_ID_MISSIONPLANNER).
+pub const PILOT_SYSID: u8 = 255;
+pub const PILOT_COMPID: u8 = 190;
+/// The virtual pilot's command rate.
+pub const PILOT_RATE_HZ: f64 = 50.0;
+/// Link id the gateway signs with.
+const SIGNING_LINK_ID: u8 = 0;
+/// The shown-error figures skip the start-up transient (SPEC 4 scores from t = 3 s).
+const SCORE_FROM_S: f64 = 3.0;
+
+/// Who a datagram came from, or where one goes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Peer {
+    /// A ground station at `addr`, talking to GCS endpoint (socket) number `endpoint`.
+    Gcs { endpoint: usize, addr: SocketAddr },
+    /// The external vehicle.
+    Vehicle(SocketAddr),
+}
+
+/// A datagram the shell must send now.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Transmit {
+    pub dest: Peer,
+    pub bytes: Vec<u8>,
+    /// When the core wanted it on the wire (gateway clock); the shell measures its lateness.
+    pub requested_s: f64,
+}
+
+/// Where the vehicle is, resolved.
+pub enum VehicleSetup {
+    /// The built-in simulated UCAV, advanced in the core's time.
+    Builtin(Box<SimAutopilot>),
+    /// An external vehicle: a fixed address (`udpout:`) or learned from its datagrams (`udpin:`).
+    External { fixed: Option<SocketAddr> },
+}
+
+/// Everything the core needs, loaded.
+pub struct CoreOptions {
+    pub gcs: Vec<UdpEndpoint>,
+    pub vehicle: VehicleSetup,
+    pub link: LinkProfile,
+    pub seed: u64,
+    pub predictor: PredictorKind,
+    pub estimator: EstimatorConfig,
+    pub compensate: bool,
+    pub pilot: PilotKind,
+    pub signing_key: Option<SigningKey>,
+    /// Unix time at gateway time 0 (signing timestamps).
+    pub unix_time_at_zero_s: f64,
+    pub client_timeout_s: f64,
+    pub prediction_rate_hz: f64,
+    pub link_status_rate_hz: f64,
+    pub stats_log_interval_s: f64,
+}
+
+impl CoreOptions {
+    /// The defaults of `ucavlink gateway` around an already chosen vehicle and link.
+    pub fn new(gcs: Vec<UdpEndpoint>, vehicle: VehicleSetup, link: LinkProfile) -> Self {
+        Self {
+            gcs,
+            vehicle,
+            link,
+            seed: 0,
+            predictor: PredictorKind::default_causal(),
+            estimator: EstimatorConfig::default(),
+            compensate: true,
+            pilot: PilotKind::None,
+            signing_key: None,
+            unix_time_at_zero_s: 0.0,
+            client_timeout_s: super::DEFAULT_CLIENT_TIMEOUT_S,
+            prediction_rate_hz: 10.0,
+            link_status_rate_hz: 2.0,
+            stats_log_interval_s: 10.0,
+        }
+    }
+}
+
+/// Tags carried through the link with each frame: where it came from.
+const TAG_GCS: u32 = 0;
+const TAG_PILOT: u32 = 1;
+const TAG_VEHICLE: u32 = 2;
+const TAG_BUILTIN: u32 = 3;
+
+enum Vehicle {
+    Builtin(Box<SimAutopilot>),
+    External {
+        addr: Option<SocketAddr>,
+        /// Vehicle clock − gateway clock, estimated from timestamps at ingress.
+        clock: VehicleClock,
+    },
+}
+
+/// Estimates vehicle time − gateway time from the vehicle's timestamps (time_boot_ms, ...) as
+/// frames reach the gateway, before it delays them: the largest offset seen is the least
+/// delayed; it slowly gives way so clock drift is followed, and a reboot resets it.
+#[derive(Debug, Clone, Default)]
+pub struct VehicleClock {
+    offset_s: Option<f64>,
+    updated_s: f64,
+}
+
+impl VehicleClock {
+    /// Follows drift of up to 100 ppm.
+    const DRIFT_PER_S: f64 = 1e-4;
+
+    pub fn observe(&mut self, now_s: f64, vehicle_time_s: f64) {
+        let candidate = vehicle_time_s - now_s;
+        self.offset_s = Some(match self.offset_s {
+            None => candidate,
+            Some(old) => {
+                let aged = old - Self::DRIFT_PER_S * (now_s - self.updated_s).max(0.0);
+                // A jump back by more than a second: the vehicle rebooted.
+                if candidate < aged - 1.0 {
+                    candidate
+                } else {
+                    aged.max(candidate)
+                }
+            }
+        });
+        self.updated_s = now_s;
+    }
+
+    pub fn offset_s(&self) -> Option<f64> {
+        self.offset_s
+    }
+}
+
+/// The ground-side virtual pilot of `--pilot paper`: the paper's u(t) as UCAV_ACCEL_COMMAND.
+struct Pilot {
+    scenario: Scenario,
+    next_s: f64,
+    encoder: Encoder,
+    sent: u64,
+}
+
+#[derive(Default)]
+struct ShownErrorAcc {
+    n: u64,
+    comp_h2: f64,
+    comp_v2: f64,
+    raw_h2: f64,
+    raw_v2: f64,
+}
+
+impl ShownErrorAcc {
+    fn report(&self) -> Option<ShownError> {
+        (self.n > 0).then(|| {
+            let rms = |s: f64| (s / self.n as f64).sqrt();
+            ShownError {
+                samples: self.n,
+                compensated_altitude_rms_m: rms(self.comp_h2),
+                compensated_climb_rms_m_s: rms(self.comp_v2),
+                delayed_altitude_rms_m: rms(self.raw_h2),
+                delayed_climb_rms_m_s: rms(self.raw_v2),
+            }
+        })
+    }
+}
+
+pub struct GatewayCore {
+    now_s: f64,
+    unix_time_at_zero_s: f64,
+    clients: ClientTable,
+    uplink: Direction,
+    downlink: Direction,
+    up: DirectionCounters,
+    down: DirectionCounters,
+    vehicle: Vehicle,
+    vehicle_sysid: u8,
+    compensate: bool,
+    compensator: Compensator,
+    samples: SampleAssembler,
+    /// MSL altitude of LOCAL_POSITION_NED's origin, from a GLOBAL_POSITION_INT / LOCAL_POSITION_NED
+    /// pair with the same time_boot_ms.
+    local_origin_m: Option<f64>,
+    last_global_alt: Option<(u32, i32)>,
+    verifier: Option<SigningVerifier>,
+    signer: Option<Signer>,
+    gateway_encoder: Encoder,
+    pilot: Option<Pilot>,
+    prediction_period_s: f64,
+    next_prediction_s: f64,
+    link_status_period_s: f64,
+    next_link_status_s: f64,
+    stats_log_period_s: f64,
+    next_stats_log_s: f64,
+    predictions_emitted: u64,
+    link_status_emitted: u64,
+    shown: ShownErrorAcc,
+    transmits: VecDeque<Transmit>,
+}
+
+impl GatewayCore {
+    pub fn new(options: CoreOptions) -> Result<Self, GatewayError> {
+        let mut clients = ClientTable::new(options.client_timeout_s);
+        for (index, endpoint) in options.gcs.iter().enumerate() {
+            if let UdpEndpoint::Out(peer) = endpoint {
+                clients.add_fixed(index, *peer);
+            }
+        }
+        let uplink = Direction::new(&options.link.uplink, options.seed)?;
+        let downlink = Direction::new(&options.link.downlink, options.seed.wrapping_add(1))?;
+        let compensator = Compensator::new(
+            options.predictor,
+            options.estimator.clone(),
+            options.link.max_round_trip_s(),
+        )?;
+        let pilot = match options.pilot {
+            PilotKind::None => None,
+            PilotKind::Paper => Some(Pilot {
+                scenario: Scenario::load("paper")?,
+                next_s: 0.0,
+                encoder: Encoder::new(PILOT_SYSID, PILOT_COMPID),
+                sent: 0,
+            }),
+        };
+        let (vehicle, vehicle_sysid) = match options.vehicle {
+            VehicleSetup::Builtin(ap) => (Vehicle::Builtin(ap), 1),
+            VehicleSetup::External { fixed } => (
+                Vehicle::External {
+                    addr: fixed,
+                    clock: VehicleClock::default(),
+                },
+                1,
+            ),
+        };
+        let period = |hz: f64| if hz > 0.0 { 1.0 / hz } else { f64::INFINITY };
+        let stats_period_s = if options.stats_log_interval_s > 0.0 {
+            options.stats_log_interval_s
+        } else {
+            f64::INFINITY
+        };
+        Ok(Self {
+            now_s: 0.0,
+            unix_time_at_zero_s: options.unix_time_at_zero_s,
+            clients,
+            uplink,
+            downlink,
+            up: DirectionCounters::default(),
+            down: DirectionCounters::default(),
+            vehicle,
+            vehicle_sysid,
+            compensate: options.compensate,
+            compensator,
+            samples: SampleAssembler::default(),
+            local_origin_m: None,
+            last_global_alt: None,
+            verifier: options.signing_key.clone().map(SigningVerifier::new),
+            signer: options.signing_key.map(|k| Signer::new(k, SIGNING_LINK_ID)),
+            gateway_encoder: Encoder::new(vehicle_sysid, GATEWAY_COMPID),
+            pilot,
+            prediction_period_s: period(options.prediction_rate_hz),
+            next_prediction_s: 0.0,
+            link_status_period_s: period(options.link_status_rate_hz),
+            next_link_status_s: 0.0,
+            stats_log_period_s: stats_period_s,
+            next_stats_log_s: stats_period_s,
+            predictions_emitted: 0,
+            link_status_emitted: 0,
+            shown: ShownErrorAcc::default(),
+            transmits: VecDeque::new(),
+        })
+    }
+
+    /// Time only moves forward: a datagram stamped slightly before the last timer is taken now.
+    fn advance_clock(&mut self, now_s: f64) -> f64 {
+        if now_s > self.now_s {
+            self.now_s = now_s;
+        }
+        self.now_s
+    }
+
+    fn unix_s(&self, now_s: f64) -> f64 {
+        self.unix_time_at_zero_s + now_s
+    }
+
+    /// The vehicle's clock now.
+    fn vehicle_time_s(&self, now_s: f64) -> f64 {
+        match &self.vehicle {
+            // The built-in vehicle's sim clock is the gateway clock.
+            Vehicle::Builtin(_) => now_s,
+            Vehicle::External { clock, .. } => now_s + clock.offset_s().unwrap_or(0.0),
+        }
+    }
+
+    /// A datagram from a ground station or the external vehicle.
+    pub fn handle_datagram(&mut self, now_s: f64, from: Peer, datagram: &[u8]) {
+        let now_s = self.advance_clock(now_s);
+        match from {
+            Peer::Gcs { endpoint, addr } => self.gcs_ingress(now_s, endpoint, addr, datagram),
+            Peer::Vehicle(addr) => {
+                if let Vehicle::External { addr: known, .. } = &mut self.vehicle {
+                    if *known != Some(addr) {
+                        info!(vehicle = %addr, "vehicle heard");
+                    }
+                    *known = Some(addr);
+                    self.vehicle_ingress(now_s, datagram, TAG_VEHICLE);
+                } else {
+                    debug!(%addr, "datagram for an external vehicle while the vehicle is built in");
+                }
+            }
+        }
+        // A zero-delay link releases at once.
+        self.handle_timeout(now_s);
+    }
+
+    fn gcs_ingress(&mut self, now_s: f64, endpoint: usize, addr: SocketAddr, datagram: &[u8]) {
+        self.up.datagrams_in += 1;
+        let mut mav_id = None;
+        for chunk in proto::split(datagram) {
+            let frame = match chunk {
+                Chunk::Frame(f) => f,
+                Chunk::Garbage(g) => {
+                    self.up.garbage_bytes += g.len() as u64;
+                    continue;
+                }
+                Chunk::Truncated(_) => {
+                    self.up.truncated_frames += 1;
+                    continue;
+                }
+            };
+            match proto::check_crc(&frame) {
+                CrcCheck::Invalid => {
+                    self.up.crc_failures += 1;
+                    continue;
+                }
+                CrcCheck::UnknownId => self.up.unknown_ids_forwarded += 1,
+                CrcCheck::Valid => {}
+            }
+            mav_id.get_or_insert((frame.sysid(), frame.compid()));
+            if let Some(verifier) = self.verifier.as_mut()
+                && let Err(why) = verifier.verify(&frame, self.unix_time_at_zero_s + now_s)
+            {
+                self.up.signing_rejections += 1;
+                debug!(%addr, msgid = frame.msgid(), %why, "uplink frame refused by signing");
+                continue;
+            }
+            self.push_uplink(now_s, frame.bytes().to_vec(), TAG_GCS);
+        }
+        match self.clients.heard(now_s, endpoint, addr, mav_id) {
+            Some(ClientEvent::Joined(a)) => info!(client = %a, endpoint, "ground station joined"),
+            Some(ClientEvent::Moved { from, to }) => {
+                info!(%from, %to, endpoint, "ground station changed port: followed")
+            }
+            _ => {}
+        }
+    }
+
+    fn push_uplink(&mut self, now_s: f64, frame: Vec<u8>, tag: u32) {
+        self.up.frames_in += 1;
+        self.uplink.push(now_s, frame, tag);
+        self.up.max_queue_len = self.up.max_queue_len.max(self.uplink.queue_len());
+    }
+
+    /// Frames from the vehicle enter the downlink (after the CRC check).
+    fn vehicle_ingress(&mut self, now_s: f64, datagram: &[u8], tag: u32) {
+        self.down.datagrams_in += 1;
+        for chunk in proto::split(datagram) {
+            let frame = match chunk {
+                Chunk::Frame(f) => f,
+                Chunk::Garbage(g) => {
+                    self.down.garbage_bytes += g.len() as u64;
+                    continue;
+                }
+                Chunk::Truncated(_) => {
+                    self.down.truncated_frames += 1;
+                    continue;
+                }
+            };
+            match proto::check_crc(&frame) {
+                CrcCheck::Invalid => {
+                    self.down.crc_failures += 1;
+                    continue;
+                }
+                CrcCheck::UnknownId => self.down.unknown_ids_forwarded += 1,
+                CrcCheck::Valid => self.observe_vehicle_clock(now_s, &frame),
+            }
+            self.down.frames_in += 1;
+            if let PushOutcome::Dropped(reason) =
+                self.downlink.push(now_s, frame.bytes().to_vec(), tag)
+            {
+                debug!(?reason, "downlink frame dropped by the link");
+            }
+            self.down.max_queue_len = self.down.max_queue_len.max(self.downlink.queue_len());
+        }
+    }
+
+    fn observe_vehicle_clock(&mut self, now_s: f64, frame: &FrameView) {
+        let Vehicle::External { clock, .. } = &mut self.vehicle else {
+            return;
+        };
+        let time_s = match frame.msgid() {
+            rewrite::MSG_GLOBAL_POSITION_INT | 30 /* ATTITUDE */ | 42000 /* UCAV_STATE */ => {
+                match proto::decode(frame) {
+                    Some(MavMessage::GLOBAL_POSITION_INT(d)) => f64::from(d.time_boot_ms) * 1e-3,
+                    Some(MavMessage::ATTITUDE(d)) => f64::from(d.time_boot_ms) * 1e-3,
+                    Some(MavMessage::UCAV_STATE(d)) => d.time_usec as f64 * 1e-6,
+                    _ => return,
+                }
+            }
+            _ => return,
+        };
+        clock.observe(now_s, time_s);
+        if frame.compid() == 1 {
+            self.vehicle_sysid = frame.sysid();
+            self.gateway_encoder.sysid = frame.sysid();
+        }
+    }
+
+    /// Runs everything due at `now_s`: the built-in vehicle, the pilot, link releases,
+    /// emissions, client expiry.
+    pub fn handle_timeout(&mut self, now_s: f64) {
+        let now_s = self.advance_clock(now_s);
+        self.run_builtin_vehicle(now_s);
+        self.run_pilot(now_s);
+        loop {
+            let up = self.uplink.next_release_s().filter(|t| *t <= now_s);
+            let down = self.downlink.next_release_s().filter(|t| *t <= now_s);
+            match (up, down) {
+                (None, None) => break,
+                (Some(u), Some(d)) if d < u => self.release_downlink(now_s),
+                (Some(_), _) => self.release_uplink(now_s),
+                (None, Some(_)) => self.release_downlink(now_s),
+            }
+        }
+        if now_s >= self.next_prediction_s {
+            self.emit_prediction(now_s);
+            self.next_prediction_s =
+                next_tick(self.next_prediction_s, self.prediction_period_s, now_s);
+        }
+        if now_s >= self.next_link_status_s {
+            self.emit_link_status(now_s);
+            self.next_link_status_s =
+                next_tick(self.next_link_status_s, self.link_status_period_s, now_s);
+        }
+        if now_s >= self.next_stats_log_s {
+            self.log_stats(now_s);
+            self.next_stats_log_s =
+                next_tick(self.next_stats_log_s, self.stats_log_period_s, now_s);
+        }
+        if self.clients.next_expiry_s().is_some_and(|t| t < now_s) {
+            for event in self.clients.expire(now_s) {
+                if let ClientEvent::Expired(a) = event {
+                    info!(client = %a, "ground station idle: expired");
+                }
+            }
+        }
+    }
+
+    fn run_builtin_vehicle(&mut self, now_s: f64) {
+        let Vehicle::Builtin(ap) = &mut self.vehicle else {
+            return;
+        };
+        if let Err(e) = ap.advance(now_s) {
+            warn!(error = %e, "built-in vehicle stopped");
+        }
+        self.drain_builtin(now_s);
+    }
+
+    fn drain_builtin(&mut self, now_s: f64) {
+        let mut frames = Vec::new();
+        if let Vehicle::Builtin(ap) = &mut self.vehicle {
+            while let Some(frame) = ap.poll_transmit() {
+                frames.push(frame);
+            }
+        }
+        for frame in frames {
+            self.vehicle_ingress(now_s, &frame, TAG_BUILTIN);
+        }
+    }
+
+    fn run_pilot(&mut self, now_s: f64) {
+        let Some(pilot) = self.pilot.as_mut() else {
+            return;
+        };
+        let mut frames = Vec::new();
+        while pilot.next_s <= now_s {
+            let t = pilot.next_s;
+            let msg = MavMessage::UCAV_ACCEL_COMMAND(ucav::UCAV_ACCEL_COMMAND_DATA {
+                time_usec: (t * 1e6) as u64,
+                accel_cmd_m_s2: pilot.scenario.command_m_s2(t) as f32,
+                target_system: self.vehicle_sysid,
+                target_component: 1,
+            });
+            let frame = match self.signer.as_mut() {
+                Some(signer) => {
+                    pilot
+                        .encoder
+                        .encode_signed(&msg, signer, self.unix_time_at_zero_s + now_s)
+                }
+                None => pilot.encoder.encode(&msg),
+            };
+            frames.push(frame);
+            pilot.sent += 1;
+            pilot.next_s = next_tick(t, 1.0 / PILOT_RATE_HZ, now_s);
+        }
+        for frame in frames {
+            self.push_uplink(now_s, frame, TAG_PILOT);
+        }
+    }
+
+    fn release_uplink(&mut self, now_s: f64) {
+        let Some(released) = self.uplink.pop_due(now_s) else {
+            return;
+        };
+        self.up.frames_out += 1;
+        let Released {
+            frame,
+            requested_release_s,
+            ..
+        } = released;
+        if let Ok(view) = FrameView::new(&frame)
+            && let Some(u) = proto::decode(&view).as_ref().and_then(command_of)
+        {
+            // The vehicle starts using the command now: the gateway knows the uplink delay.
+            let t = self.vehicle_time_s(requested_release_s);
+            self.compensator.on_command(t, u);
+        }
+        match &mut self.vehicle {
+            Vehicle::Builtin(ap) => {
+                ap.handle_frame(now_s, &frame);
+                self.drain_builtin(now_s);
+            }
+            Vehicle::External {
+                addr: Some(addr), ..
+            } => {
+                let dest = Peer::Vehicle(*addr);
+                self.transmits.push_back(Transmit {
+                    dest,
+                    bytes: frame,
+                    requested_s: requested_release_s,
+                });
+            }
+            Vehicle::External { addr: None, .. } => {
+                debug!("uplink frame dropped: the vehicle has not been heard yet");
+            }
+        }
+    }
+
+    fn release_downlink(&mut self, now_s: f64) {
+        let Some(released) = self.downlink.pop_due(now_s) else {
+            return;
+        };
+        let requested_s = released.requested_release_s;
+        let bytes = self.process_downlink(now_s, released);
+        self.down.frames_out += 1;
+        self.send_to_clients(bytes, requested_s);
+    }
+
+    /// Feeds the predictor with a released downlink frame and rewrites it when compensating.
+    fn process_downlink(&mut self, now_s: f64, released: Released) -> Vec<u8> {
+        let Released { frame, tag, .. } = released;
+        let Ok(view) = FrameView::new(&frame) else {
+            return frame;
+        };
+        match proto::check_crc(&view) {
+            CrcCheck::Invalid => {
+                // Corrupted by the emulated link: the ground station sees the CRC failure.
+                self.down.corrupted_released += 1;
+                return frame;
+            }
+            CrcCheck::UnknownId => return frame,
+            CrcCheck::Valid => {}
+        }
+        let msgid = view.msgid();
+        let observed = rewrite::is_vertical_message(msgid) || matches!(msgid, 105 | 42000);
+        let mut out = None;
+        if observed && let Some(msg) = proto::decode(&view) {
+            self.learn_local_origin(&msg);
+            if let Some(sample) = self.samples.sample(&msg)
+                && let Err(e) = self.compensator.on_sample(sample)
+            {
+                warn!(error = %e, "predictor failed");
+            }
+            if rewrite::is_vertical_message(msgid) {
+                out = self.rewrite(now_s, &view, &msg);
+            }
+        }
+        match out {
+            Some(bytes) => bytes,
+            None => self.sign_builtin(now_s, &view, tag).unwrap_or(frame),
+        }
+    }
+
+    fn learn_local_origin(&mut self, msg: &MavMessage) {
+        match msg {
+            MavMessage::GLOBAL_POSITION_INT(d) => {
+                self.last_global_alt = Some((d.time_boot_ms, d.alt))
+            }
+            MavMessage::LOCAL_POSITION_NED(d) => {
+                if let Some((t, alt_mm)) = self.last_global_alt
+                    && t == d.time_boot_ms
+                {
+                    self.local_origin_m = Some(rewrite::local_origin_altitude_m(alt_mm, d.z));
+                }
+            }
+            _ => {}
+        }
+    }
+
+    /// The frame with the predicted present state, or `None` to send it as it is.
+    fn rewrite(&mut self, now_s: f64, view: &FrameView, msg: &MavMessage) -> Option<Vec<u8>> {
+        let vehicle_now = self.vehicle_time_s(now_s);
+        let predicted = self.compensator.predict(vehicle_now)?;
+        if let (MavMessage::GLOBAL_POSITION_INT(d), Vehicle::Builtin(ap)) = (msg, &self.vehicle)
+            && now_s >= SCORE_FROM_S
+        {
+            let truth = ap.truth();
+            let raw_h = f64::from(d.alt) * 1e-3;
+            let raw_v = -f64::from(d.vz) * 1e-2;
+            let (shown_h, shown_v) = if self.compensate {
+                (predicted.altitude_m, predicted.climb_m_s)
+            } else {
+                (raw_h, raw_v)
+            };
+            let acc = &mut self.shown;
+            acc.n += 1;
+            acc.comp_h2 += (shown_h - truth.altitude_m).powi(2);
+            acc.comp_v2 += (shown_v - truth.climb_m_s).powi(2);
+            acc.raw_h2 += (raw_h - truth.altitude_m).powi(2);
+            acc.raw_v2 += (raw_v - truth.climb_m_s).powi(2);
+        }
+        if !self.compensate {
+            return None;
+        }
+        let target = VerticalTarget {
+            altitude_m: predicted.altitude_m,
+            climb_m_s: predicted.climb_m_s,
+            local_origin_altitude_m: self.local_origin_m,
+        };
+        let unix = self.unix_s(now_s);
+        let out = rewrite::rewrite_vertical(view, &target, self.signer.as_mut().map(|s| (s, unix)));
+        if out.is_some() {
+            self.down.frames_rewritten += 1;
+        }
+        out
+    }
+
+    /// The built-in vehicle is part of the gateway: with a key, what it sends is signed.
+    fn sign_builtin(&mut self, now_s: f64, view: &FrameView, tag: u32) -> Option<Vec<u8>> {
+        if tag != TAG_BUILTIN || view.is_signed() {
+            return None;
+        }
+        let unix = self.unix_s(now_s);
+        self.signer.as_mut()?.sign(view, unix).ok()
+    }
+
+    fn send_to_clients(&mut self, bytes: Vec<u8>, requested_s: f64) {
+        let clients = self.clients.clients();
+        let Some((last, rest)) = clients.split_last() else {
+            return;
+        };
+        for c in rest {
+            self.transmits.push_back(Transmit {
+                dest: Peer::Gcs {
+                    endpoint: c.endpoint,
+                    addr: c.addr,
+                },
+                bytes: bytes.clone(),
+                requested_s,
+            });
+        }
+        self.transmits.push_back(Transmit {
+            dest: Peer::Gcs {
+                endpoint: last.endpoint,
+                addr: last.addr,
+            },
+            bytes,
+            requested_s,
+        });
+    }
+
+    fn encode_gateway_message(&mut self, now_s: f64, msg: &MavMessage) -> Vec<u8> {
+        let unix = self.unix_s(now_s);
+        match self.signer.as_mut() {
+            Some(signer) => self.gateway_encoder.encode_signed(msg, signer, unix),
+            None => self.gateway_encoder.encode(msg),
+        }
+    }
+
+    fn emit_prediction(&mut self, now_s: f64) {
+        let vehicle_now = self.vehicle_time_s(now_s);
+        let Some(newest) = self.compensator.newest() else {
+            return;
+        };
+        let Some(predicted) = self.compensator.predict(vehicle_now) else {
+            return;
+        };
+        let age_s = vehicle_now - newest.time_s;
+        let horizon_s = self.uplink.max_delay_s() + self.downlink.max_delay_s() + 1.0;
+        let mut flags = 0u8;
+        if age_s > horizon_s {
+            flags |= ucav::UcavPredictionFlags::UCAV_PREDICTION_FLAGS_STALE.bits();
+        }
+        if self.compensator.fallback() {
+            flags |= ucav::UcavPredictionFlags::UCAV_PREDICTION_FLAGS_FALLBACK.bits();
+        }
+        let Sample { state: delayed, .. } = newest;
+        let msg = MavMessage::UCAV_PREDICTION(ucav::UCAV_PREDICTION_DATA {
+            time_usec: (now_s.max(0.0) * 1e6) as u64,
+            delayed_altitude_m: delayed.altitude_m as f32,
+            delayed_climb_m_s: delayed.climb_m_s as f32,
+            delayed_accel_m_s2: delayed.accel_m_s2 as f32,
+            predicted_altitude_m: predicted.altitude_m as f32,
+            predicted_climb_m_s: predicted.climb_m_s as f32,
+            predicted_accel_m_s2: predicted.accel_m_s2 as f32,
+            sample_age_s: age_s as f32,
+            target_system: self.vehicle_sysid,
+            predictor: self.compensator.kind().id(),
+            flags: ucav::UcavPredictionFlags::from_bits_truncate(flags),
+        });
+        let bytes = self.encode_gateway_message(now_s, &msg);
+        self.predictions_emitted += 1;
+        self.send_to_clients(bytes, now_s);
+    }
+
+    fn emit_link_status(&mut self, now_s: f64) {
+        let up = self.uplink.stats();
+        let down = self.downlink.stats();
+        let loss_pct = |lost: u64, total: u64| {
+            if total == 0 {
+                0.0
+            } else {
+                100.0 * lost as f32 / total as f32
+            }
+        };
+        let horizon_s = self.uplink.max_delay_s() + self.downlink.max_delay_s() + 1.0;
+        let stale = self
+            .compensator
+            .newest()
+            .is_none_or(|n| self.vehicle_time_s(now_s) - n.time_s > horizon_s);
+        let msg = MavMessage::UCAV_LINK_STATUS(ucav::UCAV_LINK_STATUS_DATA {
+            time_usec: (now_s.max(0.0) * 1e6) as u64,
+            uplink_delay_s: self.uplink.current_delay_s(now_s) as f32,
+            downlink_delay_s: self.downlink.current_delay_s(now_s) as f32,
+            uplink_loss: loss_pct(up.dropped.loss, up.frames_in),
+            downlink_loss: loss_pct(down.dropped.loss, down.frames_in),
+            uplink_frames: self.up.frames_in as u32,
+            downlink_frames: self.down.frames_in as u32,
+            dropped_frames: (up.dropped.total() + down.dropped.total()) as u32,
+            crc_errors: (self.up.crc_failures + self.down.crc_failures) as u32,
+            signing_rejections: self.up.signing_rejections as u32,
+            uplink_queue: self.uplink.queue_len().min(u16::MAX as usize) as u16,
+            downlink_queue: self.downlink.queue_len().min(u16::MAX as usize) as u16,
+            stale: u8::from(stale),
+        });
+        let bytes = self.encode_gateway_message(now_s, &msg);
+        self.link_status_emitted += 1;
+        self.send_to_clients(bytes, now_s);
+    }
+
+    fn log_stats(&self, now_s: f64) {
+        for (name, counters, dir) in [
+            ("uplink", &self.up, &self.uplink),
+            ("downlink", &self.down, &self.downlink),
+        ] {
+            let s = dir.stats();
+            let delay = s.delay.summary();
+            info!(
+                t_s = format_args!("{now_s:.1}"),
+                direction = name,
+                frames_in = counters.frames_in,
+                frames_out = counters.frames_out,
+                lost = s.dropped.loss,
+                crc_failures = counters.crc_failures,
+                unknown_ids = counters.unknown_ids_forwarded,
+                signing_rejections = counters.signing_rejections,
+                queue = dir.queue_len(),
+                delay_p50_ms = format_args!("{:.1}", delay.p50_s * 1e3),
+                delay_p99_ms = format_args!("{:.1}", delay.p99_s * 1e3),
+                "link statistics"
+            );
+        }
+    }
+
+    /// The next datagram to send, if any.
+    pub fn poll_transmit(&mut self) -> Option<Transmit> {
+        self.transmits.pop_front()
+    }
+
+    /// When `handle_timeout` must next be called (gateway clock).
+    pub fn next_deadline_s(&self) -> Option<f64> {
+        let builtin = match &self.vehicle {
+            Vehicle::Builtin(ap) => ap.next_deadline_s(),
+            Vehicle::External { .. } => None,
+        };
+        [
+            builtin,
+            self.uplink.next_release_s(),
+            self.downlink.next_release_s(),
+            self.pilot.as_ref().map(|p| p.next_s),
+            Some(self.next_prediction_s),
+            Some(self.next_link_status_s),
+            Some(self.next_stats_log_s),
+            self.clients.next_expiry_s(),
+        ]
+        .into_iter()
+        .flatten()
+        .filter(|t| t.is_finite())
+        .min_by(f64::total_cmp)
+    }
+
+    /// The ground-station peers served now.
+    pub fn clients(&self) -> &ClientTable {
+        &self.clients
+    }
+
+    /// The built-in vehicle's true state, when the vehicle is built in.
+    pub fn builtin_truth(&self) -> Option<crate::sim::VehicleState> {
+        match &self.vehicle {
+            Vehicle::Builtin(ap) => Some(ap.truth()),
+            Vehicle::External { .. } => None,
+        }
+    }
+
+    /// The statistics so far; `release_error` is the shell's to fill.
+    pub fn report(&self) -> GatewayReport {
+        let direction = |c: &DirectionCounters, d: &Direction| {
+            let s = d.stats();
+            DirectionReport {
+                datagrams_in: c.datagrams_in,
+                frames_in: c.frames_in,
+                frames_out: c.frames_out,
+                dropped_by_loss: s.dropped.loss,
+                dropped_other: s.dropped.queue_full + s.dropped.rate,
+                corrupted: s.corrupted,
+                duplicated: s.duplicated,
+                crc_failures: c.crc_failures,
+                unknown_ids_forwarded: c.unknown_ids_forwarded,
+                garbage_bytes: c.garbage_bytes,
+                truncated_frames: c.truncated_frames,
+                signing_rejections: c.signing_rejections,
+                frames_rewritten: c.frames_rewritten,
+                queue_len: d.queue_len(),
+                max_queue_len: c.max_queue_len.max(s.queue_peak),
+                delay: s.delay.summary(),
+            }
+        };
+        GatewayReport {
+            elapsed_s: self.now_s,
+            uplink: direction(&self.up, &self.uplink),
+            downlink: direction(&self.down, &self.downlink),
+            release_error: None,
+            send_failures: 0,
+            clients: self.clients.clients().len(),
+            predictor: self.compensator.kind().name().to_string(),
+            compensate: self.compensate,
+            predictions_emitted: self.predictions_emitted,
+            link_status_emitted: self.link_status_emitted,
+            pilot_commands_sent: self.pilot.as_ref().map_or(0, |p| p.sent),
+            shown_error: self.shown.report(),
+        }
+    }
+}
+
+/// The next time of a periodic timer that fired at `last`: one period on, or `now` plus one
+/// period when it fell behind (no burst of catch-up ticks).
+fn next_tick(last: f64, period: f64, now: f64) -> f64 {
+    let next = last + period;
+    if next <= now { now + period } else { next }
+}
+
+/// Loads the airframe for the built-in vehicle.
+pub fn builtin_vehicle(airframe: &str) -> Result<SimAutopilot, GatewayError> {
+    let airframe = Airframe::load(airframe)?;
+    Ok(SimAutopilot::new(airframe)?)
+}

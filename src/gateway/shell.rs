@@ -1,0 +1,366 @@
+//! The gateway's IO shell: binds the UDP sockets (large SO_RCVBUF), receives with tokio tasks,
+//! and runs `GatewayCore` on one dedicated thread that sleeps until the core's next deadline
+//! with 1 ns timer slack and sends what it releases, in order, on non-blocking sockets.
+//! tokio's own timers are ~1 ms coarse (SPEC 3); this thread is what keeps releases on time.
+
+use std::net::{SocketAddr, UdpSocket};
+use std::path::PathBuf;
+use std::sync::mpsc;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use serde::Serialize;
+use socket2::{Domain, Protocol, Socket, Type};
+use tracing::{debug, info, warn};
+
+use crate::link::stats::DelayHistogram;
+
+use super::core::{GatewayCore, Peer, Transmit};
+use super::endpoint::UdpEndpoint;
+use super::stats::GatewayReport;
+use super::{GatewayConfig, GatewayError};
+
+/// Largest datagram the receivers accept (UDP's limit).
+const MAX_DATAGRAM: usize = 65_536;
+
+/// What the shell needs beyond the core.
+#[derive(Debug, Clone)]
+pub struct ShellOptions {
+    pub gcs: Vec<UdpEndpoint>,
+    /// The external vehicle's endpoint; `None` for the built-in vehicle.
+    pub vehicle: Option<UdpEndpoint>,
+    pub stats_file: Option<PathBuf>,
+    pub ready_file: Option<PathBuf>,
+    pub duration_s: Option<f64>,
+    pub rcvbuf_bytes: usize,
+}
+
+/// What the release thread is told.
+enum Event {
+    Datagram {
+        socket: usize,
+        from: SocketAddr,
+        bytes: Vec<u8>,
+        at: Instant,
+    },
+    Stop,
+}
+
+#[derive(Serialize)]
+struct BoundEndpoint {
+    spec: String,
+    local: String,
+}
+
+/// `--ready-file`: the actual bound addresses (port 0 resolved), written once all are bound.
+#[derive(Serialize)]
+struct ReadyFile {
+    pid: u32,
+    gcs: Vec<BoundEndpoint>,
+    vehicle: BoundEndpoint,
+}
+
+/// Runs the gateway until Ctrl-C, SIGTERM or `duration_s`; returns (and writes) its statistics.
+pub fn run(config: &GatewayConfig) -> Result<GatewayReport, GatewayError> {
+    let unix_now_s = SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64());
+    let (core_options, shell) = config.resolve(unix_now_s)?;
+    if config.tlog.is_some() {
+        warn!("--tlog is accepted but not recorded by this build of the gateway");
+    }
+    let core = GatewayCore::new(core_options)?;
+    run_core(core, &shell, config.vehicle.clone())
+}
+
+fn bind(endpoint: &UdpEndpoint, rcvbuf_bytes: usize) -> Result<UdpSocket, GatewayError> {
+    let addr = endpoint.bind_addr();
+    let what = |e: std::io::Error| GatewayError::io(format!("binding {endpoint} ({addr})"), e);
+    let socket =
+        Socket::new(Domain::for_address(addr), Type::DGRAM, Some(Protocol::UDP)).map_err(what)?;
+    // Best effort: the kernel caps it at net.core.rmem_max.
+    if let Err(e) = socket.set_recv_buffer_size(rcvbuf_bytes) {
+        debug!(error = %e, "SO_RCVBUF not raised");
+    }
+    let _ = socket.set_send_buffer_size(rcvbuf_bytes);
+    socket.bind(&addr.into()).map_err(what)?;
+    socket.set_nonblocking(true).map_err(what)?;
+    Ok(socket.into())
+}
+
+/// Asks the kernel to fire this thread's timers within 1 ns of their time instead of the
+/// default 50 µs slack.
+fn tighten_timer_slack() {
+    // SAFETY: prctl(PR_SET_TIMERSLACK) takes plain integers and only affects this thread.
+    let rc = unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong, 0, 0, 0) };
+    if rc != 0 {
+        debug!("PR_SET_TIMERSLACK refused");
+    }
+}
+
+fn run_core(
+    core: GatewayCore,
+    shell: &ShellOptions,
+    vehicle_spec: String,
+) -> Result<GatewayReport, GatewayError> {
+    let mut endpoints: Vec<UdpEndpoint> = shell.gcs.clone();
+    endpoints.extend(shell.vehicle);
+    let sockets = endpoints
+        .iter()
+        .map(|e| bind(e, shell.rcvbuf_bytes))
+        .collect::<Result<Vec<_>, _>>()?;
+    let local = |s: &UdpSocket| {
+        s.local_addr()
+            .map_or_else(|_| "?".to_string(), |a| a.to_string())
+    };
+    let ready = ReadyFile {
+        pid: std::process::id(),
+        gcs: shell
+            .gcs
+            .iter()
+            .zip(&sockets)
+            .map(|(e, s)| BoundEndpoint {
+                spec: e.to_string(),
+                local: local(s),
+            })
+            .collect(),
+        vehicle: BoundEndpoint {
+            spec: vehicle_spec,
+            local: sockets
+                .get(shell.gcs.len())
+                .map_or_else(|| "in-process".to_string(), local),
+        },
+    };
+    for e in &ready.gcs {
+        info!(endpoint = %e.spec, local = %e.local, "ground-station endpoint bound");
+    }
+    info!(vehicle = %ready.vehicle.spec, local = %ready.vehicle.local, "vehicle");
+    let n_gcs = shell.gcs.len();
+    let senders = sockets
+        .iter()
+        .map(|s| {
+            s.try_clone()
+                .map_err(|e| GatewayError::io("cloning a socket", e))
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+
+    let (tx, rx) = mpsc::channel::<Event>();
+    let start = Instant::now();
+    let stats_log_interval = Duration::from_secs(10);
+    let release_thread = std::thread::Builder::new()
+        .name("ucavlink-release".to_string())
+        .spawn(move || release_loop(core, start, senders, rx, n_gcs, stats_log_interval))
+        .map_err(|e| GatewayError::io("starting the release thread", e))?;
+    // Written after the thread is up so a test never talks to a gateway not yet serving.
+    if let Some(path) = &shell.ready_file {
+        write_atomically(path, &serde_json::to_vec_pretty(&ready).unwrap_or_default())?;
+    }
+
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| GatewayError::io("starting tokio", e))?;
+    let duration = shell.duration_s.map(Duration::from_secs_f64);
+    let receive_result: Result<(), GatewayError> = runtime.block_on(async {
+        for (index, socket) in sockets.into_iter().enumerate() {
+            let socket = tokio::net::UdpSocket::from_std(socket)
+                .map_err(|e| GatewayError::io("registering a socket with tokio", e))?;
+            let tx = tx.clone();
+            tokio::spawn(receive(index, socket, tx));
+        }
+        wait_for_stop(duration).await;
+        Ok(())
+    });
+    let _ = tx.send(Event::Stop);
+    drop(runtime);
+    receive_result?;
+    let report = release_thread
+        .join()
+        .map_err(|_| GatewayError::io("release thread", std::io::Error::other("panicked")))?;
+    info!(
+        elapsed_s = format_args!("{:.1}", report.elapsed_s),
+        up_in = report.uplink.frames_in,
+        down_in = report.downlink.frames_in,
+        "gateway stopped"
+    );
+    if let Some(path) = &shell.stats_file {
+        let json = serde_json::to_vec_pretty(&report)
+            .map_err(|e| GatewayError::io("serialising statistics", std::io::Error::other(e)))?;
+        write_atomically(path, &json)?;
+    }
+    Ok(report)
+}
+
+async fn receive(index: usize, socket: tokio::net::UdpSocket, tx: mpsc::Sender<Event>) {
+    let mut buf = vec![0u8; MAX_DATAGRAM];
+    loop {
+        match socket.recv_from(&mut buf).await {
+            Ok((n, from)) => {
+                let event = Event::Datagram {
+                    socket: index,
+                    from,
+                    bytes: buf[..n].to_vec(),
+                    at: Instant::now(),
+                };
+                if tx.send(event).is_err() {
+                    return;
+                }
+            }
+            // ICMP errors from an absent peer surface here on some kernels: not fatal.
+            Err(e) => debug!(socket = index, error = %e, "receive error"),
+        }
+    }
+}
+
+async fn wait_for_stop(duration: Option<Duration>) {
+    let duration_elapsed = async {
+        match duration {
+            Some(d) => tokio::time::sleep(d).await,
+            None => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(unix)]
+    let terminate = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let terminate = std::future::pending::<()>();
+    tokio::select! {
+        _ = tokio::signal::ctrl_c() => info!("Ctrl-C: shutting down"),
+        _ = terminate => info!("SIGTERM: shutting down"),
+        _ = duration_elapsed => info!("--duration reached: shutting down"),
+    }
+}
+
+fn release_loop(
+    mut core: GatewayCore,
+    start: Instant,
+    sockets: Vec<UdpSocket>,
+    rx: mpsc::Receiver<Event>,
+    n_gcs: usize,
+    stats_log_interval: Duration,
+) -> GatewayReport {
+    tighten_timer_slack();
+    let secs = |at: Instant| at.saturating_duration_since(start).as_secs_f64();
+    let mut release_error = DelayHistogram::default();
+    let mut send_failures = 0u64;
+    let mut next_log = start + stats_log_interval;
+    let mut stopping = false;
+    while !stopping {
+        let timeout = core.next_deadline_s().map(|deadline_s| {
+            (start + Duration::from_secs_f64(deadline_s.max(0.0)))
+                .saturating_duration_since(Instant::now())
+        });
+        let first = match timeout {
+            Some(t) if t.is_zero() => rx.try_recv().ok(),
+            Some(t) => match rx.recv_timeout(t) {
+                Ok(e) => Some(e),
+                Err(mpsc::RecvTimeoutError::Timeout) => None,
+                Err(mpsc::RecvTimeoutError::Disconnected) => break,
+            },
+            None => match rx.recv() {
+                Ok(e) => Some(e),
+                Err(_) => break,
+            },
+        };
+        // Everything already waiting goes in before the timers run.
+        for event in first
+            .into_iter()
+            .chain(std::iter::from_fn(|| rx.try_recv().ok()))
+        {
+            match event {
+                Event::Datagram {
+                    socket,
+                    from,
+                    bytes,
+                    at,
+                } => {
+                    let peer = if socket < n_gcs {
+                        Peer::Gcs {
+                            endpoint: socket,
+                            addr: from,
+                        }
+                    } else {
+                        Peer::Vehicle(from)
+                    };
+                    core.handle_datagram(secs(at), peer, &bytes);
+                    flush(
+                        &mut core,
+                        &sockets,
+                        n_gcs,
+                        start,
+                        &mut release_error,
+                        &mut send_failures,
+                    );
+                }
+                Event::Stop => stopping = true,
+            }
+        }
+        core.handle_timeout(secs(Instant::now()));
+        flush(
+            &mut core,
+            &sockets,
+            n_gcs,
+            start,
+            &mut release_error,
+            &mut send_failures,
+        );
+        if Instant::now() >= next_log {
+            next_log += stats_log_interval;
+            let s = release_error.summary();
+            info!(
+                count = s.count,
+                p50_us = format_args!("{:.1}", s.p50_s * 1e6),
+                p99_us = format_args!("{:.1}", s.p99_s * 1e6),
+                send_failures,
+                "release error (actual − requested)"
+            );
+        }
+    }
+    let mut report = core.report();
+    report.release_error = Some(release_error.summary());
+    report.send_failures = send_failures;
+    report
+}
+
+fn flush(
+    core: &mut GatewayCore,
+    sockets: &[UdpSocket],
+    n_gcs: usize,
+    start: Instant,
+    release_error: &mut DelayHistogram,
+    send_failures: &mut u64,
+) {
+    while let Some(Transmit {
+        dest,
+        bytes,
+        requested_s,
+    }) = core.poll_transmit()
+    {
+        let (socket, addr) = match dest {
+            Peer::Gcs { endpoint, addr } => (&sockets[endpoint], addr),
+            Peer::Vehicle(addr) => (&sockets[n_gcs], addr),
+        };
+        match socket.send_to(&bytes, addr) {
+            Ok(_) => {
+                let sent_s = start.elapsed().as_secs_f64();
+                release_error.record_s(sent_s - requested_s);
+            }
+            Err(e) => {
+                *send_failures += 1;
+                debug!(%addr, error = %e, "send failed");
+            }
+        }
+    }
+}
+
+fn write_atomically(path: &std::path::Path, bytes: &[u8]) -> Result<(), GatewayError> {
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, bytes)
+        .and_then(|()| std::fs::rename(&tmp, path))
+        .map_err(|e| GatewayError::io(format!("writing {}", path.display()), e))
+}

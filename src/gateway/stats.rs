@@ -1,0 +1,84 @@
+//! Gateway statistics: what the core counts per direction beyond the link's own statistics,
+//! and the report written as JSON on exit (`--stats FILE`).
+
+use serde::Serialize;
+
+use crate::link::stats::DelaySummary;
+
+/// What the gateway counted on one direction (uplink GCS → vehicle, downlink vehicle → GCS).
+#[derive(Debug, Clone, Default)]
+pub struct DirectionCounters {
+    /// Datagrams received at the ingress of this direction.
+    pub datagrams_in: u64,
+    /// Valid frames (or unknown-id frames) entering the link model.
+    pub frames_in: u64,
+    /// Frames sent out of the direction (counted once per destination datagram group).
+    pub frames_out: u64,
+    /// Frames that failed the CRC check at ingress: counted and not forwarded.
+    pub crc_failures: u64,
+    /// Frames with an id the gateway does not know, forwarded byte-exact.
+    pub unknown_ids_forwarded: u64,
+    /// Bytes between frames that are not a frame.
+    pub garbage_bytes: u64,
+    /// Frames cut short at the end of a datagram.
+    pub truncated_frames: u64,
+    /// Uplink frames refused by MAVLink 2 signing (unsigned, wrong key, replayed).
+    pub signing_rejections: u64,
+    /// Frames whose altitude/climb fields were rewritten by compensation.
+    pub frames_rewritten: u64,
+    /// Frames the link corrupted that the gateway sent on as they are (the receiver sees a
+    /// CRC failure, as on a real link).
+    pub corrupted_released: u64,
+    pub max_queue_len: usize,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct DirectionReport {
+    pub datagrams_in: u64,
+    pub frames_in: u64,
+    pub frames_out: u64,
+    pub dropped_by_loss: u64,
+    pub dropped_other: u64,
+    pub corrupted: u64,
+    pub duplicated: u64,
+    pub crc_failures: u64,
+    pub unknown_ids_forwarded: u64,
+    pub garbage_bytes: u64,
+    pub truncated_frames: u64,
+    pub signing_rejections: u64,
+    pub frames_rewritten: u64,
+    pub queue_len: usize,
+    pub max_queue_len: usize,
+    /// Injected delay (requested release − entry) of the released frames.
+    pub delay: DelaySummary,
+}
+
+/// Everything written to `--stats FILE` on exit.
+#[derive(Debug, Clone, Serialize)]
+pub struct GatewayReport {
+    pub elapsed_s: f64,
+    pub uplink: DirectionReport,
+    pub downlink: DirectionReport,
+    /// Actual − requested send time of released frames, measured by the shell.
+    pub release_error: Option<DelaySummary>,
+    /// Datagrams the shell could not send (full socket buffer, unreachable peer).
+    pub send_failures: u64,
+    pub clients: usize,
+    pub predictor: String,
+    pub compensate: bool,
+    pub predictions_emitted: u64,
+    pub link_status_emitted: u64,
+    pub pilot_commands_sent: u64,
+    /// RMS of (shown − true) altitude and climb over the run, when the truth is known (the
+    /// built-in vehicle): the figure compensation is judged by.
+    pub shown_error: Option<ShownError>,
+}
+
+#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
+pub struct ShownError {
+    pub samples: u64,
+    pub compensated_altitude_rms_m: f64,
+    pub compensated_climb_rms_m_s: f64,
+    pub delayed_altitude_rms_m: f64,
+    pub delayed_climb_rms_m_s: f64,
+}
