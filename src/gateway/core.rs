@@ -7,6 +7,7 @@ use std::collections::VecDeque;
 use std::net::SocketAddr;
 
 use tracing::{debug, info, warn};
+use ucavlink_dialect::MessageData;
 use ucavlink_dialect::ucav::{self, MavMessage};
 
 use crate::autopilot::SimAutopilot;
@@ -416,15 +417,17 @@ impl GatewayCore {
         let Vehicle::External { clock, .. } = &mut self.vehicle else {
             return;
         };
-        let time_s = match frame.msgid() {
-            rewrite::MSG_GLOBAL_POSITION_INT | 30 /* ATTITUDE */ | 42000 /* UCAV_STATE */ => {
-                match proto::decode(frame) {
-                    Some(MavMessage::GLOBAL_POSITION_INT(d)) => f64::from(d.time_boot_ms) * 1e-3,
-                    Some(MavMessage::ATTITUDE(d)) => f64::from(d.time_boot_ms) * 1e-3,
-                    Some(MavMessage::UCAV_STATE(d)) => d.time_usec as f64 * 1e-6,
-                    _ => return,
-                }
-            }
+        let id = frame.msgid();
+        if !(id == rewrite::MSG_GLOBAL_POSITION_INT
+            || id == ucav::ATTITUDE_DATA::ID
+            || id == ucav::UCAV_STATE_DATA::ID)
+        {
+            return;
+        }
+        let time_s = match proto::decode(frame) {
+            Some(MavMessage::GLOBAL_POSITION_INT(d)) => f64::from(d.time_boot_ms) * 1e-3,
+            Some(MavMessage::ATTITUDE(d)) => f64::from(d.time_boot_ms) * 1e-3,
+            Some(MavMessage::UCAV_STATE(d)) => d.time_usec as f64 * 1e-6,
             _ => return,
         };
         clock.observe(now_s, time_s);
@@ -590,7 +593,9 @@ impl GatewayCore {
             CrcCheck::Valid => {}
         }
         let msgid = view.msgid();
-        let observed = rewrite::is_vertical_message(msgid) || matches!(msgid, 105 | 42000);
+        let observed = rewrite::is_vertical_message(msgid)
+            || msgid == ucav::HIGHRES_IMU_DATA::ID
+            || msgid == ucav::UCAV_STATE_DATA::ID;
         let mut out = None;
         if observed && let Some(msg) = proto::decode(&view) {
             self.learn_local_origin(&msg);
@@ -733,7 +738,7 @@ impl GatewayCore {
             predicted_accel_m_s2: predicted.accel_m_s2 as f32,
             sample_age_s: age_s as f32,
             target_system: self.vehicle_sysid,
-            predictor: self.compensator.kind().id(),
+            predictor: predictor_enum(self.compensator.kind()),
             flags: ucav::UcavPredictionFlags::from_bits_truncate(flags),
         });
         let bytes = self.encode_gateway_message(now_s, &msg);
@@ -887,8 +892,341 @@ fn next_tick(last: f64, period: f64, now: f64) -> f64 {
     if next <= now { now + period } else { next }
 }
 
+/// The dialect's UCAV_PREDICTOR value of a predictor (its `id()`).
+fn predictor_enum(kind: PredictorKind) -> ucav::UcavPredictor {
+    use ucav::UcavPredictor as P;
+    [
+        P::UCAV_PREDICTOR_NONE,
+        P::UCAV_PREDICTOR_CV,
+        P::UCAV_PREDICTOR_CA,
+        P::UCAV_PREDICTOR_SMITH,
+        P::UCAV_PREDICTOR_ADAPTIVE_SMITH,
+        P::UCAV_PREDICTOR_RBF,
+        P::UCAV_PREDICTOR_PAPER,
+    ]
+    .into_iter()
+    .find(|p| *p as u8 == kind.id())
+    .unwrap_or(P::UCAV_PREDICTOR_NONE)
+}
+
 /// Loads the airframe for the built-in vehicle.
 pub fn builtin_vehicle(airframe: &str) -> Result<SimAutopilot, GatewayError> {
     let airframe = Airframe::load(airframe)?;
     Ok(SimAutopilot::new(airframe)?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::proto::signing::SigningKey;
+
+    const VEHICLE: &str = "127.0.0.1:5760";
+    const GCS_OUT: &str = "127.0.0.1:14550";
+    const UNIX_ZERO_S: f64 = 1.7e9;
+
+    fn addr(s: &str) -> SocketAddr {
+        s.parse().unwrap()
+    }
+
+    fn constant_link(up_s: f64, down_s: f64) -> LinkProfile {
+        let text = format!(
+            "[link]\nname = \"test\"\n[uplink]\ndelay = {{ kind = \"constant\", delay_s = {up_s} }}\n\
+             [downlink]\ndelay = {{ kind = \"constant\", delay_s = {down_s} }}\n"
+        );
+        LinkProfile::from_toml_str(&text, "test link", None).unwrap()
+    }
+
+    /// An external vehicle at a fixed address, one fixed GCS (`udpout:`) and one `udpin:`.
+    fn external_core(link: LinkProfile, key: Option<SigningKey>) -> GatewayCore {
+        let mut o = CoreOptions::new(
+            vec![
+                UdpEndpoint::Out(addr(GCS_OUT)),
+                UdpEndpoint::In(addr("127.0.0.1:14551")),
+            ],
+            VehicleSetup::External {
+                fixed: Some(addr(VEHICLE)),
+            },
+            link,
+        );
+        o.signing_key = key;
+        o.unix_time_at_zero_s = UNIX_ZERO_S;
+        GatewayCore::new(o).unwrap()
+    }
+
+    fn builtin_core(link: &str, compensate: bool) -> GatewayCore {
+        let mut o = CoreOptions::new(
+            vec![UdpEndpoint::Out(addr(GCS_OUT))],
+            VehicleSetup::Builtin(Box::new(builtin_vehicle("ucav-a").unwrap())),
+            LinkProfile::load(link).unwrap(),
+        );
+        o.pilot = PilotKind::Paper;
+        o.compensate = compensate;
+        GatewayCore::new(o).unwrap()
+    }
+
+    /// Runs the fake clock from deadline to deadline up to `until_s`, collecting transmits.
+    fn run_until(core: &mut GatewayCore, until_s: f64, out: &mut Vec<Transmit>) {
+        let mut last = f64::NEG_INFINITY;
+        let mut repeats = 0;
+        while let Some(t) = core.next_deadline_s() {
+            if t > until_s {
+                break;
+            }
+            repeats = if t <= last { repeats + 1 } else { 0 };
+            assert!(repeats < 10_000, "deadline stuck at {t}");
+            last = t;
+            core.handle_timeout(t);
+            out.extend(std::iter::from_fn(|| core.poll_transmit()));
+        }
+    }
+
+    fn drain(core: &mut GatewayCore) -> Vec<Transmit> {
+        std::iter::from_fn(|| core.poll_transmit()).collect()
+    }
+
+    fn heartbeat(enc: &mut Encoder) -> Vec<u8> {
+        enc.encode(&MavMessage::HEARTBEAT(ucav::HEARTBEAT_DATA::default()))
+    }
+
+    fn accel_command(u: f32) -> MavMessage {
+        MavMessage::UCAV_ACCEL_COMMAND(ucav::UCAV_ACCEL_COMMAND_DATA {
+            time_usec: 0,
+            accel_cmd_m_s2: u,
+            target_system: 1,
+            target_component: 1,
+        })
+    }
+
+    /// Frames to `dest` that came from component `compid` (the gateway's own are 240).
+    fn frames_to(out: &[Transmit], dest: Peer, compid: u8) -> Vec<Vec<u8>> {
+        out.iter()
+            .filter(|t| t.dest == dest)
+            .filter(|t| FrameView::new(&t.bytes).is_ok_and(|f| f.compid() == compid))
+            .map(|t| t.bytes.clone())
+            .collect()
+    }
+
+    fn gcs_out() -> Peer {
+        Peer::Gcs {
+            endpoint: 0,
+            addr: addr(GCS_OUT),
+        }
+    }
+
+    #[test]
+    fn downlink_released_fifo_at_entry_plus_delay() {
+        let delay_s = 0.05;
+        let mut core = external_core(constant_link(0.0, delay_s), None);
+        let mut enc = Encoder::new(1, 1);
+        let mut out = Vec::new();
+        let mut sent = Vec::new();
+        for k in 0..100 {
+            let t = 0.013 + k as f64 * 0.007; // several frames in flight at once
+            run_until(&mut core, t, &mut out);
+            let frame = heartbeat(&mut enc);
+            sent.push((t, frame.clone()));
+            core.handle_datagram(t, Peer::Vehicle(addr(VEHICLE)), &frame);
+            out.extend(drain(&mut core));
+        }
+        run_until(&mut core, 10.0, &mut out);
+        let released: Vec<&Transmit> = out
+            .iter()
+            .filter(|t| t.dest == gcs_out())
+            .filter(|t| FrameView::new(&t.bytes).is_ok_and(|f| f.compid() == 1))
+            .collect();
+        assert_eq!(released.len(), sent.len());
+        for ((t_in, frame), tx) in sent.iter().zip(&released) {
+            assert_eq!(&tx.bytes, frame, "byte-exact and in order");
+            assert!((tx.requested_s - (t_in + delay_s)).abs() < 1e-9);
+        }
+        let r = core.report();
+        assert_eq!(r.downlink.frames_in, 100);
+        assert_eq!(r.downlink.frames_out, 100);
+        assert!((r.downlink.delay.p50_s - delay_s).abs() < 0.02 * delay_s);
+    }
+
+    #[test]
+    fn zero_delay_forwards_at_once() {
+        let mut core = external_core(constant_link(0.0, 0.0), None);
+        let frame = heartbeat(&mut Encoder::new(1, 1));
+        core.handle_datagram(1.0, Peer::Vehicle(addr(VEHICLE)), &frame);
+        let out = drain(&mut core);
+        assert_eq!(frames_to(&out, gcs_out(), 1), vec![frame]);
+    }
+
+    #[test]
+    fn corrupted_frame_counted_not_forwarded_unknown_and_v1_byte_exact() {
+        let mut core = external_core(constant_link(0.0, 0.0), None);
+        let mut enc = Encoder::new(1, 1);
+        let mut bad = heartbeat(&mut enc);
+        bad[12] ^= 0x5A; // payload byte: CRC no longer matches
+        // An id no dialect knows (0xABCDE): no CRC extra, forwarded as it is.
+        let mut unknown = vec![
+            0xFD, 3, 0, 0, 7, 1, 1, 0xDE, 0xBC, 0x0A, 1, 2, 3, 0x34, 0x12,
+        ];
+        let v1 = enc
+            .encode_v1(&MavMessage::HEARTBEAT(ucav::HEARTBEAT_DATA::default()))
+            .unwrap();
+        let signed = {
+            let mut signer = Signer::new(SigningKey::from_passphrase("vehicle"), 3);
+            enc.encode_signed(&accel_command(0.0), &mut signer, UNIX_ZERO_S)
+        };
+        let mut datagram = bad.clone();
+        datagram.append(&mut unknown.clone());
+        datagram.extend_from_slice(&v1);
+        datagram.extend_from_slice(&signed);
+        core.handle_datagram(0.5, Peer::Vehicle(addr(VEHICLE)), &datagram);
+        let out = frames_to(&drain(&mut core), gcs_out(), 1);
+        assert_eq!(out, vec![unknown.split_off(0), v1, signed]);
+        let r = core.report();
+        assert_eq!(r.downlink.crc_failures, 1);
+        assert_eq!(r.downlink.unknown_ids_forwarded, 1);
+        assert_eq!(r.downlink.frames_in, 3);
+    }
+
+    #[test]
+    fn signing_rejects_unsigned_wrong_key_and_replayed_uplink() {
+        let key = SigningKey::from_passphrase("correct horse");
+        let mut core = external_core(constant_link(0.0, 0.0), Some(key.clone()));
+        let client = Peer::Gcs {
+            endpoint: 1,
+            addr: addr("127.0.0.1:40000"),
+        };
+        let mut enc = Encoder::new(255, 190);
+        let mut good_signer = Signer::new(key, 1);
+        let mut bad_signer = Signer::new(SigningKey::from_passphrase("wrong"), 1);
+        let t0 = UNIX_ZERO_S + 1.0;
+        let good = enc.encode_signed(&accel_command(1.0), &mut good_signer, t0);
+        let unsigned = enc.encode(&accel_command(2.0));
+        let wrong = enc.encode_signed(&accel_command(3.0), &mut bad_signer, t0 + 0.1);
+        for (t, frame) in [(1.0, &good), (1.1, &unsigned), (1.2, &wrong), (1.3, &good)] {
+            core.handle_datagram(t, client, frame);
+        }
+        let to_vehicle = frames_to(&drain(&mut core), Peer::Vehicle(addr(VEHICLE)), 190);
+        assert_eq!(to_vehicle, vec![good]);
+        assert_eq!(core.report().uplink.signing_rejections, 3);
+    }
+
+    #[test]
+    fn emitted_frames_are_signed_with_a_key() {
+        let key = SigningKey::from_passphrase("k");
+        let mut core = external_core(constant_link(0.0, 0.0), Some(key.clone()));
+        let mut out = Vec::new();
+        run_until(&mut core, 1.0, &mut out);
+        let own = frames_to(&out, gcs_out(), GATEWAY_COMPID);
+        assert!(!own.is_empty(), "UCAV_LINK_STATUS at 2 Hz");
+        let mut verifier = SigningVerifier::new(key);
+        for f in &own {
+            let view = FrameView::new(f).unwrap();
+            assert!(verifier.verify(&view, UNIX_ZERO_S + 1.0).is_ok());
+        }
+    }
+
+    #[test]
+    fn two_clients_served_and_one_expiring_leaves_the_other() {
+        let mut core = external_core(constant_link(0.0, 0.0), None);
+        let a = Peer::Gcs {
+            endpoint: 1,
+            addr: addr("127.0.0.1:40000"),
+        };
+        let b = Peer::Gcs {
+            endpoint: 1,
+            addr: addr("127.0.0.1:40001"),
+        };
+        let mut enc_a = Encoder::new(255, 190);
+        let mut enc_b = Encoder::new(254, 190);
+        let mut veh = Encoder::new(1, 1);
+        let mut out = Vec::new();
+        for k in 0..60 {
+            let t = f64::from(k);
+            if k < 5 {
+                core.handle_datagram(t, a, &heartbeat(&mut enc_a));
+            }
+            core.handle_datagram(t + 0.1, b, &heartbeat(&mut enc_b));
+            core.handle_datagram(t + 0.2, Peer::Vehicle(addr(VEHICLE)), &heartbeat(&mut veh));
+            out.extend(drain(&mut core));
+            run_until(&mut core, t + 0.9, &mut out);
+        }
+        let early = |p: Peer| {
+            out.iter()
+                .filter(|t| t.dest == p && t.requested_s < 4.5)
+                .filter(|t| FrameView::new(&t.bytes).is_ok_and(|f| f.compid() == 1))
+                .count()
+        };
+        let late = |p: Peer| {
+            out.iter()
+                .filter(|t| t.dest == p && t.requested_s > 40.0)
+                .filter(|t| FrameView::new(&t.bytes).is_ok_and(|f| f.compid() == 1))
+                .count()
+        };
+        assert_eq!(early(a), 5);
+        assert_eq!(early(b), 5);
+        assert_eq!(late(a), 0, "a expired after 30 s of silence");
+        assert_eq!(late(b), 20, "b unaffected");
+        assert_eq!(late(gcs_out()), 20, "udpout: peer never expires");
+    }
+
+    #[test]
+    fn uplink_commands_reach_the_builtin_vehicle_and_the_predictor() {
+        let mut core = builtin_core("zero", true);
+        // No pilot here: one command from a ground station.
+        core.pilot = None;
+        let client = Peer::Gcs {
+            endpoint: 0,
+            addr: addr(GCS_OUT),
+        };
+        let mut out = Vec::new();
+        run_until(&mut core, 1.0, &mut out);
+        let frame = Encoder::new(255, 190).encode(&accel_command(4.0));
+        core.handle_datagram(1.0, client, &frame);
+        run_until(&mut core, 2.0, &mut out);
+        let truth = core.builtin_truth().unwrap();
+        assert_eq!(truth.applied_command_m_s2, 4.0);
+        assert!(
+            truth.accel_m_s2 > 2.0,
+            "the CAS follows: a_y = {}",
+            truth.accel_m_s2
+        );
+    }
+
+    /// The paper link (hold delay up to 0.6 s) on the built-in UCAV-A with the paper's pilot:
+    /// what the ground station is shown in GLOBAL_POSITION_INT is much closer to the truth
+    /// with compensation than the delayed stream.
+    #[test]
+    fn compensation_beats_the_delayed_stream_over_20_s() {
+        let mut core = builtin_core("paper", true);
+        let mut out = Vec::new();
+        run_until(&mut core, 20.0, &mut out);
+        let r = core.report();
+        let e = r.shown_error.expect("truth known for the built-in vehicle");
+        eprintln!("{e:?}");
+        assert!(e.samples > 500, "{}", e.samples);
+        assert!(r.downlink.frames_rewritten > 0);
+        assert!(
+            e.compensated_altitude_rms_m * 10.0 < e.delayed_altitude_rms_m,
+            "altitude: {} vs {}",
+            e.compensated_altitude_rms_m,
+            e.delayed_altitude_rms_m
+        );
+        assert!(
+            e.compensated_climb_rms_m_s * 10.0 < e.delayed_climb_rms_m_s,
+            "climb: {} vs {}",
+            e.compensated_climb_rms_m_s,
+            e.delayed_climb_rms_m_s
+        );
+        assert!(r.predictions_emitted >= 190 && r.pilot_commands_sent >= 999);
+    }
+
+    #[test]
+    fn compensate_off_forwards_the_vehicle_bytes_untouched() {
+        let mut core = builtin_core("paper", false);
+        let mut out = Vec::new();
+        run_until(&mut core, 5.0, &mut out);
+        let r = core.report();
+        assert_eq!(r.downlink.frames_rewritten, 0);
+        let e = r.shown_error.unwrap();
+        assert_eq!(e.compensated_altitude_rms_m, e.delayed_altitude_rms_m);
+        // Shown altitude is the delayed one: tens of metres off during the manoeuvre.
+        assert!(e.delayed_altitude_rms_m > 1.0, "{e:?}");
+    }
 }
