@@ -441,18 +441,12 @@ impl GatewayCore {
     /// emissions, client expiry.
     pub fn handle_timeout(&mut self, now_s: f64) {
         let now_s = self.advance_clock(now_s);
+        // Releases first: they are what must leave on time; then what the vehicle and the
+        // pilot produce now (released at once on a zero-delay link).
+        self.release_due(now_s);
         self.run_builtin_vehicle(now_s);
         self.run_pilot(now_s);
-        loop {
-            let up = self.uplink.next_release_s().filter(|t| *t <= now_s);
-            let down = self.downlink.next_release_s().filter(|t| *t <= now_s);
-            match (up, down) {
-                (None, None) => break,
-                (Some(u), Some(d)) if d < u => self.release_downlink(now_s),
-                (Some(_), _) => self.release_uplink(now_s),
-                (None, Some(_)) => self.release_downlink(now_s),
-            }
-        }
+        self.release_due(now_s);
         if now_s >= self.next_prediction_s {
             self.emit_prediction(now_s);
             self.next_prediction_s =
@@ -473,6 +467,20 @@ impl GatewayCore {
                 if let ClientEvent::Expired(a) = event {
                     info!(client = %a, "ground station idle: expired");
                 }
+            }
+        }
+    }
+
+    /// Everything due on both directions, in release-time order.
+    fn release_due(&mut self, now_s: f64) {
+        loop {
+            let up = self.uplink.next_release_s().filter(|t| *t <= now_s);
+            let down = self.downlink.next_release_s().filter(|t| *t <= now_s);
+            match (up, down) {
+                (None, None) => break,
+                (Some(u), Some(d)) if d < u => self.release_downlink(now_s),
+                (Some(_), _) => self.release_uplink(now_s),
+                (None, Some(_)) => self.release_downlink(now_s),
             }
         }
     }

@@ -1,0 +1,174 @@
+//! The real `ucavlink gateway` binary on 127.0.0.1 with ephemeral ports: a Rust UDP client
+//! hears the built-in vehicle's HEARTBEAT, flies it with UCAV_ACCEL_COMMAND and sees
+//! UCAV_STATE's applied command follow; the statistics are written on exit.
+
+use std::net::{SocketAddr, UdpSocket};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use ucav::MavMessage;
+use ucavlink::proto::{self, Chunk, Encoder, ucav};
+
+/// Kills the gateway if the test fails half-way.
+struct Gateway(Child);
+
+impl Drop for Gateway {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn scratch_dir(name: &str) -> PathBuf {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_nanos();
+    let dir = std::env::temp_dir().join(format!("ucavlink-{name}-{}-{nanos}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn start_gateway(dir: &Path, extra: &[&str]) -> (Gateway, serde_json::Value) {
+    let ready = dir.join("ready.json");
+    let child = Command::new(env!("CARGO_BIN_EXE_ucavlink"))
+        .arg("gateway")
+        .args(["--gcs", "udpin:127.0.0.1:0"])
+        .args(["--ready-file", ready.to_str().unwrap()])
+        .args(["--stats", dir.join("stats.json").to_str().unwrap()])
+        .args(extra)
+        .stdout(Stdio::null())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("start ucavlink");
+    let gateway = Gateway(child);
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        if let Ok(text) = std::fs::read_to_string(&ready) {
+            let v: serde_json::Value = serde_json::from_str(&text).expect("ready file is JSON");
+            return (gateway, v);
+        }
+        assert!(Instant::now() < deadline, "no ready file after 20 s");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn gcs_addr(ready: &serde_json::Value) -> SocketAddr {
+    ready["gcs"][0]["local"]
+        .as_str()
+        .expect("gcs[0].local")
+        .parse()
+        .expect("socket address")
+}
+
+/// Every decodable message in the datagrams that arrive before `until`, with (sysid, compid).
+fn receive_until(
+    socket: &UdpSocket,
+    until: Instant,
+    mut keep_going: impl FnMut(u8, u8, &MavMessage) -> bool,
+) {
+    let mut buf = [0u8; 2048];
+    while Instant::now() < until {
+        let left = until.saturating_duration_since(Instant::now());
+        socket
+            .set_read_timeout(Some(left.max(Duration::from_millis(1))))
+            .unwrap();
+        let Ok((n, _)) = socket.recv_from(&mut buf) else {
+            continue;
+        };
+        for chunk in proto::split(&buf[..n]) {
+            if let Chunk::Frame(f) = chunk
+                && let Some(msg) = proto::decode(&f)
+                && !keep_going(f.sysid(), f.compid(), &msg)
+            {
+                return;
+            }
+        }
+    }
+}
+
+#[test]
+fn heartbeat_within_2_s_and_commands_are_followed() {
+    let dir = scratch_dir("loopback");
+    let (mut gateway, ready) = start_gateway(&dir, &["--link", "paper", "--duration", "12"]);
+    let gcs = gcs_addr(&ready);
+    let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let mut enc = Encoder::new(255, 190);
+    let heartbeat = MavMessage::HEARTBEAT(ucav::HEARTBEAT_DATA {
+        mavtype: ucav::MavType::MAV_TYPE_GCS,
+        autopilot: ucav::MavAutopilot::MAV_AUTOPILOT_INVALID,
+        ..Default::default()
+    });
+    let started = Instant::now();
+    socket.send_to(&enc.encode(&heartbeat), gcs).unwrap();
+    let mut heard = None;
+    receive_until(
+        &socket,
+        started + Duration::from_secs(2),
+        |sys, comp, msg| {
+            if sys == 1 && comp == 1 && matches!(msg, MavMessage::HEARTBEAT(_)) {
+                heard = Some(started.elapsed());
+                return false;
+            }
+            true
+        },
+    );
+    let heard = heard.expect("a vehicle HEARTBEAT within 2 s");
+    eprintln!(
+        "vehicle HEARTBEAT after {:.0} ms",
+        heard.as_secs_f64() * 1e3
+    );
+
+    // Fly: a_yc = 2 m/s² at 10 Hz for 4 s; UCAV_STATE must report it applied.
+    let command = MavMessage::UCAV_ACCEL_COMMAND(ucav::UCAV_ACCEL_COMMAND_DATA {
+        time_usec: 0,
+        accel_cmd_m_s2: 2.0,
+        target_system: 1,
+        target_component: 1,
+    });
+    let flying = Instant::now();
+    let mut next_send = flying;
+    let mut followed_after = None;
+    let mut max_accel = f32::NEG_INFINITY;
+    receive_until(&socket, flying + Duration::from_secs(4), |_, _, msg| {
+        if Instant::now() >= next_send {
+            socket.send_to(&enc.encode(&command), gcs).unwrap();
+            next_send += Duration::from_millis(100);
+        }
+        if let MavMessage::UCAV_STATE(s) = msg {
+            if s.applied_accel_cmd_m_s2 == 2.0 && followed_after.is_none() {
+                followed_after = Some(flying.elapsed());
+            }
+            if followed_after.is_some() {
+                max_accel = max_accel.max(s.accel_m_s2);
+            }
+        }
+        true
+    });
+    let followed_after = followed_after.expect("UCAV_STATE shows the applied command");
+    eprintln!(
+        "command applied, seen after {:.0} ms; a_y reached {max_accel:.2} m/s²",
+        followed_after.as_secs_f64() * 1e3
+    );
+    // Up 0 s + down ≤ 0.6 s on the paper link, plus the 50 Hz stream period.
+    assert!(followed_after < Duration::from_millis(1500));
+    assert!(
+        max_accel > 1.0,
+        "the CAS tracks the command: a_y {max_accel}"
+    );
+
+    // SIGTERM-free clean exit at --duration, statistics flushed.
+    let status = gateway.0.wait().unwrap();
+    assert!(status.success(), "{status:?}");
+    let stats: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("stats.json")).unwrap()).unwrap();
+    eprintln!(
+        "release error p50 {:.1} µs p99 {:.1} µs",
+        stats["release_error"]["p50_s"].as_f64().unwrap() * 1e6,
+        stats["release_error"]["p99_s"].as_f64().unwrap() * 1e6
+    );
+    assert!(stats["uplink"]["frames_in"].as_u64().unwrap() >= 30);
+    assert!(stats["downlink"]["frames_out"].as_u64().unwrap() > 100);
+    let _ = std::fs::remove_dir_all(&dir);
+}
