@@ -821,7 +821,7 @@ impl GatewayCore {
     /// When `handle_timeout` must next be called (gateway clock).
     pub fn next_deadline_s(&self) -> Option<f64> {
         let builtin = match &self.vehicle {
-            Vehicle::Builtin(ap) => ap.next_deadline_s(),
+            Vehicle::Builtin(ap) => Some(ap.next_deadline_s()).filter(|t| t.is_finite()),
             Vehicle::External { .. } => None,
         };
         [
@@ -920,7 +920,10 @@ fn predictor_enum(kind: PredictorKind) -> ucav::UcavPredictor {
 /// Loads the airframe for the built-in vehicle.
 pub fn builtin_vehicle(airframe: &str) -> Result<SimAutopilot, GatewayError> {
     let airframe = Airframe::load(airframe)?;
-    Ok(SimAutopilot::new(airframe)?)
+    Ok(SimAutopilot::new(
+        airframe,
+        crate::autopilot::AutopilotConfig::default(),
+    )?)
 }
 
 #[cfg(test)]
