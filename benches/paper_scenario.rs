@@ -26,14 +26,27 @@ fn spec(airframe: &str, predictors: Vec<PredictorKind>) -> ExperimentSpec {
     }
 }
 
-/// Best wall time of `reps` runs, seconds.
+/// CPU time of this thread, seconds: on a shared 2-core machine the wall clock also counts
+/// the other processes; "on one core" is this thread's CPU time.
+fn thread_cpu_s() -> f64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes into the timespec we own.
+    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+}
+
+/// Best CPU time (and the wall time of that run) of `reps` runs, seconds.
 fn time_run(s: &ExperimentSpec, reps: usize) -> f64 {
     (0..reps)
         .map(|_| {
-            let t0 = Instant::now();
+            let (c0, t0) = (thread_cpu_s(), Instant::now());
             let r = run_experiment(s, &mut |_| {}).expect("paper scenario runs");
             std::hint::black_box(&r);
-            t0.elapsed().as_secs_f64()
+            let _wall = t0.elapsed();
+            thread_cpu_s() - c0
         })
         .fold(f64::INFINITY, f64::min)
 }
@@ -42,7 +55,7 @@ fn main() {
     let quick = std::env::args().any(|a| a == "--quick");
     let reps = if quick { 1 } else { 5 };
     let mut rows = Vec::new();
-    println!("paper scenario, 100 s at 1 kHz (best of {reps})");
+    println!("paper scenario, 100 s at 1 kHz, thread CPU time (best of {reps})");
     for airframe in ["ucav-a", "ucav-b"] {
         let truth_only = time_run(&spec(airframe, vec![]), reps);
         let all = time_run(&spec(airframe, PredictorKind::ALL.to_vec()), reps);
