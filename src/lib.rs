@@ -18,6 +18,7 @@
 //!   parameters, pilot commands, fed time and frames (sans-IO).
 //! - [`gateway`] — the UDP gateway: a sans-IO routing core plus a thin tokio shell.
 //! - [`replay`] — tlog reading and writing, offline replay and scoring of captured logs.
+//! - [`sweep`] — Monte Carlo campaigns: airframe × link × seed in parallel, shards, merge.
 
 pub mod autopilot;
 pub mod estimate;
@@ -27,6 +28,7 @@ pub mod offline;
 pub mod proto;
 pub mod replay;
 pub mod sim;
+pub mod sweep;
 
 /// Standard gravity, m/s² (SPEC 2).
 pub const G0_M_S2: f64 = 9.80665;

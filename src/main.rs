@@ -24,6 +24,8 @@ enum Command {
     Replay(cmd::replay::ReplayArgs),
     /// Inspect tlog files.
     Tlog(cmd::tlog::TlogArgs),
+    /// Monte Carlo campaign over airframes × links × seeds (sharded, mergeable).
+    Sweep(cmd::sweep::SweepArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -34,6 +36,7 @@ fn main() -> std::process::ExitCode {
         Some(Command::Sim(a)) => cmd::sim::run(a),
         Some(Command::Replay(a)) => cmd::replay::run(a),
         Some(Command::Tlog(a)) => cmd::tlog::run(a),
+        Some(Command::Sweep(a)) => cmd::sweep::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -2,4 +2,5 @@
 pub mod gateway;
 pub mod replay;
 pub mod sim;
+pub mod sweep;
 pub mod tlog;
