@@ -10,36 +10,64 @@ use super::{Predictor, PredictorDiagnostics, PredictorKind, VerticalState};
 
 /// a_y on a grid of step Δ: the slope d_k = (a_k − a_{k−1})/Δ follows
 /// d_k = Σ α_i d_{k−i} + γ a_{k−1} + Σ β_j ū_{k−j} + c, ū_j the mean command over grid step j.
+/// Δ is the configured grid step, coarsened when telemetry is sparser (Δ ≥ interval / gap
+/// limit); a change of rate restarts the identification.
 pub(crate) struct GridModel {
     cfg: LearnedConfig,
     rls: Rls,
-    /// Next grid index to learn from, and the number of updates so far.
+    step_s: f64,
+    /// Next grid index to learn from, and the number of updates since the last restart.
     next_k: Option<i64>,
     pub(crate) updates: usize,
+    /// Recent intervals between samples (their median sets the grid).
+    intervals: Vec<f64>,
+    last_sample_s: Option<f64>,
 }
 
 /// Beyond this the model's own forecast is not believed (a diverging identified model).
 const MAX_FORECAST_ACCEL_M_S2: f64 = 200.0;
+/// Largest orders (config validation) and regressor length.
+const MAX_ORDER: usize = 8;
+const MAX_REGRESSOR: usize = 2 * MAX_ORDER + 2;
+/// Coarsest grid the model is identified on; sparser telemetry is left to the baselines.
+const MAX_GRID_STEP_S: f64 = 0.05;
+/// Sample intervals per check of the telemetry rate (the median resists the bursts and
+/// stalls a varying delay puts into the stream).
+const INTERVALS_PER_REGRID: usize = 31;
 
 impl GridModel {
     pub(crate) fn new(cfg: &EstimatorConfig) -> Self {
         let c = &cfg.learned;
-        let n = c.accel_order + 1 + c.command_order + 1;
         Self {
             cfg: c.clone(),
-            rls: Rls::new(&vec![0.0; n], &vec![c.p0; n]),
+            rls: Self::fresh_rls(c),
+            step_s: c.grid_step_s,
             next_k: None,
             updates: 0,
+            intervals: Vec::with_capacity(INTERVALS_PER_REGRID),
+            last_sample_s: None,
         }
     }
 
-    fn regressor(&self, slopes: &[f64], accel_prev: f64, commands: &[f64]) -> Vec<f64> {
-        let mut phi = Vec::with_capacity(self.rls.len());
-        phi.extend_from_slice(slopes);
-        phi.push(accel_prev);
-        phi.extend_from_slice(commands);
-        phi.push(1.0);
-        phi
+    fn fresh_rls(c: &LearnedConfig) -> Rls {
+        let n = c.accel_order + 1 + c.command_order + 1;
+        Rls::new(&vec![0.0; n], &vec![c.p0; n])
+    }
+
+    /// [slopes…, a_{k−1}, commands…, 1] in a fixed buffer; returns it and its length.
+    fn regressor(
+        &self,
+        slopes: &[f64],
+        accel_prev: f64,
+        commands: &[f64],
+    ) -> ([f64; MAX_REGRESSOR], usize) {
+        let mut phi = [0.0; MAX_REGRESSOR];
+        let (na, nb) = (slopes.len(), commands.len());
+        phi[..na].copy_from_slice(slopes);
+        phi[na] = accel_prev;
+        phi[na + 1..na + 1 + nb].copy_from_slice(commands);
+        phi[na + 1 + nb] = 1.0;
+        (phi, na + nb + 2)
     }
 
     fn slope(&self, phi: &[f64]) -> f64 {
@@ -47,7 +75,30 @@ impl GridModel {
     }
 
     pub(crate) fn trained(&self) -> bool {
-        self.updates >= self.cfg.warmup_updates
+        self.updates >= self.cfg.warmup_updates && self.step_s <= MAX_GRID_STEP_S
+    }
+
+    /// Tracks the telemetry interval; refits the grid (and restarts learning) when it changes.
+    fn follow_sample_rate(&mut self, newest_s: f64) {
+        if let Some(last) = self.last_sample_s {
+            self.intervals.push(newest_s - last);
+        }
+        self.last_sample_s = Some(newest_s);
+        if self.intervals.len() < INTERVALS_PER_REGRID {
+            return;
+        }
+        self.intervals.sort_by(f64::total_cmp);
+        let median = self.intervals[INTERVALS_PER_REGRID / 2];
+        self.intervals.clear();
+        let base = self.cfg.grid_step_s;
+        let needed = median / self.cfg.max_sample_gap_steps;
+        let wanted = base * (needed / base).ceil().max(1.0);
+        if !(0.67..=1.5).contains(&(wanted / self.step_s)) {
+            self.step_s = wanted;
+            self.rls = Self::fresh_rls(&self.cfg);
+            self.updates = 0;
+            self.next_k = None;
+        }
     }
 }
 
@@ -57,36 +108,44 @@ impl Model for GridModel {
         else {
             return;
         };
-        let dt = self.cfg.grid_step_s;
+        self.follow_sample_rate(newest);
+        let dt = self.step_s;
+        if dt > MAX_GRID_STEP_S {
+            return;
+        }
         let (na, nb) = (self.cfg.accel_order, self.cfg.command_order);
         let lookback = (na.max(nb) + 1) as f64 * dt;
         let first_k = ((oldest + lookback) / dt).ceil() as i64;
         let mut k = self.next_k.unwrap_or(first_k).max(first_k);
         let lambda = (-dt / self.cfg.forgetting_time_s).exp();
-        let max_gap = self.cfg.max_sample_gap_steps * dt;
+        // (with a little slack: telemetry exactly at the limit counts as dense)
+        let max_gap = self.cfg.max_sample_gap_steps * dt * (1.0 + 1e-6);
         while (k as f64) * dt <= newest {
             let t_k = k as f64 * dt;
             // Only densely sampled stretches teach the model (no interpolated gaps).
             let dense =
                 (0..=na + 1).all(|j| r.samples.gap_around_s(t_k - j as f64 * dt) <= max_gap);
             if dense {
-                let a = |j: usize| {
-                    r.samples
+                let mut accel = [0.0; MAX_ORDER + 2];
+                for (j, a) in accel.iter_mut().enumerate().take(na + 2) {
+                    *a = r
+                        .samples
                         .at(t_k - j as f64 * dt)
-                        .map_or(0.0, |x| x.accel_m_s2)
-                };
-                let accel: Vec<f64> = (0..=na + 1).map(a).collect();
+                        .map_or(0.0, |x| x.accel_m_s2);
+                }
                 let slope = |j: usize| (accel[j] - accel[j + 1]) / dt;
-                let target = slope(0);
-                let slopes: Vec<f64> = (1..=na).map(slope).collect();
-                let commands: Vec<f64> = (1..=nb)
-                    .map(|j| {
-                        r.commands
-                            .mean(t_k - j as f64 * dt, t_k - (j - 1) as f64 * dt)
-                    })
-                    .collect();
-                let phi = self.regressor(&slopes, accel[1], &commands);
-                self.rls.update(&phi, target, lambda);
+                let mut slopes = [0.0; MAX_ORDER];
+                for (j, d) in slopes.iter_mut().enumerate().take(na) {
+                    *d = slope(j + 1);
+                }
+                let mut commands = [0.0; MAX_ORDER];
+                for (j, u) in commands.iter_mut().enumerate().take(nb) {
+                    *u = r
+                        .commands
+                        .mean(t_k - (j + 1) as f64 * dt, t_k - j as f64 * dt);
+                }
+                let (phi, n) = self.regressor(&slopes[..na], accel[1], &commands[..nb]);
+                self.rls.update(&phi[..n], slope(0), lambda);
                 self.updates += 1;
             }
             k += 1;
@@ -99,34 +158,38 @@ impl Model for GridModel {
         if span <= 0.0 {
             return x;
         }
-        let dt = self.cfg.grid_step_s;
+        let dt = self.step_s;
         let (na, nb) = (self.cfg.accel_order, self.cfg.command_order);
         let accel_at = |t: f64| r.samples.at(t).map_or(x.accel_m_s2, |s| s.accel_m_s2);
-        // Slopes before the start, newest first.
-        let past: Vec<f64> = (0..=na)
-            .map(|j| accel_at(start_s - j as f64 * dt))
-            .collect();
-        let mut slopes: Vec<f64> = (0..na).map(|j| (past[j] - past[j + 1]) / dt).collect();
-        let mut commands: Vec<f64> = (1..=nb)
-            .map(|j| {
-                r.commands
-                    .mean(start_s - j as f64 * dt, start_s - (j - 1) as f64 * dt)
-            })
-            .collect();
+        // Slopes and command means before the start, newest first.
+        let mut past = [0.0; MAX_ORDER + 1];
+        for (j, a) in past.iter_mut().enumerate().take(na + 1) {
+            *a = accel_at(start_s - j as f64 * dt);
+        }
+        let mut slopes = [0.0; MAX_ORDER];
+        for j in 0..na {
+            slopes[j] = (past[j] - past[j + 1]) / dt;
+        }
+        let mut commands = [0.0; MAX_ORDER];
+        for (j, u) in commands.iter_mut().enumerate().take(nb) {
+            *u = r
+                .commands
+                .mean(start_s - (j + 1) as f64 * dt, start_s - j as f64 * dt);
+        }
         let (mut h, mut v, mut a) = (x.altitude_m, x.climb_m_s, x.accel_m_s2);
         let mut t = start_s;
         while t < now_s {
             // Shift in the command of the step [t, t + Δ).
-            commands.rotate_right(1);
+            commands[..nb].rotate_right(1);
             commands[0] = r.commands.mean(t, t + dt);
-            let phi = self.regressor(&slopes, a, &commands);
-            let d = self.slope(&phi);
+            let (phi, n) = self.regressor(&slopes[..na], a, &commands[..nb]);
+            let d = self.slope(&phi[..n]);
             let step = dt.min(now_s - t);
             // a is linear over the step: exact kinematics.
             h += v * step + a * step * step / 2.0 + d * step.powi(3) / 6.0;
             v += a * step + d * step * step / 2.0;
             a += d * step;
-            slopes.rotate_right(1);
+            slopes[..na].rotate_right(1);
             slopes[0] = d;
             t += dt;
             if !(a.is_finite() && a.abs() < MAX_FORECAST_ACCEL_M_S2) {
@@ -374,6 +437,21 @@ mod tests {
         assert!(learned < 1e-3, "learned a_y RMS {learned}");
         assert!(
             learned < 0.1 * adaptive,
+            "learned {learned} vs adaptive-smith {adaptive}"
+        );
+    }
+
+    #[test]
+    fn twenty_hertz_telemetry_is_learned_on_a_coarser_grid() {
+        let r = run(
+            &[PredictorKind::Learned, PredictorKind::AdaptiveSmith],
+            0.3,
+            50,
+        );
+        let (learned, _) = r[0];
+        let (adaptive, _) = r[1];
+        assert!(
+            learned < 0.5 * adaptive,
             "learned {learned} vs adaptive-smith {adaptive}"
         );
     }

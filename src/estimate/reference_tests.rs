@@ -89,6 +89,7 @@ pub(crate) fn run(
     kinds: &[PredictorKind],
     cfg: &EstimatorConfig,
     duration_s: f64,
+    sample_period_s: f64,
 ) -> Vec<[f64; 3]> {
     let dt = 0.001;
     let knots = hold_delays(12345, (duration_s / 0.5) as usize + 2);
@@ -110,11 +111,13 @@ pub(crate) fn run(
         let t = k as f64 * dt;
         let tau = knots[((t / 0.5).floor() as usize).min(knots.len() - 1)];
         s_eff = s_eff.max(t - tau);
-        let sample = reference.truth_at(s_eff.max(0.0));
+        // Telemetry at `sample_period_s`: only samples taken on that grid arrive.
+        let s_sent = (s_eff.max(0.0) / sample_period_s + 1e-9).floor() * sample_period_s;
+        let sample = reference.truth_at(s_sent);
         let truth = reference.truth_at(t);
         for p in predictors.iter_mut() {
             p.on_command(t, command(t));
-            p.on_sample(s_eff, sample);
+            p.on_sample(s_sent, sample);
             p.on_truth(t, truth);
         }
         let scored = t >= 3.0;
@@ -153,7 +156,7 @@ fn reference_table() {
             eprintln!("reference data not found");
             return;
         };
-        let rms = run(&reference, &PredictorKind::ALL, &cfg, 100.0);
+        let rms = run(&reference, &PredictorKind::ALL, &cfg, 100.0, 0.001);
         for (kind, r) in PredictorKind::ALL.iter().zip(rms) {
             print_rms(airframe, kind.name(), &r);
         }
@@ -204,7 +207,11 @@ fn reference_experiment() {
         .collect();
     for airframe in ['A', 'B'] {
         let reference = Reference::load(airframe).unwrap();
-        let rms = run(&reference, &kinds, &cfg, 100.0);
+        let period = std::env::var("UCAV_SAMPLE_PERIOD")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(0.001);
+        let rms = run(&reference, &kinds, &cfg, 100.0, period);
         for (kind, r) in kinds.iter().zip(rms) {
             print_rms(airframe, kind.name(), &r);
         }

@@ -215,10 +215,6 @@ impl Rls {
         }
     }
 
-    pub(crate) fn len(&self) -> usize {
-        self.n
-    }
-
     /// One update with regressor `phi`, target `y` and forgetting factor `lambda` (0 < λ ≤ 1).
     pub(crate) fn update(&mut self, phi: &[f64], y: f64, lambda: f64) {
         let n = self.n;
