@@ -152,6 +152,9 @@ impl AdaptiveFirstOrder {
     }
 }
 
+/// Longest sample gap the identification filters integrate across.
+pub(crate) const MAX_FILTER_GAP_S: f64 = 2.0;
+
 /// Exact response of x' = w (in − x) over `h` when `in` moves linearly from `in0` to `in1`.
 pub(crate) fn first_order_filter_step(x0: f64, in0: f64, in1: f64, w: f64, h: f64) -> f64 {
     let lag = (in1 - in0) / h / w;
@@ -164,7 +167,12 @@ impl Model for AdaptiveFirstOrder {
             return;
         };
         let w = self.cfg.filter_rad_s;
-        let Some(mut t) = self.filtered_until_s else {
+        // After a telemetry gap longer than the filter's memory, restart it at the new sample
+        // (integrating across an hour-long outage would be work without information).
+        let restart = self
+            .filtered_until_s
+            .is_none_or(|t| t_new - t > MAX_FILTER_GAP_S);
+        let (Some(mut t), false) = (self.filtered_until_s, restart) else {
             let x = r.samples.at(t_new).unwrap_or_default();
             self.accel_f = x.accel_m_s2;
             self.command_f = r.commands.at(t_new);
@@ -416,6 +424,25 @@ mod tests {
             let edge = p.predict(1.8 + 2.6);
             assert_eq!(far, edge, "{kind:?}");
             assert!(far.altitude_m.is_finite());
+        }
+    }
+
+    #[test]
+    fn an_hour_long_outage_restarts_the_filters_instead_of_integrating_across() {
+        for kind in [
+            PredictorKind::AdaptiveSmith,
+            PredictorKind::Rbf,
+            PredictorKind::Learned,
+        ] {
+            let mut p = predictor(kind);
+            run(p.as_mut(), cubic, |t| t.sin(), 0.2, 2.0);
+            p.on_command(3602.0, 0.5);
+            p.on_sample(3600.0, cubic(3600.0));
+            let x = p.predict(3600.2);
+            assert!(
+                x.altitude_m.is_finite() && x.accel_m_s2.is_finite(),
+                "{kind:?}"
+            );
         }
     }
 }

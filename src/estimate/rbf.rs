@@ -4,7 +4,7 @@
 
 use std::collections::VecDeque;
 
-use super::baseline::Received;
+use super::baseline::{MAX_FILTER_GAP_S, Received};
 use super::config::{BasisKind, EstimatorConfig, RbfConfig, SignMode};
 use super::stream::{add, integrate_accel_model, lerp_state};
 use super::{Predictor, PredictorDiagnostics, PredictorKind, VerticalState};
@@ -305,7 +305,15 @@ impl Predictor for CausalRbf {
         if !self.received.push_sample(sample_time_s, sample) {
             return;
         }
-        let Some((t0, y0)) = self.observed_until else {
+        let Some((t0, y0)) = self
+            .observed_until
+            .filter(|&(t0, _)| sample_time_s - t0 <= MAX_FILTER_GAP_S)
+        else {
+            // After a long outage the observer restarts at the sample; the first sample only
+            // starts the clock (the observer begins at the configured initial estimate).
+            if self.observed_until.is_some() {
+                self.observer.state[..3].copy_from_slice(&to_array(&sample));
+            }
             self.observed_until = Some((sample_time_s, sample));
             return;
         };
