@@ -112,8 +112,8 @@ pub(crate) struct FixedFirstOrder {
 impl Model for FixedFirstOrder {
     fn propagate(&self, r: &Received, start_s: f64, x: VerticalState, now_s: f64) -> VerticalState {
         let t = self.time_constant_s;
-        integrate_accel_model(x, start_s, now_s, self.step_s, |time, a| {
-            (r.commands.at(time) - a) / t
+        integrate_accel_model(x, start_s, now_s, self.step_s, &r.commands, |u, a| {
+            (u - a) / t
         })
     }
 }
@@ -200,8 +200,8 @@ impl Model for AdaptiveFirstOrder {
 
     fn propagate(&self, r: &Received, start_s: f64, x: VerticalState, now_s: f64) -> VerticalState {
         let (c, b) = self.parameters();
-        integrate_accel_model(x, start_s, now_s, self.step_s, |time, a| {
-            c * (r.commands.at(time) - a) + b
+        integrate_accel_model(x, start_s, now_s, self.step_s, &r.commands, |u, a| {
+            c * (u - a) + b
         })
     }
 

@@ -178,10 +178,11 @@ impl Model for GridModel {
         }
         let (mut h, mut v, mut a) = (x.altitude_m, x.climb_m_s, x.accel_m_s2);
         let mut t = start_s;
+        let mut walker = r.commands.walker(start_s);
         while t < now_s {
             // Shift in the command of the step [t, t + Δ).
             commands[..nb].rotate_right(1);
-            commands[0] = r.commands.mean(t, t + dt);
+            commands[0] = walker.mean_until(t + dt);
             let (phi, n) = self.regressor(&slopes[..na], a, &commands[..nb]);
             let d = self.slope(&phi[..n]);
             let step = dt.min(now_s - t);

@@ -348,9 +348,9 @@ impl Predictor for CausalRbf {
         let obs = &self.observer;
         let sliding = obs.forward_sliding();
         let commands = &self.received.commands;
-        let forward = integrate_accel_model(sample, s, now_s, self.step_s, |t, a| {
+        let forward = integrate_accel_model(sample, s, now_s, self.step_s, commands, |u, a| {
             let (f, g) = obs.f_g(&[0.0, 0.0, a]);
-            f + g * commands.at(t) + sliding
+            f + g * u + sliding
         });
         // Eq. 36's K (ȳ − x̂(t − τ)) with x̂ the predictor's own earlier output for time s.
         if let (Some(past), Some(&(t_last, _))) = (self.output_at(s), self.outputs.back()) {

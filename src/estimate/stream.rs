@@ -127,6 +127,17 @@ impl CommandHistory {
         if i == 0 { 0.0 } else { self.commands[i - 1].1 }
     }
 
+    /// Reads means over consecutive intervals from `t0_s` on, walking forward (no searches).
+    pub(crate) fn walker(&self, t0_s: f64) -> CommandWalker<'_> {
+        let i = self.commands.partition_point(|&(t, _)| t <= t0_s);
+        CommandWalker {
+            commands: self,
+            next: i,
+            value: if i == 0 { 0.0 } else { self.commands[i - 1].1 },
+            t_s: t0_s,
+        }
+    }
+
     /// Mean command over [t0, t1] (the exact integral of the piecewise-constant signal).
     pub(crate) fn mean(&self, t0_s: f64, t1_s: f64) -> f64 {
         if t1_s <= t0_s {
@@ -148,13 +159,46 @@ impl CommandHistory {
     }
 }
 
-/// Integrates a_y' = `accel_rate(t, a_y)` together with V_y' = a_y, H' = V_y from `start` at
-/// `t0_s` to `t1_s` by RK4 with steps no longer than `max_step_s`.
+/// A forward-only reader of command means over consecutive intervals.
+pub(crate) struct CommandWalker<'a> {
+    commands: &'a CommandHistory,
+    next: usize,
+    value: f64,
+    t_s: f64,
+}
+
+impl CommandWalker<'_> {
+    /// Mean over [previous end, `t1_s`], then moves there.
+    pub(crate) fn mean_until(&mut self, t1_s: f64) -> f64 {
+        let t0 = self.t_s;
+        if t1_s <= t0 {
+            return self.value;
+        }
+        let list = &self.commands.commands;
+        let mut integral = 0.0;
+        let mut t = t0;
+        while self.next < list.len() && list[self.next].0 < t1_s {
+            let (ti, ui) = list[self.next];
+            integral += self.value * (ti - t);
+            t = ti;
+            self.value = ui;
+            self.next += 1;
+        }
+        integral += self.value * (t1_s - t);
+        self.t_s = t1_s;
+        integral / (t1_s - t0)
+    }
+}
+
+/// Integrates a_y' = `accel_rate(u, a_y)` together with V_y' = a_y, H' = V_y from `start` at
+/// `t0_s` to `t1_s` by RK4 with steps no longer than `max_step_s`, u held at each step's mean
+/// of the buffered commands.
 pub(crate) fn integrate_accel_model(
     start: VerticalState,
     t0_s: f64,
     t1_s: f64,
     max_step_s: f64,
+    commands: &CommandHistory,
     accel_rate: impl Fn(f64, f64) -> f64,
 ) -> VerticalState {
     let span = t1_s - t0_s;
@@ -164,13 +208,15 @@ pub(crate) fn integrate_accel_model(
     let n = (span / max_step_s).ceil().max(1.0);
     let h = span / n;
     let mut x = [start.altitude_m, start.climb_m_s, start.accel_m_s2];
-    let f = |t: f64, x: &[f64; 3]| [x[1], x[2], accel_rate(t, x[2])];
+    let mut walker = commands.walker(t0_s);
     let mut t = t0_s;
     for _ in 0..n as usize {
-        let k1 = f(t, &x);
-        let k2 = f(t + h / 2.0, &add(&x, &k1, h / 2.0));
-        let k3 = f(t + h / 2.0, &add(&x, &k2, h / 2.0));
-        let k4 = f(t + h, &add(&x, &k3, h));
+        let u = walker.mean_until(t + h);
+        let f = |x: &[f64; 3]| [x[1], x[2], accel_rate(u, x[2])];
+        let k1 = f(&x);
+        let k2 = f(&add(&x, &k1, h / 2.0));
+        let k3 = f(&add(&x, &k2, h / 2.0));
+        let k4 = f(&add(&x, &k3, h));
         for i in 0..3 {
             x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
         }
@@ -284,6 +330,10 @@ mod tests {
         assert_eq!(c.at(1.0), 3.0);
         assert!((c.mean(0.5, 1.5) - 2.0).abs() < 1e-12);
         assert!((c.mean(-1.0, 1.0) - 0.5).abs() < 1e-12);
+        let mut w = c.walker(-1.0);
+        assert!((w.mean_until(0.5) - (0.5 / 1.5)).abs() < 1e-12);
+        assert!((w.mean_until(1.5) - 2.0).abs() < 1e-12);
+        assert!((w.mean_until(2.0) - 3.0).abs() < 1e-12);
         c.forget_before(1.2);
         assert_eq!(c.at(1.1), 3.0);
     }
@@ -295,7 +345,7 @@ mod tests {
             climb_m_s: 2.0,
             accel_m_s2: 1.0,
         };
-        let x = integrate_accel_model(x0, 0.0, 0.37, 0.01, |_, _| 0.5);
+        let x = integrate_accel_model(x0, 0.0, 0.37, 0.01, &CommandHistory::new(), |_, _| 0.5);
         let t: f64 = 0.37;
         let h = 100.0 + 2.0 * t + 0.5 * t * t + 0.5 * t.powi(3) / 6.0;
         assert!((x.altitude_m - h).abs() < 1e-10);
