@@ -93,5 +93,10 @@ fn autopilot(c: &mut Criterion) {
     );
 }
 
-criterion_group!(benches, autopilot);
+criterion_group! {
+    name = benches;
+    // No fonts on the build machines: criterion's plots would fail.
+    config = Criterion::default().without_plots();
+    targets = autopilot
+}
 criterion_main!(benches);

@@ -18,7 +18,8 @@
 //! Behaviour: HEARTBEAT (MAV_TYPE_FIXED_WING, MAV_AUTOPILOT_GENERIC, armed + manual input +
 //! stabilised — the aircraft is airborne — MAV_STATE_ACTIVE, mavlink_version 3) and SYS_STATUS at
 //! 1 Hz, VFR_HUD at 10 Hz, SYSTEM_TIME, ATTITUDE, GLOBAL_POSITION_INT, LOCAL_POSITION_NED,
-//! ALTITUDE, HIGHRES_IMU and UCAV_STATE at 50 Hz; MAV_CMD_SET_MESSAGE_INTERVAL /
+//! ALTITUDE, HIGHRES_IMU and UCAV_STATE at 50 Hz, EXTENDED_SYS_STATE (in air) at 1 Hz,
+//! HOME_POSITION (the origin) on request; MAV_CMD_SET_MESSAGE_INTERVAL /
 //! GET_MESSAGE_INTERVAL / REQUEST_MESSAGE / REQUEST_AUTOPILOT_CAPABILITIES /
 //! REQUEST_PROTOCOL_VERSION / COMPONENT_ARM_DISARM via COMMAND_LONG or COMMAND_INT, every other
 //! command ACKed UNSUPPORTED (even ids the dialect does not know); the parameter protocol over
@@ -70,6 +71,8 @@ pub const ACCEL_ONLY_TYPE_MASK: u16 = 3135;
 const MANUAL_FULL_SCALE: f64 = 1000.0;
 /// Downlink frames held when nobody polls; the oldest are dropped (and counted) beyond this.
 const OUTBOX_LIMIT: usize = 4096;
+/// Pilot commands held for a time the sim has not reached yet.
+const PENDING_COMMANDS_LIMIT: usize = 256;
 /// A stream that falls further behind than this (a stalled caller) skips the missed samples
 /// instead of emitting them in a burst.
 const CATCH_UP_WINDOW_S: f64 = 0.5;
@@ -520,7 +523,12 @@ impl SimAutopilot {
         if t_s <= self.vehicle.time_s() + TIME_EPS_S {
             self.active_command = Some(command);
         } else {
-            // The sim has not reached the arrival time yet: apply it when it does.
+            // The sim has not reached the arrival time yet: apply it when it does. A flood
+            // between two `advance` calls keeps only the newest (the older ones are superseded
+            // within a step anyway).
+            if self.pending_commands.len() >= PENDING_COMMANDS_LIMIT {
+                self.pending_commands.pop_front();
+            }
             self.pending_commands.push_back(command);
         }
     }
@@ -594,13 +602,14 @@ impl SimAutopilot {
     fn emit_due(&mut self, t_s: f64, now_vehicle_s: f64) {
         let mut due = std::mem::take(&mut self.due_scratch);
         due.clear();
-        // Samples older than the catch-up window are skipped, not sent in a burst.
-        let lag_s = (now_vehicle_s - t_s).max(0.0);
-        self.stats.stream_samples_skipped += self.streams.take_due(
-            t_s,
-            CATCH_UP_WINDOW_S.max(lag_s + CATCH_UP_WINDOW_S),
-            &mut due,
-        );
+        self.stats.stream_samples_skipped +=
+            self.streams.take_due(t_s, CATCH_UP_WINDOW_S, &mut due);
+        // Samples older than the catch-up window (a stalled caller) are dropped, not burst.
+        if now_vehicle_s - t_s > CATCH_UP_WINDOW_S {
+            self.stats.stream_samples_skipped += due.len() as u64;
+            self.due_scratch = due;
+            return;
+        }
         let state = self.vehicle.state();
         self.integrate_track(&state);
         for &kind in &due {

@@ -44,7 +44,7 @@ impl SimAutopilot {
                 let interval_s = if interval_us == -1.0 {
                     None
                 } else if interval_us == 0.0 {
-                    Some(kind.default_interval_s())
+                    kind.default_interval_s()
                 } else if interval_us > 0.0 && interval_us.is_finite() {
                     Some((interval_us * 1e-6).max(self.cfg.sim_dt_s))
                 } else {

@@ -3,8 +3,9 @@
 
 use ucavlink_dialect::MessageData as _;
 use ucavlink_dialect::ucav::{
-    ALTITUDE_DATA, ATTITUDE_DATA, GLOBAL_POSITION_INT_DATA, HEARTBEAT_DATA, HIGHRES_IMU_DATA,
-    LOCAL_POSITION_NED_DATA, SYS_STATUS_DATA, SYSTEM_TIME_DATA, UCAV_STATE_DATA, VFR_HUD_DATA,
+    ALTITUDE_DATA, ATTITUDE_DATA, EXTENDED_SYS_STATE_DATA, GLOBAL_POSITION_INT_DATA,
+    HEARTBEAT_DATA, HIGHRES_IMU_DATA, HOME_POSITION_DATA, LOCAL_POSITION_NED_DATA, SYS_STATUS_DATA,
+    SYSTEM_TIME_DATA, UCAV_STATE_DATA, VFR_HUD_DATA,
 };
 
 /// A message the vehicle can stream.
@@ -20,10 +21,14 @@ pub enum StreamKind {
     Altitude,
     HighresImu,
     UcavState,
+    /// Not in SPEC 5's list; MAVSDK and QGC read the landed state (in air) from it.
+    ExtendedSysState,
+    /// Off by default (sent on request); MAVSDK's health checks wait for it.
+    HomePosition,
 }
 
 impl StreamKind {
-    pub const ALL: [StreamKind; 10] = [
+    pub const ALL: [StreamKind; 12] = [
         StreamKind::Heartbeat,
         StreamKind::SysStatus,
         StreamKind::SystemTime,
@@ -34,6 +39,8 @@ impl StreamKind {
         StreamKind::Altitude,
         StreamKind::HighresImu,
         StreamKind::UcavState,
+        StreamKind::ExtendedSysState,
+        StreamKind::HomePosition,
     ];
 
     pub fn msgid(self) -> u32 {
@@ -48,6 +55,8 @@ impl StreamKind {
             StreamKind::Altitude => ALTITUDE_DATA::ID,
             StreamKind::HighresImu => HIGHRES_IMU_DATA::ID,
             StreamKind::UcavState => UCAV_STATE_DATA::ID,
+            StreamKind::ExtendedSysState => EXTENDED_SYS_STATE_DATA::ID,
+            StreamKind::HomePosition => HOME_POSITION_DATA::ID,
         }
     }
 
@@ -57,12 +66,16 @@ impl StreamKind {
             .find(|kind| kind.msgid() == msgid)
     }
 
-    /// SPEC 5: HEARTBEAT and SYS_STATUS 1 Hz, VFR_HUD 10 Hz, everything else 50 Hz.
-    pub fn default_interval_s(self) -> f64 {
+    /// SPEC 5: HEARTBEAT and SYS_STATUS 1 Hz, VFR_HUD 10 Hz, the telemetry 50 Hz;
+    /// EXTENDED_SYS_STATE 1 Hz; HOME_POSITION only on request (`None`).
+    pub fn default_interval_s(self) -> Option<f64> {
         match self {
-            StreamKind::Heartbeat | StreamKind::SysStatus => 1.0,
-            StreamKind::VfrHud => 0.1,
-            _ => 0.02,
+            StreamKind::Heartbeat | StreamKind::SysStatus | StreamKind::ExtendedSysState => {
+                Some(1.0)
+            }
+            StreamKind::VfrHud => Some(0.1),
+            StreamKind::HomePosition => None,
+            _ => Some(0.02),
         }
     }
 }
@@ -89,7 +102,7 @@ impl StreamTable {
                 .into_iter()
                 .map(|kind| Stream {
                     kind,
-                    interval_s: Some(kind.default_interval_s()),
+                    interval_s: kind.default_interval_s(),
                     next_due_s: 0.0,
                 })
                 .collect(),
@@ -159,21 +172,23 @@ mod tests {
         for kind in StreamKind::ALL {
             assert_eq!(StreamKind::from_msgid(kind.msgid()), Some(kind));
         }
-        assert_eq!(StreamKind::Heartbeat.default_interval_s(), 1.0);
-        assert_eq!(StreamKind::VfrHud.default_interval_s(), 0.1);
-        assert_eq!(StreamKind::UcavState.default_interval_s(), 0.02);
+        assert_eq!(StreamKind::Heartbeat.default_interval_s(), Some(1.0));
+        assert_eq!(StreamKind::VfrHud.default_interval_s(), Some(0.1));
+        assert_eq!(StreamKind::UcavState.default_interval_s(), Some(0.02));
+        assert_eq!(StreamKind::HomePosition.default_interval_s(), None);
     }
 
     #[test]
     fn far_behind_streams_skip_instead_of_bursting() {
         let mut table = StreamTable::with_defaults();
         let mut due = Vec::new();
+        let enabled = StreamKind::ALL.len() - 1;
         table.take_due(0.0, 0.5, &mut due);
-        assert_eq!(due.len(), StreamKind::ALL.len());
+        assert_eq!(due.len(), enabled);
         due.clear();
         // 10 s later: every stream emits once and jumps to the present.
         let skipped = table.take_due(10.0, 0.5, &mut due);
-        assert_eq!(due.len(), StreamKind::ALL.len());
+        assert_eq!(due.len(), enabled);
         assert!(skipped > 0);
         assert!(table.next_due_s().unwrap() >= 10.0 - 0.5);
     }

@@ -4,6 +4,9 @@
 
 use super::*;
 use crate::sim::Atmosphere;
+use ucavlink_dialect::ucav::{
+    EXTENDED_SYS_STATE_DATA, HOME_POSITION_DATA, MavLandedState, MavVtolState,
+};
 
 impl SimAutopilot {
     pub(super) fn integrate_track(&mut self, state: &VehicleState) {
@@ -151,6 +154,21 @@ impl SimAutopilot {
                 pitch_rad: s.pitch_rad as f32,
                 elevator_rad: s.elevator_rad as f32,
                 applied_accel_cmd_m_s2: self.command_at(s.time_s) as f32,
+            }),
+            StreamKind::ExtendedSysState => {
+                MavMessage::EXTENDED_SYS_STATE(EXTENDED_SYS_STATE_DATA {
+                    vtol_state: MavVtolState::MAV_VTOL_STATE_UNDEFINED,
+                    landed_state: MavLandedState::MAV_LANDED_STATE_IN_AIR,
+                })
+            }
+            // Home is where the flight started: the origin, at the start altitude.
+            StreamKind::HomePosition => MavMessage::HOME_POSITION(HOME_POSITION_DATA {
+                latitude: (self.cfg.origin_lat_deg * 1e7).round() as i32,
+                longitude: (self.cfg.origin_lon_deg * 1e7).round() as i32,
+                altitude: (self.start_altitude_m * 1e3).round() as i32,
+                q: [1.0, 0.0, 0.0, 0.0],
+                time_usec,
+                ..HOME_POSITION_DATA::default()
             }),
         }
     }

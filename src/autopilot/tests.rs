@@ -5,8 +5,8 @@
 
 use super::*;
 use ucavlink_dialect::ucav::{
-    MISSION_REQUEST_INT_DATA, MISSION_REQUEST_LIST_DATA, PARAM_REQUEST_LIST_DATA,
-    PARAM_REQUEST_READ_DATA, PARAM_SET_DATA, PositionTargetTypemask,
+    HOME_POSITION_DATA, MISSION_REQUEST_INT_DATA, MISSION_REQUEST_LIST_DATA,
+    PARAM_REQUEST_LIST_DATA, PARAM_REQUEST_READ_DATA, PARAM_SET_DATA, PositionTargetTypemask,
 };
 
 const GCS_SYSID: u8 = 255;
@@ -167,7 +167,9 @@ fn streams_run_at_their_default_rates_for_ten_seconds() {
     // [0, 10) s: stop half a step before the samples at t = 10 s.
     run_until(&mut ap, 9.9995, &mut out);
     for kind in StreamKind::ALL {
-        let expected = (10.0 / kind.default_interval_s()).round() as usize;
+        let expected = kind
+            .default_interval_s()
+            .map_or(0, |interval_s| (10.0 / interval_s).round() as usize);
         assert_eq!(count_id(&out, kind.msgid()), expected, "{kind:?}");
     }
     // Each UCAV_STATE is stamped with its own sim time, exactly 20 ms apart.
@@ -898,4 +900,51 @@ fn two_vehicles_have_disjoint_streams_and_commands() {
     assert_eq!(one.applied_command_m_s2(), 0.0);
     assert_eq!(two.applied_command_m_s2(), 3.0);
     assert!(two.truth().altitude_m > one.truth().altitude_m + 1.0);
+}
+
+#[test]
+fn home_position_on_request_and_in_air_state() {
+    let mut ap = vehicle(1);
+    let mut gcs = Gcs::new();
+    let mut out = Vec::new();
+    run_until(&mut ap, 2.0, &mut out);
+    assert_eq!(count_id(&out, HOME_POSITION_DATA::ID), 0, "off by default");
+    assert!(out.iter().any(|r| matches!(
+        &r.message,
+        MavMessage::EXTENDED_SYS_STATE(d)
+            if d.landed_state == ucavlink_dialect::ucav::MavLandedState::MAV_LANDED_STATE_IN_AIR
+    )));
+    out.clear();
+    let request = gcs.command_long(
+        1,
+        MavCmd::MAV_CMD_REQUEST_MESSAGE,
+        [HOME_POSITION_DATA::ID as f32, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    ap.handle_frame(2.0, &request);
+    decode_all(&mut ap, 2.0, &mut out);
+    let home = out
+        .iter()
+        .find_map(|r| match &r.message {
+            MavMessage::HOME_POSITION(d) => Some(d.clone()),
+            _ => None,
+        })
+        .expect("HOME_POSITION after the ACK");
+    assert_eq!(home.latitude, 473_977_420);
+    assert_eq!(home.altitude, 8_000_000);
+}
+
+#[test]
+fn a_stalled_caller_gets_no_burst_of_stale_samples() {
+    let mut ap = vehicle(1);
+    let mut out = Vec::new();
+    run_until(&mut ap, 1.0, &mut out);
+    out.clear();
+    // Nobody called for 3 s: the sim catches up every step, only the last 0.5 s is sent.
+    ap.advance(4.0).unwrap();
+    decode_all(&mut ap, 4.0, &mut out);
+    assert_eq!(ap.stats().sim_steps, 4000);
+    let states = ucav_states(&out);
+    assert_eq!(states.len(), 26, "3.50 … 4.00 s at 50 Hz");
+    assert!(states[0].time_usec >= 3_500_000);
+    assert!(ap.stats().stream_samples_skipped > 0);
 }
