@@ -112,25 +112,12 @@ fn garbage_between_frames_is_reported_and_skipped() {
         chunks,
         vec![
             Chunk::Garbage(b"noise"),
-            Chunk::Frame(FrameView::new(&a).unwrap()).with_checked(),
+            Chunk::Frame(FrameView::new(&a).unwrap()),
             Chunk::Garbage(&[0x00, 0x11]),
-            Chunk::Frame(FrameView::new(&b).unwrap()).with_checked(),
+            Chunk::Frame(FrameView::new(&b).unwrap()),
             Chunk::Garbage(b"tail"),
         ]
     );
-}
-
-impl<'a> Chunk<'a> {
-    /// The same chunk as `split` reports it (CRC already checked).
-    fn with_checked(self) -> Self {
-        match self {
-            Chunk::Frame(f) => Chunk::Frame(FrameView {
-                checked: Some(compute_crc_check(&f)),
-                ..f
-            }),
-            other => other,
-        }
-    }
 }
 
 #[test]
@@ -535,8 +522,11 @@ proptest! {
             };
             at += len;
         }
+        // The one excuse MAVLink framing allows: noise that happens to form a CRC-valid frame
+        // (about one start byte in 2^16) overlapping the real one, starting before it.
         for e in &expected {
-            prop_assert!(found.contains(e), "frame at {} not found in {:02x?}", e.0, data);
+            let excused = found.iter().any(|(at, f)| *at < e.0 && at + f.len() > e.0);
+            prop_assert!(found.contains(e) || excused, "frame at {} not found in {:02x?}", e.0, data);
         }
     }
 
@@ -556,4 +546,40 @@ proptest! {
         prop_assert_eq!(d.vz, (-climb * 100.0).round() as i16);
         prop_assert_eq!((d.lat, d.lon, d.hdg), (473_977_420, 85_455_940, 27_000));
     }
+}
+
+#[test]
+fn ucav_ids_are_free_in_ardupilotmega() {
+    // A ground station on ardupilotmega (MAVProxy, QGC) must not decode our ids as its own.
+    for id in [
+        MSG_UCAV_STATE,
+        MSG_UCAV_PREDICTION,
+        MSG_UCAV_LINK_STATUS,
+        MSG_UCAV_ACCEL_COMMAND,
+    ] {
+        assert!((43000..43004).contains(&id), "{id}");
+        assert!(
+            mavlink::dialects::ardupilotmega::MavMessage::default_message_from_id(id).is_none(),
+            "{id} is taken in ardupilotmega"
+        );
+    }
+}
+
+#[test]
+fn shared_ids_have_the_same_crc_extra_in_both_dialects() {
+    use mavlink::dialects::ardupilotmega::MavMessage as Apm;
+    let mut shared = 0;
+    for id in 0..=u16::MAX as u32 {
+        if ucav::MavMessage::default_message_from_id(id).is_some()
+            && Apm::default_message_from_id(id).is_some()
+        {
+            shared += 1;
+            assert_eq!(
+                ucav::MavMessage::extra_crc(id),
+                Apm::extra_crc(id),
+                "message {id}: the vendored common.xml and ardupilotmega disagree"
+            );
+        }
+    }
+    assert!(shared > 200, "{shared} shared ids");
 }
