@@ -7,7 +7,7 @@ use std::hint::black_box;
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use ucavlink::autopilot::{AutopilotConfig, SimAutopilot};
 use ucavlink::proto::Encoder;
-use ucavlink::sim::Airframe;
+use ucavlink::sim::{Airframe, Vehicle};
 use ucavlink_dialect::ucav::{MavMessage, UCAV_ACCEL_COMMAND_DATA};
 
 /// One UCAV_ACCEL_COMMAND frame from a ground station.
@@ -69,6 +69,26 @@ fn autopilot(c: &mut Criterion) {
             let bytes = fly_one_second(&mut ap, t_s);
             t_s += 1.0;
             bytes
+        })
+    });
+    // The same second of flight without MAVLink: what the autopilot adds is the difference.
+    group.bench_function("sim_only", |b| {
+        let airframe = Airframe::load("ucav-a").expect("built-in airframe");
+        let mut vehicle = Vehicle::trimmed(&airframe, 8000.0).expect("trim");
+        b.iter(|| {
+            // The pilot's command changes every 100 ms, as in `fly_one_second`.
+            for _ in 0..10 {
+                let s = vehicle.state();
+                let u = 3.0 * (0.25 * s.time_s).sin()
+                    - 0.02 * (s.altitude_m - 8000.0)
+                    - 0.3 * s.climb_m_s;
+                for _ in 0..100 {
+                    vehicle
+                        .step(0.001, &|_| u, &|_| 0.0)
+                        .expect("inside the envelope");
+                }
+            }
+            black_box(vehicle.state())
         })
     });
     group.sample_size(10);

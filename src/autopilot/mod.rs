@@ -13,7 +13,8 @@
 //!   sim leaves the flight envelope (see "Failure" below).
 //! - `poll_transmit() -> Option<Vec<u8>>`: the next downlink frame (MAVLink 2).
 //! - `next_deadline_s()`: the `now_s` at which `advance` next has a frame to emit.
-//! - `truth()`, `applied_command_m_s2()`, `stats()`, `failure()`.
+//! - `truth()`, `applied_command_m_s2()`, `stats()`, `failure()`, `param(Param)`,
+//!   `stream_interval_s(StreamKind)`; `AutopilotConfig::formation_member(sysid)` for N vehicles.
 //!
 //! Behaviour: HEARTBEAT (MAV_TYPE_FIXED_WING, MAV_AUTOPILOT_GENERIC, armed + manual input +
 //! stabilised — the aircraft is airborne — MAV_STATE_ACTIVE, mavlink_version 3) and SYS_STATUS at
@@ -23,7 +24,8 @@
 //! GET_MESSAGE_INTERVAL / REQUEST_MESSAGE / REQUEST_AUTOPILOT_CAPABILITIES /
 //! REQUEST_PROTOCOL_VERSION / COMPONENT_ARM_DISARM via COMMAND_LONG or COMMAND_INT, every other
 //! command ACKed UNSUPPORTED (even ids the dialect does not know); the parameter protocol over
-//! [`params::Param`]; a mission protocol with zero items; TIMESYNC. Pilot commands
+//! [`Param`] (CAS_KQ, CAS_KA, CAS_KI, CAS_KP, CAS_KFF — the live CAS gains — CMD_TIMEOUT_S,
+//! MAN_ACC_MAX; REAL32); a mission protocol with zero items; TIMESYNC (tc1 = vehicle ns). Pilot commands
 //! (SET_POSITION_TARGET_LOCAL_NED acceleration-only, MANUAL_CONTROL x axis, UCAV_ACCEL_COMMAND)
 //! set a_yc; one older than `command_timeout_s` falls back to a_yc = 0. Only frames addressed to
 //! us (target 0 or ours) are acted on; every frame is counted in [`AutopilotStats`].
@@ -103,6 +105,24 @@ pub struct AutopilotConfig {
     pub origin_lon_deg: f64,
     /// Track heading, degrees clockwise from north.
     pub heading_deg: f64,
+}
+
+/// North spacing of formation members' starting points (issue 5's many vehicles).
+pub const FORMATION_SPACING_M: f64 = 300.0;
+
+impl AutopilotConfig {
+    /// Member `sysid` (1, 2, …) of a formation: the default vehicle with that system id, its
+    /// track starting `FORMATION_SPACING_M` north of the previous member's, so a ground station
+    /// shows the vehicles side by side instead of on top of each other.
+    pub fn formation_member(sysid: u8) -> AutopilotConfig {
+        let base = AutopilotConfig::default();
+        let offset_m = f64::from(sysid.saturating_sub(1)) * FORMATION_SPACING_M;
+        AutopilotConfig {
+            sysid,
+            origin_lat_deg: base.origin_lat_deg + (offset_m / EARTH_RADIUS_M).to_degrees(),
+            ..base
+        }
+    }
 }
 
 impl Default for AutopilotConfig {

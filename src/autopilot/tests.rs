@@ -948,3 +948,29 @@ fn a_stalled_caller_gets_no_burst_of_stale_samples() {
     assert!(states[0].time_usec >= 3_500_000);
     assert!(ap.stats().stream_samples_skipped > 0);
 }
+
+#[test]
+fn formation_members_start_apart_with_their_own_ids() {
+    let airframe = Airframe::load("ucav-a").unwrap();
+    let mut positions = Vec::new();
+    for sysid in [1u8, 2, 3] {
+        let cfg = AutopilotConfig::formation_member(sysid);
+        assert_eq!(cfg.sysid, sysid);
+        let mut ap = SimAutopilot::new(airframe.clone(), cfg).unwrap();
+        let mut out = Vec::new();
+        run_until(&mut ap, 0.0, &mut out);
+        let gpi = out
+            .iter()
+            .find_map(|r| match &r.message {
+                MavMessage::GLOBAL_POSITION_INT(d) => Some(d.clone()),
+                _ => None,
+            })
+            .unwrap();
+        positions.push(gpi.lat);
+    }
+    // 300 m of latitude is about 26 960 units of 1e-7 degree.
+    for pair in positions.windows(2) {
+        let north_m = f64::from(pair[1] - pair[0]) * 1e-7_f64.to_radians() * 6_378_137.0;
+        assert!((north_m - FORMATION_SPACING_M).abs() < 0.5, "{north_m}");
+    }
+}
