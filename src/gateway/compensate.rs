@@ -5,6 +5,7 @@
 use ucavlink_dialect::ucav::MavMessage;
 
 use crate::G0_M_S2;
+use crate::autopilot::ACCEL_ONLY_TYPE_MASK;
 use crate::estimate::{self, EstimatorConfig, Predictor, PredictorKind, VerticalState};
 
 use super::GatewayError;
@@ -13,8 +14,6 @@ use super::GatewayError;
 pub const COMMAND_TIMEOUT_S: f64 = 3.0;
 /// Without a UCAV_STATE or IMU message for this long, the other sources are used.
 const SOURCE_FRESH_S: f64 = 1.0;
-/// MANUAL_CONTROL x = ±1000 maps to ±this acceleration command (SPEC 5's a_max).
-pub const MANUAL_CONTROL_ACCEL_MAX_M_S2: f64 = 5.0;
 
 /// A vertical-state measurement the vehicle made at `time_s` (vehicle clock).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -80,16 +79,23 @@ impl SampleAssembler {
     }
 }
 
-/// The vertical acceleration command a pilot frame carries (SPEC 5), if any.
-pub fn command_of(msg: &MavMessage) -> Option<f64> {
+/// The vertical acceleration command a pilot frame addressed to `vehicle_sysid` carries
+/// (SPEC 5), with the built-in vehicle's rules; MANUAL_CONTROL x = ±1000 is ±`manual_max_m_s2`.
+pub fn command_of(msg: &MavMessage, vehicle_sysid: u8, manual_max_m_s2: f64) -> Option<f64> {
+    let addressed = |target: u8| target == 0 || target == vehicle_sysid;
     match msg {
-        MavMessage::UCAV_ACCEL_COMMAND(d) => Some(f64::from(d.accel_cmd_m_s2)),
-        // type_mask 3135: acceleration only; NED z is down, a_yc is up.
-        MavMessage::SET_POSITION_TARGET_LOCAL_NED(d) if d.type_mask.bits() == 3135 => {
+        MavMessage::UCAV_ACCEL_COMMAND(d) if addressed(d.target_system) => {
+            Some(f64::from(d.accel_cmd_m_s2))
+        }
+        // Acceleration only; NED z is down, a_yc is up.
+        MavMessage::SET_POSITION_TARGET_LOCAL_NED(d)
+            if addressed(d.target_system) && d.type_mask.bits() == ACCEL_ONLY_TYPE_MASK =>
+        {
             Some(-f64::from(d.afz))
         }
-        MavMessage::MANUAL_CONTROL(d) => {
-            Some(f64::from(d.x).clamp(-1000.0, 1000.0) / 1000.0 * MANUAL_CONTROL_ACCEL_MAX_M_S2)
+        // INT16_MAX marks an unused axis.
+        MavMessage::MANUAL_CONTROL(d) if addressed(d.target) && d.x != i16::MAX => {
+            Some((f64::from(d.x) / 1000.0).clamp(-1.0, 1.0) * manual_max_m_s2)
         }
         _ => None,
     }
@@ -107,6 +113,8 @@ pub struct Compensator {
     /// Time of the newest command, for the 3 s timeout.
     last_command_s: Option<f64>,
     newest: Option<Sample>,
+    /// The last answer: the four rewritten messages of one release instant share it.
+    cached: Option<(f64, VerticalState)>,
 }
 
 impl Compensator {
@@ -126,6 +134,7 @@ impl Compensator {
             pending_command: None,
             last_command_s: None,
             newest: None,
+            cached: None,
         })
     }
 
@@ -136,6 +145,7 @@ impl Compensator {
     /// A command the vehicle starts using at `t_s` (vehicle clock).
     pub fn on_command(&mut self, t_s: f64, accel_cmd_m_s2: f64) {
         self.expire_command(t_s);
+        self.cached = None;
         self.last_command_s = Some(t_s);
         match self.predictor.as_mut() {
             Some(p) => p.on_command(t_s, accel_cmd_m_s2),
@@ -149,6 +159,7 @@ impl Compensator {
             && now_s - t > COMMAND_TIMEOUT_S
         {
             self.last_command_s = None;
+            self.cached = None;
             let at = t + COMMAND_TIMEOUT_S;
             match self.predictor.as_mut() {
                 Some(p) => p.on_command(at, 0.0),
@@ -162,6 +173,7 @@ impl Compensator {
             return Ok(());
         }
         self.newest = Some(sample);
+        self.cached = None;
         if self.predictor.is_none() {
             let mut p =
                 estimate::build(self.kind, &self.config, sample.state, self.max_round_trip_s)?;
@@ -185,13 +197,20 @@ impl Compensator {
     pub fn predict(&mut self, now_s: f64) -> Option<VerticalState> {
         self.expire_command(now_s);
         let newest = self.newest?;
+        if let Some((t, state)) = self.cached
+            && t == now_s
+        {
+            return Some(state);
+        }
         let p = self.predictor.as_mut()?;
         let state = p.predict(now_s.max(newest.time_s));
         let finite = state.altitude_m.is_finite()
             && state.climb_m_s.is_finite()
             && state.accel_m_s2.is_finite();
         // A diverged predictor must not put NaN on a ground station's screen.
-        Some(if finite { state } else { newest.state })
+        let state = if finite { state } else { newest.state };
+        self.cached = Some((now_s, state));
+        Some(state)
     }
 
     pub fn fallback(&self) -> bool {
@@ -213,30 +232,29 @@ mod tests {
     fn commands_from_all_three_messages() {
         let ucav = MavMessage::UCAV_ACCEL_COMMAND(UCAV_ACCEL_COMMAND_DATA {
             accel_cmd_m_s2: 2.5,
+            target_system: 1,
             ..Default::default()
         });
-        assert_eq!(command_of(&ucav), Some(2.5));
+        assert_eq!(command_of(&ucav, 1, 5.0), Some(2.5));
+        assert_eq!(command_of(&ucav, 2, 5.0), None, "another vehicle's");
         let sp = MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
             type_mask: PositionTargetTypemask::from_bits_truncate(3135),
             afz: 1.5,
             ..Default::default()
         });
-        assert_eq!(command_of(&sp), Some(-1.5));
+        assert_eq!(command_of(&sp, 1, 5.0), Some(-1.5));
         let other_mask =
             MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
                 type_mask: PositionTargetTypemask::from_bits_truncate(0),
                 afz: 1.5,
                 ..Default::default()
             });
-        assert_eq!(command_of(&other_mask), None);
+        assert_eq!(command_of(&other_mask, 1, 5.0), None);
         let manual = MavMessage::MANUAL_CONTROL(MANUAL_CONTROL_DATA {
             x: -500,
             ..Default::default()
         });
-        assert_eq!(
-            command_of(&manual),
-            Some(-0.5 * MANUAL_CONTROL_ACCEL_MAX_M_S2)
-        );
+        assert_eq!(command_of(&manual, 1, 4.0), Some(-2.0));
     }
 
     #[test]

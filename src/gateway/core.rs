@@ -10,7 +10,7 @@ use tracing::{debug, info, warn};
 use ucavlink_dialect::MessageData;
 use ucavlink_dialect::ucav::{self, MavMessage};
 
-use crate::autopilot::SimAutopilot;
+use crate::autopilot::{AutopilotConfig, SimAutopilot};
 use crate::estimate::{EstimatorConfig, PredictorKind};
 use crate::link::{Direction, LinkProfile, PushOutcome, Released};
 use crate::proto::rewrite::{self, VerticalTarget};
@@ -195,6 +195,8 @@ pub struct GatewayCore {
     down: DirectionCounters,
     vehicle: Vehicle,
     vehicle_sysid: u8,
+    /// MANUAL_CONTROL full-scale acceleration of the vehicle (the built-in one's rule).
+    manual_accel_max_m_s2: f64,
     compensate: bool,
     compensator: Compensator,
     samples: SampleAssembler,
@@ -242,8 +244,13 @@ impl GatewayCore {
                 sent: 0,
             }),
         };
+        let mut manual_accel_max_m_s2 = AutopilotConfig::default().manual_accel_max_m_s2;
         let (vehicle, vehicle_sysid) = match options.vehicle {
-            VehicleSetup::Builtin(ap) => (Vehicle::Builtin(ap), 1),
+            VehicleSetup::Builtin(ap) => {
+                manual_accel_max_m_s2 = ap.config().manual_accel_max_m_s2;
+                let sysid = ap.config().sysid;
+                (Vehicle::Builtin(ap), sysid)
+            }
             VehicleSetup::External { fixed } => (
                 Vehicle::External {
                     addr: fixed,
@@ -268,6 +275,7 @@ impl GatewayCore {
             down: DirectionCounters::default(),
             vehicle,
             vehicle_sysid,
+            manual_accel_max_m_s2,
             compensate: options.compensate,
             compensator,
             samples: SampleAssembler::default(),
@@ -471,18 +479,24 @@ impl GatewayCore {
         }
     }
 
+    /// Releases the one frame due first at `now_s`, if any (the time-critical part of
+    /// `handle_timeout`): the shell sends each before the next is processed.
+    pub fn release_next(&mut self, now_s: f64) -> bool {
+        let now_s = self.advance_clock(now_s);
+        let up = self.uplink.next_release_s().filter(|t| *t <= now_s);
+        let down = self.downlink.next_release_s().filter(|t| *t <= now_s);
+        match (up, down) {
+            (None, None) => return false,
+            (Some(u), Some(d)) if d < u => self.release_downlink(now_s),
+            (Some(_), _) => self.release_uplink(now_s),
+            (None, Some(_)) => self.release_downlink(now_s),
+        }
+        true
+    }
+
     /// Everything due on both directions, in release-time order.
     fn release_due(&mut self, now_s: f64) {
-        loop {
-            let up = self.uplink.next_release_s().filter(|t| *t <= now_s);
-            let down = self.downlink.next_release_s().filter(|t| *t <= now_s);
-            match (up, down) {
-                (None, None) => break,
-                (Some(u), Some(d)) if d < u => self.release_downlink(now_s),
-                (Some(_), _) => self.release_uplink(now_s),
-                (None, Some(_)) => self.release_downlink(now_s),
-            }
-        }
+        while self.release_next(now_s) {}
     }
 
     fn run_builtin_vehicle(&mut self, now_s: f64) {
@@ -548,7 +562,8 @@ impl GatewayCore {
             ..
         } = released;
         if let Ok(view) = FrameView::new(&frame)
-            && let Some(u) = proto::decode(&view).as_ref().and_then(command_of)
+            && let Some(u) = proto::decode(&view)
+                .and_then(|m| command_of(&m, self.vehicle_sysid, self.manual_accel_max_m_s2))
         {
             // The vehicle starts using the command now: the gateway knows the uplink delay.
             let t = self.vehicle_time_s(requested_release_s);
@@ -645,7 +660,12 @@ impl GatewayCore {
         if let (MavMessage::GLOBAL_POSITION_INT(d), Vehicle::Builtin(ap)) = (msg, &self.vehicle)
             && now_s >= SCORE_FROM_S
         {
+            // The sim stands at its last step (up to one stream period back): carry the truth
+            // to now along its own climb and acceleration.
             let truth = ap.truth();
+            let dt = (vehicle_now - truth.time_s).max(0.0);
+            let true_h = truth.altitude_m + truth.climb_m_s * dt + 0.5 * truth.accel_m_s2 * dt * dt;
+            let true_v = truth.climb_m_s + truth.accel_m_s2 * dt;
             let raw_h = f64::from(d.alt) * 1e-3;
             let raw_v = -f64::from(d.vz) * 1e-2;
             let (shown_h, shown_v) = if self.compensate {
@@ -655,10 +675,10 @@ impl GatewayCore {
             };
             let acc = &mut self.shown;
             acc.n += 1;
-            acc.comp_h2 += (shown_h - truth.altitude_m).powi(2);
-            acc.comp_v2 += (shown_v - truth.climb_m_s).powi(2);
-            acc.raw_h2 += (raw_h - truth.altitude_m).powi(2);
-            acc.raw_v2 += (raw_v - truth.climb_m_s).powi(2);
+            acc.comp_h2 += (shown_h - true_h).powi(2);
+            acc.comp_v2 += (shown_v - true_v).powi(2);
+            acc.raw_h2 += (raw_h - true_h).powi(2);
+            acc.raw_v2 += (raw_v - true_v).powi(2);
         }
         if !self.compensate {
             return None;
@@ -821,7 +841,7 @@ impl GatewayCore {
     /// When `handle_timeout` must next be called (gateway clock).
     pub fn next_deadline_s(&self) -> Option<f64> {
         let builtin = match &self.vehicle {
-            Vehicle::Builtin(ap) => ap.next_deadline_s(),
+            Vehicle::Builtin(ap) => Some(ap.next_deadline_s()),
             Vehicle::External { .. } => None,
         };
         [
@@ -881,6 +901,7 @@ impl GatewayCore {
             uplink: direction(&self.up, &self.uplink),
             downlink: direction(&self.down, &self.downlink),
             release_error: None,
+            timer_wake_error: None,
             send_failures: 0,
             clients: self.clients.clients().len(),
             predictor: self.compensator.kind().name().to_string(),
@@ -917,10 +938,17 @@ fn predictor_enum(kind: PredictorKind) -> ucav::UcavPredictor {
     .unwrap_or(P::UCAV_PREDICTOR_NONE)
 }
 
-/// Loads the airframe for the built-in vehicle.
-pub fn builtin_vehicle(airframe: &str) -> Result<SimAutopilot, GatewayError> {
+/// The built-in vehicle with airframe `airframe` (name or file), booting at gateway time 0.
+pub fn builtin_vehicle(
+    airframe: &str,
+    unix_time_at_zero_s: f64,
+) -> Result<SimAutopilot, GatewayError> {
     let airframe = Airframe::load(airframe)?;
-    Ok(SimAutopilot::new(airframe)?)
+    let config = AutopilotConfig {
+        unix_time_at_boot_us: (unix_time_at_zero_s.max(0.0) * 1e6) as u64,
+        ..AutopilotConfig::default()
+    };
+    Ok(SimAutopilot::new(airframe, config)?)
 }
 
 #[cfg(test)]
@@ -964,7 +992,7 @@ mod tests {
     fn builtin_core(link: &str, compensate: bool) -> GatewayCore {
         let mut o = CoreOptions::new(
             vec![UdpEndpoint::Out(addr(GCS_OUT))],
-            VehicleSetup::Builtin(Box::new(builtin_vehicle("ucav-a").unwrap())),
+            VehicleSetup::Builtin(Box::new(builtin_vehicle("ucav-a", UNIX_ZERO_S).unwrap())),
             LinkProfile::load(link).unwrap(),
         );
         o.pilot = PilotKind::Paper;

@@ -202,9 +202,10 @@ impl GatewayConfig {
             .collect::<Result<Vec<_>, _>>()?;
         let vehicle_spec = VehicleSpec::parse(&self.vehicle)?;
         let vehicle = match &vehicle_spec {
-            VehicleSpec::Sim(name) => {
-                VehicleSetup::Builtin(Box::new(self::core::builtin_vehicle(name)?))
-            }
+            VehicleSpec::Sim(name) => VehicleSetup::Builtin(Box::new(self::core::builtin_vehicle(
+                name,
+                unix_time_at_zero_s,
+            )?)),
             VehicleSpec::External(UdpEndpoint::Out(addr)) => {
                 VehicleSetup::External { fixed: Some(*addr) }
             }

@@ -19,6 +19,9 @@ use super::endpoint::UdpEndpoint;
 use super::stats::GatewayReport;
 use super::{GatewayConfig, GatewayError};
 
+/// The last stretch before a deadline is slept with clock_nanosleep, not a channel wait.
+const FINAL_SLEEP: Duration = Duration::from_micros(500);
+
 /// Largest datagram the receivers accept (UDP's limit).
 const MAX_DATAGRAM: usize = 65_536;
 
@@ -246,22 +249,43 @@ fn release_loop(
 ) -> GatewayReport {
     tighten_timer_slack();
     let secs = |at: Instant| at.saturating_duration_since(start).as_secs_f64();
-    let mut release_error = DelayHistogram::default();
-    let mut send_failures = 0u64;
+    let mut out = Outbound {
+        sockets,
+        n_gcs,
+        start,
+        release_error: DelayHistogram::default(),
+        send_failures: 0,
+    };
+    let mut wake_error = DelayHistogram::default();
     let mut next_log = start + stats_log_interval;
     let mut stopping = false;
     while !stopping {
-        let timeout = core.next_deadline_s().map(|deadline_s| {
-            (start + Duration::from_secs_f64(deadline_s.max(0.0)))
-                .saturating_duration_since(Instant::now())
-        });
-        let first = match timeout {
-            Some(t) if t.is_zero() => rx.try_recv().ok(),
-            Some(t) => match rx.recv_timeout(t) {
-                Ok(e) => Some(e),
-                Err(mpsc::RecvTimeoutError::Timeout) => None,
-                Err(mpsc::RecvTimeoutError::Disconnected) => break,
-            },
+        let deadline = core
+            .next_deadline_s()
+            .map(|deadline_s| start + Duration::from_secs_f64(deadline_s.max(0.0)));
+        let first = match deadline {
+            Some(d) if d <= Instant::now() => rx.try_recv().ok(),
+            Some(d) => {
+                let t = d.saturating_duration_since(Instant::now());
+                // Wait for datagrams until just before the deadline, then sleep the rest with
+                // clock_nanosleep: a datagram arriving meanwhile waits at most FINAL_SLEEP and
+                // keeps its receive timestamp.
+                let event = if t > FINAL_SLEEP {
+                    match rx.recv_timeout(t - FINAL_SLEEP) {
+                        Ok(e) => Some(e),
+                        Err(mpsc::RecvTimeoutError::Timeout) => None,
+                        Err(mpsc::RecvTimeoutError::Disconnected) => break,
+                    }
+                } else {
+                    None
+                };
+                if event.is_none() {
+                    sleep_until(d);
+                    let late = Instant::now().saturating_duration_since(d);
+                    wake_error.record_s(late.as_secs_f64());
+                }
+                event
+            }
             None => match rx.recv() {
                 Ok(e) => Some(e),
                 Err(_) => break,
@@ -288,71 +312,108 @@ fn release_loop(
                         Peer::Vehicle(from)
                     };
                     core.handle_datagram(secs(at), peer, &bytes);
-                    flush(
-                        &mut core,
-                        &sockets,
-                        n_gcs,
-                        start,
-                        &mut release_error,
-                        &mut send_failures,
-                    );
+                    out.flush(&mut core);
                 }
                 Event::Stop => stopping = true,
             }
         }
-        core.handle_timeout(secs(Instant::now()));
-        flush(
-            &mut core,
-            &sockets,
-            n_gcs,
-            start,
-            &mut release_error,
-            &mut send_failures,
-        );
+        let now_s = secs(Instant::now());
+        while core.release_next(now_s) {
+            out.flush(&mut core);
+        }
+        out.flush(&mut core);
+        core.handle_timeout(now_s);
+        out.flush(&mut core);
         if Instant::now() >= next_log {
             next_log += stats_log_interval;
-            let s = release_error.summary();
+            let s = out.release_error.summary();
+            let w = wake_error.summary();
             info!(
                 count = s.count,
                 p50_us = format_args!("{:.1}", s.p50_s * 1e6),
                 p99_us = format_args!("{:.1}", s.p99_s * 1e6),
-                send_failures,
+                wake_p50_us = format_args!("{:.1}", w.p50_s * 1e6),
+                wake_p99_us = format_args!("{:.1}", w.p99_s * 1e6),
+                send_failures = out.send_failures,
                 "release error (actual − requested)"
             );
         }
     }
     let mut report = core.report();
-    report.release_error = Some(release_error.summary());
-    report.send_failures = send_failures;
+    report.release_error = Some(out.release_error.summary());
+    report.timer_wake_error = Some(wake_error.summary());
+    report.send_failures = out.send_failures;
     report
 }
 
-fn flush(
-    core: &mut GatewayCore,
-    sockets: &[UdpSocket],
+/// Sleeps until `deadline` on CLOCK_MONOTONIC (the clock `Instant` reads on Linux) with an
+/// absolute clock_nanosleep, which with 1 ns timer slack wakes within tens of µs.
+fn sleep_until(deadline: Instant) {
+    let left = deadline.saturating_duration_since(Instant::now());
+    if left.is_zero() {
+        return;
+    }
+    let mut now = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes one timespec we own.
+    if unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut now) } != 0 {
+        std::thread::sleep(left);
+        return;
+    }
+    let total_ns = now.tv_nsec as u128 + left.as_nanos();
+    let target = libc::timespec {
+        tv_sec: now.tv_sec + (total_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (total_ns % 1_000_000_000) as libc::c_long,
+    };
+    loop {
+        // SAFETY: clock_nanosleep reads `target`; no remainder is asked for with TIMER_ABSTIME.
+        let rc = unsafe {
+            libc::clock_nanosleep(
+                libc::CLOCK_MONOTONIC,
+                libc::TIMER_ABSTIME,
+                &target,
+                std::ptr::null_mut(),
+            )
+        };
+        if rc != libc::EINTR {
+            return;
+        }
+    }
+}
+
+/// The release thread's sending side: the sockets and what sending measured.
+struct Outbound {
+    sockets: Vec<UdpSocket>,
     n_gcs: usize,
     start: Instant,
-    release_error: &mut DelayHistogram,
-    send_failures: &mut u64,
-) {
-    while let Some(Transmit {
-        dest,
-        bytes,
-        requested_s,
-    }) = core.poll_transmit()
-    {
-        let (socket, addr) = match dest {
-            Peer::Gcs { endpoint, addr } => (&sockets[endpoint], addr),
-            Peer::Vehicle(addr) => (&sockets[n_gcs], addr),
-        };
-        match socket.send_to(&bytes, addr) {
-            Ok(_) => {
-                let sent_s = start.elapsed().as_secs_f64();
-                release_error.record_s(sent_s - requested_s);
-            }
-            Err(e) => {
-                *send_failures += 1;
-                debug!(%addr, error = %e, "send failed");
+    release_error: DelayHistogram,
+    send_failures: u64,
+}
+
+impl Outbound {
+    /// Sends everything the core released, recording each one's lateness.
+    fn flush(&mut self, core: &mut GatewayCore) {
+        while let Some(Transmit {
+            dest,
+            bytes,
+            requested_s,
+        }) = core.poll_transmit()
+        {
+            let (socket, addr) = match dest {
+                Peer::Gcs { endpoint, addr } => (&self.sockets[endpoint], addr),
+                Peer::Vehicle(addr) => (&self.sockets[self.n_gcs], addr),
+            };
+            match socket.send_to(&bytes, addr) {
+                Ok(_) => {
+                    let sent_s = self.start.elapsed().as_secs_f64();
+                    self.release_error.record_s(sent_s - requested_s);
+                }
+                Err(e) => {
+                    self.send_failures += 1;
+                    debug!(%addr, error = %e, "send failed");
+                }
             }
         }
     }

@@ -61,6 +61,9 @@ pub struct GatewayReport {
     pub downlink: DirectionReport,
     /// Actual − requested send time of released frames, measured by the shell.
     pub release_error: Option<DelaySummary>,
+    /// How late the release thread woke after its deadline (its share of `release_error`;
+    /// the rest is the work done before the send).
+    pub timer_wake_error: Option<DelaySummary>,
     /// Datagrams the shell could not send (full socket buffer, unreachable peer).
     pub send_failures: u64,
     pub clients: usize,
