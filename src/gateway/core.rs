@@ -841,7 +841,7 @@ impl GatewayCore {
     /// When `handle_timeout` must next be called (gateway clock).
     pub fn next_deadline_s(&self) -> Option<f64> {
         let builtin = match &self.vehicle {
-            Vehicle::Builtin(ap) => Some(ap.next_deadline_s()),
+            Vehicle::Builtin(ap) => Some(ap.next_deadline_s()).filter(|t| t.is_finite()),
             Vehicle::External { .. } => None,
         };
         [
