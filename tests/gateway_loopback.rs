@@ -31,10 +31,10 @@ fn scratch_dir(name: &str) -> PathBuf {
 }
 
 fn start_gateway(dir: &Path, extra: &[&str]) -> (Gateway, serde_json::Value) {
+    std::fs::create_dir_all(dir).unwrap();
     let ready = dir.join("ready.json");
     let child = Command::new(env!("CARGO_BIN_EXE_ucavlink"))
         .arg("gateway")
-        .args(["--gcs", "udpin:127.0.0.1:0"])
         .args(["--ready-file", ready.to_str().unwrap()])
         .args(["--stats", dir.join("stats.json").to_str().unwrap()])
         .args(extra)
@@ -91,7 +91,17 @@ fn receive_until(
 #[test]
 fn heartbeat_within_2_s_and_commands_are_followed() {
     let dir = scratch_dir("loopback");
-    let (mut gateway, ready) = start_gateway(&dir, &["--link", "paper", "--duration", "12"]);
+    let (mut gateway, ready) = start_gateway(
+        &dir,
+        &[
+            "--gcs",
+            "udpin:127.0.0.1:0",
+            "--link",
+            "paper",
+            "--duration",
+            "12",
+        ],
+    );
     let gcs = gcs_addr(&ready);
     let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
     let mut enc = Encoder::new(255, 190);
@@ -170,5 +180,110 @@ fn heartbeat_within_2_s_and_commands_are_followed() {
     );
     assert!(stats["uplink"]["frames_in"].as_u64().unwrap() >= 30);
     assert!(stats["downlink"]["frames_out"].as_u64().unwrap() > 100);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// An external vehicle: gateway A flies the built-in UCAV with the paper pilot and sends its
+/// telemetry (zero delay, no messages of its own) to gateway B's `udpin:` vehicle endpoint; B
+/// puts the paper link in between, estimates the vehicle clock from time_boot_ms, compensates,
+/// serves a `udpin:` client and records a tlog.
+#[test]
+fn external_vehicle_through_a_second_gateway() {
+    let dir = scratch_dir("external");
+    let (mut b, ready_b) = start_gateway(
+        &dir.join("b"),
+        &[
+            "--vehicle",
+            "udpin:127.0.0.1:0",
+            "--gcs",
+            "udpin:127.0.0.1:0",
+            "--link",
+            "paper",
+            "--duration",
+            "10",
+            "--tlog",
+            dir.join("tlog").to_str().unwrap(),
+        ],
+    );
+    let b_vehicle = ready_b["vehicle"]["local"].as_str().unwrap().to_string();
+    let a_config = dir.join("a.toml");
+    std::fs::write(
+        &a_config,
+        "[gateway]\nprediction_rate_hz = 0.0\nlink_status_rate_hz = 0.0\n",
+    )
+    .unwrap();
+    let b_gcs = gcs_addr(&ready_b);
+    let a_gcs = format!("udpout:{b_vehicle}");
+    let (_a, _) = start_gateway(
+        &dir.join("a"),
+        &[
+            "--config",
+            a_config.to_str().unwrap(),
+            "--gcs",
+            &a_gcs,
+            "--link",
+            "zero",
+            "--pilot",
+            "paper",
+            "--duration",
+            "10",
+        ],
+    );
+    let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let mut enc = Encoder::new(255, 190);
+    socket
+        .send_to(
+            &enc.encode(&MavMessage::HEARTBEAT(ucav::HEARTBEAT_DATA::default())),
+            b_gcs,
+        )
+        .unwrap();
+    let mut ages = Vec::new();
+    let mut heartbeats = 0;
+    let mut last_ping = Instant::now();
+    receive_until(
+        &socket,
+        Instant::now() + Duration::from_secs(6),
+        |sys, comp, msg| {
+            if last_ping.elapsed() > Duration::from_secs(1) {
+                last_ping = Instant::now();
+                let hb = MavMessage::HEARTBEAT(ucav::HEARTBEAT_DATA::default());
+                let _ = socket.send_to(&enc.encode(&hb), b_gcs);
+            }
+            match msg {
+                MavMessage::HEARTBEAT(_) if sys == 1 && comp == 1 => heartbeats += 1,
+                MavMessage::UCAV_PREDICTION(p) if comp == 240 => ages.push(p.sample_age_s),
+                _ => {}
+            }
+            true
+        },
+    );
+    assert!(
+        heartbeats >= 3,
+        "vehicle heartbeats through B: {heartbeats}"
+    );
+    assert!(
+        ages.len() > 20,
+        "B's UCAV_PREDICTION at 10 Hz: {}",
+        ages.len()
+    );
+    // The age of the newest sample is the downlink delay (≤ 0.6 s) plus a stream period: the
+    // vehicle clock (started later than B's) was estimated, or the ages would be off by the
+    // difference of the start times.
+    let late = &ages[ages.len() / 2..];
+    assert!(
+        late.iter().all(|a| (-0.01..0.7).contains(a)),
+        "sample ages {late:?}"
+    );
+    let status = b.0.wait().unwrap();
+    assert!(status.success());
+    let stats: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("b/stats.json")).unwrap()).unwrap();
+    assert!(stats["downlink"]["frames_rewritten"].as_u64().unwrap() > 100);
+    let tlogs: Vec<_> = std::fs::read_dir(dir.join("tlog")).unwrap().collect();
+    assert_eq!(tlogs.len(), 1);
+    let tlog_len = std::fs::metadata(tlogs[0].as_ref().unwrap().path())
+        .unwrap()
+        .len();
+    assert!(tlog_len > 10_000, "tlog of {tlog_len} bytes");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -59,7 +59,7 @@ pub struct GatewayArgs {
     /// Seed of every random element of the link.
     #[arg(long, value_name = "N")]
     pub seed: Option<u64>,
-    /// Directory for .tlog captures (accepted; recording is not built yet).
+    /// Record what the ground stations saw and sent to DIR/ucavlink-<unix time>.tlog.
     #[arg(long, value_name = "DIR")]
     pub tlog: Option<PathBuf>,
     /// Idle time after which a udpin: client is dropped, s.

@@ -831,6 +831,16 @@ impl GatewayCore {
                 "link statistics"
             );
         }
+        if let Some(e) = self.shown.report() {
+            info!(
+                compensate = self.compensate,
+                shown_altitude_rms_m = format_args!("{:.3}", e.compensated_altitude_rms_m),
+                delayed_altitude_rms_m = format_args!("{:.3}", e.delayed_altitude_rms_m),
+                shown_climb_rms_m_s = format_args!("{:.3}", e.compensated_climb_rms_m_s),
+                delayed_climb_rms_m_s = format_args!("{:.3}", e.delayed_climb_rms_m_s),
+                "GLOBAL_POSITION_INT as shown vs the built-in vehicle's truth"
+            );
+        }
     }
 
     /// The next datagram to send, if any.

@@ -8,6 +8,7 @@
 //! - [`endpoint`] — `udpout:`/`udpin:`/`sim:` specifications.
 //! - [`shell`] — tokio receivers and the release thread (clock_nanosleep-grade timing).
 //! - [`stats`] — counters and the `--stats` JSON report.
+//! - [`tlog`] — `--tlog DIR`: the ground stations' traffic as a .tlog file.
 
 pub mod clients;
 pub mod compensate;
@@ -15,6 +16,7 @@ pub mod core;
 pub mod endpoint;
 pub mod shell;
 pub mod stats;
+pub mod tlog;
 
 use std::path::{Path, PathBuf};
 
@@ -236,6 +238,8 @@ impl GatewayConfig {
             ready_file: self.ready_file.clone(),
             duration_s: self.duration_s,
             rcvbuf_bytes: self.rcvbuf_bytes,
+            tlog_dir: self.tlog.clone(),
+            unix_time_at_zero_s,
         };
         Ok((core, shell))
     }

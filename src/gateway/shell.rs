@@ -17,6 +17,7 @@ use crate::link::stats::DelayHistogram;
 use super::core::{GatewayCore, Peer, Transmit};
 use super::endpoint::UdpEndpoint;
 use super::stats::GatewayReport;
+use super::tlog::TlogRecorder;
 use super::{GatewayConfig, GatewayError};
 
 /// The last stretch before a deadline is slept with clock_nanosleep, not a channel wait.
@@ -35,6 +36,10 @@ pub struct ShellOptions {
     pub ready_file: Option<PathBuf>,
     pub duration_s: Option<f64>,
     pub rcvbuf_bytes: usize,
+    /// `--tlog DIR`: record what the ground stations saw and sent.
+    pub tlog_dir: Option<PathBuf>,
+    /// Unix time at gateway time 0 (tlog timestamps).
+    pub unix_time_at_zero_s: f64,
 }
 
 /// What the release thread is told.
@@ -68,9 +73,6 @@ pub fn run(config: &GatewayConfig) -> Result<GatewayReport, GatewayError> {
         .duration_since(UNIX_EPOCH)
         .map_or(0.0, |d| d.as_secs_f64());
     let (core_options, shell) = config.resolve(unix_now_s)?;
-    if config.tlog.is_some() {
-        warn!("--tlog is accepted but not recorded by this build of the gateway");
-    }
     let core = GatewayCore::new(core_options)?;
     run_core(core, &shell, config.vehicle.clone())
 }
@@ -146,12 +148,32 @@ fn run_core(
         })
         .collect::<Result<Vec<_>, _>>()?;
 
+    let tlog = match &shell.tlog_dir {
+        Some(dir) => {
+            let rec = TlogRecorder::create(dir, shell.unix_time_at_zero_s)?;
+            info!(file = %rec.path().display(), "recording the ground stations' traffic");
+            Some(rec)
+        }
+        None => None,
+    };
     let (tx, rx) = mpsc::channel::<Event>();
     let start = Instant::now();
+    let unix0 = shell.unix_time_at_zero_s;
     let stats_log_interval = Duration::from_secs(10);
     let release_thread = std::thread::Builder::new()
         .name("ucavlink-release".to_string())
-        .spawn(move || release_loop(core, start, senders, rx, n_gcs, stats_log_interval))
+        .spawn(move || {
+            let out = Outbound {
+                sockets: senders,
+                n_gcs,
+                start,
+                release_error: DelayHistogram::default(),
+                send_failures: 0,
+                tlog,
+                unix_time_at_zero_s: unix0,
+            };
+            release_loop(core, start, out, rx, stats_log_interval)
+        })
         .map_err(|e| GatewayError::io("starting the release thread", e))?;
     // Written after the thread is up so a test never talks to a gateway not yet serving.
     if let Some(path) = &shell.ready_file {
@@ -242,20 +264,13 @@ async fn wait_for_stop(duration: Option<Duration>) {
 fn release_loop(
     mut core: GatewayCore,
     start: Instant,
-    sockets: Vec<UdpSocket>,
+    mut out: Outbound,
     rx: mpsc::Receiver<Event>,
-    n_gcs: usize,
     stats_log_interval: Duration,
 ) -> GatewayReport {
+    let n_gcs = out.n_gcs;
     tighten_timer_slack();
     let secs = |at: Instant| at.saturating_duration_since(start).as_secs_f64();
-    let mut out = Outbound {
-        sockets,
-        n_gcs,
-        start,
-        release_error: DelayHistogram::default(),
-        send_failures: 0,
-    };
     let mut wake_error = DelayHistogram::default();
     let mut next_log = start + stats_log_interval;
     let mut stopping = false;
@@ -304,6 +319,7 @@ fn release_loop(
                     at,
                 } => {
                     let peer = if socket < n_gcs {
+                        out.record(secs(at), &bytes);
                         Peer::Gcs {
                             endpoint: socket,
                             addr: from,
@@ -343,6 +359,13 @@ fn release_loop(
     report.release_error = Some(out.release_error.summary());
     report.timer_wake_error = Some(wake_error.summary());
     report.send_failures = out.send_failures;
+    if let Some(rec) = out.tlog.take() {
+        let path = rec.path().display().to_string();
+        match rec.finish() {
+            Ok(frames) => info!(file = %path, frames, "tlog written"),
+            Err(e) => warn!(error = %e, "tlog incomplete"),
+        }
+    }
     report
 }
 
@@ -390,9 +413,21 @@ struct Outbound {
     start: Instant,
     release_error: DelayHistogram,
     send_failures: u64,
+    tlog: Option<TlogRecorder>,
+    unix_time_at_zero_s: f64,
 }
 
 impl Outbound {
+    /// Records a ground station's datagram (sent or received) at gateway time `t_s`.
+    fn record(&mut self, t_s: f64, datagram: &[u8]) {
+        if let Some(rec) = self.tlog.as_mut()
+            && let Err(e) = rec.record(self.unix_time_at_zero_s + t_s, datagram)
+        {
+            warn!(error = %e, "tlog recording stopped");
+            self.tlog = None;
+        }
+    }
+
     /// Sends everything the core released, recording each one's lateness.
     fn flush(&mut self, core: &mut GatewayCore) {
         while let Some(Transmit {
@@ -409,6 +444,9 @@ impl Outbound {
                 Ok(_) => {
                     let sent_s = self.start.elapsed().as_secs_f64();
                     self.release_error.record_s(sent_s - requested_s);
+                    if matches!(dest, Peer::Gcs { .. }) {
+                        self.record(sent_s, &bytes);
+                    }
                 }
                 Err(e) => {
                     self.send_failures += 1;
