@@ -251,10 +251,11 @@ impl Drop for Target {
 fn link_argument(link: LinkChoice, dir: &Path) -> std::io::Result<String> {
     let toml = match link {
         LinkChoice::Paper => return Ok("paper".into()),
-        LinkChoice::Zero => "[link]\nname = \"zero\"\n".to_string(),
+        LinkChoice::Zero => return Ok("zero".into()),
         LinkChoice::Constant => format!(
-            "[link]\nname = \"constant\"\n[link.uplink.delay]\nkind = \"constant\"\ndelay_s = {d}\n\
-             [link.downlink.delay]\nkind = \"constant\"\ndelay_s = {d}\n",
+            "[link]\nname = \"constant\"\ndescription = \"benchmark: constant delay each way, FIFO\"\n\
+             [uplink]\ndelay = {{ kind = \"constant\", delay_s = {d} }}\n\
+             [downlink]\ndelay = {{ kind = \"constant\", delay_s = {d} }}\n",
             d = crate::CONSTANT_DELAY_MS / 1e3
         ),
     };

@@ -69,6 +69,8 @@ def main():
         elif kind == "VFR_HUD":
             shown[kind].append((received, msg.alt, msg.climb))
 
+    if not truth.t:
+        uc.fail("no UCAV_STATE received: was the pymavlink dialect generated from this ucav.xml?")
     if not clock.ready():
         uc.fail("no SYSTEM_TIME with a Unix time from the vehicle: cannot align clocks")
     start_unix = commands[0][0] if commands else time.time()
