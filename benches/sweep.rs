@@ -12,14 +12,16 @@ use ucavlink::link::LinkProfile;
 use ucavlink::sim::Scenario;
 use ucavlink::sweep::{Campaign, ShardSpec, load_airframe};
 
+/// User + system CPU time of the whole process (every worker thread), seconds.
 fn process_cpu_s() -> f64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
+    // SAFETY: getrusage fills the struct we own; zeroed is a valid rusage.
+    let usage = unsafe {
+        let mut usage: libc::rusage = std::mem::zeroed();
+        libc::getrusage(libc::RUSAGE_SELF, &mut usage);
+        usage
     };
-    // SAFETY: clock_gettime writes into the timespec we own.
-    unsafe { libc::clock_gettime(libc::CLOCK_PROCESS_CPUTIME_ID, &mut ts) };
-    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+    let seconds = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    seconds(usage.ru_utime) + seconds(usage.ru_stime)
 }
 
 fn flag<T: std::str::FromStr>(args: &[String], name: &str) -> Option<T> {

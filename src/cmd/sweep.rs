@@ -142,16 +142,6 @@ fn progress_bar(flights: usize) -> indicatif::ProgressBar {
     bar
 }
 
-fn process_cpu_s() -> f64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: clock_gettime writes into the timespec we own.
-    unsafe { libc::clock_gettime(libc::CLOCK_PROCESS_CPUTIME_ID, &mut ts) };
-    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
-}
-
 fn run_campaign(args: CampaignArgs) -> Result<()> {
     let campaign = campaign_of(&args)?;
     let env = |name: &str| std::env::var(name).ok();
@@ -170,15 +160,15 @@ fn run_campaign(args: CampaignArgs) -> Result<()> {
         file.flights
     );
     let bar = progress_bar(file.flights);
-    let (started, cpu0) = (Instant::now(), process_cpu_s());
+    let started = Instant::now();
     let rows = campaign.run(shard, args.threads, &|| bar.inc(1))?;
-    let (wall_s, cpu_s) = (started.elapsed().as_secs_f64(), process_cpu_s() - cpu0);
+    let wall_s = started.elapsed().as_secs_f64();
     bar.finish_and_clear();
     let plots = !args.no_plots && shard == ShardSpec::WHOLE;
     let aggregate = write(&out, &file, &rows, plots)?;
     print_table(&aggregate);
     println!(
-        "{} flights in {wall_s:.1} s wall, {cpu_s:.1} s CPU: {:.2} flights/s",
+        "{} flights in {wall_s:.1} s: {:.2} flights/s",
         file.flights,
         file.flights as f64 / wall_s.max(1e-9)
     );

@@ -142,10 +142,7 @@ fn distributions(rows: &[&RunRow]) -> StateDistributions {
 }
 
 /// Groups `rows` by `key`, in the order keys first appear.
-fn grouped<'a, K: PartialEq>(
-    rows: &'a [RunRow],
-    key: impl Fn(&RunRow) -> K,
-) -> Vec<(K, Vec<&'a RunRow>)> {
+fn grouped<K: PartialEq>(rows: &[RunRow], key: impl Fn(&RunRow) -> K) -> Vec<(K, Vec<&RunRow>)> {
     let mut groups: Vec<(K, Vec<&RunRow>)> = Vec::new();
     for row in rows {
         let k = key(row);

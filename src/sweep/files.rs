@@ -131,17 +131,19 @@ pub fn read_runs_csv(path: &Path) -> Result<Vec<RunRow>, SweepError> {
     Ok(rows)
 }
 
-/// Writes campaign.json, runs.csv and aggregate.json into `dir`; returns the aggregate.
+/// Writes runs.csv, aggregate.json and campaign.json into `dir`; returns the aggregate.
 pub fn write_outputs(
     dir: &Path,
     campaign: &CampaignFile,
     rows: &[RunRow],
 ) -> Result<Aggregate, SweepError> {
     std::fs::create_dir_all(dir).map_err(io_err(dir))?;
-    write_json(&dir.join(CAMPAIGN_FILE), campaign)?;
     write_runs_csv(&dir.join(RUNS_FILE), rows)?;
     let aggregate = Aggregate::of(&campaign.fingerprint, &campaign.manifest, rows);
     write_json(&dir.join(AGGREGATE_FILE), &aggregate)?;
+    // Last: a directory with campaign.json holds a finished shard, so a merge that polls
+    // while shards are still running (the Kubernetes example) never reads half a shard.
+    write_json(&dir.join(CAMPAIGN_FILE), campaign)?;
     Ok(aggregate)
 }
 

@@ -36,7 +36,7 @@ pub enum SweepError {
         airframe: String,
         link: String,
         seed: u64,
-        source: OfflineError,
+        source: Box<OfflineError>,
     },
     #[error("cannot build a pool of {threads} threads: {message}")]
     Pool { threads: usize, message: String },
@@ -422,7 +422,7 @@ impl Campaign {
             airframe: airframe.name().to_string(),
             link: link.name.clone(),
             seed: c.seed,
-            source,
+            source: Box::new(source),
         })?;
         Ok(self
             .row_predictors()
