@@ -6,7 +6,7 @@ use std::collections::VecDeque;
 
 use super::baseline::{MAX_FILTER_GAP_S, Received};
 use super::config::{BasisKind, EstimatorConfig, RbfConfig, SignMode};
-use super::stream::{add, integrate_accel_model, lerp_state};
+use super::stream::{add, lerp_state};
 use super::{Predictor, PredictorDiagnostics, PredictorKind, VerticalState};
 
 /// Below this, a basis counts as inactive (every Gaussian has underflowed).
@@ -348,10 +348,24 @@ impl Predictor for CausalRbf {
         let obs = &self.observer;
         let sliding = obs.forward_sliding();
         let commands = &self.received.commands;
-        let forward = integrate_accel_model(sample, s, now_s, self.step_s, commands, |u, a| {
-            let (f, g) = obs.f_g(&[0.0, 0.0, a]);
-            f + g * u + sliding
-        });
+        // The learned a_y' = f̂(x) + ĝ(x) u − v̄, f̂ and ĝ taken at each step's start (they vary
+        // slowly; a quarter of the Gaussians of RK4), exact kinematics within the step.
+        let span = now_s - s;
+        let n = (span / self.step_s).ceil().max(1.0);
+        let h = span / n;
+        let mut x = to_array(&sample);
+        let mut walker = commands.walker(s);
+        for _ in 0..n as usize {
+            let u = walker.mean_over(h);
+            let (f, g) = obs.f_g(&x);
+            let jerk = f + g * u + sliding;
+            x = [
+                x[0] + x[1] * h + x[2] * h * h / 2.0 + jerk * h.powi(3) / 6.0,
+                x[1] + x[2] * h + jerk * h * h / 2.0,
+                x[2] + jerk * h,
+            ];
+        }
+        let forward = from_array(&x);
         // Eq. 36's K (ȳ − x̂(t − τ)) with x̂ the predictor's own earlier output for time s.
         if let (Some(past), Some(&(t_last, _))) = (self.output_at(s), self.outputs.back()) {
             let dt = (now_s - t_last).max(0.0);

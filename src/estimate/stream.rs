@@ -168,6 +168,11 @@ pub(crate) struct CommandWalker<'a> {
 }
 
 impl CommandWalker<'_> {
+    /// Mean over the next `h_s` seconds, then moves there.
+    pub(crate) fn mean_over(&mut self, h_s: f64) -> f64 {
+        self.mean_until(self.t_s + h_s)
+    }
+
     /// Mean over [previous end, `t1_s`], then moves there.
     pub(crate) fn mean_until(&mut self, t1_s: f64) -> f64 {
         let t0 = self.t_s;
