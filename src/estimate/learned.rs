@@ -252,15 +252,15 @@ impl LearnedPredictor {
     }
 
     fn hindcast(&mut self, s: f64, actual: VerticalState) {
-        let horizon = self.typical_age_s;
-        let start_s = s - horizon;
+        // Start from a sample really received (not an interpolated point: on sparse
+        // telemetry interpolation would flatter every model) about one typical age earlier.
         let r = &self.received;
+        let Some((start_s, start)) = r.samples.at_or_before(s - self.typical_age_s) else {
+            return;
+        };
         if r.samples.oldest_time_s().is_none_or(|t| t > start_s - 0.2) {
             return;
         }
-        let Some(start) = r.samples.at(start_s) else {
-            return;
-        };
         let alpha = 1.0 - (-self.cfg.hindcast_interval_s / self.cfg.hindcast_time_constant_s).exp();
         let mut mse = self.hindcast_mse.unwrap_or([[f64::NAN; 3]; CANDIDATES]);
         for (i, row) in mse.iter_mut().enumerate() {

@@ -359,3 +359,80 @@ fn default_predictor_wins_on_the_untuned_airframe() {
         }
     }
 }
+
+/// The real ArduCopter log (`data/arducopter-flight-v1.tlog`): its GLOBAL_POSITION_INT
+/// altitude and climb (a_y from the climb's differences) as the truth, at the log's own rate,
+/// through the paper's hold delay, no commands. The default predictor must not be worse than
+/// the raw delayed stream on any state (a predictor that cannot help must not harm).
+#[test]
+fn default_predictor_does_not_harm_on_a_real_flight_log() {
+    use mavlink::dialects::ardupilotmega::MavMessage;
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/data/arducopter-flight-v1.tlog"
+    );
+    let mut reader = crate::replay::tlog::TlogReader::open(std::path::Path::new(path)).unwrap();
+    let mut truth: Vec<(f64, VerticalState)> = Vec::new();
+    while let Some(record) = reader.next_record().unwrap() {
+        if let Some(MavMessage::GLOBAL_POSITION_INT(m)) =
+            crate::proto::decode_ardupilot(&record.frame)
+        {
+            let t = m.time_boot_ms as f64 / 1000.0;
+            if truth.last().is_none_or(|&(t0, _)| t > t0) {
+                truth.push((
+                    t,
+                    VerticalState {
+                        altitude_m: m.relative_alt as f64 / 1000.0,
+                        climb_m_s: -(m.vz as f64) / 100.0,
+                        accel_m_s2: 0.0,
+                    },
+                ));
+            }
+        }
+    }
+    assert!(truth.len() > 1000, "{} position samples", truth.len());
+    for i in 1..truth.len() {
+        let (t0, x0) = truth[i - 1];
+        let (t1, x1) = &mut truth[i];
+        x1.accel_m_s2 = (x1.climb_m_s - x0.climb_m_s) / (*t1 - t0);
+    }
+    let kinds = [PredictorKind::None, PredictorKind::default_causal()];
+    let cfg = EstimatorConfig::default();
+    let mut predictors: Vec<_> = kinds
+        .iter()
+        .map(|&k| build(k, &cfg, truth[0].1, 0.6).unwrap())
+        .collect();
+    let knots = hold_delays(12345, 100_000);
+    let t_start = truth[0].0;
+    let mut newest = 0;
+    let mut acc = [[0.0; 3]; 2];
+    let mut fallback_steps = 0usize;
+    for (k, &(t, x)) in truth.iter().enumerate() {
+        let tau = knots[(((t - t_start) / 0.5) as usize).min(knots.len() - 1)];
+        while newest < k && truth[newest + 1].0 <= t - tau {
+            newest += 1;
+        }
+        let (s, sample) = truth[newest];
+        for (p, a) in predictors.iter_mut().zip(acc.iter_mut()) {
+            p.on_sample(s, sample);
+            let y = p.predict(t);
+            a[0] += (y.altitude_m - x.altitude_m).powi(2);
+            a[1] += (y.climb_m_s - x.climb_m_s).powi(2);
+            a[2] += (y.accel_m_s2 - x.accel_m_s2).powi(2);
+        }
+        fallback_steps += usize::from(predictors[1].diagnostics().fallback);
+    }
+    let n = truth.len() as f64;
+    let rms = acc.map(|a| a.map(|v| (v / n).sqrt()));
+    print_rms('L', "none", &rms[0]);
+    print_rms('L', kinds[1].name(), &rms[1]);
+    println!("fallback on {fallback_steps} of {} steps", truth.len());
+    for s in 0..3 {
+        assert!(
+            rms[1][s] <= rms[0][s],
+            "state {s}: {:?} vs none {:?}",
+            rms[1],
+            rms[0]
+        );
+    }
+}

@@ -51,6 +51,12 @@ impl SampleHistory {
         self.samples.front().map(|&(t, _)| t)
     }
 
+    /// The newest sample taken at or before `t_s`.
+    pub(crate) fn at_or_before(&self, t_s: f64) -> Option<(f64, VerticalState)> {
+        let i = self.samples.partition_point(|&(t, _)| t <= t_s);
+        (i > 0).then(|| self.samples[i - 1])
+    }
+
     /// Linear interpolation of the history at `t_s`, clamped to the ends.
     pub(crate) fn at(&self, t_s: f64) -> Option<VerticalState> {
         let (first_t, first) = *self.samples.front()?;
