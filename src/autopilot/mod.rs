@@ -13,16 +13,19 @@
 //!   sim leaves the flight envelope (see "Failure" below).
 //! - `poll_transmit() -> Option<Vec<u8>>`: the next downlink frame (MAVLink 2).
 //! - `next_deadline_s()`: the `now_s` at which `advance` next has a frame to emit.
-//! - `truth()`, `applied_command_m_s2()`, `stats()`, `failure()`.
+//! - `truth()`, `applied_command_m_s2()`, `stats()`, `failure()`, `param(Param)`,
+//!   `stream_interval_s(StreamKind)`; `AutopilotConfig::formation_member(sysid)` for N vehicles.
 //!
 //! Behaviour: HEARTBEAT (MAV_TYPE_FIXED_WING, MAV_AUTOPILOT_GENERIC, armed + manual input +
 //! stabilised — the aircraft is airborne — MAV_STATE_ACTIVE, mavlink_version 3) and SYS_STATUS at
 //! 1 Hz, VFR_HUD at 10 Hz, SYSTEM_TIME, ATTITUDE, GLOBAL_POSITION_INT, LOCAL_POSITION_NED,
-//! ALTITUDE, HIGHRES_IMU and UCAV_STATE at 50 Hz; MAV_CMD_SET_MESSAGE_INTERVAL /
+//! ALTITUDE, HIGHRES_IMU and UCAV_STATE at 50 Hz, EXTENDED_SYS_STATE (in air) at 1 Hz,
+//! HOME_POSITION (the origin) on request; MAV_CMD_SET_MESSAGE_INTERVAL /
 //! GET_MESSAGE_INTERVAL / REQUEST_MESSAGE / REQUEST_AUTOPILOT_CAPABILITIES /
 //! REQUEST_PROTOCOL_VERSION / COMPONENT_ARM_DISARM via COMMAND_LONG or COMMAND_INT, every other
 //! command ACKed UNSUPPORTED (even ids the dialect does not know); the parameter protocol over
-//! [`params::Param`]; a mission protocol with zero items; TIMESYNC. Pilot commands
+//! [`Param`] (CAS_KQ, CAS_KA, CAS_KI, CAS_KP, CAS_KFF — the live CAS gains — CMD_TIMEOUT_S,
+//! MAN_ACC_MAX; REAL32); a mission protocol with zero items; TIMESYNC (tc1 = vehicle ns). Pilot commands
 //! (SET_POSITION_TARGET_LOCAL_NED acceleration-only, MANUAL_CONTROL x axis, UCAV_ACCEL_COMMAND)
 //! set a_yc; one older than `command_timeout_s` falls back to a_yc = 0. Only frames addressed to
 //! us (target 0 or ours) are acted on; every frame is counted in [`AutopilotStats`].
@@ -70,6 +73,8 @@ pub const ACCEL_ONLY_TYPE_MASK: u16 = 3135;
 const MANUAL_FULL_SCALE: f64 = 1000.0;
 /// Downlink frames held when nobody polls; the oldest are dropped (and counted) beyond this.
 const OUTBOX_LIMIT: usize = 4096;
+/// Pilot commands held for a time the sim has not reached yet.
+const PENDING_COMMANDS_LIMIT: usize = 256;
 /// A stream that falls further behind than this (a stalled caller) skips the missed samples
 /// instead of emitting them in a burst.
 const CATCH_UP_WINDOW_S: f64 = 0.5;
@@ -100,6 +105,24 @@ pub struct AutopilotConfig {
     pub origin_lon_deg: f64,
     /// Track heading, degrees clockwise from north.
     pub heading_deg: f64,
+}
+
+/// North spacing of formation members' starting points (issue 5's many vehicles).
+pub const FORMATION_SPACING_M: f64 = 300.0;
+
+impl AutopilotConfig {
+    /// Member `sysid` (1, 2, …) of a formation: the default vehicle with that system id, its
+    /// track starting `FORMATION_SPACING_M` north of the previous member's, so a ground station
+    /// shows the vehicles side by side instead of on top of each other.
+    pub fn formation_member(sysid: u8) -> AutopilotConfig {
+        let base = AutopilotConfig::default();
+        let offset_m = f64::from(sysid.saturating_sub(1)) * FORMATION_SPACING_M;
+        AutopilotConfig {
+            sysid,
+            origin_lat_deg: base.origin_lat_deg + (offset_m / EARTH_RADIUS_M).to_degrees(),
+            ..base
+        }
+    }
 }
 
 impl Default for AutopilotConfig {
@@ -520,7 +543,12 @@ impl SimAutopilot {
         if t_s <= self.vehicle.time_s() + TIME_EPS_S {
             self.active_command = Some(command);
         } else {
-            // The sim has not reached the arrival time yet: apply it when it does.
+            // The sim has not reached the arrival time yet: apply it when it does. A flood
+            // between two `advance` calls keeps only the newest (the older ones are superseded
+            // within a step anyway).
+            if self.pending_commands.len() >= PENDING_COMMANDS_LIMIT {
+                self.pending_commands.pop_front();
+            }
             self.pending_commands.push_back(command);
         }
     }
@@ -594,13 +622,14 @@ impl SimAutopilot {
     fn emit_due(&mut self, t_s: f64, now_vehicle_s: f64) {
         let mut due = std::mem::take(&mut self.due_scratch);
         due.clear();
-        // Samples older than the catch-up window are skipped, not sent in a burst.
-        let lag_s = (now_vehicle_s - t_s).max(0.0);
-        self.stats.stream_samples_skipped += self.streams.take_due(
-            t_s,
-            CATCH_UP_WINDOW_S.max(lag_s + CATCH_UP_WINDOW_S),
-            &mut due,
-        );
+        self.stats.stream_samples_skipped +=
+            self.streams.take_due(t_s, CATCH_UP_WINDOW_S, &mut due);
+        // Samples older than the catch-up window (a stalled caller) are dropped, not burst.
+        if now_vehicle_s - t_s > CATCH_UP_WINDOW_S {
+            self.stats.stream_samples_skipped += due.len() as u64;
+            self.due_scratch = due;
+            return;
+        }
         let state = self.vehicle.state();
         self.integrate_track(&state);
         for &kind in &due {
