@@ -52,6 +52,15 @@ fn time_run(s: &ExperimentSpec, reps: usize) -> f64 {
 }
 
 fn main() {
+    // `cargo test --all-targets` runs bench binaries without `--bench`: a smoke run only.
+    if !std::env::args().any(|a| a == "--bench") {
+        let mut smoke = spec("ucav-a", PredictorKind::ALL.to_vec());
+        smoke.duration_s = Some(2.0);
+        let r = run_experiment(&smoke, &mut |_| {}).expect("paper scenario runs");
+        assert_eq!(r.errors.len(), PredictorKind::ALL.len());
+        println!("paper_scenario: smoke run ok (use `cargo bench --bench paper_scenario`)");
+        return;
+    }
     let quick = std::env::args().any(|a| a == "--quick");
     let reps = if quick { 1 } else { 5 };
     let mut rows = Vec::new();
