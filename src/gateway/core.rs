@@ -200,6 +200,8 @@ pub struct GatewayCore {
     compensate: bool,
     compensator: Compensator,
     samples: SampleAssembler,
+    /// Released sample-only frames (UCAV_STATE, HIGHRES_IMU) not yet fed to the predictor.
+    deferred_samples: Vec<Vec<u8>>,
     /// MSL altitude of LOCAL_POSITION_NED's origin, from a GLOBAL_POSITION_INT / LOCAL_POSITION_NED
     /// pair with the same time_boot_ms.
     local_origin_m: Option<f64>,
@@ -279,6 +281,7 @@ impl GatewayCore {
             compensate: options.compensate,
             compensator,
             samples: SampleAssembler::default(),
+            deferred_samples: Vec::new(),
             local_origin_m: None,
             last_global_alt: None,
             verifier: options.signing_key.clone().map(SigningVerifier::new),
@@ -455,6 +458,7 @@ impl GatewayCore {
         self.run_builtin_vehicle(now_s);
         self.run_pilot(now_s);
         self.release_due(now_s);
+        self.apply_deferred_samples();
         if now_s >= self.next_prediction_s {
             self.emit_prediction(now_s);
             self.next_prediction_s =
@@ -567,6 +571,7 @@ impl GatewayCore {
         {
             // The vehicle starts using the command now: the gateway knows the uplink delay.
             let t = self.vehicle_time_s(requested_release_s);
+            self.apply_deferred_samples();
             self.compensator.on_command(t, u);
         }
         match &mut self.vehicle {
@@ -616,24 +621,40 @@ impl GatewayCore {
             CrcCheck::Valid => {}
         }
         let msgid = view.msgid();
-        let observed = rewrite::is_vertical_message(msgid)
-            || msgid == ucav::HIGHRES_IMU_DATA::ID
-            || msgid == ucav::UCAV_STATE_DATA::ID;
-        let mut out = None;
-        if observed && let Some(msg) = proto::decode(&view) {
-            self.learn_local_origin(&msg);
-            if let Some(sample) = self.samples.sample(&msg)
-                && let Err(e) = self.compensator.on_sample(sample)
-            {
-                warn!(error = %e, "predictor failed");
-            }
-            if rewrite::is_vertical_message(msgid) {
-                out = self.rewrite(now_s, &view, &msg);
+        if msgid == ucav::HIGHRES_IMU_DATA::ID || msgid == ucav::UCAV_STATE_DATA::ID {
+            // Sent as it is: the predictor learns from it after the send, before it is next
+            // asked (the release of the frames behind it is not held up by its update).
+            self.deferred_samples.push(frame.clone());
+        } else if rewrite::is_vertical_message(msgid)
+            && let Some(msg) = proto::decode(&view)
+        {
+            self.apply_deferred_samples();
+            self.observe(&msg);
+            if let Some(bytes) = self.rewrite(now_s, &view, &msg) {
+                return bytes;
             }
         }
-        match out {
-            Some(bytes) => bytes,
-            None => self.sign_builtin(now_s, &view, tag).unwrap_or(frame),
+        self.sign_builtin(now_s, &view, tag).unwrap_or(frame)
+    }
+
+    /// What a released downlink message tells the predictor.
+    fn observe(&mut self, msg: &MavMessage) {
+        self.learn_local_origin(msg);
+        if let Some(sample) = self.samples.sample(msg)
+            && let Err(e) = self.compensator.on_sample(sample)
+        {
+            warn!(error = %e, "predictor failed");
+        }
+    }
+
+    /// Feeds the predictor the frames released (and sent) since it was last asked, in order.
+    fn apply_deferred_samples(&mut self) {
+        for frame in std::mem::take(&mut self.deferred_samples) {
+            if let Ok(view) = FrameView::new(&frame)
+                && let Some(msg) = proto::decode(&view)
+            {
+                self.observe(&msg);
+            }
         }
     }
 
@@ -739,6 +760,7 @@ impl GatewayCore {
     }
 
     fn emit_prediction(&mut self, now_s: f64) {
+        self.apply_deferred_samples();
         let vehicle_now = self.vehicle_time_s(now_s);
         let Some(newest) = self.compensator.newest() else {
             return;
@@ -1166,6 +1188,44 @@ mod tests {
             let view = FrameView::new(f).unwrap();
             assert!(verifier.verify(&view, UNIX_ZERO_S + 1.0).is_ok());
         }
+    }
+
+    /// With a key, everything the ground station gets from the built-in vehicle and the gateway
+    /// is signed, rewritten frames included, and the signed pilot commands fly the vehicle.
+    #[test]
+    fn builtin_vehicle_with_a_key_signs_everything_it_sends() {
+        let key = SigningKey::from_passphrase("k");
+        let mut o = CoreOptions::new(
+            vec![UdpEndpoint::Out(addr(GCS_OUT))],
+            VehicleSetup::Builtin(Box::new(builtin_vehicle("ucav-a", UNIX_ZERO_S).unwrap())),
+            LinkProfile::load("paper").unwrap(),
+        );
+        o.pilot = PilotKind::Paper;
+        o.signing_key = Some(key.clone());
+        o.unix_time_at_zero_s = UNIX_ZERO_S;
+        let mut core = GatewayCore::new(o).unwrap();
+        let mut out = Vec::new();
+        run_until(&mut core, 5.0, &mut out);
+        let mut verifier = SigningVerifier::new(key);
+        let mut rewritten_seen = 0;
+        for t in out.iter().filter(|t| t.dest == gcs_out()) {
+            let view = FrameView::new(&t.bytes).unwrap();
+            assert!(
+                verifier.verify(&view, UNIX_ZERO_S + 5.0).is_ok(),
+                "msgid {} from {}/{}",
+                view.msgid(),
+                view.sysid(),
+                view.compid()
+            );
+            rewritten_seen += usize::from(view.msgid() == rewrite::MSG_GLOBAL_POSITION_INT);
+        }
+        assert!(rewritten_seen > 100);
+        assert!(core.report().downlink.frames_rewritten > 100);
+        let truth = core.builtin_truth().unwrap();
+        assert!(
+            truth.applied_command_m_s2 != 0.0,
+            "signed pilot commands were accepted"
+        );
     }
 
     #[test]
