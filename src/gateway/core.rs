@@ -1082,6 +1082,20 @@ mod tests {
     }
 
     #[test]
+    fn vehicle_clock_takes_the_least_delayed_offset_and_resets_on_reboot() {
+        let mut c = VehicleClock::default();
+        // Vehicle booted 100 s before the gateway started; transit jitter 0–5 ms.
+        for (k, jitter) in [0.004, 0.0, 0.005, 0.001].iter().enumerate() {
+            let now = 1.0 + k as f64 * 0.02;
+            c.observe(now, now + 100.0 - jitter);
+        }
+        assert!((c.offset_s().unwrap() - 100.0).abs() < 1e-6);
+        // A reboot: the vehicle's clock restarts near zero.
+        c.observe(2.0, 0.5);
+        assert!((c.offset_s().unwrap() - (0.5 - 2.0)).abs() < 1e-12);
+    }
+
+    #[test]
     fn downlink_released_fifo_at_entry_plus_delay() {
         let delay_s = 0.05;
         let mut core = external_core(constant_link(0.0, delay_s), None);
