@@ -1089,7 +1089,8 @@ mod tests {
             let now = 1.0 + k as f64 * 0.02;
             c.observe(now, now + 100.0 - jitter);
         }
-        assert!((c.offset_s().unwrap() - 100.0).abs() < 1e-6);
+        // Within the drift allowance (100 ppm) of the best sample.
+        assert!((c.offset_s().unwrap() - 100.0).abs() < 1e-5);
         // A reboot: the vehicle's clock restarts near zero.
         c.observe(2.0, 0.5);
         assert!((c.offset_s().unwrap() - (0.5 - 2.0)).abs() < 1e-12);
