@@ -323,17 +323,22 @@ impl GatewayCore {
     }
 
     /// A datagram from a ground station or the external vehicle.
-    pub fn handle_datagram(&mut self, now_s: f64, from: Peer, datagram: &[u8]) {
-        let now_s = self.advance_clock(now_s);
+    ///
+    /// `received_s` is when the datagram arrived; it may lie just before releases the core has
+    /// already made (the shell sends what is due before it hands over what came meanwhile), and
+    /// the link delay counts from it.
+    pub fn handle_datagram(&mut self, received_s: f64, from: Peer, datagram: &[u8]) {
+        let now_s = self.advance_clock(received_s);
+        let entry_s = received_s;
         match from {
-            Peer::Gcs { endpoint, addr } => self.gcs_ingress(now_s, endpoint, addr, datagram),
+            Peer::Gcs { endpoint, addr } => self.gcs_ingress(entry_s, endpoint, addr, datagram),
             Peer::Vehicle(addr) => {
                 if let Vehicle::External { addr: known, .. } = &mut self.vehicle {
                     if *known != Some(addr) {
                         info!(vehicle = %addr, "vehicle heard");
                     }
                     *known = Some(addr);
-                    self.vehicle_ingress(now_s, datagram, TAG_VEHICLE);
+                    self.vehicle_ingress(entry_s, datagram, TAG_VEHICLE);
                 } else {
                     debug!(%addr, "datagram for an external vehicle while the vehicle is built in");
                 }

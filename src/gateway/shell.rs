@@ -306,6 +306,12 @@ fn release_loop(
                 Err(_) => break,
             },
         };
+        // What is due goes out first; datagrams that came during the final sleep keep their
+        // receive time, so handing them over a few µs later costs them nothing.
+        let due_s = secs(Instant::now());
+        while core.release_next(due_s) {
+            out.flush(&mut core);
+        }
         // Everything already waiting goes in before the timers run.
         for event in first
             .into_iter()
