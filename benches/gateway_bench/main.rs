@@ -250,17 +250,8 @@ fn sweep(
 fn run(options: &Options) -> Result<(), String> {
     let io = |e: std::io::Error| e.to_string();
     let mut results = serde_json::Map::new();
-    let mut table: Vec<(String, BTreeMap<String, String>)> = Vec::new();
-    let mut row = |metric: &str, column: &str, value: String| {
-        if let Some((_, cells)) = table.iter_mut().find(|(m, _)| m == metric) {
-            cells.insert(column.to_string(), value);
-        } else {
-            table.push((
-                metric.to_string(),
-                BTreeMap::from([(column.to_string(), value)]),
-            ));
-        }
-    };
+    let mut timer_table = Table::default();
+    let mut table = Table::default();
     let run_s = options.run_s();
     let mut run_id = 0u16;
 
@@ -284,12 +275,12 @@ fn run(options: &Options) -> Result<(), String> {
                 let us = |p| percentile(&late, p).map_or(f64::NAN, |ns| ns as f64 / 1e3);
                 let reordered_pct = 100.0 * report.reordered as f64 / late.len().max(1) as f64;
                 let label = format!("{:.0}k/s", rate / 1e3);
-                row(
+                timer_table.set(
                     &format!("timer lateness p50/p99 µs, {label}"),
                     report.scheduler,
                     format!("{:.0} / {:.0}", us(50.0), us(99.0)),
                 );
-                row(
+                timer_table.set(
                     &format!("timer reordered %, {label}"),
                     report.scheduler,
                     format!("{reordered_pct:.1}"),
@@ -322,7 +313,7 @@ fn run(options: &Options) -> Result<(), String> {
         eprintln!("{column}: sweep");
         let drain = Duration::from_millis(200) + kind.max_delay();
         let (runs, best) = sweep(&sink, &target, &mut run_id, run_s, drain).map_err(io)?;
-        row(
+        table.set(
             "highest rate with < 1 % loss (frames/s)",
             &column,
             best.map_or("< 10k".into(), |r| format!("{:.0}k", r / 1e3)),
@@ -341,7 +332,7 @@ fn run(options: &Options) -> Result<(), String> {
         )
         .map_err(io)?;
         if let Some(cpu) = cpu_run.cpu_us_per_frame {
-            row("CPU per frame at 50k/s (µs)", &column, format!("{cpu:.2}"));
+            table.set("CPU per frame at 50k/s (µs)", &column, format!("{cpu:.2}"));
         }
         let mut entry = json!({
             "sweep": runs.iter().map(RunFigures::to_json).collect::<Vec<_>>(),
@@ -368,7 +359,7 @@ fn run(options: &Options) -> Result<(), String> {
             if kind == TargetKind::Direct {
                 baseline_p50_us = Some(lat.latency_p50_us);
             }
-            row(
+            table.set(
                 "latency p50/p99 at 10k/s, zero delay (µs)",
                 &column,
                 format!(
@@ -399,7 +390,7 @@ fn run(options: &Options) -> Result<(), String> {
             let fig = measure(&sink, &target, run_id, spec, drain).map_err(io)?;
             let delay_us = CONSTANT_DELAY_MS * 1e3;
             let label = format!("{:.0}k/s", rate / 1e3);
-            row(
+            table.set(
                 &format!("external latency − {CONSTANT_DELAY_MS} ms p50/p99 at {label} (µs)"),
                 &target.name,
                 format!(
@@ -408,7 +399,7 @@ fn run(options: &Options) -> Result<(), String> {
                     fig.latency_p99_us - delay_us
                 ),
             );
-            row(
+            table.set(
                 &format!("reordered at {label}, constant delay (%)"),
                 &target.name,
                 format!("{:.2}", fig.reordered_pct),
@@ -416,7 +407,7 @@ fn run(options: &Options) -> Result<(), String> {
             let stats = target.stop_and_read_stats();
             let release = targets::release_error_summary(&stats);
             if let Some((p50, p99)) = release {
-                row(
+                table.set(
                     &format!("release error p50/p99 at {label} (gateway stats, µs)"),
                     &target.name,
                     format!("{p50:.0} / {p99:.0}"),
@@ -444,7 +435,7 @@ fn run(options: &Options) -> Result<(), String> {
         let report = run.finish(Duration::ZERO);
         if let (Some(b), Some(a)) = (before, after) {
             let cpu_pct = 100.0 * (a.cpu_s - b.cpu_s) / window_s;
-            row(
+            table.set(
                 "built-in vehicle, default rates: CPU % / peak RSS MiB",
                 &target.name,
                 format!("{cpu_pct:.1} / {:.1}", a.peak_rss_kib as f64 / 1024.0),
@@ -461,7 +452,8 @@ fn run(options: &Options) -> Result<(), String> {
         }
     }
 
-    print_table(&table);
+    timer_table.print();
+    table.print();
     let doc = json!({
         "benchmark": "gateway_bench", "quick": options.quick,
         "machine": machine_note(), "results": results,
@@ -475,58 +467,76 @@ fn run(options: &Options) -> Result<(), String> {
     Ok(())
 }
 
-fn print_table(table: &[(String, BTreeMap<String, String>)]) {
-    let mut columns: Vec<String> = Vec::new();
-    for (_, cells) in table {
-        for c in cells.keys() {
-            if !columns.contains(c) {
-                columns.push(c.clone());
+/// Rows of metrics, columns in the order they were first filled.
+#[derive(Default)]
+struct Table {
+    columns: Vec<String>,
+    rows: Vec<(String, BTreeMap<String, String>)>,
+}
+
+impl Table {
+    fn set(&mut self, metric: &str, column: &str, value: String) {
+        if !self.columns.iter().any(|c| c == column) {
+            self.columns.push(column.to_string());
+        }
+        match self.rows.iter_mut().find(|(m, _)| m == metric) {
+            Some((_, cells)) => {
+                cells.insert(column.to_string(), value);
             }
+            None => self.rows.push((
+                metric.to_string(),
+                BTreeMap::from([(column.to_string(), value)]),
+            )),
         }
     }
-    let metric_w = table
-        .iter()
-        .map(|(m, _)| m.chars().count())
-        .max()
-        .unwrap_or(6);
-    let widths: Vec<usize> = columns
-        .iter()
-        .map(|c| {
-            table
-                .iter()
-                .filter_map(|(_, cells)| cells.get(c))
-                .map(|v| v.chars().count())
-                .chain([c.chars().count()])
-                .max()
-                .unwrap_or(4)
-        })
-        .collect();
-    let line = |first: &str, cells: Vec<&str>| {
-        let mut s = format!("| {first:<metric_w$} |");
-        for (cell, w) in cells.iter().zip(&widths) {
-            s += &format!(" {cell:>w$} |");
+
+    fn print(&self) {
+        if self.rows.is_empty() {
+            return;
         }
-        s
-    };
-    println!();
-    println!(
-        "{}",
-        line("metric", columns.iter().map(String::as_str).collect())
-    );
-    let rule: Vec<String> = widths.iter().map(|w| "-".repeat(*w)).collect();
-    println!(
-        "{}",
-        line(
-            &"-".repeat(metric_w),
-            rule.iter().map(String::as_str).collect()
-        )
-    );
-    for (metric, cells) in table {
-        let row: Vec<&str> = columns
+        let metric_w = self.rows.iter().map(|(m, _)| m.chars().count()).max();
+        let metric_w = metric_w.unwrap_or(6).max(6);
+        let widths: Vec<usize> = self
+            .columns
             .iter()
-            .map(|c| cells.get(c).map_or("", String::as_str))
+            .map(|c| {
+                self.rows
+                    .iter()
+                    .filter_map(|(_, cells)| cells.get(c))
+                    .map(|v| v.chars().count())
+                    .chain([c.chars().count()])
+                    .max()
+                    .unwrap_or(4)
+            })
             .collect();
-        println!("{}", line(metric, row));
+        let line = |first: &str, cells: Vec<&str>| {
+            let mut s = format!("| {first:<metric_w$} |");
+            for (cell, w) in cells.iter().zip(&widths) {
+                s += &format!(" {cell:>w$} |");
+            }
+            s
+        };
+        println!();
+        println!(
+            "{}",
+            line("metric", self.columns.iter().map(String::as_str).collect())
+        );
+        let rule: Vec<String> = widths.iter().map(|w| "-".repeat(*w)).collect();
+        println!(
+            "{}",
+            line(
+                &"-".repeat(metric_w),
+                rule.iter().map(String::as_str).collect()
+            )
+        );
+        for (metric, cells) in &self.rows {
+            let row = self
+                .columns
+                .iter()
+                .map(|c| cells.get(c).map_or("", String::as_str))
+                .collect();
+            println!("{}", line(metric, row));
+        }
     }
 }
 
