@@ -51,6 +51,12 @@ impl SampleHistory {
         self.samples.front().map(|&(t, _)| t)
     }
 
+    /// The newest sample taken at or before `t_s`.
+    pub(crate) fn at_or_before(&self, t_s: f64) -> Option<(f64, VerticalState)> {
+        let i = self.samples.partition_point(|&(t, _)| t <= t_s);
+        (i > 0).then(|| self.samples[i - 1])
+    }
+
     /// Linear interpolation of the history at `t_s`, clamped to the ends.
     pub(crate) fn at(&self, t_s: f64) -> Option<VerticalState> {
         let (first_t, first) = *self.samples.front()?;
@@ -168,6 +174,11 @@ pub(crate) struct CommandWalker<'a> {
 }
 
 impl CommandWalker<'_> {
+    /// Mean over the next `h_s` seconds, then moves there.
+    pub(crate) fn mean_over(&mut self, h_s: f64) -> f64 {
+        self.mean_until(self.t_s + h_s)
+    }
+
     /// Mean over [previous end, `t1_s`], then moves there.
     pub(crate) fn mean_until(&mut self, t1_s: f64) -> f64 {
         let t0 = self.t_s;
