@@ -4,7 +4,8 @@
 //! 1000-flight campaign, and writes `target/bench/sweep.json`.
 //!
 //! `cargo bench --bench sweep` (40 flights); `-- --flights 1000 --threads 2` for the full
-//! campaign; `--duration S` shortens the flights.
+//! campaign; `--duration S` shortens the flights; `--predictors none` (or a list) changes what
+//! each flight carries.
 use std::time::Instant;
 
 use ucavlink::estimate::{EstimatorConfig, PredictorKind};
@@ -31,7 +32,7 @@ fn flag<T: std::str::FromStr>(args: &[String], name: &str) -> Option<T> {
         .and_then(|v| v.parse().ok())
 }
 
-fn campaign(flights: usize, duration_s: f64) -> Campaign {
+fn campaign(flights: usize, duration_s: f64, predictors: Vec<PredictorKind>) -> Campaign {
     Campaign {
         airframes: vec![
             load_airframe("ucav-a").expect("built-in airframe"),
@@ -40,10 +41,7 @@ fn campaign(flights: usize, duration_s: f64) -> Campaign {
         links: vec![LinkProfile::load("paper").expect("built-in link")],
         scenario: Scenario::load("paper").expect("built-in scenario"),
         estimator: EstimatorConfig::default(),
-        predictors: PredictorKind::ALL
-            .into_iter()
-            .filter(|k| k.is_causal())
-            .collect(),
+        predictors,
         seeds: (1..=flights.div_ceil(2) as u64).collect(),
         duration_s: Some(duration_s),
         window_start_s: 3.0,
@@ -57,9 +55,20 @@ fn main() {
     let threads: Vec<usize> = flag::<String>(&args, "--threads")
         .map(|t| t.split(',').filter_map(|n| n.trim().parse().ok()).collect())
         .unwrap_or_else(|| vec![1, 2]);
-    let c = campaign(flights, duration_s);
+    // `--predictors none` measures the simulation and link alone (the floor of a flight).
+    let predictors = match flag::<String>(&args, "--predictors") {
+        Some(list) => list
+            .split(',')
+            .map(|n| PredictorKind::parse(n).expect("a predictor name"))
+            .collect(),
+        None => PredictorKind::ALL
+            .into_iter()
+            .filter(|k| k.is_causal())
+            .collect(),
+    };
+    let c = campaign(flights, duration_s, predictors);
     println!(
-        "sweep: {} flights (2 airframes × paper link × {} seeds), {} causal predictors, {duration_s} s each",
+        "sweep: {} flights (2 airframes × paper link × {} seeds), {} predictors, {duration_s} s each",
         c.len(),
         c.seeds.len(),
         c.predictors.len()
