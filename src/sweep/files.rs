@@ -273,3 +273,61 @@ pub fn merge(dirs: &[PathBuf]) -> Result<(CampaignFile, Vec<RunRow>), SweepError
     rows.sort_by_key(|r| r.run);
     Ok((CampaignFile::new(first.manifest, ShardSpec::WHOLE), rows))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(run: usize, predictor: PredictorKind, x: f64) -> RunRow {
+        let stat = |rms: f64| ErrorStat {
+            rms,
+            max: rms * 3.0,
+        };
+        RunRow {
+            run,
+            airframe: "UCAV-A".into(),
+            link: "paper".into(),
+            seed: 1000 + run as u64,
+            predictor,
+            errors: StateErrors {
+                altitude_m: stat(x),
+                climb_m_s: stat(x / 7.0),
+                accel_m_s2: stat(-0.0),
+            },
+        }
+    }
+
+    #[test]
+    fn runs_csv_reads_back_to_the_same_rows_and_bytes() {
+        let dir = std::env::temp_dir().join(format!("ucavlink-sweep-csv-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let rows = vec![
+            row(0, PredictorKind::None, 0.1 + 0.2),
+            row(0, PredictorKind::Learned, 1e-300),
+            row(3, PredictorKind::Paper, f64::NAN),
+            row(3, PredictorKind::AdaptiveSmith, f64::INFINITY),
+        ];
+        let (a, b) = (dir.join("a.csv"), dir.join("b.csv"));
+        write_runs_csv(&a, &rows).unwrap();
+        let back = read_runs_csv(&a).unwrap();
+        write_runs_csv(&b, &back).unwrap();
+        assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+        assert_eq!(back[1], rows[1]);
+        assert!(back[2].errors.altitude_m.rms.is_nan());
+        assert!(
+            std::fs::read_to_string(&a)
+                .unwrap()
+                .contains(",paper,false,")
+        );
+
+        std::fs::write(&b, "run,seed\n").unwrap();
+        assert!(matches!(read_runs_csv(&b), Err(SweepError::Format { .. })));
+        let text = std::fs::read_to_string(&a)
+            .unwrap()
+            .replace("learned", "oracle");
+        std::fs::write(&b, text).unwrap();
+        let err = read_runs_csv(&b).unwrap_err().to_string();
+        assert!(err.contains("b.csv:3"), "names file and line: {err}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}
