@@ -151,8 +151,8 @@ fn run_campaign(args: CampaignArgs) -> Result<()> {
     std::fs::create_dir_all(&out)
         .with_context(|| format!("cannot create output directory {}", out.display()))?;
     eprintln!(
-        "campaign {}: {} flights ({} airframes × {} links × {} seeds), shard {shard}: {} flights",
-        &file.fingerprint[..12],
+        "campaign {}: {} flights ({} airframe(s) × {} link(s) × {} seed(s)), shard {shard}: {} flights",
+        file.fingerprint.get(..12).unwrap_or(&file.fingerprint),
         campaign.len(),
         campaign.airframes.len(),
         campaign.links.len(),
@@ -228,7 +228,7 @@ fn run_merge(args: MergeArgs) -> Result<()> {
     println!(
         "merged {} flights of campaign {}",
         file.flights,
-        &file.fingerprint[..12]
+        file.fingerprint.get(..12).unwrap_or(&file.fingerprint)
     );
     Ok(())
 }

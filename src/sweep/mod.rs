@@ -40,7 +40,8 @@ pub enum SweepError {
     },
     #[error("cannot build a pool of {threads} threads: {message}")]
     Pool { threads: usize, message: String },
-    #[error("cannot read or write {path}: {source}")]
+    /// The io error is the source (anyhow prints the chain), not part of the message.
+    #[error("cannot read or write {path}")]
     Io {
         path: String,
         source: std::io::Error,
