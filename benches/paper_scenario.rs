@@ -3,7 +3,8 @@
 //! each predictor, measured against a truth-only run in the same process.
 //!
 //! `cargo bench --bench paper_scenario` (add `-- --quick` for one repetition). Prints a table
-//! and writes `target/bench/paper_scenario.json`.
+//! and writes `target/bench/paper_scenario.json`. `-- --rms [DIR]` prints the RMS table instead
+//! (and its change against earlier `sim --out DIR/<airframe>` runs).
 use std::time::Instant;
 
 use ucavlink::estimate::{EstimatorConfig, PredictorKind};
@@ -51,8 +52,69 @@ fn time_run(s: &ExperimentSpec, reps: usize) -> f64 {
         .fold(f64::INFINITY, f64::min)
 }
 
+/// `--rms [DIR]`: the RMS table of every predictor on ucav-a/b/c (the behaviour an
+/// optimisation must keep); with DIR (the `--out` of earlier `sim --airframe X` runs, one
+/// subdirectory per airframe, or of `--rms-save DIR`), each RMS's change against
+/// DIR/X/summary.json in %. `--rms-save DIR` writes those files.
+fn rms_table(before_dir: Option<&str>, save_dir: Option<&str>) {
+    let mut worst_pct: f64 = 0.0;
+    for airframe in ["ucav-a", "ucav-b", "ucav-c"] {
+        let r = run_experiment(&spec(airframe, PredictorKind::ALL.to_vec()), &mut |_| {})
+            .expect("paper scenario runs");
+        let before: Option<serde_json::Value> = before_dir.and_then(|d| {
+            let text = std::fs::read_to_string(format!("{d}/{airframe}/summary.json")).ok()?;
+            serde_json::from_str(&text).ok()
+        });
+        if let Some(dir) = save_dir {
+            let errors: serde_json::Map<String, serde_json::Value> = r
+                .predictors
+                .iter()
+                .zip(&r.errors)
+                .map(|(k, e)| (k.name().to_string(), serde_json::json!(e)))
+                .collect();
+            let path = format!("{dir}/{airframe}");
+            let _ = std::fs::create_dir_all(&path);
+            let _ = std::fs::write(
+                format!("{path}/summary.json"),
+                serde_json::json!({ "errors": errors }).to_string(),
+            );
+        }
+        println!("{airframe}: RMS H [m], Vy [m/s], ay [m/s2] (change vs before, %)");
+        for (kind, e) in r.predictors.iter().zip(&r.errors) {
+            let mut line = format!("  {:<16}", kind.name());
+            for (state, stat) in ["H", "Vy", "ay"].iter().zip(e.as_array()) {
+                let old = before
+                    .as_ref()
+                    .and_then(|b| b["errors"][kind.name()][*state]["rms"].as_f64());
+                match old {
+                    Some(old) => {
+                        let pct = (stat.rms - old) / old * 100.0;
+                        worst_pct = worst_pct.max(pct);
+                        line += &format!(" {:>10.4e} ({pct:+.3})", stat.rms);
+                    }
+                    None => line += &format!(" {:>10.4e}", stat.rms),
+                }
+            }
+            println!("{line}");
+        }
+    }
+    if before_dir.is_some() {
+        println!("largest RMS increase: {worst_pct:+.3} %");
+    }
+}
+
 fn main() {
-    let quick = std::env::args().any(|a| a == "--quick");
+    let args: Vec<String> = std::env::args().collect();
+    let value_of = |flag: &str| {
+        let i = args.iter().position(|a| a == flag)?;
+        Some(args.get(i + 1).filter(|a| !a.starts_with("--")).cloned())
+    };
+    let (compare, save) = (value_of("--rms"), value_of("--rms-save"));
+    if compare.is_some() || save.is_some() {
+        rms_table(compare.flatten().as_deref(), save.flatten().as_deref());
+        return;
+    }
+    let quick = args.iter().any(|a| a == "--quick");
     let reps = if quick { 1 } else { 5 };
     let mut rows = Vec::new();
     println!("paper scenario, 100 s at 1 kHz, thread CPU time (best of {reps})");

@@ -3,6 +3,7 @@
 //! propagates a start state over the delay window; [`ModelPredictor`] wraps one as a predictor.
 
 use super::config::{AdaptiveSmithConfig, EstimatorConfig};
+use super::fast::CommandCursor;
 use super::stream::{CommandHistory, Rls, SampleHistory, integrate_accel_model};
 use super::{Predictor, PredictorDiagnostics, PredictorKind, VerticalState};
 
@@ -112,8 +113,9 @@ pub(crate) struct FixedFirstOrder {
 impl Model for FixedFirstOrder {
     fn propagate(&self, r: &Received, start_s: f64, x: VerticalState, now_s: f64) -> VerticalState {
         let t = self.time_constant_s;
+        let mut commands = CommandCursor::new(&r.commands);
         integrate_accel_model(x, start_s, now_s, self.step_s, |time, a| {
-            (r.commands.at(time) - a) / t
+            (commands.at(time) - a) / t
         })
     }
 }
@@ -192,8 +194,9 @@ impl Model for AdaptiveFirstOrder {
 
     fn propagate(&self, r: &Received, start_s: f64, x: VerticalState, now_s: f64) -> VerticalState {
         let (c, b) = self.parameters();
+        let mut commands = CommandCursor::new(&r.commands);
         integrate_accel_model(x, start_s, now_s, self.step_s, |time, a| {
-            c * (r.commands.at(time) - a) + b
+            c * (commands.at(time) - a) + b
         })
     }
 

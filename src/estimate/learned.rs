@@ -5,6 +5,7 @@
 
 use super::baseline::{AdaptiveFirstOrder, ConstantAcceleration, Hold, Model, Received};
 use super::config::{EstimatorConfig, LearnedConfig};
+use super::fast::CommandCursor;
 use super::stream::Rls;
 use super::{Predictor, PredictorDiagnostics, PredictorKind, VerticalState};
 
@@ -42,8 +43,16 @@ impl GridModel {
         phi
     }
 
-    fn slope(&self, phi: &[f64]) -> f64 {
-        phi.iter().zip(&self.rls.theta).map(|(p, t)| p * t).sum()
+    /// θ · regressor(..) without building the regressor (the same sum, in order).
+    fn slope_of(&self, slopes: &[f64], accel_prev: f64, commands: &[f64]) -> f64 {
+        slopes
+            .iter()
+            .chain(std::iter::once(&accel_prev))
+            .chain(commands)
+            .chain(std::iter::once(&1.0))
+            .zip(&self.rls.theta)
+            .map(|(p, t)| p * t)
+            .sum()
     }
 
     pub(crate) fn trained(&self) -> bool {
@@ -107,20 +116,19 @@ impl Model for GridModel {
             .map(|j| accel_at(start_s - j as f64 * dt))
             .collect();
         let mut slopes: Vec<f64> = (0..na).map(|j| (past[j] - past[j + 1]) / dt).collect();
-        let mut commands: Vec<f64> = (1..=nb)
-            .map(|j| {
-                r.commands
-                    .mean(start_s - j as f64 * dt, start_s - (j - 1) as f64 * dt)
-            })
-            .collect();
+        // The cursor reads the commands oldest first (and then forwards over the window).
+        let mut cursor = CommandCursor::new(&r.commands);
+        let mut commands = vec![0.0; nb];
+        for j in (1..=nb).rev() {
+            commands[j - 1] = cursor.mean(start_s - j as f64 * dt, start_s - (j - 1) as f64 * dt);
+        }
         let (mut h, mut v, mut a) = (x.altitude_m, x.climb_m_s, x.accel_m_s2);
         let mut t = start_s;
         while t < now_s {
             // Shift in the command of the step [t, t + Δ).
             commands.rotate_right(1);
-            commands[0] = r.commands.mean(t, t + dt);
-            let phi = self.regressor(&slopes, a, &commands);
-            let d = self.slope(&phi);
+            commands[0] = cursor.mean(t, t + dt);
+            let d = self.slope_of(&slopes, a, &commands);
             let step = dt.min(now_s - t);
             // a is linear over the step: exact kinematics.
             h += v * step + a * step * step / 2.0 + d * step.powi(3) / 6.0;

@@ -16,6 +16,7 @@
 
 mod baseline;
 mod config;
+mod fast;
 mod learned;
 mod rbf;
 #[cfg(test)]

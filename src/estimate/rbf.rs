@@ -6,6 +6,7 @@ use std::collections::VecDeque;
 
 use super::baseline::Received;
 use super::config::{BasisKind, EstimatorConfig, RbfConfig, SignMode};
+use super::fast::{CommandCursor, UniformGaussians};
 use super::stream::{add, integrate_accel_model, lerp_state};
 use super::{Predictor, PredictorDiagnostics, PredictorKind, VerticalState};
 
@@ -18,11 +19,16 @@ pub(crate) struct Basis {
     kind: BasisKind,
     centres: Vec<[f64; 3]>,
     inv_two_sigma2: f64,
+    /// The normalised basis on equally spaced a_y centres: the fast recurrence.
+    uniform: Option<UniformGaussians>,
 }
+
+/// exp(x) is exactly 0 in f64 below this (the smallest subnormal is about e^−744.4).
+const EXP_UNDERFLOW_ARG: f64 = -746.0;
 
 impl Basis {
     pub(crate) fn new(cfg: &RbfConfig, kind: BasisKind) -> Self {
-        let (centres, width) = match kind {
+        let (centres, width): (Vec<[f64; 3]>, f64) = match kind {
             BasisKind::Paper => (
                 cfg.paper_centres_h_m
                     .iter()
@@ -40,10 +46,19 @@ impl Basis {
                 cfg.normalised_width_m_s2,
             ),
         };
+        let inv_two_sigma2 = 1.0 / (2.0 * width * width);
+        let uniform = match kind {
+            BasisKind::Normalised => {
+                let a: Vec<f64> = centres.iter().map(|c| c[2]).collect();
+                UniformGaussians::detect(&a, inv_two_sigma2)
+            }
+            BasisKind::Paper => None,
+        };
         Self {
             kind,
             centres,
-            inv_two_sigma2: 1.0 / (2.0 * width * width),
+            inv_two_sigma2,
+            uniform,
         }
     }
 
@@ -52,6 +67,11 @@ impl Basis {
     }
 
     pub(crate) fn eval(&self, x: &[f64; 3], out: &mut [f64]) {
+        if let Some(uniform) = &self.uniform {
+            let n = out.len().min(self.centres.len());
+            uniform.eval(x[2], &mut out[..n]);
+            return;
+        }
         for (o, c) in out.iter_mut().zip(&self.centres) {
             let d2 = match self.kind {
                 BasisKind::Paper => {
@@ -59,7 +79,13 @@ impl Basis {
                 }
                 BasisKind::Normalised => (x[2] - c[2]).powi(2),
             };
-            *o = (-d2 * self.inv_two_sigma2).exp();
+            let arg = -d2 * self.inv_two_sigma2;
+            // The paper's basis far from its centres: skip exp where it is exactly 0.
+            *o = if arg < EXP_UNDERFLOW_ARG {
+                0.0
+            } else {
+                arg.exp()
+            };
         }
     }
 
@@ -206,7 +232,13 @@ impl Observer {
 
     /// One RK4 step of length `h`; `y0`/`y1` the measurement at the step's ends (linear between),
     /// `u_at` the command at a time offset into the step.
-    pub(crate) fn step(&mut self, h: f64, y0: &[f64; 3], y1: &[f64; 3], u_at: impl Fn(f64) -> f64) {
+    pub(crate) fn step(
+        &mut self,
+        h: f64,
+        y0: &[f64; 3],
+        y1: &[f64; 3],
+        mut u_at: impl FnMut(f64) -> f64,
+    ) {
         let y_mid = [
             0.5 * (y0[0] + y1[0]),
             0.5 * (y0[1] + y1[1]),
@@ -314,6 +346,7 @@ impl Predictor for CausalRbf {
         let n = (span / self.obs_step_s).ceil().max(1.0) as usize;
         let h = span / n as f64;
         let (a0, a1) = (to_array(&y0), to_array(&sample));
+        let mut commands = CommandCursor::new(&self.received.commands);
         for i in 0..n {
             let w0 = i as f64 / n as f64;
             let w1 = (i + 1) as f64 / n as f64;
@@ -325,7 +358,6 @@ impl Predictor for CausalRbf {
                 ]
             };
             let t_start = t0 + i as f64 * h;
-            let commands = &self.received.commands;
             self.observer
                 .step(h, &lerp(w0), &lerp(w1), |dt| commands.at(t_start + dt));
         }
@@ -339,7 +371,7 @@ impl Predictor for CausalRbf {
         let now_s = self.received.horizon_end(s, now_s);
         let obs = &self.observer;
         let sliding = obs.forward_sliding();
-        let commands = &self.received.commands;
+        let mut commands = CommandCursor::new(&self.received.commands);
         let forward = integrate_accel_model(sample, s, now_s, self.step_s, |t, a| {
             let (f, g) = obs.f_g(&[0.0, 0.0, a]);
             f + g * commands.at(t) + sliding
@@ -451,6 +483,7 @@ impl PaperPredictor {
                 a0[2] + w * (a1[2] - a0[2]),
             ]
         };
+        let mut commands = CommandCursor::new(&self.commands);
         for i in 0..n {
             let ts = t0 + i as f64 * h;
             let (ys, ye) = (lerp(i as f64 / n as f64), lerp((i + 1) as f64 / n as f64));
@@ -470,7 +503,6 @@ impl PaperPredictor {
             // χ̂ of Eq. 35 is the observer's own a_y slope (f̂ + ĝ u − v1 − v2 + Γ3 ỹ), taken
             // as its step average.
             let before = self.observer.state[2];
-            let commands = &self.commands;
             self.observer.step(h, &ys, &ye, |dt| commands.at(ts + dt));
             let chi = (self.observer.state[2] - before) / h;
             // Exact over the step: a_y moves linearly with slope χ̂ + K3 (…).

@@ -93,7 +93,7 @@ pub(crate) fn is_finite_state(x: &VerticalState) -> bool {
 /// Pilot commands as a piecewise-constant signal: each value holds from its time on.
 #[derive(Debug, Clone)]
 pub(crate) struct CommandHistory {
-    commands: VecDeque<(f64, f64)>,
+    pub(super) commands: VecDeque<(f64, f64)>,
 }
 
 impl CommandHistory {
@@ -129,22 +129,7 @@ impl CommandHistory {
 
     /// Mean command over [t0, t1] (the exact integral of the piecewise-constant signal).
     pub(crate) fn mean(&self, t0_s: f64, t1_s: f64) -> f64 {
-        if t1_s <= t0_s {
-            return self.at(t0_s);
-        }
-        let mut i = self.commands.partition_point(|&(t, _)| t <= t0_s);
-        let mut value = if i == 0 { 0.0 } else { self.commands[i - 1].1 };
-        let mut t = t0_s;
-        let mut integral = 0.0;
-        while i < self.commands.len() && self.commands[i].0 < t1_s {
-            let (ti, ui) = self.commands[i];
-            integral += value * (ti - t);
-            t = ti;
-            value = ui;
-            i += 1;
-        }
-        integral += value * (t1_s - t);
-        integral / (t1_s - t0_s)
+        super::fast::CommandCursor::new(self).mean(t0_s, t1_s)
     }
 }
 
@@ -155,7 +140,7 @@ pub(crate) fn integrate_accel_model(
     t0_s: f64,
     t1_s: f64,
     max_step_s: f64,
-    accel_rate: impl Fn(f64, f64) -> f64,
+    mut accel_rate: impl FnMut(f64, f64) -> f64,
 ) -> VerticalState {
     let span = t1_s - t0_s;
     if span <= 0.0 {
@@ -164,7 +149,7 @@ pub(crate) fn integrate_accel_model(
     let n = (span / max_step_s).ceil().max(1.0);
     let h = span / n;
     let mut x = [start.altitude_m, start.climb_m_s, start.accel_m_s2];
-    let f = |t: f64, x: &[f64; 3]| [x[1], x[2], accel_rate(t, x[2])];
+    let mut f = |t: f64, x: &[f64; 3]| [x[1], x[2], accel_rate(t, x[2])];
     let mut t = t0_s;
     for _ in 0..n as usize {
         let k1 = f(t, &x);
