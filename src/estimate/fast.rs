@@ -1,6 +1,7 @@
 //! Fast paths of the predictors' hot loops (issue 2): a forward-walking cursor over the
-//! command history (instead of a binary search per RK4 stage) and the Gaussians of a uniform
-//! 1-D RBF grid by a product recurrence (three `exp` per evaluation instead of one per neuron).
+//! command history (instead of a binary search per RK4 stage of the observers) and the
+//! Gaussians of a uniform 1-D RBF grid by a product recurrence (two `exp` per evaluation
+//! instead of one per neuron).
 //! Each computes what the general path computes, to floating-point rounding.
 
 use std::collections::VecDeque;
@@ -55,27 +56,6 @@ impl<'a> CommandCursor<'a> {
     pub(crate) fn at(&mut self, t_s: f64) -> f64 {
         let i = self.seek(t_s);
         if i == 0 { 0.0 } else { self.commands[i - 1].1 }
-    }
-
-    /// [`CommandHistory::mean`], the same operations in the same order.
-    pub(crate) fn mean(&mut self, t0_s: f64, t1_s: f64) -> f64 {
-        if t1_s <= t0_s {
-            return self.at(t0_s);
-        }
-        let c = self.commands;
-        let mut i = self.seek(t0_s);
-        let mut value = if i == 0 { 0.0 } else { c[i - 1].1 };
-        let mut t = t0_s;
-        let mut integral = 0.0;
-        while i < c.len() && c[i].0 < t1_s {
-            let (ti, ui) = c[i];
-            integral += value * (ti - t);
-            t = ti;
-            value = ui;
-            i += 1;
-        }
-        integral += value * (t1_s - t);
-        integral / (t1_s - t0_s)
     }
 }
 
@@ -157,7 +137,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn cursor_answers_like_the_history_forwards_and_backwards() {
+    fn cursor_reads_like_the_history_forwards_and_backwards() {
         let mut h = CommandHistory::new();
         for k in 0..500 {
             let t = k as f64 * 0.001;
@@ -186,33 +166,6 @@ mod tests {
         for &t in &queries {
             let (a, b) = (cursor.at(t), h.at(t));
             assert!(a == b || (a.is_nan() && b.is_nan()), "at({t}): {a} vs {b}");
-        }
-        // The mean as Σ value × overlap of its interval with [t0, t1] (0 before the first).
-        let listed: Vec<(f64, f64)> = h.commands.iter().copied().collect();
-        let reference = |t0: f64, t1: f64| {
-            let mut integral = 0.0;
-            for (i, &(ti, ui)) in listed.iter().enumerate() {
-                let end = listed.get(i + 1).map_or(f64::INFINITY, |&(t, _)| t);
-                integral += ui * (end.min(t1) - ti.max(t0)).max(0.0);
-            }
-            integral / (t1 - t0)
-        };
-        let mut cursor = CommandCursor::new(&h);
-        for (t0, t1) in [
-            (0.1, 0.11),
-            (0.11, 0.12),
-            (0.12, 0.1234),
-            (0.05, 0.2),
-            (-0.5, 0.01),
-            (0.3, 0.3),
-            (0.49, 0.9),
-        ] {
-            let mean = cursor.mean(t0, t1);
-            let expected = if t1 > t0 { reference(t0, t1) } else { h.at(t0) };
-            assert!(
-                (mean - expected).abs() < 1e-12,
-                "mean({t0}, {t1}): {mean} vs {expected}"
-            );
         }
     }
 

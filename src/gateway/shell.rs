@@ -17,7 +17,11 @@ use crate::link::stats::DelayHistogram;
 use super::core::{GatewayCore, Peer, Transmit};
 use super::endpoint::UdpEndpoint;
 use super::stats::GatewayReport;
+use super::tlog::TlogRecorder;
 use super::{GatewayConfig, GatewayError};
+
+/// The last stretch before a deadline is slept with clock_nanosleep, not a channel wait.
+const FINAL_SLEEP: Duration = Duration::from_micros(500);
 
 /// Largest datagram the receivers accept (UDP's limit).
 const MAX_DATAGRAM: usize = 65_536;
@@ -32,6 +36,10 @@ pub struct ShellOptions {
     pub ready_file: Option<PathBuf>,
     pub duration_s: Option<f64>,
     pub rcvbuf_bytes: usize,
+    /// `--tlog DIR`: record what the ground stations saw and sent.
+    pub tlog_dir: Option<PathBuf>,
+    /// Unix time at gateway time 0 (tlog timestamps).
+    pub unix_time_at_zero_s: f64,
 }
 
 /// What the release thread is told.
@@ -65,9 +73,6 @@ pub fn run(config: &GatewayConfig) -> Result<GatewayReport, GatewayError> {
         .duration_since(UNIX_EPOCH)
         .map_or(0.0, |d| d.as_secs_f64());
     let (core_options, shell) = config.resolve(unix_now_s)?;
-    if config.tlog.is_some() {
-        warn!("--tlog is accepted but not recorded by this build of the gateway");
-    }
     let core = GatewayCore::new(core_options)?;
     run_core(core, &shell, config.vehicle.clone())
 }
@@ -143,12 +148,32 @@ fn run_core(
         })
         .collect::<Result<Vec<_>, _>>()?;
 
+    let tlog = match &shell.tlog_dir {
+        Some(dir) => {
+            let rec = TlogRecorder::create(dir, shell.unix_time_at_zero_s)?;
+            info!(file = %rec.path().display(), "recording the ground stations' traffic");
+            Some(rec)
+        }
+        None => None,
+    };
     let (tx, rx) = mpsc::channel::<Event>();
     let start = Instant::now();
+    let unix0 = shell.unix_time_at_zero_s;
     let stats_log_interval = Duration::from_secs(10);
     let release_thread = std::thread::Builder::new()
         .name("ucavlink-release".to_string())
-        .spawn(move || release_loop(core, start, senders, rx, n_gcs, stats_log_interval))
+        .spawn(move || {
+            let out = Outbound {
+                sockets: senders,
+                n_gcs,
+                start,
+                release_error: DelayHistogram::default(),
+                send_failures: 0,
+                tlog,
+                unix_time_at_zero_s: unix0,
+            };
+            release_loop(core, start, out, rx, stats_log_interval)
+        })
         .map_err(|e| GatewayError::io("starting the release thread", e))?;
     // Written after the thread is up so a test never talks to a gateway not yet serving.
     if let Some(path) = &shell.ready_file {
@@ -239,29 +264,43 @@ async fn wait_for_stop(duration: Option<Duration>) {
 fn release_loop(
     mut core: GatewayCore,
     start: Instant,
-    sockets: Vec<UdpSocket>,
+    mut out: Outbound,
     rx: mpsc::Receiver<Event>,
-    n_gcs: usize,
     stats_log_interval: Duration,
 ) -> GatewayReport {
+    let n_gcs = out.n_gcs;
     tighten_timer_slack();
     let secs = |at: Instant| at.saturating_duration_since(start).as_secs_f64();
-    let mut release_error = DelayHistogram::default();
-    let mut send_failures = 0u64;
+    let mut wake_error = DelayHistogram::default();
     let mut next_log = start + stats_log_interval;
     let mut stopping = false;
     while !stopping {
-        let timeout = core.next_deadline_s().map(|deadline_s| {
-            (start + Duration::from_secs_f64(deadline_s.max(0.0)))
-                .saturating_duration_since(Instant::now())
-        });
-        let first = match timeout {
-            Some(t) if t.is_zero() => rx.try_recv().ok(),
-            Some(t) => match rx.recv_timeout(t) {
-                Ok(e) => Some(e),
-                Err(mpsc::RecvTimeoutError::Timeout) => None,
-                Err(mpsc::RecvTimeoutError::Disconnected) => break,
-            },
+        let deadline = core
+            .next_deadline_s()
+            .map(|deadline_s| start + Duration::from_secs_f64(deadline_s.max(0.0)));
+        let first = match deadline {
+            Some(d) if d <= Instant::now() => rx.try_recv().ok(),
+            Some(d) => {
+                let t = d.saturating_duration_since(Instant::now());
+                // Wait for datagrams until just before the deadline, then sleep the rest with
+                // clock_nanosleep: a datagram arriving meanwhile waits at most FINAL_SLEEP and
+                // keeps its receive timestamp.
+                let event = if t > FINAL_SLEEP {
+                    match rx.recv_timeout(t - FINAL_SLEEP) {
+                        Ok(e) => Some(e),
+                        Err(mpsc::RecvTimeoutError::Timeout) => None,
+                        Err(mpsc::RecvTimeoutError::Disconnected) => break,
+                    }
+                } else {
+                    None
+                };
+                if event.is_none() {
+                    sleep_until(d);
+                    let late = Instant::now().saturating_duration_since(d);
+                    wake_error.record_s(late.as_secs_f64());
+                }
+                event
+            }
             None => match rx.recv() {
                 Ok(e) => Some(e),
                 Err(_) => break,
@@ -280,6 +319,7 @@ fn release_loop(
                     at,
                 } => {
                     let peer = if socket < n_gcs {
+                        out.record(secs(at), &bytes);
                         Peer::Gcs {
                             endpoint: socket,
                             addr: from,
@@ -288,71 +328,130 @@ fn release_loop(
                         Peer::Vehicle(from)
                     };
                     core.handle_datagram(secs(at), peer, &bytes);
-                    flush(
-                        &mut core,
-                        &sockets,
-                        n_gcs,
-                        start,
-                        &mut release_error,
-                        &mut send_failures,
-                    );
+                    out.flush(&mut core);
                 }
                 Event::Stop => stopping = true,
             }
         }
-        core.handle_timeout(secs(Instant::now()));
-        flush(
-            &mut core,
-            &sockets,
-            n_gcs,
-            start,
-            &mut release_error,
-            &mut send_failures,
-        );
+        let now_s = secs(Instant::now());
+        while core.release_next(now_s) {
+            out.flush(&mut core);
+        }
+        out.flush(&mut core);
+        core.handle_timeout(now_s);
+        out.flush(&mut core);
         if Instant::now() >= next_log {
             next_log += stats_log_interval;
-            let s = release_error.summary();
+            let s = out.release_error.summary();
+            let w = wake_error.summary();
             info!(
                 count = s.count,
                 p50_us = format_args!("{:.1}", s.p50_s * 1e6),
                 p99_us = format_args!("{:.1}", s.p99_s * 1e6),
-                send_failures,
+                wake_p50_us = format_args!("{:.1}", w.p50_s * 1e6),
+                wake_p99_us = format_args!("{:.1}", w.p99_s * 1e6),
+                send_failures = out.send_failures,
                 "release error (actual − requested)"
             );
         }
     }
     let mut report = core.report();
-    report.release_error = Some(release_error.summary());
-    report.send_failures = send_failures;
+    report.release_error = Some(out.release_error.summary());
+    report.timer_wake_error = Some(wake_error.summary());
+    report.send_failures = out.send_failures;
+    if let Some(rec) = out.tlog.take() {
+        let path = rec.path().display().to_string();
+        match rec.finish() {
+            Ok(frames) => info!(file = %path, frames, "tlog written"),
+            Err(e) => warn!(error = %e, "tlog incomplete"),
+        }
+    }
     report
 }
 
-fn flush(
-    core: &mut GatewayCore,
-    sockets: &[UdpSocket],
+/// Sleeps until `deadline` on CLOCK_MONOTONIC (the clock `Instant` reads on Linux) with an
+/// absolute clock_nanosleep, which with 1 ns timer slack wakes within tens of µs.
+fn sleep_until(deadline: Instant) {
+    let left = deadline.saturating_duration_since(Instant::now());
+    if left.is_zero() {
+        return;
+    }
+    let mut now = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes one timespec we own.
+    if unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut now) } != 0 {
+        std::thread::sleep(left);
+        return;
+    }
+    let total_ns = now.tv_nsec as u128 + left.as_nanos();
+    let target = libc::timespec {
+        tv_sec: now.tv_sec + (total_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (total_ns % 1_000_000_000) as libc::c_long,
+    };
+    loop {
+        // SAFETY: clock_nanosleep reads `target`; no remainder is asked for with TIMER_ABSTIME.
+        let rc = unsafe {
+            libc::clock_nanosleep(
+                libc::CLOCK_MONOTONIC,
+                libc::TIMER_ABSTIME,
+                &target,
+                std::ptr::null_mut(),
+            )
+        };
+        if rc != libc::EINTR {
+            return;
+        }
+    }
+}
+
+/// The release thread's sending side: the sockets and what sending measured.
+struct Outbound {
+    sockets: Vec<UdpSocket>,
     n_gcs: usize,
     start: Instant,
-    release_error: &mut DelayHistogram,
-    send_failures: &mut u64,
-) {
-    while let Some(Transmit {
-        dest,
-        bytes,
-        requested_s,
-    }) = core.poll_transmit()
-    {
-        let (socket, addr) = match dest {
-            Peer::Gcs { endpoint, addr } => (&sockets[endpoint], addr),
-            Peer::Vehicle(addr) => (&sockets[n_gcs], addr),
-        };
-        match socket.send_to(&bytes, addr) {
-            Ok(_) => {
-                let sent_s = start.elapsed().as_secs_f64();
-                release_error.record_s(sent_s - requested_s);
-            }
-            Err(e) => {
-                *send_failures += 1;
-                debug!(%addr, error = %e, "send failed");
+    release_error: DelayHistogram,
+    send_failures: u64,
+    tlog: Option<TlogRecorder>,
+    unix_time_at_zero_s: f64,
+}
+
+impl Outbound {
+    /// Records a ground station's datagram (sent or received) at gateway time `t_s`.
+    fn record(&mut self, t_s: f64, datagram: &[u8]) {
+        if let Some(rec) = self.tlog.as_mut()
+            && let Err(e) = rec.record(self.unix_time_at_zero_s + t_s, datagram)
+        {
+            warn!(error = %e, "tlog recording stopped");
+            self.tlog = None;
+        }
+    }
+
+    /// Sends everything the core released, recording each one's lateness.
+    fn flush(&mut self, core: &mut GatewayCore) {
+        while let Some(Transmit {
+            dest,
+            bytes,
+            requested_s,
+        }) = core.poll_transmit()
+        {
+            let (socket, addr) = match dest {
+                Peer::Gcs { endpoint, addr } => (&self.sockets[endpoint], addr),
+                Peer::Vehicle(addr) => (&self.sockets[self.n_gcs], addr),
+            };
+            match socket.send_to(&bytes, addr) {
+                Ok(_) => {
+                    let sent_s = self.start.elapsed().as_secs_f64();
+                    self.release_error.record_s(sent_s - requested_s);
+                    if matches!(dest, Peer::Gcs { .. }) {
+                        self.record(sent_s, &bytes);
+                    }
+                }
+                Err(e) => {
+                    self.send_failures += 1;
+                    debug!(%addr, error = %e, "send failed");
+                }
             }
         }
     }
