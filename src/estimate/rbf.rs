@@ -7,7 +7,7 @@ use std::collections::VecDeque;
 use super::baseline::{MAX_FILTER_GAP_S, Received};
 use super::config::{BasisKind, EstimatorConfig, RbfConfig, SignMode};
 use super::fast::{CommandCursor, UniformGaussians};
-use super::stream::{add, lerp_state};
+use super::stream::lerp_state;
 use super::{Predictor, PredictorDiagnostics, PredictorKind, VerticalState};
 
 /// Below this, a basis counts as inactive (every Gaussian has underflowed).
@@ -141,8 +141,10 @@ pub(crate) struct Observer {
     sliding_smoothed: f64,
     /// −v1 − v2 sampled at the start of the last step (the trap's value).
     sliding_sampled: f64,
-    f_hat: f64,
-    g_hat: f64,
+    /// x̂ after the last step: f̂, ĝ there are the diagnostics (evaluated when asked for).
+    diagnosed_at: Option<[f64; 3]>,
+    /// The step length and smoothing weight of the last step (h is usually constant).
+    smoothing: (f64, f64),
 }
 
 /// Smoothing time of the sliding term handed to the forward model.
@@ -162,8 +164,8 @@ impl Observer {
             sliding_step_avg: 0.0,
             sliding_smoothed: 0.0,
             sliding_sampled: 0.0,
-            f_hat: 0.0,
-            g_hat: 0.0,
+            diagnosed_at: None,
+            smoothing: (f64::NAN, 0.0),
         }
     }
 
@@ -248,12 +250,26 @@ impl Observer {
             .then(|| sliding(SignMode::Sampled, y0[2] - self.state[2], 1.0));
         let (u0, um, u1) = (u_at(0.0), u_at(h / 2.0), u_at(h));
         let s0 = self.state;
+        // Only x̂ and the first n entries of W1, W2, Φ̄ move; the rest stay exactly 0.
+        let n = self.n;
+        let active = [
+            0..3 + n,
+            3 + MAX_NEURONS..3 + MAX_NEURONS + n,
+            3 + 2 * MAX_NEURONS..3 + 2 * MAX_NEURONS + n,
+        ];
+        let stage = |k: &[f64; OBS_DIM], h: f64| {
+            let mut out = s0;
+            for i in active.iter().cloned().flatten() {
+                out[i] += h * k[i];
+            }
+            out
+        };
         let (k1, m1) = self.derivative(&s0, y0, u0, fixed);
-        let (k2, m2) = self.derivative(&add(&s0, &k1, h / 2.0), &y_mid, um, fixed);
-        let (k3, m3) = self.derivative(&add(&s0, &k2, h / 2.0), &y_mid, um, fixed);
-        let (k4, m4) = self.derivative(&add(&s0, &k3, h), y1, u1, fixed);
+        let (k2, m2) = self.derivative(&stage(&k1, h / 2.0), &y_mid, um, fixed);
+        let (k3, m3) = self.derivative(&stage(&k2, h / 2.0), &y_mid, um, fixed);
+        let (k4, m4) = self.derivative(&stage(&k3, h), y1, u1, fixed);
         let mut next = s0;
-        for i in 0..OBS_DIM {
+        for i in active.iter().cloned().flatten() {
             next[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
         }
         if next.iter().all(|v| v.is_finite()) {
@@ -261,16 +277,19 @@ impl Observer {
         }
         self.sliding_sampled = m1;
         self.sliding_step_avg = (m1 + 2.0 * m2 + 2.0 * m3 + m4) / 6.0;
-        let w = 1.0 - (-h / SLIDING_SMOOTHING_S).exp();
+        if self.smoothing.0 != h {
+            self.smoothing = (h, 1.0 - (-h / SLIDING_SMOOTHING_S).exp());
+        }
+        let w = self.smoothing.1;
         self.sliding_smoothed += w * (self.sliding_step_avg - self.sliding_smoothed);
-        let x = [self.state[0], self.state[1], self.state[2]];
-        (self.f_hat, self.g_hat) = self.f_g(&x);
+        self.diagnosed_at = Some([self.state[0], self.state[1], self.state[2]]);
     }
 
     pub(crate) fn diagnostics(&self) -> PredictorDiagnostics {
+        let (f_hat, g_hat) = self.diagnosed_at.map_or((0.0, 0.0), |x| self.f_g(&x));
         PredictorDiagnostics {
-            f_hat: self.f_hat,
-            g_hat: self.g_hat,
+            f_hat,
+            g_hat,
             fallback: false,
         }
     }
