@@ -25,18 +25,21 @@ impl UdpEndpoint {
         let (kind, rest) = spec
             .split_once(':')
             .ok_or_else(|| bad("expected udpout:HOST:PORT or udpin:ADDR:PORT"))?;
+        let out = match kind {
+            "udpout" | "udp-out" => true,
+            "udpin" | "udp-in" => false,
+            other => {
+                return Err(bad(&format!(
+                    "unknown endpoint kind {other:?} (expected udpout or udpin)"
+                )));
+            }
+        };
         let addr = rest
             .to_socket_addrs()
             .map_err(|e| bad(&format!("cannot resolve {rest:?}: {e}")))?
             .next()
             .ok_or_else(|| bad(&format!("{rest:?} resolves to no address")))?;
-        match kind {
-            "udpout" | "udp-out" => Ok(Self::Out(addr)),
-            "udpin" | "udp-in" => Ok(Self::In(addr)),
-            other => Err(bad(&format!(
-                "unknown endpoint kind {other:?} (expected udpout or udpin)"
-            ))),
-        }
+        Ok(if out { Self::Out(addr) } else { Self::In(addr) })
     }
 
     /// The address the gateway's socket binds for this endpoint.

@@ -52,17 +52,18 @@ pub enum GatewayError {
     UnknownPredictor(String),
     #[error("gateway config {file}: {why}")]
     Config { file: String, why: String },
-    #[error("link: {0}")]
+    #[error("link")]
     Link(#[from] crate::link::LinkError),
-    #[error("estimator: {0}")]
+    #[error("estimator")]
     Estimate(#[from] crate::estimate::EstimateError),
-    #[error("built-in vehicle: {0}")]
+    #[error("built-in vehicle")]
     Sim(#[from] crate::sim::SimError),
-    #[error("built-in vehicle: {0}")]
+    #[error("built-in vehicle")]
     Autopilot(#[from] crate::autopilot::AutopilotError),
-    #[error("signing key: {0}")]
+    #[error("signing key")]
     SigningKey(#[from] crate::proto::signing::SigningKeyError),
-    #[error("{what}: {source}")]
+    // The sources stay out of the messages: anyhow prints the chain.
+    #[error("{what}")]
     Io {
         what: String,
         #[source]
