@@ -11,7 +11,7 @@ use ucavlink_dialect::MessageData;
 use ucavlink_dialect::ucav::{self, MavMessage};
 
 use crate::autopilot::{AutopilotConfig, SimAutopilot};
-use crate::estimate::{EstimatorConfig, PredictorKind};
+use crate::estimate::{EstimatorConfig, PredictorKind, VerticalState};
 use crate::link::{Direction, LinkProfile, PushOutcome, Released};
 use crate::proto::rewrite::{self, VerticalTarget};
 use crate::proto::signing::{Signer, SigningKey, SigningVerifier};
@@ -153,12 +153,38 @@ impl VehicleClock {
     }
 }
 
-/// The ground-side virtual pilot of `--pilot paper`: the paper's u(t) as UCAV_ACCEL_COMMAND.
+/// The ground-side virtual pilot of `--pilot paper`: the paper's u(t) as UCAV_ACCEL_COMMAND,
+/// plus a weak altitude hold on the telemetry the pilot sees. The paper's command alone climbs
+/// without bound (its 100 s scenario ends near 13.7 km from 8 km; left running, the built-in
+/// UCAV-A reaches the 20 km ISA ceiling at t ≈ 115 s), so a pilot who flies it for hours must
+/// also hold altitude: u = u_paper(t) − K_V·V_y − K_H·(H − H_ref), ω_n ≈ 0.045 rad/s, ζ ≈ 1.1,
+/// which bounds the slow 3 sin(0.01 t) excursion to ≈ ±1.5 km and leaves the 0.25 rad/s part
+/// (the one that makes the delay visible) nearly untouched.
 struct Pilot {
     scenario: Scenario,
     next_s: f64,
     encoder: Encoder,
     sent: u64,
+    /// Altitude the pilot holds on average: the first altitude seen.
+    reference_altitude_m: Option<f64>,
+}
+
+/// Altitude-hold gains of the virtual pilot (see [`Pilot`]).
+const PILOT_HOLD_CLIMB_GAIN_PER_S: f64 = 0.1;
+const PILOT_HOLD_ALTITUDE_GAIN_PER_S2: f64 = 0.002;
+
+impl Pilot {
+    /// The command at `t_s` given the newest telemetry the pilot has seen.
+    fn command_m_s2(&mut self, t_s: f64, seen: Option<VerticalState>) -> f64 {
+        let paper = self.scenario.command_m_s2(t_s);
+        let Some(seen) = seen else {
+            return paper;
+        };
+        let reference = *self.reference_altitude_m.get_or_insert(seen.altitude_m);
+        paper
+            - PILOT_HOLD_CLIMB_GAIN_PER_S * seen.climb_m_s
+            - PILOT_HOLD_ALTITUDE_GAIN_PER_S2 * (seen.altitude_m - reference)
+    }
 }
 
 #[derive(Default)]
@@ -244,6 +270,7 @@ impl GatewayCore {
                 next_s: 0.0,
                 encoder: Encoder::new(PILOT_SYSID, PILOT_COMPID),
                 sent: 0,
+                reference_altitude_m: None,
             }),
         };
         let mut manual_accel_max_m_s2 = AutopilotConfig::default().manual_accel_max_m_s2;
@@ -531,6 +558,7 @@ impl GatewayCore {
     }
 
     fn run_pilot(&mut self, now_s: f64) {
+        let seen = self.compensator.newest().map(|s| s.state);
         let Some(pilot) = self.pilot.as_mut() else {
             return;
         };
@@ -539,7 +567,7 @@ impl GatewayCore {
             let t = pilot.next_s;
             let msg = MavMessage::UCAV_ACCEL_COMMAND(ucav::UCAV_ACCEL_COMMAND_DATA {
                 time_usec: (t * 1e6) as u64,
-                accel_cmd_m_s2: pilot.scenario.command_m_s2(t) as f32,
+                accel_cmd_m_s2: pilot.command_m_s2(t, seen) as f32,
                 target_system: self.vehicle_sysid,
                 target_component: 1,
             });
@@ -1246,6 +1274,31 @@ mod tests {
             truth.applied_command_m_s2 != 0.0,
             "signed pilot commands were accepted"
         );
+    }
+
+    /// The paper's command alone climbs out of the atmosphere in ~2 minutes; the virtual
+    /// pilot's altitude hold keeps the built-in vehicle flying for as long as the gateway runs.
+    #[test]
+    fn paper_pilot_keeps_the_vehicle_in_the_envelope_for_minutes() {
+        let mut core = builtin_core("paper", true);
+        let start_m = core.builtin_truth().unwrap().altitude_m;
+        let (mut lowest, mut highest) = (start_m, start_m);
+        let mut out = Vec::new();
+        for tenth in 1..=36 {
+            run_until(&mut core, tenth as f64 * 10.0, &mut out);
+            out.clear();
+            let truth = core.builtin_truth().unwrap();
+            lowest = lowest.min(truth.altitude_m);
+            highest = highest.max(truth.altitude_m);
+        }
+        assert!(
+            highest - start_m < 2500.0 && start_m - lowest < 2500.0,
+            "altitude stayed within ±2.5 km of {start_m}: {lowest}..{highest}"
+        );
+        // Still flying: the vehicle did not freeze at an envelope exit.
+        let before = core.builtin_truth().unwrap().time_s;
+        run_until(&mut core, 370.0, &mut out);
+        assert!(core.builtin_truth().unwrap().time_s > before + 9.0);
     }
 
     #[test]
