@@ -11,7 +11,7 @@ use ucavlink_dialect::MessageData;
 use ucavlink_dialect::ucav::{self, MavMessage};
 
 use crate::autopilot::{AutopilotConfig, SimAutopilot};
-use crate::estimate::{EstimatorConfig, PredictorKind};
+use crate::estimate::{EstimatorConfig, PredictorKind, VerticalState};
 use crate::link::{Direction, LinkProfile, PushOutcome, Released};
 use crate::proto::rewrite::{self, VerticalTarget};
 use crate::proto::signing::{Signer, SigningKey, SigningVerifier};
@@ -153,12 +153,38 @@ impl VehicleClock {
     }
 }
 
-/// The ground-side virtual pilot of `--pilot paper`: the paper's u(t) as UCAV_ACCEL_COMMAND.
+/// The ground-side virtual pilot of `--pilot paper`: the paper's u(t) as UCAV_ACCEL_COMMAND,
+/// plus a weak altitude hold on the telemetry the pilot sees. The paper's command alone climbs
+/// without bound (its 100 s scenario ends near 13.7 km from 8 km; left running, the built-in
+/// UCAV-A reaches the 20 km ISA ceiling at t ≈ 115 s), so a pilot who flies it for hours must
+/// also hold altitude: u = u_paper(t) − K_V·V_y − K_H·(H − H_ref), ω_n ≈ 0.045 rad/s, ζ ≈ 1.1,
+/// which bounds the slow 3 sin(0.01 t) excursion to ≈ ±1.5 km and leaves the 0.25 rad/s part
+/// (the one that makes the delay visible) nearly untouched.
 struct Pilot {
     scenario: Scenario,
     next_s: f64,
     encoder: Encoder,
     sent: u64,
+    /// Altitude the pilot holds on average: the first altitude seen.
+    reference_altitude_m: Option<f64>,
+}
+
+/// Altitude-hold gains of the virtual pilot (see [`Pilot`]).
+const PILOT_HOLD_CLIMB_GAIN_PER_S: f64 = 0.1;
+const PILOT_HOLD_ALTITUDE_GAIN_PER_S2: f64 = 0.002;
+
+impl Pilot {
+    /// The command at `t_s` given the newest telemetry the pilot has seen.
+    fn command_m_s2(&mut self, t_s: f64, seen: Option<VerticalState>) -> f64 {
+        let paper = self.scenario.command_m_s2(t_s);
+        let Some(seen) = seen else {
+            return paper;
+        };
+        let reference = *self.reference_altitude_m.get_or_insert(seen.altitude_m);
+        paper
+            - PILOT_HOLD_CLIMB_GAIN_PER_S * seen.climb_m_s
+            - PILOT_HOLD_ALTITUDE_GAIN_PER_S2 * (seen.altitude_m - reference)
+    }
 }
 
 #[derive(Default)]
@@ -200,6 +226,8 @@ pub struct GatewayCore {
     compensate: bool,
     compensator: Compensator,
     samples: SampleAssembler,
+    /// Released sample-only frames (UCAV_STATE, HIGHRES_IMU) not yet fed to the predictor.
+    deferred_samples: Vec<Vec<u8>>,
     /// MSL altitude of LOCAL_POSITION_NED's origin, from a GLOBAL_POSITION_INT / LOCAL_POSITION_NED
     /// pair with the same time_boot_ms.
     local_origin_m: Option<f64>,
@@ -242,6 +270,7 @@ impl GatewayCore {
                 next_s: 0.0,
                 encoder: Encoder::new(PILOT_SYSID, PILOT_COMPID),
                 sent: 0,
+                reference_altitude_m: None,
             }),
         };
         let mut manual_accel_max_m_s2 = AutopilotConfig::default().manual_accel_max_m_s2;
@@ -279,6 +308,7 @@ impl GatewayCore {
             compensate: options.compensate,
             compensator,
             samples: SampleAssembler::default(),
+            deferred_samples: Vec::new(),
             local_origin_m: None,
             last_global_alt: None,
             verifier: options.signing_key.clone().map(SigningVerifier::new),
@@ -320,17 +350,22 @@ impl GatewayCore {
     }
 
     /// A datagram from a ground station or the external vehicle.
-    pub fn handle_datagram(&mut self, now_s: f64, from: Peer, datagram: &[u8]) {
-        let now_s = self.advance_clock(now_s);
+    ///
+    /// `received_s` is when the datagram arrived; it may lie just before releases the core has
+    /// already made (the shell sends what is due before it hands over what came meanwhile), and
+    /// the link delay counts from it.
+    pub fn handle_datagram(&mut self, received_s: f64, from: Peer, datagram: &[u8]) {
+        let now_s = self.advance_clock(received_s);
+        let entry_s = received_s;
         match from {
-            Peer::Gcs { endpoint, addr } => self.gcs_ingress(now_s, endpoint, addr, datagram),
+            Peer::Gcs { endpoint, addr } => self.gcs_ingress(entry_s, endpoint, addr, datagram),
             Peer::Vehicle(addr) => {
                 if let Vehicle::External { addr: known, .. } = &mut self.vehicle {
                     if *known != Some(addr) {
                         info!(vehicle = %addr, "vehicle heard");
                     }
                     *known = Some(addr);
-                    self.vehicle_ingress(now_s, datagram, TAG_VEHICLE);
+                    self.vehicle_ingress(entry_s, datagram, TAG_VEHICLE);
                 } else {
                     debug!(%addr, "datagram for an external vehicle while the vehicle is built in");
                 }
@@ -455,6 +490,7 @@ impl GatewayCore {
         self.run_builtin_vehicle(now_s);
         self.run_pilot(now_s);
         self.release_due(now_s);
+        self.apply_deferred_samples();
         if now_s >= self.next_prediction_s {
             self.emit_prediction(now_s);
             self.next_prediction_s =
@@ -522,6 +558,7 @@ impl GatewayCore {
     }
 
     fn run_pilot(&mut self, now_s: f64) {
+        let seen = self.compensator.newest().map(|s| s.state);
         let Some(pilot) = self.pilot.as_mut() else {
             return;
         };
@@ -530,7 +567,7 @@ impl GatewayCore {
             let t = pilot.next_s;
             let msg = MavMessage::UCAV_ACCEL_COMMAND(ucav::UCAV_ACCEL_COMMAND_DATA {
                 time_usec: (t * 1e6) as u64,
-                accel_cmd_m_s2: pilot.scenario.command_m_s2(t) as f32,
+                accel_cmd_m_s2: pilot.command_m_s2(t, seen) as f32,
                 target_system: self.vehicle_sysid,
                 target_component: 1,
             });
@@ -567,6 +604,7 @@ impl GatewayCore {
         {
             // The vehicle starts using the command now: the gateway knows the uplink delay.
             let t = self.vehicle_time_s(requested_release_s);
+            self.apply_deferred_samples();
             self.compensator.on_command(t, u);
         }
         match &mut self.vehicle {
@@ -616,24 +654,40 @@ impl GatewayCore {
             CrcCheck::Valid => {}
         }
         let msgid = view.msgid();
-        let observed = rewrite::is_vertical_message(msgid)
-            || msgid == ucav::HIGHRES_IMU_DATA::ID
-            || msgid == ucav::UCAV_STATE_DATA::ID;
-        let mut out = None;
-        if observed && let Some(msg) = proto::decode(&view) {
-            self.learn_local_origin(&msg);
-            if let Some(sample) = self.samples.sample(&msg)
-                && let Err(e) = self.compensator.on_sample(sample)
-            {
-                warn!(error = %e, "predictor failed");
-            }
-            if rewrite::is_vertical_message(msgid) {
-                out = self.rewrite(now_s, &view, &msg);
+        if msgid == ucav::HIGHRES_IMU_DATA::ID || msgid == ucav::UCAV_STATE_DATA::ID {
+            // Sent as it is: the predictor learns from it after the send, before it is next
+            // asked (the release of the frames behind it is not held up by its update).
+            self.deferred_samples.push(frame.clone());
+        } else if rewrite::is_vertical_message(msgid)
+            && let Some(msg) = proto::decode(&view)
+        {
+            self.apply_deferred_samples();
+            self.observe(&msg);
+            if let Some(bytes) = self.rewrite(now_s, &view, &msg) {
+                return bytes;
             }
         }
-        match out {
-            Some(bytes) => bytes,
-            None => self.sign_builtin(now_s, &view, tag).unwrap_or(frame),
+        self.sign_builtin(now_s, &view, tag).unwrap_or(frame)
+    }
+
+    /// What a released downlink message tells the predictor.
+    fn observe(&mut self, msg: &MavMessage) {
+        self.learn_local_origin(msg);
+        if let Some(sample) = self.samples.sample(msg)
+            && let Err(e) = self.compensator.on_sample(sample)
+        {
+            warn!(error = %e, "predictor failed");
+        }
+    }
+
+    /// Feeds the predictor the frames released (and sent) since it was last asked, in order.
+    fn apply_deferred_samples(&mut self) {
+        for frame in std::mem::take(&mut self.deferred_samples) {
+            if let Ok(view) = FrameView::new(&frame)
+                && let Some(msg) = proto::decode(&view)
+            {
+                self.observe(&msg);
+            }
         }
     }
 
@@ -739,6 +793,7 @@ impl GatewayCore {
     }
 
     fn emit_prediction(&mut self, now_s: f64) {
+        self.apply_deferred_samples();
         let vehicle_now = self.vehicle_time_s(now_s);
         let Some(newest) = self.compensator.newest() else {
             return;
@@ -1060,6 +1115,21 @@ mod tests {
     }
 
     #[test]
+    fn vehicle_clock_takes_the_least_delayed_offset_and_resets_on_reboot() {
+        let mut c = VehicleClock::default();
+        // Vehicle booted 100 s before the gateway started; transit jitter 0–5 ms.
+        for (k, jitter) in [0.004, 0.0, 0.005, 0.001].iter().enumerate() {
+            let now = 1.0 + k as f64 * 0.02;
+            c.observe(now, now + 100.0 - jitter);
+        }
+        // Within the drift allowance (100 ppm) of the best sample.
+        assert!((c.offset_s().unwrap() - 100.0).abs() < 1e-5);
+        // A reboot: the vehicle's clock restarts near zero.
+        c.observe(2.0, 0.5);
+        assert!((c.offset_s().unwrap() - (0.5 - 2.0)).abs() < 1e-12);
+    }
+
+    #[test]
     fn downlink_released_fifo_at_entry_plus_delay() {
         let delay_s = 0.05;
         let mut core = external_core(constant_link(0.0, delay_s), None);
@@ -1166,6 +1236,69 @@ mod tests {
             let view = FrameView::new(f).unwrap();
             assert!(verifier.verify(&view, UNIX_ZERO_S + 1.0).is_ok());
         }
+    }
+
+    /// With a key, everything the ground station gets from the built-in vehicle and the gateway
+    /// is signed, rewritten frames included, and the signed pilot commands fly the vehicle.
+    #[test]
+    fn builtin_vehicle_with_a_key_signs_everything_it_sends() {
+        let key = SigningKey::from_passphrase("k");
+        let mut o = CoreOptions::new(
+            vec![UdpEndpoint::Out(addr(GCS_OUT))],
+            VehicleSetup::Builtin(Box::new(builtin_vehicle("ucav-a", UNIX_ZERO_S).unwrap())),
+            LinkProfile::load("paper").unwrap(),
+        );
+        o.pilot = PilotKind::Paper;
+        o.signing_key = Some(key.clone());
+        o.unix_time_at_zero_s = UNIX_ZERO_S;
+        let mut core = GatewayCore::new(o).unwrap();
+        let mut out = Vec::new();
+        run_until(&mut core, 5.0, &mut out);
+        let mut verifier = SigningVerifier::new(key);
+        let mut rewritten_seen = 0;
+        for t in out.iter().filter(|t| t.dest == gcs_out()) {
+            let view = FrameView::new(&t.bytes).unwrap();
+            assert!(
+                verifier.verify(&view, UNIX_ZERO_S + 5.0).is_ok(),
+                "msgid {} from {}/{}",
+                view.msgid(),
+                view.sysid(),
+                view.compid()
+            );
+            rewritten_seen += usize::from(view.msgid() == rewrite::MSG_GLOBAL_POSITION_INT);
+        }
+        assert!(rewritten_seen > 100);
+        assert!(core.report().downlink.frames_rewritten > 100);
+        let truth = core.builtin_truth().unwrap();
+        assert!(
+            truth.applied_command_m_s2 != 0.0,
+            "signed pilot commands were accepted"
+        );
+    }
+
+    /// The paper's command alone climbs out of the atmosphere in ~2 minutes; the virtual
+    /// pilot's altitude hold keeps the built-in vehicle flying for as long as the gateway runs.
+    #[test]
+    fn paper_pilot_keeps_the_vehicle_in_the_envelope_for_minutes() {
+        let mut core = builtin_core("paper", true);
+        let start_m = core.builtin_truth().unwrap().altitude_m;
+        let (mut lowest, mut highest) = (start_m, start_m);
+        let mut out = Vec::new();
+        for tenth in 1..=36 {
+            run_until(&mut core, tenth as f64 * 10.0, &mut out);
+            out.clear();
+            let truth = core.builtin_truth().unwrap();
+            lowest = lowest.min(truth.altitude_m);
+            highest = highest.max(truth.altitude_m);
+        }
+        assert!(
+            highest - start_m < 2500.0 && start_m - lowest < 2500.0,
+            "altitude stayed within ±2.5 km of {start_m}: {lowest}..{highest}"
+        );
+        // Still flying: the vehicle did not freeze at an envelope exit.
+        let before = core.builtin_truth().unwrap().time_s;
+        run_until(&mut core, 370.0, &mut out);
+        assert!(core.builtin_truth().unwrap().time_s > before + 9.0);
     }
 
     #[test]
