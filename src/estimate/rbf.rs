@@ -6,7 +6,8 @@ use std::collections::VecDeque;
 
 use super::baseline::{MAX_FILTER_GAP_S, Received};
 use super::config::{BasisKind, EstimatorConfig, RbfConfig, SignMode};
-use super::stream::{add, lerp_state};
+use super::fast::{CommandCursor, UniformGaussians};
+use super::stream::lerp_state;
 use super::{Predictor, PredictorDiagnostics, PredictorKind, VerticalState};
 
 /// Below this, a basis counts as inactive (every Gaussian has underflowed).
@@ -18,11 +19,16 @@ pub(crate) struct Basis {
     kind: BasisKind,
     centres: Vec<[f64; 3]>,
     inv_two_sigma2: f64,
+    /// The normalised basis on equally spaced a_y centres: the fast recurrence.
+    uniform: Option<UniformGaussians>,
 }
+
+/// exp(x) is exactly 0 in f64 below this (the smallest subnormal is about e^−744.4).
+const EXP_UNDERFLOW_ARG: f64 = -746.0;
 
 impl Basis {
     pub(crate) fn new(cfg: &RbfConfig, kind: BasisKind) -> Self {
-        let (centres, width) = match kind {
+        let (centres, width): (Vec<[f64; 3]>, f64) = match kind {
             BasisKind::Paper => (
                 cfg.paper_centres_h_m
                     .iter()
@@ -40,10 +46,19 @@ impl Basis {
                 cfg.normalised_width_m_s2,
             ),
         };
+        let inv_two_sigma2 = 1.0 / (2.0 * width * width);
+        let uniform = match kind {
+            BasisKind::Normalised => {
+                let a: Vec<f64> = centres.iter().map(|c| c[2]).collect();
+                UniformGaussians::detect(&a, inv_two_sigma2)
+            }
+            BasisKind::Paper => None,
+        };
         Self {
             kind,
             centres,
-            inv_two_sigma2: 1.0 / (2.0 * width * width),
+            inv_two_sigma2,
+            uniform,
         }
     }
 
@@ -52,6 +67,11 @@ impl Basis {
     }
 
     pub(crate) fn eval(&self, x: &[f64; 3], out: &mut [f64]) {
+        if let Some(uniform) = &self.uniform {
+            let n = out.len().min(self.centres.len());
+            uniform.eval(x[2], &mut out[..n]);
+            return;
+        }
         for (o, c) in out.iter_mut().zip(&self.centres) {
             let d2 = match self.kind {
                 BasisKind::Paper => {
@@ -59,7 +79,13 @@ impl Basis {
                 }
                 BasisKind::Normalised => (x[2] - c[2]).powi(2),
             };
-            *o = (-d2 * self.inv_two_sigma2).exp();
+            let arg = -d2 * self.inv_two_sigma2;
+            // The paper's basis far from its centres: skip exp where it is exactly 0.
+            *o = if arg < EXP_UNDERFLOW_ARG {
+                0.0
+            } else {
+                arg.exp()
+            };
         }
     }
 
@@ -115,8 +141,10 @@ pub(crate) struct Observer {
     sliding_smoothed: f64,
     /// −v1 − v2 sampled at the start of the last step (the trap's value).
     sliding_sampled: f64,
-    f_hat: f64,
-    g_hat: f64,
+    /// x̂ after the last step: f̂, ĝ there are the diagnostics (evaluated when asked for).
+    diagnosed_at: Option<[f64; 3]>,
+    /// The step length and smoothing weight of the last step (h is usually constant).
+    smoothing: (f64, f64),
 }
 
 /// Smoothing time of the sliding term handed to the forward model.
@@ -136,8 +164,8 @@ impl Observer {
             sliding_step_avg: 0.0,
             sliding_smoothed: 0.0,
             sliding_sampled: 0.0,
-            f_hat: 0.0,
-            g_hat: 0.0,
+            diagnosed_at: None,
+            smoothing: (f64::NAN, 0.0),
         }
     }
 
@@ -206,7 +234,13 @@ impl Observer {
 
     /// One RK4 step of length `h`; `y0`/`y1` the measurement at the step's ends (linear between),
     /// `u_at` the command at a time offset into the step.
-    pub(crate) fn step(&mut self, h: f64, y0: &[f64; 3], y1: &[f64; 3], u_at: impl Fn(f64) -> f64) {
+    pub(crate) fn step(
+        &mut self,
+        h: f64,
+        y0: &[f64; 3],
+        y1: &[f64; 3],
+        mut u_at: impl FnMut(f64) -> f64,
+    ) {
         let y_mid = [
             0.5 * (y0[0] + y1[0]),
             0.5 * (y0[1] + y1[1]),
@@ -216,12 +250,26 @@ impl Observer {
             .then(|| sliding(SignMode::Sampled, y0[2] - self.state[2], 1.0));
         let (u0, um, u1) = (u_at(0.0), u_at(h / 2.0), u_at(h));
         let s0 = self.state;
+        // Only x̂ and the first n entries of W1, W2, Φ̄ move; the rest stay exactly 0.
+        let n = self.n;
+        let active = [
+            0..3 + n,
+            3 + MAX_NEURONS..3 + MAX_NEURONS + n,
+            3 + 2 * MAX_NEURONS..3 + 2 * MAX_NEURONS + n,
+        ];
+        let stage = |k: &[f64; OBS_DIM], h: f64| {
+            let mut out = s0;
+            for i in active.iter().cloned().flatten() {
+                out[i] += h * k[i];
+            }
+            out
+        };
         let (k1, m1) = self.derivative(&s0, y0, u0, fixed);
-        let (k2, m2) = self.derivative(&add(&s0, &k1, h / 2.0), &y_mid, um, fixed);
-        let (k3, m3) = self.derivative(&add(&s0, &k2, h / 2.0), &y_mid, um, fixed);
-        let (k4, m4) = self.derivative(&add(&s0, &k3, h), y1, u1, fixed);
+        let (k2, m2) = self.derivative(&stage(&k1, h / 2.0), &y_mid, um, fixed);
+        let (k3, m3) = self.derivative(&stage(&k2, h / 2.0), &y_mid, um, fixed);
+        let (k4, m4) = self.derivative(&stage(&k3, h), y1, u1, fixed);
         let mut next = s0;
-        for i in 0..OBS_DIM {
+        for i in active.iter().cloned().flatten() {
             next[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
         }
         if next.iter().all(|v| v.is_finite()) {
@@ -229,16 +277,19 @@ impl Observer {
         }
         self.sliding_sampled = m1;
         self.sliding_step_avg = (m1 + 2.0 * m2 + 2.0 * m3 + m4) / 6.0;
-        let w = 1.0 - (-h / SLIDING_SMOOTHING_S).exp();
+        if self.smoothing.0 != h {
+            self.smoothing = (h, 1.0 - (-h / SLIDING_SMOOTHING_S).exp());
+        }
+        let w = self.smoothing.1;
         self.sliding_smoothed += w * (self.sliding_step_avg - self.sliding_smoothed);
-        let x = [self.state[0], self.state[1], self.state[2]];
-        (self.f_hat, self.g_hat) = self.f_g(&x);
+        self.diagnosed_at = Some([self.state[0], self.state[1], self.state[2]]);
     }
 
     pub(crate) fn diagnostics(&self) -> PredictorDiagnostics {
+        let (f_hat, g_hat) = self.diagnosed_at.map_or((0.0, 0.0), |x| self.f_g(&x));
         PredictorDiagnostics {
-            f_hat: self.f_hat,
-            g_hat: self.g_hat,
+            f_hat,
+            g_hat,
             fallback: false,
         }
     }
@@ -322,6 +373,7 @@ impl Predictor for CausalRbf {
         let n = (span / self.obs_step_s).ceil().max(1.0) as usize;
         let h = span / n as f64;
         let (a0, a1) = (to_array(&y0), to_array(&sample));
+        let mut commands = CommandCursor::new(&self.received.commands);
         for i in 0..n {
             let w0 = i as f64 / n as f64;
             let w1 = (i + 1) as f64 / n as f64;
@@ -333,7 +385,6 @@ impl Predictor for CausalRbf {
                 ]
             };
             let t_start = t0 + i as f64 * h;
-            let commands = &self.received.commands;
             self.observer
                 .step(h, &lerp(w0), &lerp(w1), |dt| commands.at(t_start + dt));
         }
@@ -473,6 +524,7 @@ impl PaperPredictor {
                 a0[2] + w * (a1[2] - a0[2]),
             ]
         };
+        let mut commands = CommandCursor::new(&self.commands);
         for i in 0..n {
             let ts = t0 + i as f64 * h;
             let (ys, ye) = (lerp(i as f64 / n as f64), lerp((i + 1) as f64 / n as f64));
@@ -492,7 +544,6 @@ impl PaperPredictor {
             // χ̂ of Eq. 35 is the observer's own a_y slope (f̂ + ĝ u − v1 − v2 + Γ3 ỹ), taken
             // as its step average.
             let before = self.observer.state[2];
-            let commands = &self.commands;
             self.observer.step(h, &ys, &ye, |dt| commands.at(ts + dt));
             let chi = (self.observer.state[2] - before) / h;
             // Exact over the step: a_y moves linearly with slope χ̂ + K3 (…).
