@@ -116,6 +116,8 @@ pub fn send_paced(socket: &UdpSocket, target: SocketAddr, run_id: u16, spec: Loa
     count as f64 / elapsed_s.max(1e-9)
 }
 
+const SINK_BUFFER_BYTES: i32 = 32 << 20;
+
 /// What the sink saw of one run.
 #[derive(Clone, Debug, Default)]
 pub struct SinkReport {
@@ -142,7 +144,9 @@ pub struct SinkRun {
 
 impl Sink {
     pub fn bind() -> std::io::Result<Self> {
-        let socket = bind_loopback_large_buffers()?;
+        let socket = UdpSocket::bind("127.0.0.1:0")?;
+        // Room for the bursts a variable delay releases (~8 k small datagrams per 32 MiB).
+        crate::clock::force_socket_buffers(&socket, SINK_BUFFER_BYTES);
         socket.set_read_timeout(Some(Duration::from_millis(20)))?;
         Ok(Self { socket })
     }
