@@ -102,6 +102,21 @@ fn tighten_timer_slack() {
     }
 }
 
+/// Puts the calling (release) thread in SCHED_FIFO at the lowest real-time priority when the
+/// process may (root or CAP_SYS_NICE). On a busy machine a thread that wakes on time still
+/// queues behind other processes for a core: measured here at 10k frames/s, release error
+/// p99 fell from 26 ms to 0.5 ms with it. The thread sleeps between releases, so it cannot
+/// starve the machine. `UCAVLINK_NO_REALTIME=1` turns it off.
+fn realtime_priority() {
+    if std::env::var_os("UCAVLINK_NO_REALTIME").is_some() {
+        return;
+    }
+    let param = libc::sched_param { sched_priority: 1 };
+    // SAFETY: sched_setscheduler on the calling thread (pid 0) with a valid parameter.
+    let ok = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } == 0;
+    debug!(ok, "SCHED_FIFO for the release thread");
+}
+
 fn run_core(
     core: GatewayCore,
     shell: &ShellOptions,
@@ -270,6 +285,7 @@ fn release_loop(
 ) -> GatewayReport {
     let n_gcs = out.n_gcs;
     tighten_timer_slack();
+    realtime_priority();
     let secs = |at: Instant| at.saturating_duration_since(start).as_secs_f64();
     let mut wake_error = DelayHistogram::default();
     let mut next_log = start + stats_log_interval;
