@@ -1,7 +1,169 @@
-//! `ucavlink replay` (being built).
-#[derive(clap::Args, Debug, Default)]
-pub struct ReplayArgs {}
+//! `ucavlink replay LOG`: offline scoring of every predictor on a captured log (default), or a
+//! paced live replay of its frames to a ground station (`--to ENDPOINT --speed X`).
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::time::Instant;
 
-pub fn run(_args: ReplayArgs) -> anyhow::Result<()> {
-    anyhow::bail!("`ucavlink replay` is not built yet")
+use anyhow::{Context, Result};
+
+use ucavlink::estimate::{EstimatorConfig, PredictorKind};
+use ucavlink::link::LinkProfile;
+use ucavlink::offline::output::{self, Summary};
+use ucavlink::replay::score::{self, ReplayResult, ReplaySpec};
+
+use super::sim::parse_predictors;
+
+#[derive(clap::Args, Debug)]
+pub struct ReplayArgs {
+    /// The tlog to replay.
+    pub log: PathBuf,
+    /// Link profile: built-in name (paper, zero, wsn, lossy) or a TOML file.
+    #[arg(long, default_value = "paper")]
+    pub link: String,
+    /// A predictor name, a comma-separated list, or `all` (offline scoring).
+    #[arg(long, default_value = "all")]
+    pub predictor: String,
+    /// Estimator parameters (TOML); the built-in ones by default.
+    #[arg(long)]
+    pub estimator: Option<PathBuf>,
+    /// Output directory (offline scoring).
+    #[arg(long, default_value = "out/replay")]
+    pub out: PathBuf,
+    /// Added to every seed of the link profile.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// The ground station's query interval, s (offline scoring).
+    #[arg(long, default_value_t = 0.02)]
+    pub query_step: f64,
+    /// Skip the PNG plots.
+    #[arg(long)]
+    pub no_plots: bool,
+    /// Live replay: send the log's frames to this endpoint (udpout:HOST:PORT or udpin:ADDR:PORT).
+    #[arg(long)]
+    pub to: Option<String>,
+    /// Live replay pace: the log's own pace times this.
+    #[arg(long, default_value_t = 1.0)]
+    pub speed: f64,
+    /// Live replay: start this many seconds after the log's first record.
+    #[arg(long, default_value_t = 0.0)]
+    pub start: f64,
+    /// Live replay: stop this many seconds after the log's first record.
+    #[arg(long)]
+    pub end: Option<f64>,
+}
+
+pub fn run(args: ReplayArgs) -> Result<()> {
+    if let Some(to) = args.to.clone() {
+        return run_live(&args, &to);
+    }
+    let link = LinkProfile::load(&args.link)?;
+    let estimator = match &args.estimator {
+        Some(path) => EstimatorConfig::load(&path.to_string_lossy())?,
+        None => EstimatorConfig::default(),
+    };
+    let predictors = parse_predictors(&args.predictor)?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create output directory {}", args.out.display()))?;
+    let started = Instant::now();
+    let log = score::load_log(&args.log)?;
+    let mut spec = ReplaySpec::new(link, predictors);
+    spec.estimator = estimator;
+    spec.seed = args.seed;
+    spec.query_step_s = args.query_step;
+    spec.compensated_tlog = Some(args.out.join("compensated.tlog"));
+    let bar = progress_bar(log.duration_s());
+    let result = score::run_replay(&log, &spec, &mut |f| {
+        bar.set_position((f * 1000.0) as u64)
+    })?;
+    let wall_s = started.elapsed().as_secs_f64();
+    bar.finish_and_clear();
+    print_report(&result, wall_s);
+    write_outputs(&args, &result)
+}
+
+fn print_report(result: &ReplayResult, wall_s: f64) {
+    let e = &result.experiment;
+    let s = &result.tlog_stats;
+    println!(
+        "{}: {} records ({} bad-CRC frames, {} bytes skipped), vehicle {}, {:.1} s",
+        e.scenario,
+        result.records,
+        s.bad_crc_frames,
+        s.skipped_bytes(),
+        e.airframe,
+        e.duration_s
+    );
+    print!("{}", result.sources.text());
+    println!("pilot commands: {}", result.commands);
+    for w in &e.warnings {
+        eprintln!("warning: {w}");
+    }
+    print!("{}", output::error_table(e));
+    let default = PredictorKind::default_causal();
+    if e.errors_of(default).is_some() {
+        let line: Vec<String> = result
+            .improvement_pct(default)
+            .iter()
+            .map(|(state, pct)| format!("{state} {pct:+.1} %"))
+            .collect();
+        println!(
+            "default predictor `{default}` vs none (RMS improvement): {}",
+            line.join(", ")
+        );
+    }
+    println!(
+        "replayed {:.1} s of log in {:.3} s ({:.0}x real time), {} queries scored",
+        e.duration_s,
+        wall_s,
+        e.duration_s / wall_s.max(1e-9),
+        result.scored_queries
+    );
+}
+
+fn write_outputs(args: &ReplayArgs, result: &ReplayResult) -> Result<()> {
+    #[derive(serde::Serialize)]
+    struct ReplaySummary<'a> {
+        #[serde(flatten)]
+        sim: Summary,
+        replay: score::ReplayReport<'a>,
+    }
+    let e = &result.experiment;
+    output::write_trace_csv(&args.out.join("trace.csv"), e)?;
+    output::write_json(
+        &args.out.join("summary.json"),
+        &ReplaySummary {
+            sim: Summary::new(e, args.seed, None),
+            replay: result.report(),
+        },
+    )?;
+    let mut written = vec![
+        args.out.join("trace.csv"),
+        args.out.join("summary.json"),
+        args.out.join("compensated.tlog"),
+    ];
+    if !args.no_plots {
+        written.extend(ucavlink::replay::score::write_replay_plots(&args.out, result)?);
+    }
+    for p in written {
+        println!("wrote {}", p.display());
+    }
+    Ok(())
+}
+
+fn progress_bar(log_duration_s: f64) -> indicatif::ProgressBar {
+    // Short logs finish before a bar would be read.
+    if !std::io::stderr().is_terminal() || log_duration_s < 60.0 {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new(1000);
+    if let Ok(style) = indicatif::ProgressStyle::with_template(
+        "{spinner} replaying [{bar:40}] {percent}% {elapsed}",
+    ) {
+        bar.set_style(style);
+    }
+    bar
+}
+
+fn run_live(_args: &ReplayArgs, _to: &str) -> Result<()> {
+    anyhow::bail!("live replay not built yet")
 }
