@@ -72,9 +72,7 @@ pub fn run(args: ReplayArgs) -> Result<()> {
     spec.query_step_s = args.query_step;
     spec.compensated_tlog = Some(args.out.join("compensated.tlog"));
     let bar = progress_bar(log.duration_s());
-    let result = score::run_replay(&log, &spec, &mut |f| {
-        bar.set_position((f * 1000.0) as u64)
-    })?;
+    let result = score::run_replay(&log, &spec, &mut |f| bar.set_position((f * 1000.0) as u64))?;
     let wall_s = started.elapsed().as_secs_f64();
     bar.finish_and_clear();
     print_report(&result, wall_s);
@@ -142,7 +140,9 @@ fn write_outputs(args: &ReplayArgs, result: &ReplayResult) -> Result<()> {
         args.out.join("compensated.tlog"),
     ];
     if !args.no_plots {
-        written.extend(ucavlink::replay::score::write_replay_plots(&args.out, result)?);
+        written.extend(ucavlink::replay::score::write_replay_plots(
+            &args.out, result,
+        )?);
     }
     for p in written {
         println!("wrote {}", p.display());

@@ -17,6 +17,7 @@ use crate::offline::run::{ExperimentResult, Trace};
 use crate::offline::score::ErrorAccumulator;
 use crate::proto::rewrite::{VerticalTarget, is_vertical_message, rewrite_vertical};
 use crate::proto::{self, CrcCheck, FrameView, MSG_UCAV_ACCEL_COMMAND, check_crc, ucav};
+use crate::replay::guard::HindcastGuard;
 use crate::replay::sources::{self, ChosenSources, Field, Series, SourceError, SourceReport};
 use crate::replay::tlog::{TlogError, TlogReader, TlogStats, TlogWriter};
 
@@ -26,6 +27,8 @@ const MSG_HEARTBEAT: u32 = 0;
 const MSG_SET_POSITION_TARGET_LOCAL_NED: u32 = 84;
 const MSG_MANUAL_CONTROL: u32 = 69;
 const MAV_TYPE_GCS: u8 = 6;
+/// About how many hindcasts the guard's error averages remember.
+pub const GUARD_MEMORY_SAMPLES: f64 = 100.0;
 
 #[derive(Debug, thiserror::Error)]
 pub enum ReplayError {
@@ -262,6 +265,8 @@ pub struct ReplaySpec {
     pub window_s: f64,
     /// Where to write the compensated downlink (None: not written).
     pub compensated_tlog: Option<PathBuf>,
+    /// Run the default predictor behind the per-state hindcast guard (see [`HindcastGuard`]).
+    pub guard_default: bool,
 }
 
 impl ReplaySpec {
@@ -275,6 +280,7 @@ impl ReplaySpec {
             trace_every: 5,
             window_s: 3.0,
             compensated_tlog: None,
+            guard_default: true,
         }
     }
 }
@@ -297,6 +303,9 @@ pub struct ReplayResult {
     pub tlog_stats: TlogStats,
     pub records: usize,
     pub vehicle_sysid: u8,
+    /// With the guard: the default predictor's share of queries per state (H, V_y, a_y) that
+    /// showed the raw delayed value.
+    pub guard_held_fraction: Option<[f64; 3]>,
 }
 
 /// What the ground side holds: the newest sample and when the vehicle took it.
@@ -307,18 +316,43 @@ struct GroundState {
     have_altitude: bool,
 }
 
+/// A predictor as run: the default one behind the hindcast guard (when asked for).
+enum Slot {
+    Plain(Box<dyn Predictor>),
+    Guarded(HindcastGuard),
+}
+
+impl Slot {
+    fn get(&mut self) -> &mut dyn Predictor {
+        match self {
+            Slot::Plain(p) => p.as_mut(),
+            Slot::Guarded(g) => g,
+        }
+    }
+}
+
 struct Predictors {
     kinds: Vec<PredictorKind>,
-    built: Option<Vec<Box<dyn Predictor>>>,
+    /// Wrap the default predictor in a [`HindcastGuard`].
+    guard_default: bool,
+    built: Option<Vec<Slot>>,
 }
 
 impl Predictors {
     fn on_command(&mut self, t_s: f64, u: f64) {
         if let Some(ps) = self.built.as_mut() {
             for p in ps {
-                p.on_command(t_s, u);
+                p.get().on_command(t_s, u);
             }
         }
+    }
+
+    /// The guard's share of queries that showed the raw delayed value, per state.
+    fn held_fraction(&self) -> Option<[f64; 3]> {
+        self.built.as_ref()?.iter().find_map(|s| match s {
+            Slot::Guarded(g) => Some(g.held_fraction()),
+            Slot::Plain(_) => None,
+        })
     }
 }
 
@@ -379,10 +413,12 @@ pub fn run_replay(
     let default_kind = PredictorKind::default_causal();
     let mut scored = Predictors {
         kinds: spec.predictors.clone(),
+        guard_default: spec.guard_default,
         built: None,
     };
     let mut compensator = Predictors {
         kinds: vec![default_kind],
+        guard_default: spec.guard_default,
         built: None,
     };
     let events = command_events(&log.commands);
@@ -432,9 +468,8 @@ pub fn run_replay(
             }
             let i = released.tag as usize;
             let carries = alt_of[i].is_finite() || climb_of[i].is_finite();
-            let intact = || {
-                FrameView::new(&released.frame).is_ok_and(|v| check_crc(&v) == CrcCheck::Valid)
-            };
+            let intact =
+                || FrameView::new(&released.frame).is_ok_and(|v| check_crc(&v) == CrcCheck::Valid);
             if carries && intact() {
                 let s = released.entered_s;
                 let mut g = ground.unwrap_or(GroundState {
@@ -505,7 +540,8 @@ pub fn run_replay(
                 scored_queries += 1;
             }
         }
-        for (idx, p) in predictors.iter_mut().enumerate() {
+        for (idx, slot) in predictors.iter_mut().enumerate() {
+            let p = slot.get();
             if !p.kind().is_causal()
                 && let Some(tr) = truth
             {
@@ -601,6 +637,7 @@ pub fn run_replay(
         tlog_stats: log.stats,
         records: log.records.len(),
         vehicle_sysid: log.vehicle_sysid,
+        guard_held_fraction: scored.held_fraction(),
     })
 }
 
@@ -619,13 +656,19 @@ fn feed_sample(
             if let Some((t, u)) = last_command {
                 p.on_command(t.min(g.time_s), u);
             }
-            built.push(p);
+            built.push(
+                if set.guard_default && kind == PredictorKind::default_causal() {
+                    Slot::Guarded(HindcastGuard::new(p, GUARD_MEMORY_SAMPLES))
+                } else {
+                    Slot::Plain(p)
+                },
+            );
         }
         set.built = Some(built);
     }
     if let Some(ps) = set.built.as_mut() {
         for p in ps {
-            p.on_sample(g.time_s, g.state);
+            p.get().on_sample(g.time_s, g.state);
         }
     }
     Ok(())
@@ -648,7 +691,7 @@ fn compensate(
             return None;
         }
         let g = ground.filter(|g| g.have_altitude)?;
-        let p = compensator.built.as_mut()?.first_mut()?;
+        let p = compensator.built.as_mut()?.first_mut()?.get();
         let predicted = p.predict(release_s.max(g.time_s));
         let shift = predicted.altitude_m - g.state.altitude_m;
         let target = VerticalTarget {
@@ -677,11 +720,17 @@ pub struct ReplayReport<'a> {
     pub compensated_with: &'static str,
     /// Relative RMS improvement of the default predictor over `none`, percent per state.
     pub default_improvement_pct: std::collections::BTreeMap<&'static str, f64>,
+    /// The default predictor ran behind the per-state hindcast guard: the share of queries per
+    /// state that showed the raw delayed value instead (absent without the guard).
+    pub guard_held_fraction: Option<std::collections::BTreeMap<&'static str, f64>>,
 }
 
 impl ReplayResult {
     /// Improvement of `kind` over the raw delayed stream per state, percent (positive: better).
-    pub fn improvement_pct(&self, kind: PredictorKind) -> std::collections::BTreeMap<&'static str, f64> {
+    pub fn improvement_pct(
+        &self,
+        kind: PredictorKind,
+    ) -> std::collections::BTreeMap<&'static str, f64> {
         let Some(e) = self.experiment.errors_of(kind) else {
             return Default::default();
         };
@@ -706,6 +755,9 @@ impl ReplayResult {
             compensated_tlog_records: self.compensated_records,
             compensated_with: self.compensated_with.name(),
             default_improvement_pct: self.improvement_pct(PredictorKind::default_causal()),
+            guard_held_fraction: self
+                .guard_held_fraction
+                .map(|f| ["H", "Vy", "ay"].into_iter().zip(f).collect()),
         }
     }
 }
@@ -724,7 +776,7 @@ pub fn write_replay_plots(dir: &Path, result: &ReplayResult) -> Result<Vec<PathB
         .filter(|(_, x)| x.climb_m_s.is_finite())
         .max_by(|a, b| a.1.climb_m_s.abs().total_cmp(&b.1.climb_m_s.abs()))
         .map_or(0.0, |(t, _)| *t);
-    let zoom = (busiest - 30.0, busiest + 30.0);
+    let zoom = (busiest - 15.0, busiest + 15.0);
     let shown: Vec<(usize, PredictorKind)> = e
         .predictors
         .iter()
@@ -737,19 +789,28 @@ pub fn write_replay_plots(dir: &Path, result: &ReplayResult) -> Result<Vec<PathB
         ("Altitude H", "H [m]", |s| s.altitude_m),
         ("Climb rate V_y", "V_y [m/s]", |s| s.climb_m_s),
     ];
-    let mut panels = Vec::new();
-    for (range, label) in [(None, "whole log"), (Some(zoom), "around the fastest climb")] {
+    for (range, label, file) in [
+        (None, "whole log", "replay.png"),
+        (
+            Some(zoom),
+            "30 s around the fastest climb",
+            "replay_zoom.png",
+        ),
+    ] {
         let pts = |values: &[VerticalState], pick: Pick| {
             let v: Vec<(f64, f64)> = tr
                 .t_s
                 .iter()
-                .zip(values)
-                .filter(|(t, _)| range.is_none_or(|(a, b)| **t >= a && **t <= b))
-                .map(|(t, x)| (*t, pick(x)))
+                .zip(values.iter().zip(&tr.truth))
+                .filter(|(t, (_, truth))| {
+                    range.is_none_or(|(a, b)| **t >= a && **t <= b) && truth.altitude_m.is_finite()
+                })
+                .map(|(t, (x, _))| (*t, pick(x)))
                 .filter(|p| p.1.is_finite())
                 .collect();
             plot::decimate(v, 4000)
         };
+        let mut panels = Vec::new();
         for (name, unit, pick) in picks {
             let mut series = vec![
                 PlotSeries::new("truth (log)", pts(&tr.truth, pick), PALETTE[0]).thick(),
@@ -768,19 +829,19 @@ pub fn write_replay_plots(dir: &Path, result: &ReplayResult) -> Result<Vec<PathB
             }
             panels.push(Panel::new(format!("{name}, {label}"), unit, series));
         }
+        let path = dir.join(file);
+        plot::stacked_chart(
+            &path,
+            &format!(
+                "{}: truth vs delayed vs predicted, {} link",
+                e.scenario, e.link
+            ),
+            "t [s] from the log's start",
+            &panels,
+            1400,
+        )?;
+        written.push(path);
     }
-    let path = dir.join("replay.png");
-    plot::stacked_chart(
-        &path,
-        &format!(
-            "{} — {} through the {} link: truth vs delayed vs predicted",
-            e.scenario, e.airframe, e.link
-        ),
-        "t [s] from the log's start",
-        &panels,
-        1400,
-    )?;
-    written.push(path);
     Ok(written)
 }
 
@@ -847,7 +908,10 @@ mod tests {
         let none = r2.experiment.delayed_errors;
         assert!(none.altitude_m.rms > 2.0 * r.experiment.delayed_errors.altitude_m.rms);
         let cv = r2.experiment.errors_of(PredictorKind::Cv).unwrap();
-        assert!(cv.altitude_m.rms < 0.5 * none.altitude_m.rms, "{cv:?} vs {none:?}");
+        assert!(
+            cv.altitude_m.rms < 0.5 * none.altitude_m.rms,
+            "{cv:?} vs {none:?}"
+        );
         assert!(r2.experiment.warnings.iter().any(|w| w.contains("u = 0")));
         // Every downlink frame is in the compensated tlog, which reads back clean.
         let back = crate::replay::tlog::summarize(&out).unwrap();

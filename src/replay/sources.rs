@@ -104,7 +104,10 @@ impl Field {
     }
 
     fn priority(self) -> usize {
-        Field::ALL.iter().position(|&f| f == self).unwrap_or(usize::MAX)
+        Field::ALL
+            .iter()
+            .position(|&f| f == self)
+            .unwrap_or(usize::MAX)
     }
 }
 
