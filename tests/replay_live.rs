@@ -3,6 +3,8 @@
 use std::net::UdpSocket;
 use std::path::PathBuf;
 use std::process::Command;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use ucavlink::replay::tlog::TlogReader;
@@ -36,30 +38,39 @@ fn ten_seconds_at_speed_20_arrive_complete_and_byte_exact() {
         .set_read_timeout(Some(Duration::from_millis(200)))
         .unwrap();
     let port = socket.local_addr().unwrap().port();
+    // The replay runs to its end (`output` waits) while a thread collects what arrives.
+    let done = Arc::new(AtomicBool::new(false));
+    let receiver = {
+        let (socket, done) = (socket.try_clone().unwrap(), done.clone());
+        std::thread::spawn(move || {
+            let mut received = Vec::new();
+            let mut buf = [0u8; 2048];
+            loop {
+                match socket.recv_from(&mut buf) {
+                    Ok((n, _)) => received.push(buf[..n].to_vec()),
+                    Err(_) if done.load(Ordering::SeqCst) => return received,
+                    Err(_) => {}
+                }
+            }
+        })
+    };
     let started = Instant::now();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_ucavlink"))
+    let run = Command::new(env!("CARGO_BIN_EXE_ucavlink"))
         .args(["replay", real_log().to_str().unwrap()])
         .args(["--to", &format!("udpout:127.0.0.1:{port}")])
         .args(["--speed", "20", "--link", "zero"])
         .args(["--start", &START_S.to_string(), "--end", &END_S.to_string()])
-        .stdout(std::process::Stdio::piped())
-        .spawn()
+        .output()
         .unwrap();
-    let mut received = Vec::new();
-    let mut buf = [0u8; 2048];
-    let mut exited = None;
-    loop {
-        match socket.recv_from(&mut buf) {
-            Ok((n, _)) => received.push(buf[..n].to_vec()),
-            Err(_) if exited.is_some() => break,
-            Err(_) => {}
-        }
-        if exited.is_none() {
-            exited = child.try_wait().unwrap();
-        }
-        assert!(started.elapsed() < Duration::from_secs(60), "replay hangs");
-    }
-    assert!(exited.unwrap().success());
+    done.store(true, Ordering::SeqCst);
+    let received = receiver.join().unwrap();
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    // 10 s of log at speed 20: about half a second.
+    eprintln!("replay took {:.2} s", started.elapsed().as_secs_f64());
     let expected = expected_frames();
     assert!(
         expected.len() > 300,

@@ -1,6 +1,5 @@
 //! `ucavlink replay LOG`: offline scoring of every predictor on a captured log (default), or a
 //! paced live replay of its frames to a ground station (`--to ENDPOINT --speed X`).
-use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -152,16 +151,10 @@ fn write_outputs(args: &ReplayArgs, result: &ReplayResult) -> Result<()> {
 
 fn progress_bar(log_duration_s: f64) -> indicatif::ProgressBar {
     // Short logs finish before a bar would be read.
-    if !std::io::stderr().is_terminal() || log_duration_s < 60.0 {
+    if log_duration_s < 60.0 {
         return indicatif::ProgressBar::hidden();
     }
-    let bar = indicatif::ProgressBar::new(1000);
-    if let Ok(style) = indicatif::ProgressStyle::with_template(
-        "{spinner} replaying [{bar:40}] {percent}% {elapsed}",
-    ) {
-        bar.set_style(style);
-    }
-    bar
+    super::sim::progress_bar("replaying")
 }
 
 /// The thin shell around [`LivePacer`]: one UDP socket, the wall clock, sleeps to deadlines.

@@ -118,7 +118,7 @@ pub fn run(args: SimArgs) -> Result<()> {
         record_every: args.trace_every,
         duration_s: args.duration,
     };
-    let bar = progress_bar();
+    let bar = progress_bar("simulating");
     let started = Instant::now();
     let result = run_experiment(&spec, &mut |f| bar.set_position((f * 1000.0) as u64))?;
     let wall_s = started.elapsed().as_secs_f64();
@@ -206,14 +206,15 @@ fn run_step_only(
     Ok(())
 }
 
-fn progress_bar() -> indicatif::ProgressBar {
+/// A 0–1000 progress bar on stderr, hidden when stderr is not a terminal.
+pub fn progress_bar(doing: &str) -> indicatif::ProgressBar {
     if !std::io::stderr().is_terminal() {
         return indicatif::ProgressBar::hidden();
     }
     let bar = indicatif::ProgressBar::new(1000);
-    if let Ok(style) = indicatif::ProgressStyle::with_template(
-        "{spinner} simulating [{bar:40}] {percent}% {elapsed}",
-    ) {
+    if let Ok(style) = indicatif::ProgressStyle::with_template(&format!(
+        "{{spinner}} {doing} [{{bar:40}}] {{percent}}% {{elapsed}}"
+    )) {
         bar.set_style(style);
     }
     bar

@@ -4,6 +4,9 @@
 //! delayed stream showed then; per state, the predictor's answer is shown only while its
 //! recent error is not worse than the raw stream's. Causal: it uses only samples that arrived.
 
+// Per-state loops index several arrays by state.
+#![allow(clippy::needless_range_loop)]
+
 use std::collections::VecDeque;
 
 use crate::estimate::{Predictor, PredictorDiagnostics, PredictorKind, VerticalState};

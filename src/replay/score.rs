@@ -534,11 +534,9 @@ pub fn run_replay(
         let truth = truth_at(t_s);
         let score_now = t_s >= window_start_s && truth.is_some();
         let recorded = k % record_every == 0;
-        if let Some(tr) = truth {
-            if score_now {
-                delayed_score.add(&tr, &g.state);
-                scored_queries += 1;
-            }
+        if score_now && let Some(tr) = truth {
+            delayed_score.add(&tr, &g.state);
+            scored_queries += 1;
         }
         for (idx, slot) in predictors.iter_mut().enumerate() {
             let p = slot.get();
