@@ -10,7 +10,7 @@ use tracing::{debug, info, warn};
 use ucavlink_dialect::MessageData;
 use ucavlink_dialect::ucav::{self, MavMessage};
 
-use crate::autopilot::SimAutopilot;
+use crate::autopilot::{AutopilotConfig, SimAutopilot};
 use crate::estimate::{EstimatorConfig, PredictorKind};
 use crate::link::{Direction, LinkProfile, PushOutcome, Released};
 use crate::proto::rewrite::{self, VerticalTarget};
@@ -195,9 +195,13 @@ pub struct GatewayCore {
     down: DirectionCounters,
     vehicle: Vehicle,
     vehicle_sysid: u8,
+    /// MANUAL_CONTROL full-scale acceleration of the vehicle (the built-in one's rule).
+    manual_accel_max_m_s2: f64,
     compensate: bool,
     compensator: Compensator,
     samples: SampleAssembler,
+    /// Released sample-only frames (UCAV_STATE, HIGHRES_IMU) not yet fed to the predictor.
+    deferred_samples: Vec<Vec<u8>>,
     /// MSL altitude of LOCAL_POSITION_NED's origin, from a GLOBAL_POSITION_INT / LOCAL_POSITION_NED
     /// pair with the same time_boot_ms.
     local_origin_m: Option<f64>,
@@ -242,8 +246,13 @@ impl GatewayCore {
                 sent: 0,
             }),
         };
+        let mut manual_accel_max_m_s2 = AutopilotConfig::default().manual_accel_max_m_s2;
         let (vehicle, vehicle_sysid) = match options.vehicle {
-            VehicleSetup::Builtin(ap) => (Vehicle::Builtin(ap), 1),
+            VehicleSetup::Builtin(ap) => {
+                manual_accel_max_m_s2 = ap.config().manual_accel_max_m_s2;
+                let sysid = ap.config().sysid;
+                (Vehicle::Builtin(ap), sysid)
+            }
             VehicleSetup::External { fixed } => (
                 Vehicle::External {
                     addr: fixed,
@@ -268,9 +277,11 @@ impl GatewayCore {
             down: DirectionCounters::default(),
             vehicle,
             vehicle_sysid,
+            manual_accel_max_m_s2,
             compensate: options.compensate,
             compensator,
             samples: SampleAssembler::default(),
+            deferred_samples: Vec::new(),
             local_origin_m: None,
             last_global_alt: None,
             verifier: options.signing_key.clone().map(SigningVerifier::new),
@@ -312,17 +323,22 @@ impl GatewayCore {
     }
 
     /// A datagram from a ground station or the external vehicle.
-    pub fn handle_datagram(&mut self, now_s: f64, from: Peer, datagram: &[u8]) {
-        let now_s = self.advance_clock(now_s);
+    ///
+    /// `received_s` is when the datagram arrived; it may lie just before releases the core has
+    /// already made (the shell sends what is due before it hands over what came meanwhile), and
+    /// the link delay counts from it.
+    pub fn handle_datagram(&mut self, received_s: f64, from: Peer, datagram: &[u8]) {
+        let now_s = self.advance_clock(received_s);
+        let entry_s = received_s;
         match from {
-            Peer::Gcs { endpoint, addr } => self.gcs_ingress(now_s, endpoint, addr, datagram),
+            Peer::Gcs { endpoint, addr } => self.gcs_ingress(entry_s, endpoint, addr, datagram),
             Peer::Vehicle(addr) => {
                 if let Vehicle::External { addr: known, .. } = &mut self.vehicle {
                     if *known != Some(addr) {
                         info!(vehicle = %addr, "vehicle heard");
                     }
                     *known = Some(addr);
-                    self.vehicle_ingress(now_s, datagram, TAG_VEHICLE);
+                    self.vehicle_ingress(entry_s, datagram, TAG_VEHICLE);
                 } else {
                     debug!(%addr, "datagram for an external vehicle while the vehicle is built in");
                 }
@@ -447,6 +463,7 @@ impl GatewayCore {
         self.run_builtin_vehicle(now_s);
         self.run_pilot(now_s);
         self.release_due(now_s);
+        self.apply_deferred_samples();
         if now_s >= self.next_prediction_s {
             self.emit_prediction(now_s);
             self.next_prediction_s =
@@ -471,18 +488,24 @@ impl GatewayCore {
         }
     }
 
+    /// Releases the one frame due first at `now_s`, if any (the time-critical part of
+    /// `handle_timeout`): the shell sends each before the next is processed.
+    pub fn release_next(&mut self, now_s: f64) -> bool {
+        let now_s = self.advance_clock(now_s);
+        let up = self.uplink.next_release_s().filter(|t| *t <= now_s);
+        let down = self.downlink.next_release_s().filter(|t| *t <= now_s);
+        match (up, down) {
+            (None, None) => return false,
+            (Some(u), Some(d)) if d < u => self.release_downlink(now_s),
+            (Some(_), _) => self.release_uplink(now_s),
+            (None, Some(_)) => self.release_downlink(now_s),
+        }
+        true
+    }
+
     /// Everything due on both directions, in release-time order.
     fn release_due(&mut self, now_s: f64) {
-        loop {
-            let up = self.uplink.next_release_s().filter(|t| *t <= now_s);
-            let down = self.downlink.next_release_s().filter(|t| *t <= now_s);
-            match (up, down) {
-                (None, None) => break,
-                (Some(u), Some(d)) if d < u => self.release_downlink(now_s),
-                (Some(_), _) => self.release_uplink(now_s),
-                (None, Some(_)) => self.release_downlink(now_s),
-            }
-        }
+        while self.release_next(now_s) {}
     }
 
     fn run_builtin_vehicle(&mut self, now_s: f64) {
@@ -548,10 +571,12 @@ impl GatewayCore {
             ..
         } = released;
         if let Ok(view) = FrameView::new(&frame)
-            && let Some(u) = proto::decode(&view).as_ref().and_then(command_of)
+            && let Some(u) = proto::decode(&view)
+                .and_then(|m| command_of(&m, self.vehicle_sysid, self.manual_accel_max_m_s2))
         {
             // The vehicle starts using the command now: the gateway knows the uplink delay.
             let t = self.vehicle_time_s(requested_release_s);
+            self.apply_deferred_samples();
             self.compensator.on_command(t, u);
         }
         match &mut self.vehicle {
@@ -601,24 +626,40 @@ impl GatewayCore {
             CrcCheck::Valid => {}
         }
         let msgid = view.msgid();
-        let observed = rewrite::is_vertical_message(msgid)
-            || msgid == ucav::HIGHRES_IMU_DATA::ID
-            || msgid == ucav::UCAV_STATE_DATA::ID;
-        let mut out = None;
-        if observed && let Some(msg) = proto::decode(&view) {
-            self.learn_local_origin(&msg);
-            if let Some(sample) = self.samples.sample(&msg)
-                && let Err(e) = self.compensator.on_sample(sample)
-            {
-                warn!(error = %e, "predictor failed");
-            }
-            if rewrite::is_vertical_message(msgid) {
-                out = self.rewrite(now_s, &view, &msg);
+        if msgid == ucav::HIGHRES_IMU_DATA::ID || msgid == ucav::UCAV_STATE_DATA::ID {
+            // Sent as it is: the predictor learns from it after the send, before it is next
+            // asked (the release of the frames behind it is not held up by its update).
+            self.deferred_samples.push(frame.clone());
+        } else if rewrite::is_vertical_message(msgid)
+            && let Some(msg) = proto::decode(&view)
+        {
+            self.apply_deferred_samples();
+            self.observe(&msg);
+            if let Some(bytes) = self.rewrite(now_s, &view, &msg) {
+                return bytes;
             }
         }
-        match out {
-            Some(bytes) => bytes,
-            None => self.sign_builtin(now_s, &view, tag).unwrap_or(frame),
+        self.sign_builtin(now_s, &view, tag).unwrap_or(frame)
+    }
+
+    /// What a released downlink message tells the predictor.
+    fn observe(&mut self, msg: &MavMessage) {
+        self.learn_local_origin(msg);
+        if let Some(sample) = self.samples.sample(msg)
+            && let Err(e) = self.compensator.on_sample(sample)
+        {
+            warn!(error = %e, "predictor failed");
+        }
+    }
+
+    /// Feeds the predictor the frames released (and sent) since it was last asked, in order.
+    fn apply_deferred_samples(&mut self) {
+        for frame in std::mem::take(&mut self.deferred_samples) {
+            if let Ok(view) = FrameView::new(&frame)
+                && let Some(msg) = proto::decode(&view)
+            {
+                self.observe(&msg);
+            }
         }
     }
 
@@ -645,7 +686,12 @@ impl GatewayCore {
         if let (MavMessage::GLOBAL_POSITION_INT(d), Vehicle::Builtin(ap)) = (msg, &self.vehicle)
             && now_s >= SCORE_FROM_S
         {
+            // The sim stands at its last step (up to one stream period back): carry the truth
+            // to now along its own climb and acceleration.
             let truth = ap.truth();
+            let dt = (vehicle_now - truth.time_s).max(0.0);
+            let true_h = truth.altitude_m + truth.climb_m_s * dt + 0.5 * truth.accel_m_s2 * dt * dt;
+            let true_v = truth.climb_m_s + truth.accel_m_s2 * dt;
             let raw_h = f64::from(d.alt) * 1e-3;
             let raw_v = -f64::from(d.vz) * 1e-2;
             let (shown_h, shown_v) = if self.compensate {
@@ -655,10 +701,10 @@ impl GatewayCore {
             };
             let acc = &mut self.shown;
             acc.n += 1;
-            acc.comp_h2 += (shown_h - truth.altitude_m).powi(2);
-            acc.comp_v2 += (shown_v - truth.climb_m_s).powi(2);
-            acc.raw_h2 += (raw_h - truth.altitude_m).powi(2);
-            acc.raw_v2 += (raw_v - truth.climb_m_s).powi(2);
+            acc.comp_h2 += (shown_h - true_h).powi(2);
+            acc.comp_v2 += (shown_v - true_v).powi(2);
+            acc.raw_h2 += (raw_h - true_h).powi(2);
+            acc.raw_v2 += (raw_v - true_v).powi(2);
         }
         if !self.compensate {
             return None;
@@ -719,6 +765,7 @@ impl GatewayCore {
     }
 
     fn emit_prediction(&mut self, now_s: f64) {
+        self.apply_deferred_samples();
         let vehicle_now = self.vehicle_time_s(now_s);
         let Some(newest) = self.compensator.newest() else {
             return;
@@ -811,6 +858,16 @@ impl GatewayCore {
                 "link statistics"
             );
         }
+        if let Some(e) = self.shown.report() {
+            info!(
+                compensate = self.compensate,
+                shown_altitude_rms_m = format_args!("{:.3}", e.compensated_altitude_rms_m),
+                delayed_altitude_rms_m = format_args!("{:.3}", e.delayed_altitude_rms_m),
+                shown_climb_rms_m_s = format_args!("{:.3}", e.compensated_climb_rms_m_s),
+                delayed_climb_rms_m_s = format_args!("{:.3}", e.delayed_climb_rms_m_s),
+                "GLOBAL_POSITION_INT as shown vs the built-in vehicle's truth"
+            );
+        }
     }
 
     /// The next datagram to send, if any.
@@ -881,6 +938,7 @@ impl GatewayCore {
             uplink: direction(&self.up, &self.uplink),
             downlink: direction(&self.down, &self.downlink),
             release_error: None,
+            timer_wake_error: None,
             send_failures: 0,
             clients: self.clients.clients().len(),
             predictor: self.compensator.kind().name().to_string(),
@@ -917,13 +975,17 @@ fn predictor_enum(kind: PredictorKind) -> ucav::UcavPredictor {
     .unwrap_or(P::UCAV_PREDICTOR_NONE)
 }
 
-/// Loads the airframe for the built-in vehicle.
-pub fn builtin_vehicle(airframe: &str) -> Result<SimAutopilot, GatewayError> {
+/// The built-in vehicle with airframe `airframe` (name or file), booting at gateway time 0.
+pub fn builtin_vehicle(
+    airframe: &str,
+    unix_time_at_zero_s: f64,
+) -> Result<SimAutopilot, GatewayError> {
     let airframe = Airframe::load(airframe)?;
-    Ok(SimAutopilot::new(
-        airframe,
-        crate::autopilot::AutopilotConfig::default(),
-    )?)
+    let config = AutopilotConfig {
+        unix_time_at_boot_us: (unix_time_at_zero_s.max(0.0) * 1e6) as u64,
+        ..AutopilotConfig::default()
+    };
+    Ok(SimAutopilot::new(airframe, config)?)
 }
 
 #[cfg(test)]
@@ -967,7 +1029,7 @@ mod tests {
     fn builtin_core(link: &str, compensate: bool) -> GatewayCore {
         let mut o = CoreOptions::new(
             vec![UdpEndpoint::Out(addr(GCS_OUT))],
-            VehicleSetup::Builtin(Box::new(builtin_vehicle("ucav-a").unwrap())),
+            VehicleSetup::Builtin(Box::new(builtin_vehicle("ucav-a", UNIX_ZERO_S).unwrap())),
             LinkProfile::load(link).unwrap(),
         );
         o.pilot = PilotKind::Paper;
@@ -1022,6 +1084,21 @@ mod tests {
             endpoint: 0,
             addr: addr(GCS_OUT),
         }
+    }
+
+    #[test]
+    fn vehicle_clock_takes_the_least_delayed_offset_and_resets_on_reboot() {
+        let mut c = VehicleClock::default();
+        // Vehicle booted 100 s before the gateway started; transit jitter 0–5 ms.
+        for (k, jitter) in [0.004, 0.0, 0.005, 0.001].iter().enumerate() {
+            let now = 1.0 + k as f64 * 0.02;
+            c.observe(now, now + 100.0 - jitter);
+        }
+        // Within the drift allowance (100 ppm) of the best sample.
+        assert!((c.offset_s().unwrap() - 100.0).abs() < 1e-5);
+        // A reboot: the vehicle's clock restarts near zero.
+        c.observe(2.0, 0.5);
+        assert!((c.offset_s().unwrap() - (0.5 - 2.0)).abs() < 1e-12);
     }
 
     #[test]
@@ -1131,6 +1208,44 @@ mod tests {
             let view = FrameView::new(f).unwrap();
             assert!(verifier.verify(&view, UNIX_ZERO_S + 1.0).is_ok());
         }
+    }
+
+    /// With a key, everything the ground station gets from the built-in vehicle and the gateway
+    /// is signed, rewritten frames included, and the signed pilot commands fly the vehicle.
+    #[test]
+    fn builtin_vehicle_with_a_key_signs_everything_it_sends() {
+        let key = SigningKey::from_passphrase("k");
+        let mut o = CoreOptions::new(
+            vec![UdpEndpoint::Out(addr(GCS_OUT))],
+            VehicleSetup::Builtin(Box::new(builtin_vehicle("ucav-a", UNIX_ZERO_S).unwrap())),
+            LinkProfile::load("paper").unwrap(),
+        );
+        o.pilot = PilotKind::Paper;
+        o.signing_key = Some(key.clone());
+        o.unix_time_at_zero_s = UNIX_ZERO_S;
+        let mut core = GatewayCore::new(o).unwrap();
+        let mut out = Vec::new();
+        run_until(&mut core, 5.0, &mut out);
+        let mut verifier = SigningVerifier::new(key);
+        let mut rewritten_seen = 0;
+        for t in out.iter().filter(|t| t.dest == gcs_out()) {
+            let view = FrameView::new(&t.bytes).unwrap();
+            assert!(
+                verifier.verify(&view, UNIX_ZERO_S + 5.0).is_ok(),
+                "msgid {} from {}/{}",
+                view.msgid(),
+                view.sysid(),
+                view.compid()
+            );
+            rewritten_seen += usize::from(view.msgid() == rewrite::MSG_GLOBAL_POSITION_INT);
+        }
+        assert!(rewritten_seen > 100);
+        assert!(core.report().downlink.frames_rewritten > 100);
+        let truth = core.builtin_truth().unwrap();
+        assert!(
+            truth.applied_command_m_s2 != 0.0,
+            "signed pilot commands were accepted"
+        );
     }
 
     #[test]
