@@ -1,8 +1,9 @@
 //! A per-state hindcast guard around a predictor: "a predictor that cannot help must not
-//! harm". Each time a delayed sample for vehicle time s arrives, what the predictor showed at
-//! the query instant nearest before s is compared with that sample, and so is what the raw
-//! delayed stream showed then; per state, the predictor's answer is shown only while its
-//! recent error is not worse than the raw stream's. Causal: it uses only samples that arrived.
+//! harm". Each time a delayed sample arrives, every answer the predictor showed since the
+//! previous sample's vehicle time is scored against the two samples interpolated, and so is
+//! what the raw delayed stream showed then; per state, the predictor's answer is shown only
+//! while its error is clearly lower over a short and a long memory. Causal: it uses only
+//! samples that arrived.
 
 // Per-state loops index several arrays by state.
 #![allow(clippy::needless_range_loop)]
@@ -32,10 +33,14 @@ pub struct HindcastGuard {
     /// The newest sample (what the raw stream shows).
     newest: Option<(f64, VerticalState)>,
     shown: VecDeque<Shown>,
-    /// Exponentially averaged squared errors: [predictor, held] per state.
-    mse: [[f64; 2]; 3],
-    /// Weight of each new hindcast in the averages.
-    alpha: f64,
+    /// Exponentially averaged squared errors, [memory][state][predictor, held], over a short
+    /// memory (reacts within a manoeuvre) and a long one (the predictor must also help on the
+    /// whole): it is shown only while better on both.
+    mse: [[[f64; 2]; 3]; 2],
+    /// Averaging times of the short and the long average, s.
+    memory_s: [f64; 2],
+    /// Query time of the last answer scored.
+    last_scored_s: Option<f64>,
     /// Per state: is the predictor's answer shown (else the newest sample's)?
     trusted: [bool; 3],
     /// Queries answered, and per state how many showed the held value.
@@ -44,14 +49,15 @@ pub struct HindcastGuard {
 }
 
 impl HindcastGuard {
-    /// `memory_samples`: about how many hindcasts the averages remember.
-    pub fn new(inner: Box<dyn Predictor>, memory_samples: f64) -> Self {
+    /// `short_s`, `long_s`: the averaging times of the two error averages.
+    pub fn new(inner: Box<dyn Predictor>, short_s: f64, long_s: f64) -> Self {
         Self {
             inner,
             newest: None,
             shown: VecDeque::new(),
-            mse: [[f64::NAN; 2]; 3],
-            alpha: 1.0 / memory_samples.max(1.0),
+            mse: [[[f64::NAN; 2]; 3]; 2],
+            memory_s: [short_s, long_s].map(|m| m.max(1e-3)),
+            last_scored_s: None,
             // Until a hindcast says otherwise, the raw stream (which cannot harm).
             trusted: [false; 3],
             queries: 0,
@@ -65,32 +71,50 @@ impl HindcastGuard {
         self.held_queries.map(|n| n as f64 / q)
     }
 
+    /// Scores every answer shown since the previous sample against the truth the ground now
+    /// knows there: the two newest samples, linearly interpolated (as the scoring does).
     fn hindcast(&mut self, s: f64, actual: &VerticalState) {
-        let mut last = None;
-        while self.shown.front().is_some_and(|x| x.t_s <= s) {
-            last = self.shown.pop_front();
-        }
-        let Some(shown) = last else {
+        let Some((s_prev, prev)) = self.newest else {
+            self.shown.clear();
             return;
         };
-        let actual = components(actual);
-        for j in 0..3 {
-            let errors = [shown.predicted[j] - actual[j], shown.held[j] - actual[j]];
-            for (m, e) in self.mse[j].iter_mut().zip(errors) {
-                let e2 = if e.is_finite() { e * e } else { f64::INFINITY };
-                *m = if m.is_nan() {
-                    e2
-                } else {
-                    *m + self.alpha * (e2 - *m)
-                };
+        let (x0, x1) = (components(&prev), components(actual));
+        while let Some(shown) = self.shown.front().copied() {
+            if shown.t_s > s {
+                break;
             }
-            // Hysteresis: switching on noise costs more than either choice.
-            let ratio = if self.trusted[j] {
-                1.0 / TRUST_MARGIN
+            self.shown.pop_front();
+            if shown.t_s < s_prev {
+                continue;
+            }
+            let w = if s > s_prev {
+                (shown.t_s - s_prev) / (s - s_prev)
             } else {
-                TRUST_MARGIN
+                1.0
             };
-            self.trusted[j] = self.mse[j][0] < ratio * self.mse[j][1];
+            let dt = match self.last_scored_s {
+                Some(last) => (shown.t_s - last).max(0.0),
+                None => 0.0,
+            };
+            self.last_scored_s = Some(shown.t_s);
+            let alpha = self.memory_s.map(|m| (dt / m).min(1.0));
+            for j in 0..3 {
+                let truth = x0[j] + (x1[j] - x0[j]) * w;
+                let errors = [shown.predicted[j] - truth, shown.held[j] - truth];
+                for (mse, a) in self.mse.iter_mut().zip(alpha) {
+                    for (m, e) in mse[j].iter_mut().zip(errors) {
+                        let e2 = if e.is_finite() { e * e } else { f64::INFINITY };
+                        *m = if m.is_nan() { e2 } else { *m + a * (e2 - *m) };
+                    }
+                }
+                // Hysteresis: switching on noise costs more than either choice.
+                let ratio = if self.trusted[j] {
+                    1.0 / TRUST_MARGIN
+                } else {
+                    TRUST_MARGIN
+                };
+                self.trusted[j] = self.mse.iter().all(|m| m[j][0] < ratio * m[j][1]);
+            }
         }
     }
 }
@@ -182,7 +206,7 @@ mod tests {
     fn a_harmful_state_falls_back_to_the_delayed_value_and_a_helpful_one_stays() {
         // Truth H = t (1 m/s), V_y = 1: the bias of +5 m on H is worse than a 0.5 s-old sample
         // (0.5 m behind); V_y is predicted exactly by both.
-        let mut g = HindcastGuard::new(Box::new(Biased(None)), 10.0);
+        let mut g = HindcastGuard::new(Box::new(Biased(None)), 2.0, 20.0);
         let truth = |t: f64| VerticalState {
             altitude_m: t,
             climb_m_s: 1.0,

@@ -27,8 +27,8 @@ const MSG_HEARTBEAT: u32 = 0;
 const MSG_SET_POSITION_TARGET_LOCAL_NED: u32 = 84;
 const MSG_MANUAL_CONTROL: u32 = 69;
 const MAV_TYPE_GCS: u8 = 6;
-/// About how many hindcasts the guard's error averages remember.
-pub const GUARD_MEMORY_SAMPLES: f64 = 100.0;
+/// Averaging times of the guard's short and long error averages, s.
+pub const GUARD_MEMORY_S: (f64, f64) = (10.0, 300.0);
 
 #[derive(Debug, thiserror::Error)]
 pub enum ReplayError {
@@ -174,6 +174,8 @@ pub fn load_log(path: &Path) -> Result<LoadedLog, ReplayError> {
         None => format!("sysid {vehicle_sysid}"),
     };
 
+    // MANUAL_CONTROL x = ±1000 is ± the built-in vehicle's a_max (SPEC 5).
+    let manual_accel_max_m_s2 = crate::autopilot::AutopilotConfig::default().manual_accel_max_m_s2;
     let mut series: Vec<Series> = Field::ALL.iter().map(|&f| Series::new(f)).collect();
     let mut own_altitude_m = vec![f64::NAN; records.len()];
     let mut commands = Vec::new();
@@ -192,7 +194,7 @@ pub fn load_log(path: &Path) -> Result<LoadedLog, ReplayError> {
         };
         if is_command {
             if let Some(msg) = proto::decode(&view)
-                && let Some(u) = command_of(&msg)
+                && let Some(u) = command_of(&msg, vehicle_sysid, manual_accel_max_m_s2)
                 && u.is_finite()
             {
                 commands.push((r.t_s, u));
@@ -319,14 +321,14 @@ struct GroundState {
 /// A predictor as run: the default one behind the hindcast guard (when asked for).
 enum Slot {
     Plain(Box<dyn Predictor>),
-    Guarded(HindcastGuard),
+    Guarded(Box<HindcastGuard>),
 }
 
 impl Slot {
     fn get(&mut self) -> &mut dyn Predictor {
         match self {
             Slot::Plain(p) => p.as_mut(),
-            Slot::Guarded(g) => g,
+            Slot::Guarded(g) => g.as_mut(),
         }
     }
 }
@@ -656,7 +658,11 @@ fn feed_sample(
             }
             built.push(
                 if set.guard_default && kind == PredictorKind::default_causal() {
-                    Slot::Guarded(HindcastGuard::new(p, GUARD_MEMORY_SAMPLES))
+                    Slot::Guarded(Box::new(HindcastGuard::new(
+                        p,
+                        GUARD_MEMORY_S.0,
+                        GUARD_MEMORY_S.1,
+                    )))
                 } else {
                     Slot::Plain(p)
                 },
