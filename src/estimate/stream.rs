@@ -99,7 +99,7 @@ pub(crate) fn is_finite_state(x: &VerticalState) -> bool {
 /// Pilot commands as a piecewise-constant signal: each value holds from its time on.
 #[derive(Debug, Clone)]
 pub(crate) struct CommandHistory {
-    commands: VecDeque<(f64, f64)>,
+    pub(super) commands: VecDeque<(f64, f64)>,
 }
 
 impl CommandHistory {
