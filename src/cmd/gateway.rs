@@ -59,7 +59,9 @@ pub struct GatewayArgs {
     /// Seed of every random element of the link.
     #[arg(long, value_name = "N")]
     pub seed: Option<u64>,
-    /// Record what the ground stations saw and sent to DIR/ucavlink-<unix time>.tlog.
+    /// Record the session as two tlogs: DIR/ucavlink-<unix time>-ground.tlog (what the ground
+    /// stations received, compensated, and sent) and DIR/ucavlink-<unix time>-vehicle.tlog (what
+    /// the vehicle sent, before the emulated link).
     #[arg(long, value_name = "DIR")]
     pub tlog: Option<PathBuf>,
     /// Idle time after which a udpin: client is dropped, s.

@@ -21,7 +21,7 @@ use crate::sim::{Airframe, Scenario};
 use super::clients::{ClientEvent, ClientTable};
 use super::compensate::{Compensator, Sample, SampleAssembler, command_of};
 use super::endpoint::UdpEndpoint;
-use super::stats::{DirectionCounters, DirectionReport, GatewayReport, ShownError};
+use super::stats::{DirectionCounters, DirectionReport, GatewayReport, GroundCounters, ShownError};
 use super::{GatewayError, PilotKind};
 
 /// The gateway's own MAVLink component (MAV_COMP_ID_UDP_BRIDGE).
@@ -246,6 +246,17 @@ pub struct GatewayCore {
     link_status_emitted: u64,
     shown: ShownErrorAcc,
     transmits: VecDeque<Transmit>,
+    /// `--tlog`: the vehicle's frames as they entered the downlink, for the shell to record.
+    vehicle_tap: Option<VehicleTap>,
+    ground: GroundCounters,
+}
+
+/// A bounded queue of (gateway time, frame) the shell drains after every call; bounded so a
+/// shell that stops draining cannot grow it without limit (what overflows is counted).
+struct VehicleTap {
+    frames: VecDeque<(f64, Vec<u8>)>,
+    capacity: usize,
+    overflowed: u64,
 }
 
 impl GatewayCore {
@@ -325,6 +336,8 @@ impl GatewayCore {
             link_status_emitted: 0,
             shown: ShownErrorAcc::default(),
             transmits: VecDeque::new(),
+            vehicle_tap: None,
+            ground: GroundCounters::default(),
         })
     }
 
@@ -380,7 +393,10 @@ impl GatewayCore {
         let mut mav_id = None;
         for chunk in proto::split(datagram) {
             let frame = match chunk {
-                Chunk::Frame(f) => f,
+                Chunk::Frame(f) => {
+                    self.ground.frames_received += 1;
+                    f
+                }
                 Chunk::Garbage(g) => {
                     self.up.garbage_bytes += g.len() as u64;
                     continue;
@@ -447,6 +463,13 @@ impl GatewayCore {
                 CrcCheck::Valid => self.observe_vehicle_clock(now_s, &frame),
             }
             self.down.frames_in += 1;
+            if let Some(tap) = self.vehicle_tap.as_mut() {
+                if tap.frames.len() < tap.capacity {
+                    tap.frames.push_back((now_s, frame.bytes().to_vec()));
+                } else {
+                    tap.overflowed += 1;
+                }
+            }
             if let PushOutcome::Dropped(reason) =
                 self.downlink.push(now_s, frame.bytes().to_vec(), tag)
             {
@@ -764,6 +787,10 @@ impl GatewayCore {
         let Some((last, rest)) = clients.split_last() else {
             return;
         };
+        // As the ground tlog splits it: a frame the link corrupted may split differently.
+        self.ground.frames_sent += proto::split(&bytes)
+            .filter(|c| matches!(c, Chunk::Frame(_)))
+            .count() as u64;
         for c in rest {
             self.transmits.push_back(Transmit {
                 dest: Peer::Gcs {
@@ -903,6 +930,21 @@ impl GatewayCore {
         self.transmits.pop_front()
     }
 
+    /// Keeps the vehicle's frames as they reach the gateway (before the link) for
+    /// [`poll_vehicle_frame`](Self::poll_vehicle_frame), at most `capacity` undrained.
+    pub fn enable_vehicle_tap(&mut self, capacity: usize) {
+        self.vehicle_tap = Some(VehicleTap {
+            frames: VecDeque::new(),
+            capacity,
+            overflowed: 0,
+        });
+    }
+
+    /// The next vehicle frame (gateway time it arrived, raw bytes) the tap holds.
+    pub fn poll_vehicle_frame(&mut self) -> Option<(f64, Vec<u8>)> {
+        self.vehicle_tap.as_mut()?.frames.pop_front()
+    }
+
     /// When `handle_timeout` must next be called (gateway clock).
     pub fn next_deadline_s(&self) -> Option<f64> {
         let builtin = match &self.vehicle {
@@ -975,6 +1017,10 @@ impl GatewayCore {
             link_status_emitted: self.link_status_emitted,
             pilot_commands_sent: self.pilot.as_ref().map_or(0, |p| p.sent),
             shown_error: self.shown.report(),
+            ground: GroundCounters {
+                vehicle_tap_overflowed: self.vehicle_tap.as_ref().map_or(0, |t| t.overflowed),
+                ..self.ground
+            },
         }
     }
 }
@@ -1343,6 +1389,57 @@ mod tests {
         assert_eq!(late(a), 0, "a expired after 30 s of silence");
         assert_eq!(late(b), 20, "b unaffected");
         assert_eq!(late(gcs_out()), 20, "udpout: peer never expires");
+    }
+
+    #[test]
+    fn vehicle_tap_holds_raw_ingress_frames_and_ground_counters_match_the_traffic() {
+        let mut core = external_core(constant_link(0.0, 0.05), None);
+        core.enable_vehicle_tap(3);
+        let mut veh = Encoder::new(1, 1);
+        let mut sent = Vec::new();
+        for k in 0..5 {
+            let frame = heartbeat(&mut veh);
+            let mut datagram = frame.clone();
+            if k == 2 {
+                // A bad CRC: refused at ingress, so neither in frames_in nor in the tap.
+                let last = datagram.len() - 1;
+                datagram[last] ^= 0xff;
+            } else {
+                sent.push(frame);
+            }
+            core.handle_datagram(0.1 * f64::from(k), Peer::Vehicle(addr(VEHICLE)), &datagram);
+        }
+        // A ground station's datagram: one good frame and one with a bad CRC.
+        let mut gcs = Encoder::new(255, 190);
+        let mut datagram = heartbeat(&mut gcs);
+        let mut bad = heartbeat(&mut gcs);
+        let last = bad.len() - 1;
+        bad[last] ^= 0xff;
+        datagram.extend_from_slice(&bad);
+        let client = Peer::Gcs {
+            endpoint: 1,
+            addr: addr("127.0.0.1:40000"),
+        };
+        core.handle_datagram(0.45, client, &datagram);
+        let mut out = drain(&mut core);
+        run_until(&mut core, 2.0, &mut out);
+
+        let tapped: Vec<(f64, Vec<u8>)> =
+            std::iter::from_fn(|| core.poll_vehicle_frame()).collect();
+        assert_eq!(tapped.len(), 3, "the tap holds at most its capacity");
+        for (k, (t, frame)) in tapped.iter().enumerate() {
+            assert_eq!(frame, &sent[k], "byte-exact, in order");
+            assert!(*t <= 0.4);
+        }
+        let r = core.report();
+        assert_eq!(r.downlink.frames_in, 4);
+        assert_eq!(r.ground.vehicle_tap_overflowed, 1);
+        assert_eq!(r.ground.frames_received, 2, "every frame, whatever its CRC");
+        // The udpout: peer gets every frame sent to ground stations; the second client only
+        // those after it joined, counted once however many got them.
+        let to_fixed = out.iter().filter(|t| t.dest == gcs_out()).count() as u64;
+        assert_eq!(r.ground.frames_sent, to_fixed);
+        assert!(out.iter().any(|t| t.dest == client));
     }
 
     #[test]

@@ -8,7 +8,7 @@
 //! - [`endpoint`] — `udpout:`/`udpin:`/`sim:` specifications.
 //! - [`shell`] — tokio receivers and the release thread (clock_nanosleep-grade timing).
 //! - [`stats`] — counters and the `--stats` JSON report.
-//! - [`tlog`] — `--tlog DIR`: the ground stations' traffic as a .tlog file.
+//! - [`tlog`] — `--tlog DIR`: the ground side and the vehicle side as two .tlog files.
 
 pub mod clients;
 pub mod compensate;

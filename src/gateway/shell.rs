@@ -17,7 +17,7 @@ use crate::link::stats::DelayHistogram;
 use super::core::{GatewayCore, Peer, Transmit};
 use super::endpoint::UdpEndpoint;
 use super::stats::GatewayReport;
-use super::tlog::TlogRecorder;
+use super::tlog::{TlogRecorder, TlogSide};
 use super::{GatewayConfig, GatewayError};
 
 /// The last stretch before a deadline is slept with clock_nanosleep, not a channel wait.
@@ -25,6 +25,10 @@ const FINAL_SLEEP: Duration = Duration::from_micros(500);
 
 /// Largest datagram the receivers accept (UDP's limit).
 const MAX_DATAGRAM: usize = 65_536;
+
+/// Vehicle frames the core holds for the vehicle tlog between two drains (drained after every
+/// core call, so only a burst larger than this in one datagram could overflow it).
+const VEHICLE_TAP_CAPACITY: usize = 65_536;
 
 /// What the shell needs beyond the core.
 #[derive(Debug, Clone)]
@@ -36,7 +40,7 @@ pub struct ShellOptions {
     pub ready_file: Option<PathBuf>,
     pub duration_s: Option<f64>,
     pub rcvbuf_bytes: usize,
-    /// `--tlog DIR`: record what the ground stations saw and sent.
+    /// `--tlog DIR`: record what the ground stations saw and sent, and what the vehicle sent.
     pub tlog_dir: Option<PathBuf>,
     /// Unix time at gateway time 0 (tlog timestamps).
     pub unix_time_at_zero_s: f64,
@@ -118,7 +122,7 @@ fn realtime_priority() {
 }
 
 fn run_core(
-    core: GatewayCore,
+    mut core: GatewayCore,
     shell: &ShellOptions,
     vehicle_spec: String,
 ) -> Result<GatewayReport, GatewayError> {
@@ -163,13 +167,20 @@ fn run_core(
         })
         .collect::<Result<Vec<_>, _>>()?;
 
-    let tlog = match &shell.tlog_dir {
+    let (tlog, vehicle_tlog) = match &shell.tlog_dir {
         Some(dir) => {
-            let rec = TlogRecorder::create(dir, shell.unix_time_at_zero_s)?;
-            info!(file = %rec.path().display(), "recording the ground stations' traffic");
-            Some(rec)
+            let unix0 = shell.unix_time_at_zero_s;
+            let ground = TlogRecorder::create(dir, unix0, TlogSide::Ground)?;
+            let vehicle = TlogRecorder::create(dir, unix0, TlogSide::Vehicle)?;
+            info!(
+                ground = %ground.path().display(),
+                vehicle = %vehicle.path().display(),
+                "recording the ground stations' and the vehicle's traffic"
+            );
+            core.enable_vehicle_tap(VEHICLE_TAP_CAPACITY);
+            (Some(ground), Some(vehicle))
         }
-        None => None,
+        None => (None, None),
     };
     let (tx, rx) = mpsc::channel::<Event>();
     let start = Instant::now();
@@ -185,6 +196,8 @@ fn run_core(
                 release_error: DelayHistogram::default(),
                 send_failures: 0,
                 tlog,
+                vehicle_tlog,
+                sent_copies: None,
                 unix_time_at_zero_s: unix0,
             };
             release_loop(core, start, out, rx, stats_log_interval)
@@ -377,11 +390,15 @@ fn release_loop(
             );
         }
     }
+    out.record_vehicle(&mut core);
     let mut report = core.report();
     report.release_error = Some(out.release_error.summary());
     report.timer_wake_error = Some(wake_error.summary());
     report.send_failures = out.send_failures;
-    if let Some(rec) = out.tlog.take() {
+    for rec in [out.tlog.take(), out.vehicle_tlog.take()]
+        .into_iter()
+        .flatten()
+    {
         let path = rec.path().display().to_string();
         match rec.finish() {
             Ok(frames) => info!(file = %path, frames, "tlog written"),
@@ -436,22 +453,49 @@ struct Outbound {
     release_error: DelayHistogram,
     send_failures: u64,
     tlog: Option<TlogRecorder>,
+    vehicle_tlog: Option<TlogRecorder>,
+    /// The last datagram sent to ground stations and who got it: the copies of one frame to
+    /// several stations are recorded once, a frame the link duplicated twice.
+    sent_copies: Option<(Vec<u8>, Vec<Peer>)>,
     unix_time_at_zero_s: f64,
 }
 
 impl Outbound {
     /// Records a ground station's datagram (sent or received) at gateway time `t_s`.
     fn record(&mut self, t_s: f64, datagram: &[u8]) {
-        if let Some(rec) = self.tlog.as_mut()
-            && let Err(e) = rec.record(self.unix_time_at_zero_s + t_s, datagram)
+        record_into(&mut self.tlog, self.unix_time_at_zero_s + t_s, datagram);
+    }
+
+    /// Records a datagram sent to `dest` unless it is another station's copy of the last one.
+    fn record_sent(&mut self, t_s: f64, dest: Peer, datagram: &[u8]) {
+        if self.tlog.is_none() {
+            return;
+        }
+        if let Some((last, peers)) = self.sent_copies.as_mut()
+            && last.as_slice() == datagram
+            && !peers.contains(&dest)
         {
-            warn!(error = %e, "tlog recording stopped");
-            self.tlog = None;
+            peers.push(dest);
+            return;
+        }
+        self.sent_copies = Some((datagram.to_vec(), vec![dest]));
+        self.record(t_s, datagram);
+    }
+
+    /// Moves the vehicle frames the core tapped into the vehicle tlog.
+    fn record_vehicle(&mut self, core: &mut GatewayCore) {
+        while let Some((t_s, frame)) = core.poll_vehicle_frame() {
+            record_into(
+                &mut self.vehicle_tlog,
+                self.unix_time_at_zero_s + t_s,
+                &frame,
+            );
         }
     }
 
     /// Sends everything the core released, recording each one's lateness.
     fn flush(&mut self, core: &mut GatewayCore) {
+        self.record_vehicle(core);
         while let Some(Transmit {
             dest,
             bytes,
@@ -467,7 +511,7 @@ impl Outbound {
                     let sent_s = self.start.elapsed().as_secs_f64();
                     self.release_error.record_s(sent_s - requested_s);
                     if matches!(dest, Peer::Gcs { .. }) {
-                        self.record(sent_s, &bytes);
+                        self.record_sent(sent_s, dest, &bytes);
                     }
                 }
                 Err(e) => {
@@ -476,6 +520,16 @@ impl Outbound {
                 }
             }
         }
+    }
+}
+
+/// Writes to a recorder; a write error stops that recording (said once), not the gateway.
+fn record_into(rec: &mut Option<TlogRecorder>, unix_time_s: f64, datagram: &[u8]) {
+    if let Some(r) = rec.as_mut()
+        && let Err(e) = r.record(unix_time_s, datagram)
+    {
+        warn!(error = %e, "tlog recording stopped");
+        *rec = None;
     }
 }
 

@@ -75,6 +75,19 @@ pub struct GatewayReport {
     /// RMS of (shown − true) altitude and climb over the run, when the truth is known (the
     /// built-in vehicle): the figure compensation is judged by.
     pub shown_error: Option<ShownError>,
+    /// Frames that crossed the ground-station side: what the ground tlog holds.
+    pub ground: GroundCounters,
+}
+
+/// Frames on the ground stations' side of the gateway, counted as `--tlog` records them.
+#[derive(Debug, Clone, Copy, Default, Serialize, PartialEq, Eq)]
+pub struct GroundCounters {
+    /// Frames sent to ground stations, once each however many stations were sent it.
+    pub frames_sent: u64,
+    /// Frames in the ground stations' datagrams, whatever their CRC or signature.
+    pub frames_received: u64,
+    /// Vehicle frames the `--tlog` tap could not hold (the shell fell behind): not recorded.
+    pub vehicle_tap_overflowed: u64,
 }
 
 #[derive(Debug, Clone, Copy, Serialize, PartialEq)]

@@ -1,5 +1,6 @@
-//! `--tlog DIR`: records what the ground stations saw and sent, as MAVProxy does — each frame
-//! as a big-endian u64 of µs since the Unix epoch followed by the raw frame (SPEC 6).
+//! `--tlog DIR`: records a gateway session as two tlogs, as MAVProxy writes them — each frame as
+//! a big-endian u64 of µs since the Unix epoch followed by the raw frame (SPEC 6): the ground
+//! side (`ucavlink-<unix>-ground.tlog`) and the vehicle side (`ucavlink-<unix>-vehicle.tlog`).
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -9,26 +10,45 @@ use crate::proto::{self, Chunk};
 
 use super::GatewayError;
 
+/// Which side of the gateway a tlog records.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TlogSide {
+    /// What the ground stations received (compensated) and sent.
+    Ground,
+    /// What the vehicle sent, as it reached the gateway, before the emulated link.
+    Vehicle,
+}
+
+impl TlogSide {
+    fn name(self) -> &'static str {
+        match self {
+            Self::Ground => "ground",
+            Self::Vehicle => "vehicle",
+        }
+    }
+}
+
 pub struct TlogRecorder {
     path: PathBuf,
     out: BufWriter<File>,
-    /// The last frame written: a datagram sent to several clients is recorded once.
-    last: Vec<u8>,
     frames: u64,
 }
 
 impl TlogRecorder {
-    /// Creates `DIR/ucavlink-<unix seconds>.tlog` (and DIR).
-    pub fn create(dir: &Path, unix_time_s: f64) -> Result<Self, GatewayError> {
+    /// Creates `DIR/ucavlink-<unix seconds>-<side>.tlog` (and DIR).
+    pub fn create(dir: &Path, unix_time_s: f64, side: TlogSide) -> Result<Self, GatewayError> {
         std::fs::create_dir_all(dir)
             .map_err(|e| GatewayError::io(format!("creating {}", dir.display()), e))?;
-        let path = dir.join(format!("ucavlink-{}.tlog", unix_time_s as u64));
+        let path = dir.join(format!(
+            "ucavlink-{}-{}.tlog",
+            unix_time_s as u64,
+            side.name()
+        ));
         let file = File::create(&path)
             .map_err(|e| GatewayError::io(format!("creating {}", path.display()), e))?;
         Ok(Self {
             path,
             out: BufWriter::new(file),
-            last: Vec::new(),
             frames: 0,
         })
     }
@@ -39,11 +59,6 @@ impl TlogRecorder {
 
     /// Records every complete frame of `datagram` at `unix_time_s`.
     pub fn record(&mut self, unix_time_s: f64, datagram: &[u8]) -> Result<(), GatewayError> {
-        if datagram == self.last.as_slice() {
-            return Ok(());
-        }
-        self.last.clear();
-        self.last.extend_from_slice(datagram);
         let stamp = ((unix_time_s.max(0.0) * 1e6) as u64).to_be_bytes();
         for chunk in proto::split(datagram) {
             if let Chunk::Frame(f) = chunk {
@@ -73,12 +88,12 @@ mod tests {
     use ucavlink_dialect::ucav::{HEARTBEAT_DATA, MavMessage};
 
     #[test]
-    fn records_stamped_frames_once_per_datagram() {
+    fn records_stamped_frames() {
         let dir = std::env::temp_dir().join(format!("ucavlink-tlog-test-{}", std::process::id()));
-        let mut rec = TlogRecorder::create(&dir, 1.7e9).unwrap();
+        let mut rec = TlogRecorder::create(&dir, 1.7e9, TlogSide::Vehicle).unwrap();
+        assert!(rec.path().ends_with("ucavlink-1700000000-vehicle.tlog"));
         let frame = Encoder::new(1, 1).encode(&MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()));
         rec.record(1.7e9 + 0.25, &frame).unwrap();
-        rec.record(1.7e9 + 0.25, &frame).unwrap(); // the same datagram to a second client
         let path = rec.path().to_path_buf();
         assert_eq!(rec.finish().unwrap(), 1);
         let bytes = std::fs::read(&path).unwrap();
