@@ -65,6 +65,16 @@ pub struct GatewayArgs {
     /// Idle time after which a udpin: client is dropped, s.
     #[arg(long, value_name = "S")]
     pub client_timeout: Option<f64>,
+    /// Admit udpin: ground stations from this address block only (ADDR or ADDR/PREFIX),
+    /// repeatable; refused senders are counted in the statistics.
+    #[arg(long = "allow", value_name = "CIDR")]
+    pub allow: Vec<String>,
+    /// Uplink frames/s one ground station may send (token bucket); the excess is counted.
+    #[arg(long, value_name = "FRAMES_PER_S")]
+    pub client_rate: Option<f64>,
+    /// Telemetry older than this is stale: prediction holds (default: round trip + 1 s), s.
+    #[arg(long, value_name = "S")]
+    pub stale_horizon: Option<f64>,
     /// Log debug detail (each refused frame, each send failure).
     #[arg(long, short)]
     pub verbose: bool,
@@ -117,6 +127,15 @@ impl GatewayArgs {
         }
         if let Some(s) = self.seed {
             c.seed = s;
+        }
+        if !self.allow.is_empty() {
+            c.allow = self.allow.clone();
+        }
+        if self.client_rate.is_some() {
+            c.client_rate_fps = self.client_rate;
+        }
+        if self.stale_horizon.is_some() {
+            c.stale_horizon_s = self.stale_horizon;
         }
         if let Some(t) = self.client_timeout {
             c.client_timeout_s = t;

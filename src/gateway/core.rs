@@ -18,6 +18,7 @@ use crate::proto::signing::{Signer, SigningKey, SigningVerifier};
 use crate::proto::{self, Chunk, CrcCheck, Encoder, FrameView};
 use crate::sim::{Airframe, Scenario};
 
+use super::access::{AccessControl, AccessReport, Cidr, SampleGate};
 use super::clients::{ClientEvent, ClientTable};
 use super::compensate::{Compensator, Sample, SampleAssembler, command_of};
 use super::endpoint::UdpEndpoint;
@@ -79,6 +80,13 @@ pub struct CoreOptions {
     pub prediction_rate_hz: f64,
     pub link_status_rate_hz: f64,
     pub stats_log_interval_s: f64,
+    /// `--allow`: address blocks a `udpin:` ground station must be in (empty: any).
+    pub allow: Vec<Cidr>,
+    /// `--client-rate`: uplink frames/s one ground station may send (token bucket).
+    pub client_rate_fps: Option<f64>,
+    /// Sample age beyond which telemetry is stale and prediction holds; `None`: the link's
+    /// largest round trip + 1 s.
+    pub stale_horizon_s: Option<f64>,
 }
 
 impl CoreOptions {
@@ -99,6 +107,9 @@ impl CoreOptions {
             prediction_rate_hz: 10.0,
             link_status_rate_hz: 2.0,
             stats_log_interval_s: 10.0,
+            allow: Vec::new(),
+            client_rate_fps: None,
+            stale_horizon_s: None,
         }
     }
 }
@@ -220,6 +231,9 @@ pub struct GatewayCore {
     link_status_emitted: u64,
     shown: ShownErrorAcc,
     transmits: VecDeque<Transmit>,
+    access: AccessControl,
+    sample_gate: SampleGate,
+    stale_horizon_s: f64,
 }
 
 impl GatewayCore {
@@ -232,6 +246,15 @@ impl GatewayCore {
         }
         let uplink = Direction::new(&options.link.uplink, options.seed)?;
         let downlink = Direction::new(&options.link.downlink, options.seed.wrapping_add(1))?;
+        let guarded = options
+            .gcs
+            .iter()
+            .map(|e| matches!(e, UdpEndpoint::In(_)))
+            .collect();
+        let access = AccessControl::new(options.allow.clone(), guarded, options.client_rate_fps);
+        let stale_horizon_s = options
+            .stale_horizon_s
+            .unwrap_or(uplink.max_delay_s() + downlink.max_delay_s() + 1.0);
         let compensator = Compensator::new(
             options.predictor,
             options.estimator.clone(),
@@ -298,6 +321,9 @@ impl GatewayCore {
             link_status_emitted: 0,
             shown: ShownErrorAcc::default(),
             transmits: VecDeque::new(),
+            access,
+            sample_gate: SampleGate::new(),
+            stale_horizon_s,
         })
     }
 
@@ -345,9 +371,16 @@ impl GatewayCore {
 
     fn gcs_ingress(&mut self, now_s: f64, endpoint: usize, addr: SocketAddr, datagram: &[u8]) {
         self.up.datagrams_in += 1;
+        if !self.admit_gcs_datagram(endpoint, addr) {
+            return;
+        }
         let mut mav_id = None;
         for chunk in proto::split(datagram) {
             let frame = match chunk {
+                Chunk::Frame(f) if !self.access.admit_frame(now_s, addr) => {
+                    debug!(%addr, msgid = f.msgid(), "uplink frame over the client rate");
+                    continue;
+                }
                 Chunk::Frame(f) => f,
                 Chunk::Garbage(g) => {
                     self.up.garbage_bytes += g.len() as u64;
@@ -641,6 +674,7 @@ impl GatewayCore {
     fn observe(&mut self, msg: &MavMessage) {
         self.learn_local_origin(msg);
         if let Some(sample) = self.samples.sample(msg)
+            && self.admit_sample(&sample)
             && let Err(e) = self.compensator.on_sample(sample)
         {
             warn!(error = %e, "predictor failed");
@@ -677,7 +711,9 @@ impl GatewayCore {
     /// The frame with the predicted present state, or `None` to send it as it is.
     fn rewrite(&mut self, now_s: f64, view: &FrameView, msg: &MavMessage) -> Option<Vec<u8>> {
         let vehicle_now = self.vehicle_time_s(now_s);
-        let predicted = self.compensator.predict(vehicle_now)?;
+        let predicted = self
+            .compensator
+            .predict(self.held_at_horizon(vehicle_now))?;
         if let (MavMessage::GLOBAL_POSITION_INT(d), Vehicle::Builtin(ap)) = (msg, &self.vehicle)
             && now_s >= SCORE_FROM_S
         {
@@ -765,11 +801,11 @@ impl GatewayCore {
         let Some(newest) = self.compensator.newest() else {
             return;
         };
-        let Some(predicted) = self.compensator.predict(vehicle_now) else {
+        let Some(predicted) = self.compensator.predict(self.held_at_horizon(vehicle_now)) else {
             return;
         };
         let age_s = vehicle_now - newest.time_s;
-        let horizon_s = self.uplink.max_delay_s() + self.downlink.max_delay_s() + 1.0;
+        let horizon_s = self.stale_horizon_s;
         let mut flags = 0u8;
         if age_s > horizon_s {
             flags |= ucav::UcavPredictionFlags::UCAV_PREDICTION_FLAGS_STALE.bits();
@@ -806,7 +842,7 @@ impl GatewayCore {
                 100.0 * lost as f32 / total as f32
             }
         };
-        let horizon_s = self.uplink.max_delay_s() + self.downlink.max_delay_s() + 1.0;
+        let horizon_s = self.stale_horizon_s;
         let stale = self
             .compensator
             .newest()
@@ -915,6 +951,7 @@ impl GatewayCore {
                 frames_out: c.frames_out,
                 dropped_by_loss: s.dropped.loss,
                 dropped_other: s.dropped.queue_full + s.dropped.rate,
+                dropped_queue_full: s.dropped.queue_full,
                 corrupted: s.corrupted,
                 duplicated: s.duplicated,
                 crc_failures: c.crc_failures,
@@ -935,6 +972,8 @@ impl GatewayCore {
             release_error: None,
             timer_wake_error: None,
             send_failures: 0,
+            ingress_dropped_datagrams: 0,
+            access: self.access.report,
             clients: self.clients.clients().len(),
             predictor: self.compensator.kind().name().to_string(),
             compensate: self.compensate,
@@ -943,6 +982,50 @@ impl GatewayCore {
             pilot_commands_sent: self.pilot.as_ref().map_or(0, |p| p.sent),
             shown_error: self.shown.report(),
         }
+    }
+}
+
+/// Access control and telemetry sanity (the policies live in `access`).
+impl GatewayCore {
+    /// The allow-list and the client-table bound, before a ground station's datagram is read.
+    fn admit_gcs_datagram(&mut self, endpoint: usize, addr: SocketAddr) -> bool {
+        if !self.access.admit_datagram(endpoint, addr) {
+            debug!(%addr, "datagram from outside the allow-list refused");
+            return false;
+        }
+        let clients = self.clients.clients();
+        let known = clients
+            .iter()
+            .any(|c| c.endpoint == endpoint && c.addr == addr);
+        let learned = clients.iter().filter(|c| !c.fixed).count();
+        if !known && !self.access.admit_new_client(learned) {
+            debug!(%addr, "client table full: new ground station refused");
+            return false;
+        }
+        true
+    }
+
+    /// A telemetry sample passes the sanity gate, or is counted and kept from the predictor.
+    fn admit_sample(&mut self, sample: &Sample) -> bool {
+        if self.sample_gate.accept(sample.time_s, &sample.state) {
+            return true;
+        }
+        self.access.report.rejected_samples += 1;
+        debug!(time_s = sample.time_s, state = ?sample.state, "absurd telemetry sample rejected");
+        false
+    }
+
+    /// The time to predict for: no further than the stale horizon past the newest sample
+    /// (a silent vehicle is held, not extrapolated without end).
+    fn held_at_horizon(&self, vehicle_now_s: f64) -> f64 {
+        self.compensator.newest().map_or(vehicle_now_s, |n| {
+            vehicle_now_s.min(n.time_s + self.stale_horizon_s)
+        })
+    }
+
+    /// What access control and the sanity gate refused so far.
+    pub fn access_report(&self) -> AccessReport {
+        self.access.report
     }
 }
 

@@ -10,10 +10,12 @@
 //! - [`stats`] — counters and the `--stats` JSON report.
 //! - [`tlog`] — `--tlog DIR`: the ground stations' traffic as a .tlog file.
 
+pub mod access;
 pub mod clients;
 pub mod compensate;
 pub mod core;
 pub mod endpoint;
+pub mod ingress;
 pub mod shell;
 pub mod stats;
 pub mod tlog;
@@ -116,6 +118,13 @@ pub struct GatewayConfig {
     pub link_status_rate_hz: f64,
     pub stats_log_interval_s: f64,
     pub rcvbuf_bytes: usize,
+    /// Address blocks (`10.0.0.0/8`, `127.0.0.1`) a `udpin:` ground station must be in;
+    /// empty admits any.
+    pub allow: Vec<String>,
+    /// Uplink frames/s one ground station may send (token bucket, 1 s burst); `None`: no limit.
+    pub client_rate_fps: Option<f64>,
+    /// Telemetry older than this is stale and prediction holds; `None`: round trip + 1 s.
+    pub stale_horizon_s: Option<f64>,
 }
 
 impl Default for GatewayConfig {
@@ -140,6 +149,9 @@ impl Default for GatewayConfig {
             link_status_rate_hz: 2.0,
             stats_log_interval_s: 10.0,
             rcvbuf_bytes: DEFAULT_RCVBUF_BYTES,
+            allow: Vec::new(),
+            client_rate_fps: None,
+            stale_horizon_s: None,
         }
     }
 }
@@ -228,6 +240,13 @@ impl GatewayConfig {
         core.prediction_rate_hz = self.prediction_rate_hz;
         core.link_status_rate_hz = self.link_status_rate_hz;
         core.stats_log_interval_s = self.stats_log_interval_s;
+        core.allow = self
+            .allow
+            .iter()
+            .map(|c| access::Cidr::parse(c))
+            .collect::<Result<_, _>>()?;
+        core.client_rate_fps = self.client_rate_fps;
+        core.stale_horizon_s = self.stale_horizon_s;
         let shell = ShellOptions {
             gcs,
             vehicle: match vehicle_spec {

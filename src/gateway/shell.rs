@@ -5,7 +5,7 @@
 
 use std::net::{SocketAddr, UdpSocket};
 use std::path::PathBuf;
-use std::sync::mpsc;
+use std::sync::{Arc, mpsc};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use serde::Serialize;
@@ -16,6 +16,7 @@ use crate::link::stats::DelayHistogram;
 
 use super::core::{GatewayCore, Peer, Transmit};
 use super::endpoint::UdpEndpoint;
+use super::ingress::{INGRESS_LIMIT_DATAGRAMS, IngressBudget};
 use super::stats::GatewayReport;
 use super::tlog::TlogRecorder;
 use super::{GatewayConfig, GatewayError};
@@ -156,7 +157,9 @@ fn run_core(
         }
         None => None,
     };
-    let (tx, rx) = mpsc::channel::<Event>();
+    let (tx, rx) = mpsc::sync_channel::<Event>(INGRESS_LIMIT_DATAGRAMS);
+    let budget = Arc::new(IngressBudget::default());
+    let release_budget = Arc::clone(&budget);
     let start = Instant::now();
     let unix0 = shell.unix_time_at_zero_s;
     let stats_log_interval = Duration::from_secs(10);
@@ -172,7 +175,7 @@ fn run_core(
                 tlog,
                 unix_time_at_zero_s: unix0,
             };
-            release_loop(core, start, out, rx, stats_log_interval)
+            release_loop(core, start, out, rx, stats_log_interval, &release_budget)
         })
         .map_err(|e| GatewayError::io("starting the release thread", e))?;
     // Written after the thread is up so a test never talks to a gateway not yet serving.
@@ -190,7 +193,7 @@ fn run_core(
             let socket = tokio::net::UdpSocket::from_std(socket)
                 .map_err(|e| GatewayError::io("registering a socket with tokio", e))?;
             let tx = tx.clone();
-            tokio::spawn(receive(index, socket, tx));
+            tokio::spawn(receive(index, socket, tx, Arc::clone(&budget)));
         }
         wait_for_stop(duration).await;
         Ok(())
@@ -198,9 +201,10 @@ fn run_core(
     let _ = tx.send(Event::Stop);
     drop(runtime);
     receive_result?;
-    let report = release_thread
+    let mut report = release_thread
         .join()
         .map_err(|_| GatewayError::io("release thread", std::io::Error::other("panicked")))?;
+    report.ingress_dropped_datagrams = budget.dropped_datagrams();
     info!(
         elapsed_s = format_args!("{:.1}", report.elapsed_s),
         up_in = report.uplink.frames_in,
@@ -215,19 +219,32 @@ fn run_core(
     Ok(report)
 }
 
-async fn receive(index: usize, socket: tokio::net::UdpSocket, tx: mpsc::Sender<Event>) {
+async fn receive(
+    index: usize,
+    socket: tokio::net::UdpSocket,
+    tx: mpsc::SyncSender<Event>,
+    budget: Arc<IngressBudget>,
+) {
     let mut buf = vec![0u8; MAX_DATAGRAM];
     loop {
         match socket.recv_from(&mut buf).await {
             Ok((n, from)) => {
+                if !budget.try_reserve(n) {
+                    continue;
+                }
                 let event = Event::Datagram {
                     socket: index,
                     from,
                     bytes: buf[..n].to_vec(),
                     at: Instant::now(),
                 };
-                if tx.send(event).is_err() {
-                    return;
+                match tx.try_send(event) {
+                    Ok(()) => {}
+                    Err(mpsc::TrySendError::Full(_)) => {
+                        budget.release(n);
+                        budget.count_drop();
+                    }
+                    Err(mpsc::TrySendError::Disconnected(_)) => return,
                 }
             }
             // ICMP errors from an absent peer surface here on some kernels: not fatal.
@@ -267,6 +284,7 @@ fn release_loop(
     mut out: Outbound,
     rx: mpsc::Receiver<Event>,
     stats_log_interval: Duration,
+    budget: &IngressBudget,
 ) -> GatewayReport {
     let n_gcs = out.n_gcs;
     tighten_timer_slack();
@@ -318,6 +336,7 @@ fn release_loop(
                     bytes,
                     at,
                 } => {
+                    budget.release(bytes.len());
                     let peer = if socket < n_gcs {
                         out.record(secs(at), &bytes);
                         Peer::Gcs {

@@ -39,6 +39,8 @@ pub struct DirectionReport {
     pub frames_out: u64,
     pub dropped_by_loss: u64,
     pub dropped_other: u64,
+    /// Of `dropped_other`: refused because the direction's queue held `queue_limit` frames.
+    pub dropped_queue_full: u64,
     pub corrupted: u64,
     pub duplicated: u64,
     pub crc_failures: u64,
@@ -66,6 +68,12 @@ pub struct GatewayReport {
     pub timer_wake_error: Option<DelaySummary>,
     /// Datagrams the shell could not send (full socket buffer, unreachable peer).
     pub send_failures: u64,
+    /// Datagrams the receivers dropped because the core's input queue was full (a flood
+    /// faster than the core); filled by the shell.
+    pub ingress_dropped_datagrams: u64,
+    /// What the allow-list, the client rate limit, the client-table bound and the telemetry
+    /// sanity gate refused.
+    pub access: super::access::AccessReport,
     pub clients: usize,
     pub predictor: String,
     pub compensate: bool,
