@@ -1,0 +1,741 @@
+//! Hostile input, floods, faults, access control and shutdown, each through the real
+//! `ucavlink gateway` binary on 127.0.0.1 with ephemeral ports (issue 6). Every test is bounded
+//! in time (the flood test, the longest, runs 30 s of flood).
+
+use std::collections::BTreeMap;
+use std::net::{SocketAddr, UdpSocket};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+use ucav::MavMessage;
+use ucavlink::proto::signing::{Signer, SigningKey};
+use ucavlink::proto::{self, Chunk, Encoder, ucav};
+use ucavlink::replay::tlog::TlogReader;
+
+/// Kills the gateway if the test fails half-way.
+struct Gateway(Child);
+
+impl Gateway {
+    fn pid(&self) -> i32 {
+        self.0.id() as i32
+    }
+
+    /// Sends `signal` and waits (at most 10 s) for the exit.
+    fn stop_with(&mut self, signal: i32) -> ExitStatus {
+        // SAFETY: kill(2) on our own child's pid.
+        unsafe { libc::kill(self.pid(), signal) };
+        let deadline = Instant::now() + Duration::from_secs(10);
+        loop {
+            if let Some(status) = self.0.try_wait().unwrap() {
+                return status;
+            }
+            assert!(
+                Instant::now() < deadline,
+                "gateway still running 10 s after signal {signal}"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// Peak and current resident memory, kB (/proc/PID/status VmHWM, VmRSS).
+    fn memory_kb(&self) -> (u64, u64) {
+        let status = std::fs::read_to_string(format!("/proc/{}/status", self.pid())).unwrap();
+        let field = |name: &str| {
+            status
+                .lines()
+                .find_map(|l| l.strip_prefix(name))
+                .and_then(|rest| rest.split_whitespace().next())
+                .and_then(|n| n.parse::<u64>().ok())
+                .unwrap_or_else(|| panic!("{name} in /proc status"))
+        };
+        (field("VmHWM:"), field("VmRSS:"))
+    }
+}
+
+impl Drop for Gateway {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn scratch_dir(name: &str) -> PathBuf {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_nanos();
+    let dir = std::env::temp_dir().join(format!(
+        "ucavlink-rel-{name}-{}-{nanos}",
+        std::process::id()
+    ));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn start_gateway(dir: &Path, extra: &[&str], stderr: Stdio) -> (Gateway, serde_json::Value) {
+    let ready = dir.join("ready.json");
+    let child = Command::new(env!("CARGO_BIN_EXE_ucavlink"))
+        .arg("gateway")
+        .args(["--ready-file", ready.to_str().unwrap()])
+        .args(["--stats", dir.join("stats.json").to_str().unwrap()])
+        .args(extra)
+        .stdout(Stdio::null())
+        .stderr(stderr)
+        .spawn()
+        .expect("start ucavlink");
+    let gateway = Gateway(child);
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        if let Ok(text) = std::fs::read_to_string(&ready) {
+            return (
+                gateway,
+                serde_json::from_str(&text).expect("ready file is JSON"),
+            );
+        }
+        assert!(Instant::now() < deadline, "no ready file after 20 s");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn local(ready: &serde_json::Value, pointer: &str) -> SocketAddr {
+    ready
+        .pointer(pointer)
+        .and_then(|v| v.as_str())
+        .unwrap_or_else(|| panic!("{pointer} in the ready file"))
+        .parse()
+        .unwrap()
+}
+
+fn stats(dir: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(dir.join("stats.json")).expect("stats.json written");
+    serde_json::from_str(&text).unwrap()
+}
+
+fn count(v: &serde_json::Value, pointer: &str) -> u64 {
+    v.pointer(pointer)
+        .and_then(|x| x.as_u64())
+        .unwrap_or_else(|| panic!("{pointer} in the statistics"))
+}
+
+fn gcs_heartbeat() -> MavMessage {
+    MavMessage::HEARTBEAT(ucav::HEARTBEAT_DATA {
+        mavtype: ucav::MavType::MAV_TYPE_GCS,
+        autopilot: ucav::MavAutopilot::MAV_AUTOPILOT_INVALID,
+        ..Default::default()
+    })
+}
+
+fn accel_command(i: u64) -> MavMessage {
+    MavMessage::UCAV_ACCEL_COMMAND(ucav::UCAV_ACCEL_COMMAND_DATA {
+        time_usec: i,
+        accel_cmd_m_s2: 0.0,
+        target_system: 1,
+        target_component: 1,
+    })
+}
+
+/// Every decodable message arriving before `until`, with (sysid, compid); stops early when
+/// `keep_going` says so.
+fn receive_until(
+    socket: &UdpSocket,
+    until: Instant,
+    mut keep_going: impl FnMut(u8, u8, &MavMessage) -> bool,
+) {
+    let mut buf = [0u8; 2048];
+    while Instant::now() < until {
+        let left = until.saturating_duration_since(Instant::now());
+        socket
+            .set_read_timeout(Some(left.max(Duration::from_millis(1))))
+            .unwrap();
+        let Ok((n, _)) = socket.recv_from(&mut buf) else {
+            continue;
+        };
+        for chunk in proto::split(&buf[..n]) {
+            if let Chunk::Frame(f) = chunk
+                && let Some(msg) = proto::decode(&f)
+                && !keep_going(f.sysid(), f.compid(), &msg)
+            {
+                return;
+            }
+        }
+    }
+}
+
+/// Whether a vehicle HEARTBEAT reaches `socket` within `within`.
+fn hears_vehicle(socket: &UdpSocket, within: Duration) -> bool {
+    let mut heard = false;
+    receive_until(socket, Instant::now() + within, |sys, comp, msg| {
+        heard = sys == 1 && comp == 1 && matches!(msg, MavMessage::HEARTBEAT(_));
+        !heard
+    });
+    heard
+}
+
+#[test]
+fn flood_10x_uplink_for_30_s_keeps_memory_bounded_and_other_client_served() {
+    const FLOOD_FPS: u64 = 4_000; // 10× the built-in vehicle's ~400 frames/s downlink
+    const FLOOD_S: u64 = 30;
+    let dir = scratch_dir("flood");
+    let (mut gateway, ready) = start_gateway(
+        &dir,
+        &[
+            "--gcs",
+            "udpin:127.0.0.1:0",
+            "--link",
+            "paper",
+            "--duration",
+            "60",
+        ],
+        Stdio::inherit(),
+    );
+    let gcs = local(&ready, "/gcs/0/local");
+    let calm = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let mut calm_enc = Encoder::new(254, 190);
+    calm.send_to(&calm_enc.encode(&gcs_heartbeat()), gcs)
+        .unwrap();
+    assert!(
+        hears_vehicle(&calm, Duration::from_secs(3)),
+        "no heartbeat before the flood"
+    );
+
+    let flood_start = Instant::now();
+    let flooder = std::thread::spawn(move || {
+        let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let mut enc = Encoder::new(200, 190);
+        let mut sent = 0u64;
+        let tick = Duration::from_millis(10);
+        let per_tick = FLOOD_FPS / 100;
+        let mut next = Instant::now();
+        while flood_start.elapsed() < Duration::from_secs(FLOOD_S) {
+            for _ in 0..per_tick {
+                let _ = socket.send_to(&enc.encode(&accel_command(sent)), gcs);
+                sent += 1;
+            }
+            next += tick;
+            std::thread::sleep(next.saturating_duration_since(Instant::now()));
+        }
+        sent
+    });
+    // The well-behaved station: a HEARTBEAT a second, counting the vehicle's.
+    let mut beats = Vec::new();
+    let mut rss_at_5_s = None;
+    let mut next_hb = Instant::now();
+    while flood_start.elapsed() < Duration::from_secs(FLOOD_S) {
+        if Instant::now() >= next_hb {
+            calm.send_to(&calm_enc.encode(&gcs_heartbeat()), gcs)
+                .unwrap();
+            next_hb += Duration::from_secs(1);
+        }
+        if rss_at_5_s.is_none() && flood_start.elapsed() > Duration::from_secs(5) {
+            rss_at_5_s = Some(gateway.memory_kb().1);
+        }
+        receive_until(
+            &calm,
+            Instant::now() + Duration::from_millis(100),
+            |sys, comp, msg| {
+                if sys == 1 && comp == 1 && matches!(msg, MavMessage::HEARTBEAT(_)) {
+                    beats.push(flood_start.elapsed().as_secs_f64());
+                }
+                true
+            },
+        );
+    }
+    let sent = flooder.join().unwrap();
+    let (peak_kb, rss_kb) = gateway.memory_kb();
+    let status = gateway.stop_with(libc::SIGTERM);
+    assert!(status.success(), "{status:?}");
+    let s = stats(&dir);
+    let max_gap_s = beats.windows(2).map(|w| w[1] - w[0]).fold(0.0, f64::max);
+    println!(
+        "flood: {sent} frames in {FLOOD_S} s; gateway VmHWM {peak_kb} kB, VmRSS {} kB at 5 s, \
+         {rss_kb} kB at 30 s; uplink frames_in {}, dropped_queue_full {}, ingress drops {}; \
+         calm client heard {} vehicle heartbeats, max gap {max_gap_s:.2} s",
+        rss_at_5_s.unwrap_or(0),
+        count(&s, "/uplink/frames_in"),
+        count(&s, "/uplink/dropped_queue_full"),
+        count(&s, "/ingress_dropped_datagrams"),
+        beats.len(),
+    );
+    assert!(
+        sent >= FLOOD_FPS * FLOOD_S * 9 / 10,
+        "the flooder sent only {sent}"
+    );
+    assert!(peak_kb < 96 * 1024, "gateway peak RSS {peak_kb} kB");
+    // Not starved: the vehicle's 1 Hz heartbeat keeps arriving.
+    assert!(
+        beats.len() as u64 >= FLOOD_S - 3,
+        "{} heartbeats in {FLOOD_S} s",
+        beats.len()
+    );
+    assert!(max_gap_s < 2.5, "heartbeat gap {max_gap_s:.2} s");
+    // Whatever was not forwarded is counted.
+    let up_in = count(&s, "/uplink/frames_in");
+    let refused = count(&s, "/ingress_dropped_datagrams") + count(&s, "/uplink/dropped_other");
+    assert!(up_in + count(&s, "/ingress_dropped_datagrams") >= sent * 99 / 100);
+    assert!(count(&s, "/uplink/frames_out") + refused + 10 >= up_in);
+}
+
+#[test]
+fn allow_list_and_client_rate_refuse_and_count() {
+    let dir = scratch_dir("access");
+    let (mut gateway, ready) = start_gateway(
+        &dir,
+        &[
+            "--gcs",
+            "udpin:127.0.0.1:0",
+            "--link",
+            "zero",
+            "--allow",
+            "127.0.0.2/32",
+            "--allow",
+            "10.0.0.0/8",
+            "--client-rate",
+            "50",
+            "--duration",
+            "30",
+        ],
+        Stdio::inherit(),
+    );
+    let gcs = local(&ready, "/gcs/0/local");
+    // Outside the allow-list: never served, never forwarded.
+    let outsider = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let mut enc = Encoder::new(250, 190);
+    for i in 0..100 {
+        outsider
+            .send_to(&enc.encode(&accel_command(i)), gcs)
+            .unwrap();
+    }
+    assert!(
+        !hears_vehicle(&outsider, Duration::from_millis(1500)),
+        "outsider was served"
+    );
+    // Inside, bursting 1000 frames: about the 1 s burst (50 frames) passes.
+    let insider = UdpSocket::bind("127.0.0.2:0").unwrap();
+    let mut enc = Encoder::new(251, 190);
+    let burst_start = Instant::now();
+    for i in 0..1000 {
+        insider
+            .send_to(&enc.encode(&accel_command(i)), gcs)
+            .unwrap();
+    }
+    let burst_s = burst_start.elapsed().as_secs_f64();
+    assert!(
+        hears_vehicle(&insider, Duration::from_secs(2)),
+        "insider not served"
+    );
+    let status = gateway.stop_with(libc::SIGINT);
+    assert!(status.success(), "{status:?}");
+    let s = stats(&dir);
+    assert_eq!(count(&s, "/access/not_allowed_datagrams"), 100);
+    let limited = count(&s, "/access/rate_limited_frames");
+    let admitted = 1000 - limited;
+    println!("rate limit 50/s: {admitted} of a 1000-frame burst ({burst_s:.3} s) admitted");
+    assert!(
+        admitted >= 50 && admitted as f64 <= 51.0 + 50.0 * burst_s + 1.0,
+        "{admitted}"
+    );
+    assert_eq!(count(&s, "/uplink/frames_in"), admitted);
+    assert_eq!(count(&s, "/clients"), 1);
+}
+
+#[test]
+fn signing_end_to_end_refuses_unsigned_wrong_key_and_replayed_frames() {
+    let dir = scratch_dir("signing");
+    let (mut gateway, ready) = start_gateway(
+        &dir,
+        &[
+            "--gcs",
+            "udpin:127.0.0.1:0",
+            "--link",
+            "zero",
+            "--signing-passphrase",
+            "reliability secret",
+            "--duration",
+            "30",
+        ],
+        Stdio::inherit(),
+    );
+    let gcs = local(&ready, "/gcs/0/local");
+    let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let unix_now = || {
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap()
+            .as_secs_f64()
+    };
+    let mut enc = Encoder::new(255, 190);
+    let mut good = Signer::new(SigningKey::from_passphrase("reliability secret"), 3);
+    let mut bad = Signer::new(SigningKey::from_passphrase("guess"), 3);
+    let mut accepted = Vec::new();
+    for i in 0..5 {
+        socket.send_to(&enc.encode(&accel_command(i)), gcs).unwrap();
+        let wrong = enc.encode_signed(&accel_command(i), &mut bad, unix_now());
+        socket.send_to(&wrong, gcs).unwrap();
+        let right = enc.encode_signed(&accel_command(i), &mut good, unix_now());
+        socket.send_to(&right, gcs).unwrap();
+        accepted.push(right);
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    for replay in &accepted {
+        socket.send_to(replay, gcs).unwrap();
+    }
+    // The signed station is served (the built-in vehicle signs what it sends).
+    assert!(hears_vehicle(&socket, Duration::from_secs(2)));
+    let status = gateway.stop_with(libc::SIGTERM);
+    assert!(status.success(), "{status:?}");
+    let s = stats(&dir);
+    assert_eq!(count(&s, "/uplink/signing_rejections"), 15);
+    assert_eq!(count(&s, "/uplink/frames_in"), 5);
+}
+
+/// A small external vehicle: UCAV_STATE at 20 Hz climbing at 10 m/s from 1000 m.
+fn vehicle_state(t_s: f64, altitude_m: f32, climb_m_s: f32) -> MavMessage {
+    MavMessage::UCAV_STATE(ucav::UCAV_STATE_DATA {
+        time_usec: (t_s * 1e6) as u64,
+        altitude_m,
+        climb_m_s,
+        accel_m_s2: 0.0,
+        ..Default::default()
+    })
+}
+
+fn truth_altitude_m(t_s: f64) -> f64 {
+    1000.0 + 10.0 * t_s
+}
+
+#[test]
+fn silent_vehicle_goes_stale_holds_prediction_and_resumes_bad_samples_rejected() {
+    let dir = scratch_dir("stale");
+    let (mut gateway, ready) = start_gateway(
+        &dir,
+        &[
+            "--gcs",
+            "udpin:127.0.0.1:0",
+            "--vehicle",
+            "udpin:127.0.0.1:0",
+            "--link",
+            "zero",
+            "--stale-horizon",
+            "1",
+            "--duration",
+            "40",
+        ],
+        Stdio::inherit(),
+    );
+    let gcs = local(&ready, "/gcs/0/local");
+    let vehicle_port = local(&ready, "/vehicle/local");
+    let client = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let mut client_enc = Encoder::new(255, 190);
+    client
+        .send_to(&client_enc.encode(&gcs_heartbeat()), gcs)
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(200));
+
+    let start = Instant::now();
+    let vehicle = std::thread::spawn(move || {
+        let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let mut enc = Encoder::new(1, 1);
+        let mut n = 0u32;
+        let mut injected = 0u64;
+        while start.elapsed() < Duration::from_secs(9) {
+            let t = start.elapsed().as_secs_f64();
+            // Silent between 3 s and 6 s.
+            if !(3.0..6.0).contains(&t) {
+                let state = vehicle_state(t, truth_altitude_m(t) as f32, 10.0);
+                socket.send_to(&enc.encode(&state), vehicle_port).unwrap();
+                // At 1.5 s and 7.5 s: NaN altitude, infinite climb, a 50 km jump.
+                if n == 30 || n == 90 {
+                    for bad in [
+                        vehicle_state(t + 0.01, f32::NAN, 10.0),
+                        vehicle_state(t + 0.02, 1000.0, f32::INFINITY),
+                        vehicle_state(t + 0.03, 51_000.0, 10.0),
+                    ] {
+                        socket.send_to(&enc.encode(&bad), vehicle_port).unwrap();
+                        injected += 1;
+                    }
+                }
+                n += 1;
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        injected
+    });
+    // (t, stale) from UCAV_LINK_STATUS and (t, predicted altitude, flags) from UCAV_PREDICTION.
+    let mut stale = Vec::new();
+    let mut predicted = Vec::new();
+    let mut next_hb = Instant::now() + Duration::from_secs(1);
+    while start.elapsed() < Duration::from_secs(9) {
+        if Instant::now() >= next_hb {
+            client
+                .send_to(&client_enc.encode(&gcs_heartbeat()), gcs)
+                .unwrap();
+            next_hb += Duration::from_secs(1);
+        }
+        receive_until(
+            &client,
+            Instant::now() + Duration::from_millis(100),
+            |_, _, msg| {
+                let t = start.elapsed().as_secs_f64();
+                match msg {
+                    MavMessage::UCAV_LINK_STATUS(d) => stale.push((t, d.stale)),
+                    MavMessage::UCAV_PREDICTION(d) => {
+                        predicted.push((t, f64::from(d.predicted_altitude_m), d.flags.bits()))
+                    }
+                    _ => {}
+                }
+                true
+            },
+        );
+    }
+    let injected = vehicle.join().unwrap();
+    let status = gateway.stop_with(libc::SIGTERM);
+    assert!(status.success(), "{status:?}");
+    let stale_in = |a: f64, b: f64| -> Vec<u8> {
+        stale
+            .iter()
+            .filter(|(t, _)| (a..b).contains(t))
+            .map(|(_, s)| *s)
+            .collect()
+    };
+    let pred_in = |a: f64, b: f64| -> Vec<(f64, f64, u8)> {
+        predicted
+            .iter()
+            .filter(|(t, ..)| (a..b).contains(t))
+            .copied()
+            .collect()
+    };
+    let stale_flag = ucav::UcavPredictionFlags::UCAV_PREDICTION_FLAGS_STALE.bits();
+    // Fresh before the outage, predictions follow the truth (bad samples did not disturb it).
+    let before = pred_in(2.0, 3.0);
+    assert!(
+        !before.is_empty() && stale_in(2.0, 3.0).iter().all(|s| *s == 0),
+        "{stale:?}"
+    );
+    for (t, h, flags) in &before {
+        assert!(
+            (h - truth_altitude_m(*t)).abs() < 5.0,
+            "t {t:.2}: {h} vs {}",
+            truth_altitude_m(*t)
+        );
+        assert_eq!(flags & stale_flag, 0);
+    }
+    // Silent past the 1 s horizon: stale, and the prediction holds at the horizon.
+    let during = pred_in(4.5, 6.0);
+    assert!(
+        !during.is_empty() && stale_in(4.5, 6.0).iter().all(|s| *s == 1),
+        "{stale:?}"
+    );
+    let held_max_m = truth_altitude_m(3.0) + 10.0 * 1.0 + 2.0;
+    for (t, h, flags) in &during {
+        assert!(
+            h.is_finite() && *h <= held_max_m,
+            "t {t:.2}: extrapolated to {h}"
+        );
+        assert_ne!(flags & stale_flag, 0);
+    }
+    // Back: fresh again, following the truth.
+    let after = pred_in(7.0, 9.0);
+    assert!(
+        !after.is_empty() && stale_in(7.0, 9.0).iter().all(|s| *s == 0),
+        "{stale:?}"
+    );
+    for (t, h, _) in &after {
+        assert!(
+            (h - truth_altitude_m(*t)).abs() < 5.0,
+            "t {t:.2}: {h} vs {}",
+            truth_altitude_m(*t)
+        );
+    }
+    let s = stats(&dir);
+    assert_eq!(count(&s, "/access/rejected_samples"), injected);
+    assert_eq!(injected, 6);
+}
+
+#[test]
+fn ground_station_that_returns_on_another_port_is_followed() {
+    let dir = scratch_dir("moved");
+    let (mut gateway, ready) = start_gateway(
+        &dir,
+        &[
+            "--gcs",
+            "udpin:127.0.0.1:0",
+            "--link",
+            "zero",
+            "--duration",
+            "30",
+        ],
+        Stdio::inherit(),
+    );
+    let gcs = local(&ready, "/gcs/0/local");
+    let mut enc = Encoder::new(255, 190);
+    let first = UdpSocket::bind("127.0.0.1:0").unwrap();
+    for _ in 0..3 {
+        first.send_to(&enc.encode(&gcs_heartbeat()), gcs).unwrap();
+        assert!(hears_vehicle(&first, Duration::from_secs(2)));
+        std::thread::sleep(Duration::from_millis(500));
+    }
+    let old_port = first.local_addr().unwrap().port();
+    drop(first);
+    std::thread::sleep(Duration::from_secs(3));
+    let second = UdpSocket::bind("127.0.0.1:0").unwrap();
+    assert_ne!(second.local_addr().unwrap().port(), old_port);
+    second.send_to(&enc.encode(&gcs_heartbeat()), gcs).unwrap();
+    assert!(
+        hears_vehicle(&second, Duration::from_secs(2)),
+        "returned station not served"
+    );
+    let status = gateway.stop_with(libc::SIGTERM);
+    assert!(status.success(), "{status:?}");
+    // Followed, not added: the table holds one station.
+    assert_eq!(count(&stats(&dir), "/clients"), 1);
+}
+
+/// A directory whose filesystem fills after 64 KiB (a tmpfs as root), or, without the
+/// privilege, one whose next tlog names point at /dev/full.
+fn filling_dir(dir: &Path) -> (PathBuf, bool) {
+    let mount_point = dir.join("small");
+    std::fs::create_dir_all(&mount_point).unwrap();
+    let mounted = Command::new("mount")
+        .args(["-t", "tmpfs", "-o", "size=64k", "tmpfs"])
+        .arg(&mount_point)
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success());
+    if !mounted {
+        let now = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap()
+            .as_secs();
+        for t in now..now + 30 {
+            let _ = std::os::unix::fs::symlink(
+                "/dev/full",
+                mount_point.join(format!("ucavlink-{t}.tlog")),
+            );
+        }
+    }
+    (mount_point, mounted)
+}
+
+#[test]
+fn disk_filling_while_recording_logs_an_error_and_forwarding_goes_on() {
+    let dir = scratch_dir("diskfull");
+    let (tlog_dir, mounted) = filling_dir(&dir);
+    let (mut gateway, ready) = start_gateway(
+        &dir,
+        &[
+            "--gcs",
+            "udpin:127.0.0.1:0",
+            "--link",
+            "zero",
+            "--tlog",
+            tlog_dir.to_str().unwrap(),
+            "--duration",
+            "30",
+        ],
+        Stdio::piped(),
+    );
+    let gcs = local(&ready, "/gcs/0/local");
+    let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let mut enc = Encoder::new(255, 190);
+    let start = Instant::now();
+    // ~400 frames/s of ~50 bytes fill 64 KiB in about 3 s; keep listening to 8 s.
+    let mut late_beats = 0;
+    while start.elapsed() < Duration::from_secs(8) {
+        socket.send_to(&enc.encode(&gcs_heartbeat()), gcs).unwrap();
+        receive_until(
+            &socket,
+            Instant::now() + Duration::from_secs(1),
+            |sys, comp, msg| {
+                if sys == 1
+                    && comp == 1
+                    && matches!(msg, MavMessage::HEARTBEAT(_))
+                    && start.elapsed() > Duration::from_secs(5)
+                {
+                    late_beats += 1;
+                }
+                true
+            },
+        );
+    }
+    let status = gateway.stop_with(libc::SIGTERM);
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(&mut gateway.0.stderr.take().unwrap(), &mut stderr).unwrap();
+    if mounted {
+        let _ = Command::new("umount").arg(&tlog_dir).status();
+    }
+    assert!(status.success(), "{status:?}\n{stderr}");
+    assert!(
+        stderr.contains("tlog recording stopped"),
+        "no error logged:\n{stderr}"
+    );
+    assert!(
+        late_beats >= 2,
+        "forwarding stopped with the disk full ({late_beats})"
+    );
+    assert!(count(&stats(&dir), "/downlink/frames_out") > 1000);
+}
+
+#[test]
+fn sigterm_and_sigint_flush_the_tlog_and_the_statistics_nothing_missing() {
+    for (signal, n) in [(libc::SIGTERM, 400u64), (libc::SIGINT, 250)] {
+        let dir = scratch_dir("shutdown");
+        let tlog_dir = dir.join("tlog");
+        let (mut gateway, ready) = start_gateway(
+            &dir,
+            &[
+                "--gcs",
+                "udpin:127.0.0.1:0",
+                "--link",
+                "paper",
+                "--tlog",
+                tlog_dir.to_str().unwrap(),
+            ],
+            Stdio::inherit(),
+        );
+        let gcs = local(&ready, "/gcs/0/local");
+        let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let mut enc = Encoder::new(255, 190);
+        for i in 0..n {
+            socket.send_to(&enc.encode(&accel_command(i)), gcs).unwrap();
+            if i % 50 == 0 {
+                std::thread::sleep(Duration::from_millis(5));
+            }
+        }
+        // Downlink frames the station receives before the signal are in the tlog too.
+        let mut received = 0u64;
+        receive_until(
+            &socket,
+            Instant::now() + Duration::from_millis(800),
+            |_, _, _| {
+                received += 1;
+                true
+            },
+        );
+        let status = gateway.stop_with(signal);
+        assert!(status.success(), "signal {signal}: {status:?}");
+        let s = stats(&dir);
+        assert_eq!(count(&s, "/uplink/frames_in"), n, "signal {signal}");
+        let path = std::fs::read_dir(&tlog_dir)
+            .unwrap()
+            .next()
+            .unwrap()
+            .unwrap()
+            .path();
+        let mut reader = TlogReader::open(&path).unwrap();
+        let mut by_source: BTreeMap<u8, u64> = BTreeMap::new();
+        while let Some(record) = reader.next_record().unwrap() {
+            *by_source.entry(record.frame.sysid()).or_default() += 1;
+        }
+        assert_eq!(reader.stats().skipped_bytes(), 0);
+        assert_eq!(
+            by_source.get(&255).copied().unwrap_or(0),
+            n,
+            "signal {signal}"
+        );
+        assert!(
+            by_source.get(&1).copied().unwrap_or(0) >= received,
+            "signal {signal}: {by_source:?} vs {received} received"
+        );
+    }
+}
