@@ -261,7 +261,7 @@ fn flood_10x_uplink_for_30_s_keeps_memory_bounded_and_other_client_served() {
         sent >= FLOOD_FPS * FLOOD_S * 9 / 10,
         "the flooder sent only {sent}"
     );
-    assert!(peak_kb < 96 * 1024, "gateway peak RSS {peak_kb} kB");
+    assert!(peak_kb < 64 * 1024, "gateway peak RSS {peak_kb} kB");
     // Not starved: the vehicle's 1 Hz heartbeat keeps arriving.
     assert!(
         beats.len() as u64 >= FLOOD_S - 3,
@@ -444,12 +444,14 @@ fn silent_vehicle_goes_stale_holds_prediction_and_resumes_bad_samples_rejected()
             if !(3.0..6.0).contains(&t) {
                 let state = vehicle_state(t, truth_altitude_m(t) as f32, 10.0);
                 socket.send_to(&enc.encode(&state), vehicle_port).unwrap();
-                // At 1.5 s and 7.5 s: NaN altitude, infinite climb, a 50 km jump.
+                // At 1.5 s and 7.5 s: NaN altitude, infinite climb, a 50 km jump, a clock leap.
                 if n == 30 || n == 90 {
                     for bad in [
                         vehicle_state(t + 0.01, f32::NAN, 10.0),
                         vehicle_state(t + 0.02, 1000.0, f32::INFINITY),
                         vehicle_state(t + 0.03, 51_000.0, 10.0),
+                        // A timestamp a day ahead (a corrupted time_usec).
+                        vehicle_state(t + 86_400.0, truth_altitude_m(t) as f32, 10.0),
                     ] {
                         socket.send_to(&enc.encode(&bad), vehicle_port).unwrap();
                         injected += 1;
@@ -535,6 +537,7 @@ fn silent_vehicle_goes_stale_holds_prediction_and_resumes_bad_samples_rejected()
         assert_ne!(flags & stale_flag, 0);
     }
     // Back: fresh again, following the truth.
+    eprintln!("DEBUG {:?}", pred_in(6.0, 9.0));
     let after = pred_in(7.0, 9.0);
     assert!(
         !after.is_empty() && stale_in(7.0, 9.0).iter().all(|s| *s == 0),
@@ -549,7 +552,7 @@ fn silent_vehicle_goes_stale_holds_prediction_and_resumes_bad_samples_rejected()
     }
     let s = stats(&dir);
     assert_eq!(count(&s, "/access/rejected_samples"), injected);
-    assert_eq!(injected, 6);
+    assert_eq!(injected, 8);
 }
 
 #[test]

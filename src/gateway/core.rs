@@ -1007,7 +1007,10 @@ impl GatewayCore {
 
     /// A telemetry sample passes the sanity gate, or is counted and kept from the predictor.
     fn admit_sample(&mut self, sample: &Sample) -> bool {
-        if self.sample_gate.accept(sample.time_s, &sample.state) {
+        if self
+            .sample_gate
+            .accept(self.now_s, sample.time_s, &sample.state)
+        {
             return true;
         }
         self.access.report.rejected_samples += 1;
