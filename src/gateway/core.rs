@@ -349,17 +349,22 @@ impl GatewayCore {
     }
 
     /// A datagram from a ground station or the external vehicle.
-    pub fn handle_datagram(&mut self, now_s: f64, from: Peer, datagram: &[u8]) {
-        let now_s = self.advance_clock(now_s);
+    ///
+    /// `received_s` is when the datagram arrived; it may lie just before releases the core has
+    /// already made (the shell sends what is due before it hands over what came meanwhile), and
+    /// the link delay counts from it.
+    pub fn handle_datagram(&mut self, received_s: f64, from: Peer, datagram: &[u8]) {
+        let now_s = self.advance_clock(received_s);
+        let entry_s = received_s;
         match from {
-            Peer::Gcs { endpoint, addr } => self.gcs_ingress(now_s, endpoint, addr, datagram),
+            Peer::Gcs { endpoint, addr } => self.gcs_ingress(entry_s, endpoint, addr, datagram),
             Peer::Vehicle(addr) => {
                 if let Vehicle::External { addr: known, .. } = &mut self.vehicle {
                     if *known != Some(addr) {
                         info!(vehicle = %addr, "vehicle heard");
                     }
                     *known = Some(addr);
-                    self.vehicle_ingress(now_s, datagram, TAG_VEHICLE);
+                    self.vehicle_ingress(entry_s, datagram, TAG_VEHICLE);
                 } else {
                     debug!(%addr, "datagram for an external vehicle while the vehicle is built in");
                 }
@@ -1165,6 +1170,21 @@ mod tests {
             endpoint: 0,
             addr: addr(GCS_OUT),
         }
+    }
+
+    #[test]
+    fn vehicle_clock_takes_the_least_delayed_offset_and_resets_on_reboot() {
+        let mut c = VehicleClock::default();
+        // Vehicle booted 100 s before the gateway started; transit jitter 0–5 ms.
+        for (k, jitter) in [0.004, 0.0, 0.005, 0.001].iter().enumerate() {
+            let now = 1.0 + k as f64 * 0.02;
+            c.observe(now, now + 100.0 - jitter);
+        }
+        // Within the drift allowance (100 ppm) of the best sample.
+        assert!((c.offset_s().unwrap() - 100.0).abs() < 1e-5);
+        // A reboot: the vehicle's clock restarts near zero.
+        c.observe(2.0, 0.5);
+        assert!((c.offset_s().unwrap() - (0.5 - 2.0)).abs() < 1e-12);
     }
 
     #[test]
