@@ -405,7 +405,7 @@ fn truth_altitude_m(t_s: f64) -> f64 {
 }
 
 #[test]
-fn silent_vehicle_goes_stale_holds_prediction_and_resumes_bad_samples_rejected() {
+fn silent_vehicle_goes_stale_holds_prediction_and_resumes_after_reboot_bad_samples_rejected() {
     let dir = scratch_dir("stale");
     let (mut gateway, ready) = start_gateway(
         &dir,
@@ -442,16 +442,18 @@ fn silent_vehicle_goes_stale_holds_prediction_and_resumes_bad_samples_rejected()
             let t = start.elapsed().as_secs_f64();
             // Silent between 3 s and 6 s.
             if !(3.0..6.0).contains(&t) {
-                let state = vehicle_state(t, truth_altitude_m(t) as f32, 10.0);
+                // It comes back rebooted: its clock restarts at 0.
+                let clock_s = if t < 3.0 { t } else { t - 6.0 };
+                let state = vehicle_state(clock_s, truth_altitude_m(t) as f32, 10.0);
                 socket.send_to(&enc.encode(&state), vehicle_port).unwrap();
                 // At 1.5 s and 7.5 s: NaN altitude, infinite climb, a 50 km jump, a clock leap.
                 if n == 30 || n == 90 {
                     for bad in [
-                        vehicle_state(t + 0.01, f32::NAN, 10.0),
-                        vehicle_state(t + 0.02, 1000.0, f32::INFINITY),
-                        vehicle_state(t + 0.03, 51_000.0, 10.0),
+                        vehicle_state(clock_s + 0.01, f32::NAN, 10.0),
+                        vehicle_state(clock_s + 0.02, 1000.0, f32::INFINITY),
+                        vehicle_state(clock_s + 0.03, 51_000.0, 10.0),
                         // A timestamp a day ahead (a corrupted time_usec).
-                        vehicle_state(t + 86_400.0, truth_altitude_m(t) as f32, 10.0),
+                        vehicle_state(clock_s + 86_400.0, truth_altitude_m(t) as f32, 10.0),
                     ] {
                         socket.send_to(&enc.encode(&bad), vehicle_port).unwrap();
                         injected += 1;
@@ -537,7 +539,6 @@ fn silent_vehicle_goes_stale_holds_prediction_and_resumes_bad_samples_rejected()
         assert_ne!(flags & stale_flag, 0);
     }
     // Back: fresh again, following the truth.
-    eprintln!("DEBUG {:?}", pred_in(6.0, 9.0));
     let after = pred_in(7.0, 9.0);
     assert!(
         !after.is_empty() && stale_in(7.0, 9.0).iter().all(|s| *s == 0),

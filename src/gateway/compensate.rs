@@ -101,6 +101,9 @@ pub fn command_of(msg: &MavMessage, vehicle_sysid: u8, manual_max_m_s2: f64) -> 
     }
 }
 
+/// A vehicle clock going back further than this is a reboot, s.
+const REBOOT_JUMP_S: f64 = 1.0;
+
 /// The predictor and what it has been told, built lazily at the first sample (its initial
 /// state is that sample).
 pub struct Compensator {
@@ -169,6 +172,17 @@ impl Compensator {
     }
 
     pub fn on_sample(&mut self, sample: Sample) -> Result<(), GatewayError> {
+        // The vehicle's clock went back by more than a second: it rebooted. Start over from
+        // this sample (else every sample would be "old" until the clock caught up).
+        if self
+            .newest
+            .is_some_and(|n| sample.time_s < n.time_s - REBOOT_JUMP_S)
+        {
+            self.newest = None;
+            self.predictor = None;
+            self.pending_command = None;
+            self.last_command_s = None;
+        }
         if self.newest.is_some_and(|n| sample.time_s <= n.time_s) {
             return Ok(());
         }

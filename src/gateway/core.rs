@@ -136,11 +136,15 @@ enum Vehicle {
 pub struct VehicleClock {
     offset_s: Option<f64>,
     updated_s: f64,
+    /// A forward leap seen once (a corrupted timestamp, or a new time base if it repeats).
+    leap_s: Option<f64>,
 }
 
 impl VehicleClock {
     /// Follows drift of up to 100 ppm.
     const DRIFT_PER_S: f64 = 1e-4;
+    /// A forward jump beyond this is taken only when the next timestamp confirms it, s.
+    const MAX_LEAP_S: f64 = 5.0;
 
     pub fn observe(&mut self, now_s: f64, vehicle_time_s: f64) {
         let candidate = vehicle_time_s - now_s;
@@ -151,11 +155,21 @@ impl VehicleClock {
                 // A jump back by more than a second: the vehicle rebooted.
                 if candidate < aged - 1.0 {
                     candidate
+                } else if candidate > aged + Self::MAX_LEAP_S
+                    && self
+                        .leap_s
+                        .replace(candidate)
+                        .is_none_or(|leap| (candidate - leap).abs() > 1.0)
+                {
+                    aged
                 } else {
                     aged.max(candidate)
                 }
             }
         });
+        if self.offset_s == Some(candidate) {
+            self.leap_s = None;
+        }
         self.updated_s = now_s;
     }
 
@@ -1185,6 +1199,21 @@ mod tests {
         // A reboot: the vehicle's clock restarts near zero.
         c.observe(2.0, 0.5);
         assert!((c.offset_s().unwrap() - (0.5 - 2.0)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn vehicle_clock_ignores_one_leapt_timestamp_and_takes_a_confirmed_one() {
+        let mut c = VehicleClock::default();
+        c.observe(1.0, 101.0);
+        // One corrupted timestamp a day ahead: the offset stays.
+        c.observe(1.05, 86_400.0);
+        assert!((c.offset_s().unwrap() - 100.0).abs() < 1e-3);
+        c.observe(1.1, 101.1);
+        assert!((c.offset_s().unwrap() - 100.0).abs() < 1e-3);
+        // A new time base seen twice is taken.
+        c.observe(1.15, 5_001.15);
+        c.observe(1.2, 5_001.2);
+        assert!((c.offset_s().unwrap() - 5_000.0).abs() < 1e-3);
     }
 
     #[test]
