@@ -743,3 +743,114 @@ fn sigterm_and_sigint_flush_the_tlog_and_the_statistics_nothing_missing() {
         );
     }
 }
+
+#[test]
+fn flood_10x_downlink_from_an_external_vehicle_keeps_queues_bounded_and_heartbeat_through() {
+    const FLOOD_FPS: u64 = 4_000;
+    const FLOOD_S: u64 = 10;
+    let dir = scratch_dir("downflood");
+    // A link that holds up to 0.6 s with a queue bound below what the flood puts in flight.
+    let link = dir.join("link.toml");
+    std::fs::write(
+        &link,
+        "[link]\nname = \"bounded\"\n[uplink]\ndelay = { kind = \"constant\", delay_s = 0.0 }\n\
+         [downlink]\ndelay = { kind = \"constant\", delay_s = 0.6 }\nqueue_limit = 1000\n",
+    )
+    .unwrap();
+    let (mut gateway, ready) = start_gateway(
+        &dir,
+        &[
+            "--gcs",
+            "udpin:127.0.0.1:0",
+            "--vehicle",
+            "udpin:127.0.0.1:0",
+            "--link",
+            link.to_str().unwrap(),
+            "--duration",
+            "40",
+        ],
+        Stdio::inherit(),
+    );
+    let gcs = local(&ready, "/gcs/0/local");
+    let vehicle_port = local(&ready, "/vehicle/local");
+    let client = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let mut client_enc = Encoder::new(255, 190);
+    client
+        .send_to(&client_enc.encode(&gcs_heartbeat()), gcs)
+        .unwrap();
+    let start = Instant::now();
+    let vehicle = std::thread::spawn(move || {
+        let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let mut enc = Encoder::new(1, 1);
+        let mut sent = 0u64;
+        let mut next = Instant::now();
+        let mut next_beat = Instant::now();
+        while start.elapsed() < Duration::from_secs(FLOOD_S) {
+            for _ in 0..FLOOD_FPS / 100 {
+                let t = start.elapsed().as_secs_f64();
+                let _ = socket.send_to(&enc.encode(&vehicle_state(t, 1000.0, 0.0)), vehicle_port);
+                sent += 1;
+            }
+            if Instant::now() >= next_beat {
+                let beat = MavMessage::HEARTBEAT(ucav::HEARTBEAT_DATA::default());
+                let _ = socket.send_to(&enc.encode(&beat), vehicle_port);
+                next_beat += Duration::from_secs(1);
+            }
+            next += Duration::from_millis(10);
+            std::thread::sleep(next.saturating_duration_since(Instant::now()));
+        }
+        sent
+    });
+    let mut beats = Vec::new();
+    let mut next_hb = Instant::now();
+    while start.elapsed() < Duration::from_secs(FLOOD_S + 1) {
+        if Instant::now() >= next_hb {
+            client
+                .send_to(&client_enc.encode(&gcs_heartbeat()), gcs)
+                .unwrap();
+            next_hb += Duration::from_secs(1);
+        }
+        receive_until(
+            &client,
+            Instant::now() + Duration::from_millis(100),
+            |sys, comp, msg| {
+                if sys == 1 && comp == 1 && matches!(msg, MavMessage::HEARTBEAT(_)) {
+                    beats.push(start.elapsed().as_secs_f64());
+                }
+                true
+            },
+        );
+    }
+    let sent = vehicle.join().unwrap();
+    let (peak_kb, _) = gateway.memory_kb();
+    let status = gateway.stop_with(libc::SIGTERM);
+    assert!(status.success(), "{status:?}");
+    let s = stats(&dir);
+    let queue_full = count(&s, "/downlink/dropped_queue_full");
+    let shed = count(&s, "/access/load_shed_frames");
+    println!(
+        "downlink flood: {sent} frames in {FLOOD_S} s; VmHWM {peak_kb} kB; max queue {}, \
+         dropped_queue_full {queue_full}, shed {shed}, ingress drops {}; {} vehicle heartbeats \
+         heard",
+        count(&s, "/downlink/max_queue_len"),
+        count(&s, "/ingress_dropped_datagrams"),
+        beats.len()
+    );
+    assert!(count(&s, "/downlink/max_queue_len") <= 1000);
+    // 4000/s held 0.6 s is 2400 in flight: the bound drops (and counts) the excess.
+    assert!(
+        queue_full + shed > sent / 4,
+        "{queue_full} + {shed} of {sent}"
+    );
+    assert_eq!(
+        count(&s, "/downlink/frames_in"),
+        count(&s, "/downlink/frames_out") + queue_full + count(&s, "/downlink/queue_len"),
+    );
+    assert!(peak_kb < 64 * 1024, "gateway peak RSS {peak_kb} kB");
+    // The last sixteenth of the queue is the heartbeat's: every one gets through.
+    assert!(
+        beats.len() as u64 >= FLOOD_S - 1,
+        "{} vehicle heartbeats in {FLOOD_S} s",
+        beats.len()
+    );
+}

@@ -84,6 +84,9 @@ pub struct AccessReport {
     pub client_table_full: u64,
     /// Telemetry samples kept from the predictor: not finite, out of range, or an absurd jump.
     pub rejected_samples: u64,
+    /// Non-HEARTBEAT frames shed at the door of a nearly full link queue (both directions),
+    /// keeping room for every peer's HEARTBEAT under a flood.
+    pub load_shed_frames: u64,
 }
 
 /// One sender's token bucket: `rate` tokens a second, at most `burst` held.
@@ -175,6 +178,13 @@ impl AccessControl {
         self.report.client_table_full += 1;
         false
     }
+}
+
+/// The share of a direction's queue only HEARTBEATs may fill (1/16), so a flood that fills
+/// the queue does not starve the vehicle's or the ground stations' 1 Hz heartbeat.
+pub fn sheds(queue_len: usize, queue_limit: usize, msgid: Option<u32>) -> bool {
+    const HEARTBEAT_ID: u32 = 0;
+    msgid != Some(HEARTBEAT_ID) && queue_len >= queue_limit - queue_limit / 16
 }
 
 /// Physical bounds a vehicle's vertical state stays within; beyond them a sample is a fault
@@ -304,6 +314,35 @@ mod tests {
         assert!(!access.admit_datagram(0, addr("127.0.0.1:5000")));
         assert!(access.admit_datagram(1, addr("127.0.0.1:5000")));
         assert_eq!(access.report.not_allowed_datagrams, 1);
+    }
+
+    #[test]
+    fn allow_list_and_rate_come_from_the_gateway_table_and_bad_blocks_are_named() {
+        use crate::gateway::GatewayConfig;
+        let text = "[gateway]\nvehicle = \"udpin:127.0.0.1:0\"\n\
+                    allow = [\"127.0.0.1\", \"10.0.0.0/8\"]\nclient_rate_fps = 25.0\n";
+        let config = GatewayConfig::from_toml_str(text, "g.toml").unwrap();
+        let (core, _) = config.resolve(0.0).unwrap();
+        assert_eq!(core.allow.len(), 2);
+        assert!(core.allow[1].contains("10.9.8.7".parse().unwrap()));
+        assert_eq!(core.client_rate_fps, Some(25.0));
+        let bad = text.replace("10.0.0.0/8", "10.0.0.0/40");
+        let err = GatewayConfig::from_toml_str(&bad, "g.toml")
+            .unwrap()
+            .resolve(0.0)
+            .err()
+            .unwrap();
+        assert!(err.to_string().contains("10.0.0.0/40"), "{err}");
+    }
+
+    #[test]
+    fn the_last_sixteenth_of_a_queue_is_kept_for_heartbeats() {
+        assert!(!sheds(937, 1000, Some(33)));
+        assert!(sheds(938, 1000, Some(33)));
+        assert!(sheds(940, 1000, None));
+        assert!(!sheds(999, 1000, Some(0)));
+        // A one-frame queue is never shed (its full state is the link's own drop).
+        assert!(!sheds(0, 1, Some(33)));
     }
 
     #[test]

@@ -18,7 +18,7 @@ use crate::proto::signing::{Signer, SigningKey, SigningVerifier};
 use crate::proto::{self, Chunk, CrcCheck, Encoder, FrameView};
 use crate::sim::{Airframe, Scenario};
 
-use super::access::{AccessControl, AccessReport, Cidr, SampleGate};
+use super::access::{self, AccessControl, AccessReport, Cidr, SampleGate};
 use super::clients::{ClientEvent, ClientTable};
 use super::compensate::{Compensator, Sample, SampleAssembler, command_of};
 use super::endpoint::UdpEndpoint;
@@ -438,6 +438,9 @@ impl GatewayCore {
     }
 
     fn push_uplink(&mut self, now_s: f64, frame: Vec<u8>, tag: u32) {
+        if self.sheds(true, &frame) {
+            return;
+        }
         self.up.frames_in += 1;
         self.uplink.push(now_s, frame, tag);
         self.up.max_queue_len = self.up.max_queue_len.max(self.uplink.queue_len());
@@ -465,6 +468,9 @@ impl GatewayCore {
                 }
                 CrcCheck::UnknownId => self.down.unknown_ids_forwarded += 1,
                 CrcCheck::Valid => self.observe_vehicle_clock(now_s, &frame),
+            }
+            if self.sheds(false, frame.bytes()) {
+                continue;
             }
             self.down.frames_in += 1;
             if let PushOutcome::Dropped(reason) =
@@ -1043,6 +1049,17 @@ impl GatewayCore {
         self.compensator.newest().map_or(vehicle_now_s, |n| {
             vehicle_now_s.min(n.time_s + self.stale_horizon_s)
         })
+    }
+
+    /// Whether `frame` is shed at the door of the (nearly full) uplink or downlink queue.
+    fn sheds(&mut self, uplink: bool, frame: &[u8]) -> bool {
+        let direction = if uplink { &self.uplink } else { &self.downlink };
+        let msgid = FrameView::new(frame).ok().map(|v| v.msgid());
+        if !access::sheds(direction.queue_len(), direction.queue_limit(), msgid) {
+            return false;
+        }
+        self.access.report.load_shed_frames += 1;
+        true
     }
 
     /// What access control and the sanity gate refused so far.
