@@ -342,51 +342,68 @@ fn allow_list_and_client_rate_refuse_and_count() {
 #[test]
 fn signing_end_to_end_refuses_unsigned_wrong_key_and_replayed_frames() {
     let dir = scratch_dir("signing");
-    let (mut gateway, ready) = start_gateway(
-        &dir,
-        &[
+    let key_file = dir.join("key.hex");
+    let key_bytes: [u8; 32] = std::array::from_fn(|i| (i as u8).wrapping_mul(37) ^ 0x5a);
+    let hex: String = key_bytes.iter().map(|b| format!("{b:02x}")).collect();
+    std::fs::write(&key_file, hex + "\n").unwrap();
+    let by_passphrase = (
+        vec!["--signing-passphrase", "reliability secret"],
+        SigningKey::from_passphrase("reliability secret"),
+    );
+    let by_file = (
+        vec!["--signing-key", key_file.to_str().unwrap()],
+        SigningKey::from_bytes(key_bytes),
+    );
+    for (key_args, key) in [by_passphrase, by_file] {
+        let run_dir = dir.join(key_args[0].trim_start_matches('-'));
+        std::fs::create_dir_all(&run_dir).unwrap();
+        let mut args = vec![
             "--gcs",
             "udpin:127.0.0.1:0",
             "--link",
             "zero",
-            "--signing-passphrase",
-            "reliability secret",
             "--duration",
             "30",
-        ],
-        Stdio::inherit(),
-    );
-    let gcs = local(&ready, "/gcs/0/local");
-    let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
-    let unix_now = || {
-        std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .unwrap()
-            .as_secs_f64()
-    };
-    let mut enc = Encoder::new(255, 190);
-    let mut good = Signer::new(SigningKey::from_passphrase("reliability secret"), 3);
-    let mut bad = Signer::new(SigningKey::from_passphrase("guess"), 3);
-    let mut accepted = Vec::new();
-    for i in 0..5 {
-        socket.send_to(&enc.encode(&accel_command(i)), gcs).unwrap();
-        let wrong = enc.encode_signed(&accel_command(i), &mut bad, unix_now());
-        socket.send_to(&wrong, gcs).unwrap();
-        let right = enc.encode_signed(&accel_command(i), &mut good, unix_now());
-        socket.send_to(&right, gcs).unwrap();
-        accepted.push(right);
-        std::thread::sleep(Duration::from_millis(20));
+        ];
+        args.extend(&key_args);
+        let (mut gateway, ready) = start_gateway(&run_dir, &args, Stdio::inherit());
+        let gcs = local(&ready, "/gcs/0/local");
+        let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let unix_now = || {
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .unwrap()
+                .as_secs_f64()
+        };
+        let mut enc = Encoder::new(255, 190);
+        let mut good = Signer::new(key.clone(), 3);
+        // Another link of the same station: its own replay state (MAVLink 2 signing is per
+        // (sysid, compid, link id)), so a timestamp older than link 3's is still fresh here.
+        let mut other_link = Signer::new(key.clone(), 7);
+        let mut bad = Signer::new(SigningKey::from_passphrase("guess"), 3);
+        let mut accepted = Vec::new();
+        for i in 0..5 {
+            socket.send_to(&enc.encode(&accel_command(i)), gcs).unwrap();
+            let wrong = enc.encode_signed(&accel_command(i), &mut bad, unix_now());
+            socket.send_to(&wrong, gcs).unwrap();
+            let right = enc.encode_signed(&accel_command(i), &mut good, unix_now());
+            socket.send_to(&right, gcs).unwrap();
+            let older = enc.encode_signed(&accel_command(i), &mut other_link, unix_now() - 5.0);
+            socket.send_to(&older, gcs).unwrap();
+            accepted.push(right);
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        for replay in &accepted {
+            socket.send_to(replay, gcs).unwrap();
+        }
+        // The signed station is served (the built-in vehicle signs what it sends).
+        assert!(hears_vehicle(&socket, Duration::from_secs(2)));
+        let status = gateway.stop_with(libc::SIGTERM);
+        assert!(status.success(), "{status:?}");
+        let s = stats(&run_dir);
+        assert_eq!(count(&s, "/uplink/signing_rejections"), 15, "{key_args:?}");
+        assert_eq!(count(&s, "/uplink/frames_in"), 10, "{key_args:?}");
     }
-    for replay in &accepted {
-        socket.send_to(replay, gcs).unwrap();
-    }
-    // The signed station is served (the built-in vehicle signs what it sends).
-    assert!(hears_vehicle(&socket, Duration::from_secs(2)));
-    let status = gateway.stop_with(libc::SIGTERM);
-    assert!(status.success(), "{status:?}");
-    let s = stats(&dir);
-    assert_eq!(count(&s, "/uplink/signing_rejections"), 15);
-    assert_eq!(count(&s, "/uplink/frames_in"), 5);
 }
 
 /// A small external vehicle: UCAV_STATE at 20 Hz climbing at 10 m/s from 1000 m.
