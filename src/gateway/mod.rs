@@ -19,6 +19,7 @@ pub mod ingress;
 pub mod shell;
 pub mod stats;
 pub mod tlog;
+pub mod validate;
 
 use std::path::{Path, PathBuf};
 
@@ -210,6 +211,7 @@ impl GatewayConfig {
         &self,
         unix_time_at_zero_s: f64,
     ) -> Result<(CoreOptions, ShellOptions), GatewayError> {
+        validate::check_numbers(self)?;
         let gcs = self
             .gcs
             .iter()
