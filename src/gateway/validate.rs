@@ -61,10 +61,12 @@ pub fn check_numbers(config: &GatewayConfig) -> Result<(), GatewayError> {
 mod tests {
     use super::*;
 
+    type Spoil = fn(&mut GatewayConfig);
+
     #[test]
     fn defaults_pass_and_each_bad_number_is_named() {
         assert!(check_numbers(&GatewayConfig::default()).is_ok());
-        let cases: [(&str, fn(&mut GatewayConfig)); 7] = [
+        let cases: [(&str, Spoil); 7] = [
             ("duration_s", |c| c.duration_s = Some(f64::NAN)),
             ("duration_s", |c| c.duration_s = Some(1e300)),
             ("duration_s", |c| c.duration_s = Some(-1.0)),
