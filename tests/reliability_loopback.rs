@@ -871,3 +871,37 @@ fn flood_10x_downlink_from_an_external_vehicle_keeps_queues_bounded_and_heartbea
         beats.len()
     );
 }
+
+#[test]
+fn bad_options_are_errors_naming_them_never_panics() {
+    let cases: [(&[&str], &str); 8] = [
+        (&["--duration=nan"], "duration_s"),
+        (&["--duration=1e300"], "duration_s"),
+        (&["--client-rate=-5"], "client_rate_fps"),
+        (&["--stale-horizon", "inf"], "stale_horizon_s"),
+        (&["--allow", "300.1.1.1/8"], "300.1.1.1/8"),
+        (&["--allow", "10.0.0.0/33"], "10.0.0.0/33"),
+        (&["--gcs", "udpin:127.0.0.1:99999"], "99999"),
+        (&["--signing-key", "/nonexistent/key"], "/nonexistent/key"),
+    ];
+    for (args, named) in cases {
+        let out = Command::new(env!("CARGO_BIN_EXE_ucavlink"))
+            .args(["gateway", "--gcs", "udpin:127.0.0.1:0"])
+            .args(args)
+            .args(if args[0].starts_with("--duration") {
+                &[][..]
+            } else {
+                &["--duration", "5"][..]
+            })
+            .stdout(Stdio::null())
+            .output()
+            .expect("run ucavlink");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?} accepted");
+        assert_ne!(out.status.code(), Some(101), "{args:?} panicked:\n{stderr}");
+        assert!(
+            stderr.contains(named),
+            "{args:?}: error does not name {named}:\n{stderr}"
+        );
+    }
+}

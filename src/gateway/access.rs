@@ -25,9 +25,9 @@ pub struct Cidr {
 
 impl Cidr {
     pub fn parse(spec: &str) -> Result<Self, GatewayError> {
-        let fail = |why: &str| GatewayError::Endpoint {
-            spec: spec.to_string(),
-            why: format!("allow-list entry: {why}"),
+        let fail = |why: &str| GatewayError::Config {
+            file: "allow-list".to_string(),
+            why: format!("{spec:?}: {why}"),
         };
         let (addr_text, prefix_text) = match spec.trim().split_once('/') {
             Some((a, p)) => (a, Some(p)),
