@@ -24,6 +24,8 @@ enum Command {
     Replay(cmd::replay::ReplayArgs),
     /// Inspect tlog files.
     Tlog(cmd::tlog::TlogArgs),
+    /// Monte Carlo campaign over airframes × links × seeds (sharded, mergeable).
+    Sweep(cmd::sweep::SweepArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -34,12 +36,30 @@ fn main() -> std::process::ExitCode {
         Some(Command::Sim(a)) => cmd::sim::run(a),
         Some(Command::Replay(a)) => cmd::replay::run(a),
         Some(Command::Tlog(a)) => cmd::tlog::run(a),
+        Some(Command::Sweep(a)) => cmd::sweep::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("ucavlink: error: {e:#}");
+            eprintln!("ucavlink: error: {}", error_chain(&e));
             std::process::ExitCode::FAILURE
         }
     }
+}
+
+/// The error and its causes on one line, leaving out a cause its parent already quotes (many
+/// library errors include their source in their own message).
+fn error_chain(e: &anyhow::Error) -> String {
+    let mut out = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if out.contains(&text) {
+            continue;
+        }
+        if !out.is_empty() {
+            out.push_str(": ");
+        }
+        out.push_str(&text);
+    }
+    out
 }
