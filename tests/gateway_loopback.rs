@@ -279,11 +279,17 @@ fn external_vehicle_through_a_second_gateway() {
     let stats: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("b/stats.json")).unwrap()).unwrap();
     assert!(stats["downlink"]["frames_rewritten"].as_u64().unwrap() > 100);
-    let tlogs: Vec<_> = std::fs::read_dir(dir.join("tlog")).unwrap().collect();
-    assert_eq!(tlogs.len(), 1);
-    let tlog_len = std::fs::metadata(tlogs[0].as_ref().unwrap().path())
+    // Two tlogs: the ground side (…-ground.tlog) and the vehicle side (…-vehicle.tlog).
+    let mut tlogs: Vec<_> = std::fs::read_dir(dir.join("tlog"))
         .unwrap()
-        .len();
-    assert!(tlog_len > 10_000, "tlog of {tlog_len} bytes");
+        .map(|e| e.unwrap().path())
+        .collect();
+    tlogs.sort();
+    assert_eq!(tlogs.len(), 2, "{tlogs:?}");
+    for (path, side) in tlogs.iter().zip(["-ground.tlog", "-vehicle.tlog"]) {
+        assert!(path.to_string_lossy().ends_with(side), "{}", path.display());
+        let tlog_len = std::fs::metadata(path).unwrap().len();
+        assert!(tlog_len > 10_000, "{} of {tlog_len} bytes", path.display());
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }

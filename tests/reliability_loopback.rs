@@ -629,10 +629,12 @@ fn filling_dir(dir: &Path) -> (PathBuf, bool) {
             .unwrap()
             .as_secs();
         for t in now..now + 30 {
-            let _ = std::os::unix::fs::symlink(
-                "/dev/full",
-                mount_point.join(format!("ucavlink-{t}.tlog")),
-            );
+            for side in ["ground", "vehicle"] {
+                let _ = std::os::unix::fs::symlink(
+                    "/dev/full",
+                    mount_point.join(format!("ucavlink-{t}-{side}.tlog")),
+                );
+            }
         }
     }
     (mount_point, mounted)
@@ -737,12 +739,12 @@ fn sigterm_and_sigint_flush_the_tlog_and_the_statistics_nothing_missing() {
         assert!(status.success(), "signal {signal}: {status:?}");
         let s = stats(&dir);
         assert_eq!(count(&s, "/uplink/frames_in"), n, "signal {signal}");
+        // The ground side: what the station sent (sysid 255) and received.
         let path = std::fs::read_dir(&tlog_dir)
             .unwrap()
-            .next()
-            .unwrap()
-            .unwrap()
-            .path();
+            .map(|e| e.unwrap().path())
+            .find(|p| p.to_string_lossy().ends_with("-ground.tlog"))
+            .expect("a ground tlog");
         let mut reader = TlogReader::open(&path).unwrap();
         let mut by_source: BTreeMap<u8, u64> = BTreeMap::new();
         while let Some(record) = reader.next_record().unwrap() {
