@@ -558,3 +558,54 @@ fn write_atomically(path: &std::path::Path, bytes: &[u8]) -> Result<(), GatewayE
         .and_then(|()| std::fs::rename(&tmp, path))
         .map_err(|e| GatewayError::io(format!("writing {}", path.display()), e))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::proto::Encoder;
+    use crate::replay::tlog::TlogReader;
+    use ucavlink_dialect::ucav::{HEARTBEAT_DATA, MavMessage};
+
+    #[test]
+    fn copies_to_several_stations_are_recorded_once_link_duplicates_twice() {
+        let dir = std::env::temp_dir().join(format!("ucavlink-shell-test-{}", std::process::id()));
+        let mut out = Outbound {
+            sockets: Vec::new(),
+            n_gcs: 2,
+            start: Instant::now(),
+            release_error: DelayHistogram::default(),
+            send_failures: 0,
+            tlog: Some(TlogRecorder::create(&dir, 1.7e9, TlogSide::Ground).unwrap()),
+            vehicle_tlog: None,
+            sent_copies: None,
+            unix_time_at_zero_s: 1.7e9,
+        };
+        let peer = |port: u16| Peer::Gcs {
+            endpoint: 0,
+            addr: SocketAddr::from(([127, 0, 0, 1], port)),
+        };
+        let mut enc = Encoder::new(1, 1);
+        let first = enc.encode(&MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()));
+        let second = enc.encode(&MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()));
+        // `first` to two stations, then the link's duplicate of it to both, then `second`.
+        for (t, dest, bytes) in [
+            (1.0, peer(1), &first),
+            (1.0, peer(2), &first),
+            (1.1, peer(1), &first),
+            (1.1, peer(2), &first),
+            (1.2, peer(1), &second),
+            (1.2, peer(2), &second),
+        ] {
+            out.record_sent(t, dest, bytes);
+        }
+        let rec = out.tlog.take().unwrap();
+        let path = rec.path().to_path_buf();
+        assert_eq!(rec.finish().unwrap(), 3);
+        let frames: Vec<Vec<u8>> = TlogReader::open(&path)
+            .unwrap()
+            .map(|r| r.unwrap().frame)
+            .collect();
+        assert_eq!(frames, vec![first.clone(), first, second]);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
