@@ -18,6 +18,7 @@ use crate::proto::signing::{Signer, SigningKey, SigningVerifier};
 use crate::proto::{self, Chunk, CrcCheck, Encoder, FrameView};
 use crate::sim::{Airframe, Scenario};
 
+use super::access::{self, AccessControl, AccessReport, Cidr, SampleGate};
 use super::clients::{ClientEvent, ClientTable};
 use super::compensate::{Compensator, Sample, SampleAssembler, command_of};
 use super::endpoint::UdpEndpoint;
@@ -79,6 +80,13 @@ pub struct CoreOptions {
     pub prediction_rate_hz: f64,
     pub link_status_rate_hz: f64,
     pub stats_log_interval_s: f64,
+    /// `--allow`: address blocks a `udpin:` ground station must be in (empty: any).
+    pub allow: Vec<Cidr>,
+    /// `--client-rate`: uplink frames/s one ground station may send (token bucket).
+    pub client_rate_fps: Option<f64>,
+    /// Sample age beyond which telemetry is stale and prediction holds; `None`: the link's
+    /// largest round trip + 1 s.
+    pub stale_horizon_s: Option<f64>,
 }
 
 impl CoreOptions {
@@ -99,6 +107,9 @@ impl CoreOptions {
             prediction_rate_hz: 10.0,
             link_status_rate_hz: 2.0,
             stats_log_interval_s: 10.0,
+            allow: Vec::new(),
+            client_rate_fps: None,
+            stale_horizon_s: None,
         }
     }
 }
@@ -125,11 +136,15 @@ enum Vehicle {
 pub struct VehicleClock {
     offset_s: Option<f64>,
     updated_s: f64,
+    /// A forward leap seen once (a corrupted timestamp, or a new time base if it repeats).
+    leap_s: Option<f64>,
 }
 
 impl VehicleClock {
     /// Follows drift of up to 100 ppm.
     const DRIFT_PER_S: f64 = 1e-4;
+    /// A forward jump beyond this is taken only when the next timestamp confirms it, s.
+    const MAX_LEAP_S: f64 = 5.0;
 
     pub fn observe(&mut self, now_s: f64, vehicle_time_s: f64) {
         let candidate = vehicle_time_s - now_s;
@@ -140,11 +155,21 @@ impl VehicleClock {
                 // A jump back by more than a second: the vehicle rebooted.
                 if candidate < aged - 1.0 {
                     candidate
+                } else if candidate > aged + Self::MAX_LEAP_S
+                    && self
+                        .leap_s
+                        .replace(candidate)
+                        .is_none_or(|leap| (candidate - leap).abs() > 1.0)
+                {
+                    aged
                 } else {
                     aged.max(candidate)
                 }
             }
         });
+        if self.offset_s == Some(candidate) {
+            self.leap_s = None;
+        }
         self.updated_s = now_s;
     }
 
@@ -246,6 +271,9 @@ pub struct GatewayCore {
     link_status_emitted: u64,
     shown: ShownErrorAcc,
     transmits: VecDeque<Transmit>,
+    access: AccessControl,
+    sample_gate: SampleGate,
+    stale_horizon_s: f64,
 }
 
 impl GatewayCore {
@@ -258,6 +286,15 @@ impl GatewayCore {
         }
         let uplink = Direction::new(&options.link.uplink, options.seed)?;
         let downlink = Direction::new(&options.link.downlink, options.seed.wrapping_add(1))?;
+        let guarded = options
+            .gcs
+            .iter()
+            .map(|e| matches!(e, UdpEndpoint::In(_)))
+            .collect();
+        let access = AccessControl::new(options.allow.clone(), guarded, options.client_rate_fps);
+        let stale_horizon_s = options
+            .stale_horizon_s
+            .unwrap_or(uplink.max_delay_s() + downlink.max_delay_s() + 1.0);
         let compensator = Compensator::new(
             options.predictor,
             options.estimator.clone(),
@@ -325,6 +362,9 @@ impl GatewayCore {
             link_status_emitted: 0,
             shown: ShownErrorAcc::default(),
             transmits: VecDeque::new(),
+            access,
+            sample_gate: SampleGate::new(),
+            stale_horizon_s,
         })
     }
 
@@ -377,9 +417,16 @@ impl GatewayCore {
 
     fn gcs_ingress(&mut self, now_s: f64, endpoint: usize, addr: SocketAddr, datagram: &[u8]) {
         self.up.datagrams_in += 1;
+        if !self.admit_gcs_datagram(endpoint, addr) {
+            return;
+        }
         let mut mav_id = None;
         for chunk in proto::split(datagram) {
             let frame = match chunk {
+                Chunk::Frame(f) if !self.access.admit_frame(now_s, addr) => {
+                    debug!(%addr, msgid = f.msgid(), "uplink frame over the client rate");
+                    continue;
+                }
                 Chunk::Frame(f) => f,
                 Chunk::Garbage(g) => {
                     self.up.garbage_bytes += g.len() as u64;
@@ -418,6 +465,9 @@ impl GatewayCore {
     }
 
     fn push_uplink(&mut self, now_s: f64, frame: Vec<u8>, tag: u32) {
+        if self.sheds(true, &frame) {
+            return;
+        }
         self.up.frames_in += 1;
         self.uplink.push(now_s, frame, tag);
         self.up.max_queue_len = self.up.max_queue_len.max(self.uplink.queue_len());
@@ -445,6 +495,9 @@ impl GatewayCore {
                 }
                 CrcCheck::UnknownId => self.down.unknown_ids_forwarded += 1,
                 CrcCheck::Valid => self.observe_vehicle_clock(now_s, &frame),
+            }
+            if self.sheds(false, frame.bytes()) {
+                continue;
             }
             self.down.frames_in += 1;
             if let PushOutcome::Dropped(reason) =
@@ -674,6 +727,7 @@ impl GatewayCore {
     fn observe(&mut self, msg: &MavMessage) {
         self.learn_local_origin(msg);
         if let Some(sample) = self.samples.sample(msg)
+            && self.admit_sample(&sample)
             && let Err(e) = self.compensator.on_sample(sample)
         {
             warn!(error = %e, "predictor failed");
@@ -710,7 +764,9 @@ impl GatewayCore {
     /// The frame with the predicted present state, or `None` to send it as it is.
     fn rewrite(&mut self, now_s: f64, view: &FrameView, msg: &MavMessage) -> Option<Vec<u8>> {
         let vehicle_now = self.vehicle_time_s(now_s);
-        let predicted = self.compensator.predict(vehicle_now)?;
+        let predicted = self
+            .compensator
+            .predict(self.held_at_horizon(vehicle_now))?;
         if let (MavMessage::GLOBAL_POSITION_INT(d), Vehicle::Builtin(ap)) = (msg, &self.vehicle)
             && now_s >= SCORE_FROM_S
         {
@@ -798,11 +854,11 @@ impl GatewayCore {
         let Some(newest) = self.compensator.newest() else {
             return;
         };
-        let Some(predicted) = self.compensator.predict(vehicle_now) else {
+        let Some(predicted) = self.compensator.predict(self.held_at_horizon(vehicle_now)) else {
             return;
         };
         let age_s = vehicle_now - newest.time_s;
-        let horizon_s = self.uplink.max_delay_s() + self.downlink.max_delay_s() + 1.0;
+        let horizon_s = self.stale_horizon_s;
         let mut flags = 0u8;
         if age_s > horizon_s {
             flags |= ucav::UcavPredictionFlags::UCAV_PREDICTION_FLAGS_STALE.bits();
@@ -839,7 +895,7 @@ impl GatewayCore {
                 100.0 * lost as f32 / total as f32
             }
         };
-        let horizon_s = self.uplink.max_delay_s() + self.downlink.max_delay_s() + 1.0;
+        let horizon_s = self.stale_horizon_s;
         let stale = self
             .compensator
             .newest()
@@ -948,6 +1004,7 @@ impl GatewayCore {
                 frames_out: c.frames_out,
                 dropped_by_loss: s.dropped.loss,
                 dropped_other: s.dropped.queue_full + s.dropped.rate,
+                dropped_queue_full: s.dropped.queue_full,
                 corrupted: s.corrupted,
                 duplicated: s.duplicated,
                 crc_failures: c.crc_failures,
@@ -968,6 +1025,8 @@ impl GatewayCore {
             release_error: None,
             timer_wake_error: None,
             send_failures: 0,
+            ingress_dropped_datagrams: 0,
+            access: self.access.report,
             clients: self.clients.clients().len(),
             predictor: self.compensator.kind().name().to_string(),
             compensate: self.compensate,
@@ -976,6 +1035,64 @@ impl GatewayCore {
             pilot_commands_sent: self.pilot.as_ref().map_or(0, |p| p.sent),
             shown_error: self.shown.report(),
         }
+    }
+}
+
+/// Access control and telemetry sanity (the policies live in `access`).
+impl GatewayCore {
+    /// The allow-list and the client-table bound, before a ground station's datagram is read.
+    fn admit_gcs_datagram(&mut self, endpoint: usize, addr: SocketAddr) -> bool {
+        if !self.access.admit_datagram(endpoint, addr) {
+            debug!(%addr, "datagram from outside the allow-list refused");
+            return false;
+        }
+        let clients = self.clients.clients();
+        let known = clients
+            .iter()
+            .any(|c| c.endpoint == endpoint && c.addr == addr);
+        let learned = clients.iter().filter(|c| !c.fixed).count();
+        if !known && !self.access.admit_new_client(learned) {
+            debug!(%addr, "client table full: new ground station refused");
+            return false;
+        }
+        true
+    }
+
+    /// A telemetry sample passes the sanity gate, or is counted and kept from the predictor.
+    fn admit_sample(&mut self, sample: &Sample) -> bool {
+        if self
+            .sample_gate
+            .accept(self.now_s, sample.time_s, &sample.state)
+        {
+            return true;
+        }
+        self.access.report.rejected_samples += 1;
+        debug!(time_s = sample.time_s, state = ?sample.state, "absurd telemetry sample rejected");
+        false
+    }
+
+    /// The time to predict for: no further than the stale horizon past the newest sample
+    /// (a silent vehicle is held, not extrapolated without end).
+    fn held_at_horizon(&self, vehicle_now_s: f64) -> f64 {
+        self.compensator.newest().map_or(vehicle_now_s, |n| {
+            vehicle_now_s.min(n.time_s + self.stale_horizon_s)
+        })
+    }
+
+    /// Whether `frame` is shed at the door of the (nearly full) uplink or downlink queue.
+    fn sheds(&mut self, uplink: bool, frame: &[u8]) -> bool {
+        let direction = if uplink { &self.uplink } else { &self.downlink };
+        let msgid = FrameView::new(frame).ok().map(|v| v.msgid());
+        if !access::sheds(direction.queue_len(), direction.queue_limit(), msgid) {
+            return false;
+        }
+        self.access.report.load_shed_frames += 1;
+        true
+    }
+
+    /// What access control and the sanity gate refused so far.
+    pub fn access_report(&self) -> AccessReport {
+        self.access.report
     }
 }
 
@@ -1127,6 +1244,21 @@ mod tests {
         // A reboot: the vehicle's clock restarts near zero.
         c.observe(2.0, 0.5);
         assert!((c.offset_s().unwrap() - (0.5 - 2.0)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn vehicle_clock_ignores_one_leapt_timestamp_and_takes_a_confirmed_one() {
+        let mut c = VehicleClock::default();
+        c.observe(1.0, 101.0);
+        // One corrupted timestamp a day ahead: the offset stays.
+        c.observe(1.05, 86_400.0);
+        assert!((c.offset_s().unwrap() - 100.0).abs() < 1e-3);
+        c.observe(1.1, 101.1);
+        assert!((c.offset_s().unwrap() - 100.0).abs() < 1e-3);
+        // A new time base seen twice is taken.
+        c.observe(1.15, 5_001.15);
+        c.observe(1.2, 5_001.2);
+        assert!((c.offset_s().unwrap() - 5_000.0).abs() < 1e-3);
     }
 
     #[test]
