@@ -19,6 +19,8 @@ pub(crate) struct GridModel {
     /// Next grid index to learn from, and the number of updates since the last restart.
     next_k: Option<i64>,
     pub(crate) updates: usize,
+    /// Grid points examined so far (identification work, bounded per sample).
+    pub(crate) grid_points_visited: u64,
     /// Recent intervals between samples (their median sets the grid).
     intervals: Vec<f64>,
     last_sample_s: Option<f64>,
@@ -44,6 +46,7 @@ impl GridModel {
             step_s: c.grid_step_s,
             next_k: None,
             updates: 0,
+            grid_points_visited: 0,
             intervals: Vec::with_capacity(INTERVALS_PER_REGRID),
             last_sample_s: None,
         }
@@ -120,7 +123,15 @@ impl Model for GridModel {
         let lambda = (-dt / self.cfg.forgetting_time_s).exp();
         // (with a little slack: telemetry exactly at the limit counts as dense)
         let max_gap = self.cfg.max_sample_gap_steps * dt * (1.0 + 1e-6);
+        // No grid point inside a gap wider than `max_gap` is dense: skip the gap instead of
+        // walking it (a vehicle clock that leaps a day ahead is 8.6 million 10 ms points).
+        if let Some(previous) = r.samples.previous_time_s()
+            && newest - previous > max_gap
+        {
+            k = k.max((newest / dt).floor() as i64);
+        }
         while (k as f64) * dt <= newest {
+            self.grid_points_visited += 1;
             let t_k = k as f64 * dt;
             // Only densely sampled stretches teach the model (no interpolated gaps).
             let dense =
@@ -454,6 +465,50 @@ mod tests {
         assert!(
             learned < 0.5 * adaptive,
             "learned {learned} vs adaptive-smith {adaptive}"
+        );
+    }
+
+    /// A sample a day ahead (a leaping vehicle clock) costs one step, not a walk across the
+    /// day: the grid resumes at the new sample and dense samples after it still teach.
+    #[test]
+    fn a_clock_leap_skips_the_gap_instead_of_walking_it() {
+        let cfg = EstimatorConfig::default();
+        let mut model = GridModel::new(&cfg);
+        let mut received = Received::new(2.6);
+        let sample = |a: f64| VerticalState {
+            accel_m_s2: a,
+            ..VerticalState::default()
+        };
+        for k in 0..200 {
+            let t = k as f64 * 0.001;
+            received.commands.push(t, 1.0);
+            received.push_sample(t, sample((3.0 * t).sin()));
+            model.observe(&received);
+        }
+        let day_s = 86_400.0;
+        let visited = model.grid_points_visited;
+        received.push_sample(day_s, sample(0.0));
+        model.observe(&received);
+        assert!(
+            model.grid_points_visited - visited < 10,
+            "{} grid points walked for one sample",
+            model.grid_points_visited - visited
+        );
+        let resumed_k = model.next_k.unwrap();
+        assert!(
+            (resumed_k as f64) * model.step_s >= day_s - 1.0,
+            "the grid jumped to the new sample: next point at {} s",
+            resumed_k as f64 * model.step_s
+        );
+        let before = model.updates;
+        for k in 1..200 {
+            let t = day_s + k as f64 * 0.001;
+            received.push_sample(t, sample((3.0 * t).sin()));
+            model.observe(&received);
+        }
+        assert!(
+            model.updates > before,
+            "dense samples after the leap still teach"
         );
     }
 

@@ -47,6 +47,12 @@ impl SampleHistory {
         self.samples.back().copied()
     }
 
+    /// The time of the sample before the newest.
+    pub(crate) fn previous_time_s(&self) -> Option<f64> {
+        let n = self.samples.len();
+        (n >= 2).then(|| self.samples[n - 2].0)
+    }
+
     pub(crate) fn oldest_time_s(&self) -> Option<f64> {
         self.samples.front().map(|&(t, _)| t)
     }
