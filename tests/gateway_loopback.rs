@@ -2,13 +2,15 @@
 //! hears the built-in vehicle's HEARTBEAT, flies it with UCAV_ACCEL_COMMAND and sees
 //! UCAV_STATE's applied command follow; the statistics are written on exit.
 
+mod interop_support;
+use interop_support::receive_until;
 use std::net::{SocketAddr, UdpSocket};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use ucav::MavMessage;
-use ucavlink::proto::{self, Chunk, Encoder, ucav};
+use ucavlink::proto::{Encoder, ucav};
 
 /// Kills the gateway if the test fails half-way.
 struct Gateway(Child);
@@ -60,32 +62,6 @@ fn gcs_addr(ready: &serde_json::Value) -> SocketAddr {
         .expect("gcs[0].local")
         .parse()
         .expect("socket address")
-}
-
-/// Every decodable message in the datagrams that arrive before `until`, with (sysid, compid).
-fn receive_until(
-    socket: &UdpSocket,
-    until: Instant,
-    mut keep_going: impl FnMut(u8, u8, &MavMessage) -> bool,
-) {
-    let mut buf = [0u8; 2048];
-    while Instant::now() < until {
-        let left = until.saturating_duration_since(Instant::now());
-        socket
-            .set_read_timeout(Some(left.max(Duration::from_millis(1))))
-            .unwrap();
-        let Ok((n, _)) = socket.recv_from(&mut buf) else {
-            continue;
-        };
-        for chunk in proto::split(&buf[..n]) {
-            if let Chunk::Frame(f) = chunk
-                && let Some(msg) = proto::decode(&f)
-                && !keep_going(f.sysid(), f.compid(), &msg)
-            {
-                return;
-            }
-        }
-    }
 }
 
 #[test]

@@ -2,6 +2,8 @@
 //! `ucavlink gateway` binary on 127.0.0.1 with ephemeral ports (issue 6). Every test is bounded
 //! in time (the flood test, the longest, runs 30 s of flood).
 
+mod interop_support;
+use interop_support::receive_until;
 use std::collections::BTreeMap;
 use std::net::{SocketAddr, UdpSocket};
 use std::path::{Path, PathBuf};
@@ -10,7 +12,7 @@ use std::time::{Duration, Instant};
 
 use ucav::MavMessage;
 use ucavlink::proto::signing::{Signer, SigningKey};
-use ucavlink::proto::{self, Chunk, Encoder, ucav};
+use ucavlink::proto::{Encoder, ucav};
 use ucavlink::replay::tlog::TlogReader;
 
 /// Kills the gateway if the test fails half-way.
@@ -133,33 +135,6 @@ fn accel_command(i: u64) -> MavMessage {
         target_system: 1,
         target_component: 1,
     })
-}
-
-/// Every decodable message arriving before `until`, with (sysid, compid); stops early when
-/// `keep_going` says so.
-fn receive_until(
-    socket: &UdpSocket,
-    until: Instant,
-    mut keep_going: impl FnMut(u8, u8, &MavMessage) -> bool,
-) {
-    let mut buf = [0u8; 2048];
-    while Instant::now() < until {
-        let left = until.saturating_duration_since(Instant::now());
-        socket
-            .set_read_timeout(Some(left.max(Duration::from_millis(1))))
-            .unwrap();
-        let Ok((n, _)) = socket.recv_from(&mut buf) else {
-            continue;
-        };
-        for chunk in proto::split(&buf[..n]) {
-            if let Chunk::Frame(f) = chunk
-                && let Some(msg) = proto::decode(&f)
-                && !keep_going(f.sysid(), f.compid(), &msg)
-            {
-                return;
-            }
-        }
-    }
 }
 
 /// Whether a vehicle HEARTBEAT reaches `socket` within `within`.

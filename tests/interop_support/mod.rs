@@ -11,6 +11,8 @@ use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
+use ucavlink::proto::{self, Chunk};
+use ucavlink_dialect::ucav::MavMessage;
 
 pub const SCRIPTS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tools/interop");
 
@@ -209,4 +211,31 @@ pub fn num(v: &Value, path: &[&str]) -> f64 {
     }
     at.as_f64()
         .unwrap_or_else(|| panic!("no number at {path:?} in {v}"))
+}
+
+/// Every decodable message in the datagrams arriving on `socket` before `until`, with
+/// (sysid, compid); stops early when `keep_going` says so.
+pub fn receive_until(
+    socket: &std::net::UdpSocket,
+    until: Instant,
+    mut keep_going: impl FnMut(u8, u8, &MavMessage) -> bool,
+) {
+    let mut buf = [0u8; 2048];
+    while Instant::now() < until {
+        let left = until.saturating_duration_since(Instant::now());
+        socket
+            .set_read_timeout(Some(left.max(Duration::from_millis(1))))
+            .unwrap();
+        let Ok((n, _)) = socket.recv_from(&mut buf) else {
+            continue;
+        };
+        for chunk in proto::split(&buf[..n]) {
+            if let Chunk::Frame(f) = chunk
+                && let Some(msg) = proto::decode(&f)
+                && !keep_going(f.sysid(), f.compid(), &msg)
+            {
+                return;
+            }
+        }
+    }
 }
