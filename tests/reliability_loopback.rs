@@ -3,7 +3,7 @@
 //! in time (the flood test, the longest, runs 30 s of flood).
 
 mod interop_support;
-use interop_support::receive_until;
+use interop_support::{receive_until, scratch_dir};
 use std::collections::BTreeMap;
 use std::net::{SocketAddr, UdpSocket};
 use std::path::{Path, PathBuf};
@@ -60,19 +60,6 @@ impl Drop for Gateway {
         let _ = self.0.kill();
         let _ = self.0.wait();
     }
-}
-
-fn scratch_dir(name: &str) -> PathBuf {
-    let nanos = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .unwrap()
-        .as_nanos();
-    let dir = std::env::temp_dir().join(format!(
-        "ucavlink-rel-{name}-{}-{nanos}",
-        std::process::id()
-    ));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
 }
 
 fn start_gateway(dir: &Path, extra: &[&str], stderr: Stdio) -> (Gateway, serde_json::Value) {
@@ -138,6 +125,20 @@ fn accel_command(i: u64) -> MavMessage {
 }
 
 /// Whether a vehicle HEARTBEAT reaches `socket` within `within`.
+/// For 100 ms, the times (since `origin`) of the vehicle's HEARTBEATs heard on `socket`.
+fn record_heartbeats(socket: &UdpSocket, origin: Instant, beats: &mut Vec<f64>) {
+    receive_until(
+        socket,
+        Instant::now() + Duration::from_millis(100),
+        |sys, comp, msg| {
+            if sys == 1 && comp == 1 && matches!(msg, MavMessage::HEARTBEAT(_)) {
+                beats.push(origin.elapsed().as_secs_f64());
+            }
+            true
+        },
+    );
+}
+
 fn hears_vehicle(socket: &UdpSocket, within: Duration) -> bool {
     let mut heard = false;
     receive_until(socket, Instant::now() + within, |sys, comp, msg| {
@@ -205,16 +206,7 @@ fn flood_10x_uplink_for_30_s_keeps_memory_bounded_and_other_client_served() {
         if rss_at_5_s.is_none() && flood_start.elapsed() > Duration::from_secs(5) {
             rss_at_5_s = Some(gateway.memory_kb().1);
         }
-        receive_until(
-            &calm,
-            Instant::now() + Duration::from_millis(100),
-            |sys, comp, msg| {
-                if sys == 1 && comp == 1 && matches!(msg, MavMessage::HEARTBEAT(_)) {
-                    beats.push(flood_start.elapsed().as_secs_f64());
-                }
-                true
-            },
-        );
+        record_heartbeats(&calm, flood_start, &mut beats);
     }
     let sent = flooder.join().unwrap();
     let (peak_kb, rss_kb) = gateway.memory_kb();
@@ -804,16 +796,7 @@ fn flood_10x_downlink_from_an_external_vehicle_keeps_queues_bounded_and_heartbea
                 .unwrap();
             next_hb += Duration::from_secs(1);
         }
-        receive_until(
-            &client,
-            Instant::now() + Duration::from_millis(100),
-            |sys, comp, msg| {
-                if sys == 1 && comp == 1 && matches!(msg, MavMessage::HEARTBEAT(_)) {
-                    beats.push(start.elapsed().as_secs_f64());
-                }
-                true
-            },
-        );
+        record_heartbeats(&client, start, &mut beats);
     }
     let sent = vehicle.join().unwrap();
     let (peak_kb, _) = gateway.memory_kb();
