@@ -5,7 +5,8 @@
 //! `cargo bench --bench paper_scenario` (add `-- --quick` for one repetition). Prints a table
 //! and writes `target/bench/paper_scenario.json`. `-- --rms [DIR]` prints the RMS table instead
 //! (and its change against earlier `sim --out DIR/<airframe>` runs).
-use std::time::Instant;
+mod common;
+use common::thread_cpu_s;
 
 use ucavlink::estimate::{EstimatorConfig, PredictorKind};
 use ucavlink::link::LinkProfile;
@@ -27,26 +28,13 @@ fn spec(airframe: &str, predictors: Vec<PredictorKind>) -> ExperimentSpec {
     }
 }
 
-/// CPU time of this thread, seconds: on a shared 2-core machine the wall clock also counts
-/// the other processes; "on one core" is this thread's CPU time.
-fn thread_cpu_s() -> f64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: clock_gettime writes into the timespec we own.
-    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
-}
-
-/// Best CPU time (and the wall time of that run) of `reps` runs, seconds.
+/// Best thread CPU time of `reps` runs, seconds.
 fn time_run(s: &ExperimentSpec, reps: usize) -> f64 {
     (0..reps)
         .map(|_| {
-            let (c0, t0) = (thread_cpu_s(), Instant::now());
+            let c0 = thread_cpu_s();
             let r = run_experiment(s, &mut |_| {}).expect("paper scenario runs");
             std::hint::black_box(&r);
-            let _wall = t0.elapsed();
             thread_cpu_s() - c0
         })
         .fold(f64::INFINITY, f64::min)

@@ -4,6 +4,8 @@
 //! time (wall clock and this thread's CPU time: the machine's cores are shared).
 //!
 //! `cargo bench --bench replay` (add `-- --quick` for a 10-minute log).
+mod common;
+use common::thread_cpu_s;
 use std::path::Path;
 use std::time::Instant;
 
@@ -12,16 +14,6 @@ use ucavlink::link::LinkProfile;
 use ucavlink::proto::{Encoder, ucav};
 use ucavlink::replay::score::{ReplaySpec, load_log, run_replay};
 use ucavlink::replay::tlog::TlogWriter;
-
-fn thread_cpu_s() -> f64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: clock_gettime writes into the timespec we own.
-    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
-}
 
 /// A climbing and descending flight: H = 1000 + 50 sin(0.05 t) + 8 sin(0.4 t) m.
 fn synthesise(path: &Path, duration_s: f64, rate_hz: f64) -> usize {
