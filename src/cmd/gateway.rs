@@ -24,8 +24,13 @@ pub struct GatewayArgs {
     #[arg(long = "gcs", value_name = "ENDPOINT")]
     pub gcs: Vec<String>,
     /// The vehicle: sim:NAME (built-in UCAV, e.g. sim:ucav-a) or udpout:H:P / udpin:A:P.
-    #[arg(long, value_name = "SPEC")]
-    pub vehicle: Option<String>,
+    /// Repeat it for several built-in vehicles (sysids 1, 2, … in order).
+    #[arg(long = "vehicle", value_name = "SPEC")]
+    pub vehicle: Vec<String>,
+    /// Serve every --vehicle this many times: `--vehicle sim:ucav-a --count 50` is a formation
+    /// of 50 built-in UCAVs, sysids 1..50, each with its own link state and predictor.
+    #[arg(long, value_name = "N")]
+    pub count: Option<usize>,
     /// Link profile: a built-in name (paper, zero, ...) or a TOML file.
     #[arg(long, value_name = "NAME|FILE")]
     pub link: Option<String>,
@@ -97,7 +102,12 @@ impl GatewayArgs {
                 dst.clone_from(v);
             }
         };
-        set(&mut c.vehicle, &self.vehicle);
+        if !self.vehicle.is_empty() {
+            c.vehicle = self.vehicle.clone();
+        }
+        if let Some(n) = self.count {
+            c.count = n;
+        }
         set(&mut c.link, &self.link);
         if self.predictor.is_some() {
             c.predictor.clone_from(&self.predictor);

@@ -322,7 +322,8 @@ mod tests {
         let text = "[gateway]\nvehicle = \"udpin:127.0.0.1:0\"\n\
                     allow = [\"127.0.0.1\", \"10.0.0.0/8\"]\nclient_rate_fps = 25.0\n";
         let config = GatewayConfig::from_toml_str(text, "g.toml").unwrap();
-        let (core, _) = config.resolve(0.0).unwrap();
+        let (cores, _) = config.resolve(0.0).unwrap();
+        let core = &cores[0];
         assert_eq!(core.allow.len(), 2);
         assert!(core.allow[1].contains("10.9.8.7".parse().unwrap()));
         assert_eq!(core.client_rate_fps, Some(25.0));

@@ -12,6 +12,7 @@ use ucavlink_dialect::ucav::{self, MavMessage};
 
 use crate::autopilot::{AutopilotConfig, SimAutopilot};
 use crate::estimate::{EstimatorConfig, PredictorKind, VerticalState};
+use crate::link::stats::DelayHistogram;
 use crate::link::{Direction, LinkProfile, PushOutcome, Released};
 use crate::proto::rewrite::{self, VerticalTarget};
 use crate::proto::signing::{Signer, SigningKey, SigningVerifier};
@@ -1020,6 +1021,25 @@ impl GatewayCore {
         .min_by(f64::total_cmp)
     }
 
+    /// When the next frame is due out of either link direction (gateway clock).
+    pub fn next_release_s(&self) -> Option<f64> {
+        match (self.uplink.next_release_s(), self.downlink.next_release_s()) {
+            (Some(u), Some(d)) => Some(u.min(d)),
+            (u, d) => u.or(d),
+        }
+    }
+
+    /// The vehicle's MAVLink system id (the built-in one's, or the one the external vehicle
+    /// speaks with).
+    pub fn vehicle_sysid(&self) -> u8 {
+        self.vehicle_sysid
+    }
+
+    /// The injected-delay histograms of the uplink and the downlink (a formation merges them).
+    pub fn delay_histograms(&self) -> (&DelayHistogram, &DelayHistogram) {
+        (&self.uplink.stats().delay, &self.downlink.stats().delay)
+    }
+
     /// The ground-station peers served now.
     pub fn clients(&self) -> &ClientTable {
         &self.clients
@@ -1077,6 +1097,8 @@ impl GatewayCore {
                 vehicle_tap_overflowed: self.vehicle_tap.as_ref().map_or(0, |t| t.overflowed),
                 ..self.ground
             },
+            unroutable_frames: 0,
+            vehicles: Vec::new(),
         }
     }
 }
@@ -1175,10 +1197,20 @@ pub fn builtin_vehicle(
     airframe: &str,
     unix_time_at_zero_s: f64,
 ) -> Result<SimAutopilot, GatewayError> {
+    builtin_member(airframe, 1, unix_time_at_zero_s)
+}
+
+/// Member `sysid` of a formation of built-in vehicles: its own system id, starting
+/// `FORMATION_SPACING_M` north of member `sysid − 1` (member 1 is [`builtin_vehicle`]).
+pub fn builtin_member(
+    airframe: &str,
+    sysid: u8,
+    unix_time_at_zero_s: f64,
+) -> Result<SimAutopilot, GatewayError> {
     let airframe = Airframe::load(airframe)?;
     let config = AutopilotConfig {
         unix_time_at_boot_us: (unix_time_at_zero_s.max(0.0) * 1e6) as u64,
-        ..AutopilotConfig::default()
+        ..AutopilotConfig::formation_member(sysid)
     };
     Ok(SimAutopilot::new(airframe, config)?)
 }

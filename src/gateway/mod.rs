@@ -6,6 +6,8 @@
 //! - [`clients`] — the ground-station table (`udpout:` fixed, `udpin:` learned, expiry, moves).
 //! - [`compensate`] — samples from the delayed downlink, commands from the uplink, the predictor.
 //! - [`endpoint`] — `udpout:`/`udpin:`/`sim:` specifications.
+//! - [`formation`] — `Formation`: one core per built-in vehicle behind the same endpoints
+//!   (`--count N`), routing by target system.
 //! - [`shell`] — tokio receivers and the release thread (clock_nanosleep-grade timing).
 //! - [`stats`] — counters and the `--stats` JSON report.
 //! - [`tlog`] — `--tlog DIR`: the ground side and the vehicle side as two .tlog files.
@@ -15,6 +17,7 @@ pub mod clients;
 pub mod compensate;
 pub mod core;
 pub mod endpoint;
+pub mod formation;
 pub mod ingress;
 pub mod shell;
 pub mod stats;
@@ -27,6 +30,7 @@ use serde::Deserialize;
 
 pub use self::core::{CoreOptions, GatewayCore, Peer, Transmit, VehicleSetup};
 pub use endpoint::{UdpEndpoint, VehicleSpec};
+pub use formation::Formation;
 pub use shell::{ShellOptions, run};
 pub use stats::GatewayReport;
 
@@ -100,7 +104,12 @@ pub enum PilotKind {
 #[serde(deny_unknown_fields, default)]
 pub struct GatewayConfig {
     pub gcs: Vec<String>,
-    pub vehicle: String,
+    /// `sim:NAME` or an external endpoint; several (a TOML list, or `--vehicle` repeated) for
+    /// a formation of built-in vehicles.
+    #[serde(deserialize_with = "one_or_many")]
+    pub vehicle: Vec<String>,
+    /// `--count N`: every `vehicle` N times (sysids 1, 2, … in order).
+    pub count: usize,
     pub link: String,
     /// Predictor name; `None` is the default causal predictor.
     pub predictor: Option<String>,
@@ -133,7 +142,8 @@ impl Default for GatewayConfig {
     fn default() -> Self {
         Self {
             gcs: DEFAULT_GCS.iter().map(|s| s.to_string()).collect(),
-            vehicle: "sim:ucav-a".to_string(),
+            vehicle: vec!["sim:ucav-a".to_string()],
+            count: 1,
             link: "paper".to_string(),
             predictor: None,
             estimator: None,
@@ -157,6 +167,23 @@ impl Default for GatewayConfig {
         }
     }
 }
+
+/// A string or a list of strings (`vehicle = "sim:ucav-a"` or `vehicle = ["sim:ucav-a", ...]`).
+fn one_or_many<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<String>, D::Error> {
+    #[derive(Deserialize)]
+    #[serde(untagged)]
+    enum OneOrMany {
+        One(String),
+        Many(Vec<String>),
+    }
+    Ok(match OneOrMany::deserialize(d)? {
+        OneOrMany::One(s) => vec![s],
+        OneOrMany::Many(v) => v,
+    })
+}
+
+/// The most vehicles one gateway serves: sysids 1..=254 (255 is the ground stations').
+pub const MAX_VEHICLES: usize = 254;
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -206,56 +233,106 @@ impl GatewayConfig {
         }
     }
 
-    /// Loads everything the names refer to: the core's options and the shell's.
+    /// The vehicles this config serves, in sysid order: every `vehicle` spec `count` times.
+    /// An external vehicle must be the only one.
+    pub fn vehicle_specs(&self) -> Result<Vec<VehicleSpec>, GatewayError> {
+        let fail = |why: String| GatewayError::Config {
+            file: "options".to_string(),
+            why,
+        };
+        let specs = self
+            .vehicle
+            .iter()
+            .map(|s| VehicleSpec::parse(s))
+            .collect::<Result<Vec<_>, _>>()?;
+        let total = specs.len().saturating_mul(self.count);
+        if total == 0 {
+            return Err(fail(format!(
+                "no vehicle: vehicle = {:?}, count = {}",
+                self.vehicle, self.count
+            )));
+        }
+        if total > MAX_VEHICLES {
+            return Err(fail(format!(
+                "{total} vehicles: at most {MAX_VEHICLES} (sysids 1..={MAX_VEHICLES})"
+            )));
+        }
+        if total > 1
+            && let Some(e) = specs.iter().find(|s| matches!(s, VehicleSpec::External(_)))
+        {
+            return Err(fail(format!(
+                "external vehicle {e} with {total} vehicles: an external vehicle must be the \
+                 only one (--count and a repeated --vehicle serve built-in sim: vehicles)"
+            )));
+        }
+        let mut all = Vec::with_capacity(total);
+        for spec in specs {
+            all.extend(std::iter::repeat_n(spec, self.count));
+        }
+        Ok(all)
+    }
+
+    /// Loads everything the names refer to: one core's options per vehicle, and the shell's.
+    /// Vehicle k (sysid k) draws its link from seeds `seed + 2(k−1)` (uplink) and
+    /// `seed + 2(k−1) + 1` (downlink), so no two vehicles share a delay sequence.
     pub fn resolve(
         &self,
         unix_time_at_zero_s: f64,
-    ) -> Result<(CoreOptions, ShellOptions), GatewayError> {
+    ) -> Result<(Vec<CoreOptions>, ShellOptions), GatewayError> {
         validate::check_numbers(self)?;
         let gcs = self
             .gcs
             .iter()
             .map(|s| UdpEndpoint::parse(s))
             .collect::<Result<Vec<_>, _>>()?;
-        let vehicle_spec = VehicleSpec::parse(&self.vehicle)?;
-        let vehicle = match &vehicle_spec {
-            VehicleSpec::Sim(name) => VehicleSetup::Builtin(Box::new(self::core::builtin_vehicle(
-                name,
-                unix_time_at_zero_s,
-            )?)),
-            VehicleSpec::External(UdpEndpoint::Out(addr)) => {
-                VehicleSetup::External { fixed: Some(*addr) }
-            }
-            VehicleSpec::External(UdpEndpoint::In(_)) => VehicleSetup::External { fixed: None },
-        };
-        let mut core = CoreOptions::new(gcs.clone(), vehicle, LinkProfile::load(&self.link)?);
-        core.seed = self.seed;
-        core.predictor = self.predictor_kind()?;
-        core.estimator = match &self.estimator {
+        let specs = self.vehicle_specs()?;
+        let link = LinkProfile::load(&self.link)?;
+        let predictor = self.predictor_kind()?;
+        let estimator = match &self.estimator {
             Some(name) => EstimatorConfig::load(name)?,
             None => EstimatorConfig::default(),
         };
-        core.compensate = self.compensate;
-        core.pilot = self.pilot;
-        core.signing_key = self.signing_key()?;
-        core.unix_time_at_zero_s = unix_time_at_zero_s;
-        core.client_timeout_s = self.client_timeout_s;
-        core.prediction_rate_hz = self.prediction_rate_hz;
-        core.link_status_rate_hz = self.link_status_rate_hz;
-        core.stats_log_interval_s = self.stats_log_interval_s;
-        core.allow = self
+        let signing_key = self.signing_key()?;
+        let allow = self
             .allow
             .iter()
             .map(|c| access::Cidr::parse(c))
-            .collect::<Result<_, _>>()?;
-        core.client_rate_fps = self.client_rate_fps;
-        core.stale_horizon_s = self.stale_horizon_s;
+            .collect::<Result<Vec<_>, _>>()?;
+        let mut cores = Vec::with_capacity(specs.len());
+        for (index, spec) in specs.iter().enumerate() {
+            let sysid = u8::try_from(index + 1).unwrap_or(u8::MAX);
+            let vehicle = match spec {
+                VehicleSpec::Sim(name) => VehicleSetup::Builtin(Box::new(
+                    self::core::builtin_member(name, sysid, unix_time_at_zero_s)?,
+                )),
+                VehicleSpec::External(UdpEndpoint::Out(addr)) => {
+                    VehicleSetup::External { fixed: Some(*addr) }
+                }
+                VehicleSpec::External(UdpEndpoint::In(_)) => VehicleSetup::External { fixed: None },
+            };
+            let mut core = CoreOptions::new(gcs.clone(), vehicle, link.clone());
+            core.seed = self.seed.wrapping_add(2 * index as u64);
+            core.predictor = predictor;
+            core.estimator = estimator.clone();
+            core.compensate = self.compensate;
+            core.pilot = self.pilot;
+            core.signing_key = signing_key.clone();
+            core.unix_time_at_zero_s = unix_time_at_zero_s;
+            core.client_timeout_s = self.client_timeout_s;
+            core.prediction_rate_hz = self.prediction_rate_hz;
+            core.link_status_rate_hz = self.link_status_rate_hz;
+            core.stats_log_interval_s = self.stats_log_interval_s;
+            core.allow = allow.clone();
+            core.client_rate_fps = self.client_rate_fps;
+            core.stale_horizon_s = self.stale_horizon_s;
+            cores.push(core);
+        }
         let shell = ShellOptions {
             gcs,
-            vehicle: match vehicle_spec {
+            vehicle: specs.iter().find_map(|s| match s {
                 VehicleSpec::Sim(_) => None,
-                VehicleSpec::External(e) => Some(e),
-            },
+                VehicleSpec::External(e) => Some(*e),
+            }),
             stats_file: self.stats.clone(),
             ready_file: self.ready_file.clone(),
             duration_s: self.duration_s,
@@ -263,7 +340,7 @@ impl GatewayConfig {
             tlog_dir: self.tlog.clone(),
             unix_time_at_zero_s,
         };
-        Ok((core, shell))
+        Ok((cores, shell))
     }
 }
 

@@ -1,5 +1,5 @@
 //! The gateway's IO shell: binds the UDP sockets (large SO_RCVBUF), receives with tokio tasks,
-//! and runs `GatewayCore` on one dedicated thread that sleeps until the core's next deadline
+//! and runs the cores (`Formation`: one `GatewayCore` per vehicle) on one dedicated thread that sleeps until the core's next deadline
 //! with 1 ns timer slack and sends what it releases, in order, on non-blocking sockets.
 //! tokio's own timers are ~1 ms coarse (SPEC 3); this thread is what keeps releases on time.
 
@@ -14,8 +14,9 @@ use tracing::{debug, info, warn};
 
 use crate::link::stats::DelayHistogram;
 
-use super::core::{GatewayCore, Peer, Transmit};
+use super::core::{Peer, Transmit};
 use super::endpoint::UdpEndpoint;
+use super::formation::Formation;
 use super::ingress::{INGRESS_LIMIT_DATAGRAMS, IngressBudget};
 use super::stats::GatewayReport;
 use super::tlog::{TlogRecorder, TlogSide};
@@ -78,8 +79,16 @@ pub fn run(config: &GatewayConfig) -> Result<GatewayReport, GatewayError> {
         .duration_since(UNIX_EPOCH)
         .map_or(0.0, |d| d.as_secs_f64());
     let (core_options, shell) = config.resolve(unix_now_s)?;
-    let core = GatewayCore::new(core_options)?;
-    run_core(core, &shell, config.vehicle.clone())
+    let vehicles = core_options.len();
+    let core = Formation::new(core_options)?;
+    let spec = match vehicles {
+        1 => config.vehicle.join(","),
+        n => format!(
+            "{} ({n} vehicles, sysids 1..={n})",
+            config.vehicle.join(",")
+        ),
+    };
+    run_core(core, &shell, spec)
 }
 
 fn bind(endpoint: &UdpEndpoint, rcvbuf_bytes: usize) -> Result<UdpSocket, GatewayError> {
@@ -123,7 +132,7 @@ fn realtime_priority() {
 }
 
 fn run_core(
-    mut core: GatewayCore,
+    mut core: Formation,
     shell: &ShellOptions,
     vehicle_spec: String,
 ) -> Result<GatewayReport, GatewayError> {
@@ -307,7 +316,7 @@ async fn wait_for_stop(duration: Option<Duration>) {
 }
 
 fn release_loop(
-    mut core: GatewayCore,
+    mut core: Formation,
     start: Instant,
     mut out: Outbound,
     rx: mpsc::Receiver<Event>,
@@ -502,7 +511,7 @@ impl Outbound {
     }
 
     /// Moves the vehicle frames the core tapped into the vehicle tlog.
-    fn record_vehicle(&mut self, core: &mut GatewayCore) {
+    fn record_vehicle(&mut self, core: &mut Formation) {
         while let Some((t_s, frame)) = core.poll_vehicle_frame() {
             record_into(
                 &mut self.vehicle_tlog,
@@ -513,7 +522,7 @@ impl Outbound {
     }
 
     /// Sends everything the core released, recording each one's lateness.
-    fn flush(&mut self, core: &mut GatewayCore) {
+    fn flush(&mut self, core: &mut Formation) {
         self.record_vehicle(core);
         while let Some(Transmit {
             dest,

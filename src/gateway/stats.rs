@@ -32,7 +32,7 @@ pub struct DirectionCounters {
     pub max_queue_len: usize,
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Default, Serialize)]
 pub struct DirectionReport {
     pub datagrams_in: u64,
     pub frames_in: u64,
@@ -85,6 +85,19 @@ pub struct GatewayReport {
     pub shown_error: Option<ShownError>,
     /// Frames that crossed the ground-station side: what the ground tlog holds.
     pub ground: GroundCounters,
+    /// Ground-station frames addressed to a system no vehicle here has (dropped).
+    pub unroutable_frames: u64,
+    /// With several vehicles (`--count`), each one's own figures; the fields above are totals.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub vehicles: Vec<VehicleReport>,
+}
+
+/// One vehicle of a formation.
+#[derive(Debug, Clone, Serialize)]
+pub struct VehicleReport {
+    pub sysid: u8,
+    #[serde(flatten)]
+    pub report: GatewayReport,
 }
 
 /// Frames on the ground stations' side of the gateway, counted as `--tlog` records them.

@@ -82,6 +82,25 @@ impl DelayHistogram {
         self.count
     }
 
+    /// Adds what `other` recorded, as if every value had been recorded here (a formation's
+    /// vehicles report one delay distribution).
+    pub fn merge(&mut self, other: &DelayHistogram) {
+        if other.count == 0 {
+            return;
+        }
+        for (mine, theirs) in self.counts.iter_mut().zip(other.counts.iter()) {
+            *mine += theirs;
+        }
+        self.max_s = if self.count == 0 {
+            other.max_s
+        } else {
+            self.max_s.max(other.max_s)
+        };
+        self.count += other.count;
+        self.negative += other.negative;
+        self.sum_s += other.sum_s;
+    }
+
     /// Values recorded below zero (a release earlier than requested, for the release error).
     pub fn negative_count(&self) -> u64 {
         self.negative
@@ -130,7 +149,7 @@ impl DelayHistogram {
 }
 
 /// What a histogram serialises as.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
 pub struct DelaySummary {
     pub count: u64,
     pub mean_s: f64,
@@ -161,6 +180,31 @@ mod tests {
             }
         }
         assert_eq!(bucket_of(u64::MAX), BUCKETS - 1);
+    }
+
+    #[test]
+    fn merged_histograms_equal_one_fed_everything() {
+        let (mut a, mut b, mut all) = (
+            DelayHistogram::default(),
+            DelayHistogram::default(),
+            DelayHistogram::default(),
+        );
+        for i in 0..1000 {
+            let v = f64::from(i) * 1e-4 - 0.01;
+            if i % 3 == 0 { &mut a } else { &mut b }.record_s(v);
+            all.record_s(v);
+        }
+        let mut empty = DelayHistogram::default();
+        empty.merge(&a);
+        empty.merge(&b);
+        let (m, w) = (empty.summary(), all.summary());
+        assert_eq!(
+            (m.count, m.p50_s, m.p90_s, m.p99_s, m.max_s),
+            (w.count, w.p50_s, w.p90_s, w.p99_s, w.max_s)
+        );
+        assert!((m.mean_s - w.mean_s).abs() < 1e-12);
+        assert_eq!(empty.negative_count(), all.negative_count());
+        assert!(all.negative_count() > 0);
     }
 
     #[test]
