@@ -259,3 +259,94 @@ fn external_vehicle_through_a_second_gateway() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A formation: `--vehicle sim:ucav-a --count 8` behind one `udpin:` endpoint. A Rust ground
+/// station hears every sysid's HEARTBEAT and UCAV_PREDICTION; a command addressed to vehicle 3
+/// is flown by vehicle 3 only; the statistics list every vehicle.
+#[test]
+fn formation_of_eight_serves_every_sysid_and_routes_by_target() {
+    const N: u8 = 8;
+    let dir = scratch_dir("formation");
+    let (mut gateway, ready) = start_gateway(
+        &dir,
+        &[
+            "--vehicle",
+            "sim:ucav-a",
+            "--count",
+            &N.to_string(),
+            "--gcs",
+            "udpin:127.0.0.1:0",
+            "--link",
+            "paper",
+            "--duration",
+            "9",
+        ],
+    );
+    let gcs = gcs_addr(&ready);
+    let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let mut enc = Encoder::new(255, 190);
+    let heartbeat = MavMessage::HEARTBEAT(ucav::HEARTBEAT_DATA::default());
+    socket.send_to(&enc.encode(&heartbeat), gcs).unwrap();
+    let command = MavMessage::UCAV_ACCEL_COMMAND(ucav::UCAV_ACCEL_COMMAND_DATA {
+        time_usec: 0,
+        accel_cmd_m_s2: 2.0,
+        target_system: 3,
+        target_component: 1,
+    });
+    let mut heartbeats = [0u32; N as usize + 1];
+    let mut predictions = [0u32; N as usize + 1];
+    let mut applied = [false; N as usize + 1];
+    let start = Instant::now();
+    let mut next_send = start;
+    receive_until(&socket, start + Duration::from_secs(5), |sys, comp, msg| {
+        if Instant::now() >= next_send {
+            socket.send_to(&enc.encode(&command), gcs).unwrap();
+            socket.send_to(&enc.encode(&heartbeat), gcs).unwrap();
+            next_send += Duration::from_millis(100);
+        }
+        let Some(i) = (1..=N).contains(&sys).then_some(sys as usize) else {
+            return true;
+        };
+        match msg {
+            MavMessage::HEARTBEAT(_) if comp == 1 => heartbeats[i] += 1,
+            MavMessage::UCAV_PREDICTION(p) if comp == 240 && p.target_system == sys => {
+                predictions[i] += 1
+            }
+            MavMessage::UCAV_STATE(s) if s.applied_accel_cmd_m_s2 == 2.0 => applied[i] = true,
+            _ => {}
+        }
+        true
+    });
+    eprintln!("heartbeats {heartbeats:?} predictions {predictions:?}");
+    for sysid in 1..=N as usize {
+        assert!(heartbeats[sysid] >= 3, "sysid {sysid}: {heartbeats:?}");
+        assert!(predictions[sysid] >= 20, "sysid {sysid}: {predictions:?}");
+        assert_eq!(applied[sysid], sysid == 3, "sysid {sysid}: {applied:?}");
+    }
+    let status = gateway.0.wait().unwrap();
+    assert!(status.success(), "{status:?}");
+    let stats: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("stats.json")).unwrap()).unwrap();
+    let vehicles = stats["vehicles"]
+        .as_array()
+        .expect("per-vehicle statistics");
+    let sysids: Vec<u64> = vehicles
+        .iter()
+        .map(|v| v["sysid"].as_u64().unwrap())
+        .collect();
+    assert_eq!(sysids, (1..=u64::from(N)).collect::<Vec<_>>());
+    let per_vehicle: u64 = vehicles
+        .iter()
+        .map(|v| v["downlink"]["frames_out"].as_u64().unwrap())
+        .sum();
+    assert_eq!(
+        stats["downlink"]["frames_out"].as_u64().unwrap(),
+        per_vehicle
+    );
+    // Vehicle 3 got the commands; the others only the heartbeats (broadcast).
+    let uplink = |i: usize| vehicles[i]["uplink"]["frames_in"].as_u64().unwrap();
+    let others: Vec<u64> = (0..N as usize).filter(|&i| i != 2).map(uplink).collect();
+    assert!(others.iter().all(|&n| n == others[0]), "{others:?}");
+    assert!(uplink(2) >= others[0] + 40, "{} vs {others:?}", uplink(2));
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -3,10 +3,12 @@
 //! each beside a plain tokio UDP forwarder and bare loopback measured in the same run. Prints a
 //! table and writes JSON (`--json FILE`, default `target/bench/gateway_bench.json`).
 //!
-//! Options after `--`: `--quick` (shorter runs), `--only timers,forwarder,gateway,vehicle`,
-//! `--json FILE`. Run without `--bench` (as `cargo test` does) it only checks itself briefly.
+//! Options after `--`: `--quick` (shorter runs),
+//! `--only timers,forwarder,gateway,vehicle,formation`, `--vehicles N` (the formation's size,
+//! default 50), `--json FILE`. Run without `--bench` (as `cargo test` does) it only checks itself briefly.
 
 mod clock;
+mod formation;
 mod forwarder;
 mod load;
 mod targets;
@@ -18,7 +20,7 @@ use std::time::Duration;
 use serde_json::{Value, json};
 
 use load::{LoadSpec, Sink, percentile};
-use targets::{Target, TargetKind};
+use targets::{LinkChoice, Target, TargetKind};
 
 /// Rates tried for the highest rate with < 1 % loss, in frames per second.
 const SWEEP_RATES: [f64; 9] = [10e3, 25e3, 50e3, 100e3, 150e3, 200e3, 250e3, 300e3, 400e3];
@@ -28,6 +30,8 @@ const CONSTANT_DELAY_MS: f64 = 50.0;
 
 struct Options {
     quick: bool,
+    /// Size of the formation measured (issue 5: 50).
+    vehicles: usize,
     only: Option<Vec<String>>,
     json_path: String,
 }
@@ -36,6 +40,7 @@ impl Options {
     fn parse(args: &[String]) -> Result<Self, String> {
         let mut options = Self {
             quick: false,
+            vehicles: 50,
             only: None,
             json_path: "target/bench/gateway_bench.json".to_string(),
         };
@@ -47,6 +52,10 @@ impl Options {
                 "--only" => {
                     let list = it.next().ok_or("--only needs a list")?;
                     options.only = Some(list.split(',').map(str::to_string).collect());
+                }
+                "--vehicles" => {
+                    let n = it.next().ok_or("--vehicles needs a number")?;
+                    options.vehicles = n.parse().map_err(|_| format!("--vehicles {n:?}"))?;
                 }
                 "--json" => options.json_path = it.next().ok_or("--json needs a file")?.clone(),
                 other => return Err(format!("unknown argument {other:?}")),
@@ -450,6 +459,79 @@ fn run(options: &Options) -> Result<(), String> {
                 }),
             );
         }
+    }
+
+    if options.wants("formation") {
+        let (warmup_s, window_s) = if options.quick {
+            (3.0, 8.0)
+        } else {
+            (5.0, 30.0)
+        };
+        let mut runs = Vec::new();
+        for (vehicles, link) in [
+            (1, LinkChoice::Paper),
+            (options.vehicles, LinkChoice::Paper),
+            (options.vehicles, LinkChoice::Zero),
+        ] {
+            let run = formation::measure(vehicles, link, warmup_s, window_s).map_err(io)?;
+            let column = format!("{vehicles} vehicle(s), {link:?} link");
+            let h = &run.heartbeats;
+            for (metric, value) in [
+                (
+                    "formation: CPU % of one core / peak RSS MiB",
+                    format!(
+                        "{:.1} / {:.1}",
+                        run.cpu_pct_of_one_core,
+                        run.peak_rss_kib as f64 / 1024.0
+                    ),
+                ),
+                (
+                    "formation: frames/s to the ground station",
+                    format!("{:.0}", run.frames_per_s),
+                ),
+                (
+                    "formation: sysids heard / fewest heartbeats per vehicle",
+                    format!("{} / {}", h.sysids_heard, h.fewest_per_vehicle),
+                ),
+                (
+                    "formation: heartbeat longest gap (s)",
+                    format!("{:.3}", h.longest_gap_s),
+                ),
+                (
+                    "formation: heartbeat |interval − 1 s| p99 / max (ms)",
+                    format!(
+                        "{:.2} / {:.2}",
+                        h.interval_error_p99_ms, h.interval_error_max_ms
+                    ),
+                ),
+                (
+                    "formation: release error p50/p99 (gateway stats, µs)",
+                    format!("{:.0} / {:.0}", run.release_p50_us, run.release_p99_us),
+                ),
+            ] {
+                table.set(metric, &column, value);
+            }
+            runs.push(run);
+        }
+        // Per vehicle: what the formation costs beyond the one-vehicle gateway.
+        let (one, many) = (&runs[0], &runs[1]);
+        let extra = (many.vehicles - 1).max(1) as f64;
+        let cpu_per_vehicle = (many.cpu_pct_of_one_core - one.cpu_pct_of_one_core) / extra;
+        let rss_per_vehicle_kib = (many.peak_rss_kib as f64 - one.peak_rss_kib as f64) / extra;
+        println!(
+            "\nformation: per added vehicle {cpu_per_vehicle:.2} % of a core, \
+             {rss_per_vehicle_kib:.0} KiB peak RSS ({} vehicles vs 1, paper link)",
+            many.vehicles
+        );
+        results.insert(
+            "formation".into(),
+            json!({
+                "runs": runs.iter().map(formation::FormationRun::to_json).collect::<Vec<_>>(),
+                "cpu_pct_per_added_vehicle": cpu_per_vehicle,
+                "peak_rss_kib_per_added_vehicle": rss_per_vehicle_kib,
+                "gateway_stats_of_largest_paper_run": runs[1].stats,
+            }),
+        );
     }
 
     timer_table.print();

@@ -30,6 +30,11 @@ pub enum TargetKind {
     Gateway(LinkChoice),
     /// The gateway with its built-in vehicle at default rates, no load.
     BuiltInVehicle,
+    /// `--vehicle sim:ucav-a --count N --pilot paper`: a formation at default rates.
+    Formation {
+        vehicles: usize,
+        link: LinkChoice,
+    },
 }
 
 impl TargetKind {
@@ -155,6 +160,22 @@ impl Target {
                     LinkChoice::Constant => "gateway, constant delay",
                 };
                 Self::gateway(name, &args, sink, scratch, true)
+            }
+            TargetKind::Formation { vehicles, link } => {
+                let link_arg = link_argument(link, &scratch)?;
+                let count = vehicles.to_string();
+                let args = [
+                    "--vehicle",
+                    "sim:ucav-a",
+                    "--count",
+                    &count,
+                    "--pilot",
+                    "paper",
+                    "--link",
+                    &link_arg,
+                ];
+                let name = format!("gateway, {vehicles} built-in vehicles");
+                Self::gateway(&name, &args, sink, scratch, false)
             }
             TargetKind::BuiltInVehicle => Self::gateway(
                 "gateway, built-in vehicle",

@@ -88,6 +88,9 @@ pub struct CoreOptions {
     /// Sample age beyond which telemetry is stale and prediction holds; `None`: the link's
     /// largest round trip + 1 s.
     pub stale_horizon_s: Option<f64>,
+    /// Log ground stations joining, moving and expiring (a formation logs them once, from
+    /// its first vehicle).
+    pub log_ground_stations: bool,
 }
 
 impl CoreOptions {
@@ -111,6 +114,7 @@ impl CoreOptions {
             allow: Vec::new(),
             client_rate_fps: None,
             stale_horizon_s: None,
+            log_ground_stations: true,
         }
     }
 }
@@ -278,6 +282,7 @@ pub struct GatewayCore {
     /// `--tlog`: the vehicle's frames as they entered the downlink, for the shell to record.
     vehicle_tap: Option<VehicleTap>,
     ground: GroundCounters,
+    log_ground_stations: bool,
 }
 
 /// A bounded queue of (gateway time, frame) the shell drains after every call; bounded so a
@@ -379,6 +384,7 @@ impl GatewayCore {
             stale_horizon_s,
             vehicle_tap: None,
             ground: GroundCounters::default(),
+            log_ground_stations: options.log_ground_stations,
         })
     }
 
@@ -397,8 +403,8 @@ impl GatewayCore {
     /// The vehicle's clock now.
     fn vehicle_time_s(&self, now_s: f64) -> f64 {
         match &self.vehicle {
-            // The built-in vehicle's sim clock is the gateway clock.
-            Vehicle::Builtin(_) => now_s,
+            // The built-in vehicle's sim clock is the gateway clock, from its boot on.
+            Vehicle::Builtin(ap) => now_s - ap.config().boot_time_s,
             Vehicle::External { clock, .. } => now_s + clock.offset_s().unwrap_or(0.0),
         }
     }
@@ -471,7 +477,8 @@ impl GatewayCore {
             }
             self.push_uplink(now_s, frame.bytes().to_vec(), TAG_GCS);
         }
-        match self.clients.heard(now_s, endpoint, addr, mav_id) {
+        let event = self.clients.heard(now_s, endpoint, addr, mav_id);
+        match event.filter(|_| self.log_ground_stations) {
             Some(ClientEvent::Joined(a)) => info!(client = %a, endpoint, "ground station joined"),
             Some(ClientEvent::Moved { from, to }) => {
                 info!(%from, %to, endpoint, "ground station changed port: followed")
@@ -584,7 +591,9 @@ impl GatewayCore {
         }
         if self.clients.next_expiry_s().is_some_and(|t| t < now_s) {
             for event in self.clients.expire(now_s) {
-                if let ClientEvent::Expired(a) = event {
+                if let ClientEvent::Expired(a) = event
+                    && self.log_ground_stations
+                {
                     info!(client = %a, "ground station idle: expired");
                 }
             }
@@ -954,6 +963,7 @@ impl GatewayCore {
             let delay = s.delay.summary();
             info!(
                 t_s = format_args!("{now_s:.1}"),
+                vehicle = self.vehicle_sysid,
                 direction = name,
                 frames_in = counters.frames_in,
                 frames_out = counters.frames_out,
@@ -1197,22 +1207,34 @@ pub fn builtin_vehicle(
     airframe: &str,
     unix_time_at_zero_s: f64,
 ) -> Result<SimAutopilot, GatewayError> {
-    builtin_member(airframe, 1, unix_time_at_zero_s)
+    builtin_member(airframe, 1, 0.0, unix_time_at_zero_s)
 }
 
 /// Member `sysid` of a formation of built-in vehicles: its own system id, starting
-/// `FORMATION_SPACING_M` north of member `sysid − 1` (member 1 is [`builtin_vehicle`]).
+/// `FORMATION_SPACING_M` north of member `sysid − 1` (member 1 is [`builtin_vehicle`]), booting
+/// `boot_time_s` after gateway time 0.
 pub fn builtin_member(
     airframe: &str,
     sysid: u8,
+    boot_time_s: f64,
     unix_time_at_zero_s: f64,
 ) -> Result<SimAutopilot, GatewayError> {
     let airframe = Airframe::load(airframe)?;
     let config = AutopilotConfig {
-        unix_time_at_boot_us: (unix_time_at_zero_s.max(0.0) * 1e6) as u64,
+        boot_time_s,
+        unix_time_at_boot_us: ((unix_time_at_zero_s + boot_time_s).max(0.0) * 1e6) as u64,
         ..AutopilotConfig::formation_member(sysid)
     };
     Ok(SimAutopilot::new(airframe, config)?)
+}
+
+/// The boot time of formation member number `index` (0-based), s: spread over one 50 Hz
+/// telemetry period by the golden ratio, so N vehicles do not all emit in the same instant
+/// (their streams would land on the release thread as one burst every 20 ms).
+pub fn formation_boot_offset_s(index: usize) -> f64 {
+    const TELEMETRY_PERIOD_S: f64 = 0.02;
+    const GOLDEN: f64 = 0.618_033_988_749_895;
+    (index as f64 * GOLDEN).fract() * TELEMETRY_PERIOD_S
 }
 
 #[cfg(test)]

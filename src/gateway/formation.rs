@@ -133,17 +133,31 @@ impl Formation {
         }
     }
 
-    /// Runs what is due in every core (a core with nothing due is left alone: 50 vehicles
-    /// wake the thread far more often than any one of them needs).
+    /// Runs what is due in every core.
     pub fn handle_timeout(&mut self, now_s: f64) {
-        if let [only] = self.cores.as_mut_slice() {
-            only.handle_timeout(now_s);
-            return;
+        for index in self.due_at(now_s) {
+            self.handle_timeout_of(index, now_s);
         }
-        for core in &mut self.cores {
-            if core.next_deadline_s().is_some_and(|t| t <= now_s) {
-                core.handle_timeout(now_s);
-            }
+    }
+
+    /// The vehicles (indices into [`cores`](Self::cores)) with something due at `now_s`: a
+    /// vehicle with nothing due is left alone (50 vehicles wake the thread far more often than
+    /// any one of them needs). One vehicle is always run, as a lone core is.
+    pub fn due_at(&self, now_s: f64) -> Vec<usize> {
+        if self.cores.len() == 1 {
+            return vec![0];
+        }
+        (0..self.cores.len())
+            .filter(|&i| self.cores[i].next_deadline_s().is_some_and(|t| t <= now_s))
+            .collect()
+    }
+
+    /// Runs what is due for one vehicle. The shell goes through [`due_at`](Self::due_at) one
+    /// vehicle at a time and sends what each released before the next runs, so one vehicle's
+    /// frames do not wait for the other 49 vehicles' simulation.
+    pub fn handle_timeout_of(&mut self, index: usize, now_s: f64) {
+        if let Some(core) = self.cores.get_mut(index) {
+            core.handle_timeout(now_s);
         }
     }
 

@@ -302,9 +302,14 @@ impl GatewayConfig {
         for (index, spec) in specs.iter().enumerate() {
             let sysid = u8::try_from(index + 1).unwrap_or(u8::MAX);
             let vehicle = match spec {
-                VehicleSpec::Sim(name) => VehicleSetup::Builtin(Box::new(
-                    self::core::builtin_member(name, sysid, unix_time_at_zero_s)?,
-                )),
+                VehicleSpec::Sim(name) => {
+                    VehicleSetup::Builtin(Box::new(self::core::builtin_member(
+                        name,
+                        sysid,
+                        self::core::formation_boot_offset_s(index),
+                        unix_time_at_zero_s,
+                    )?))
+                }
                 VehicleSpec::External(UdpEndpoint::Out(addr)) => {
                     VehicleSetup::External { fixed: Some(*addr) }
                 }
@@ -325,6 +330,12 @@ impl GatewayConfig {
             core.allow = allow.clone();
             core.client_rate_fps = self.client_rate_fps;
             core.stale_horizon_s = self.stale_horizon_s;
+            if index > 0 {
+                // One log line per event, not one per vehicle: the first vehicle logs the
+                // ground stations and its link; every vehicle's figures are in `--stats`.
+                core.log_ground_stations = false;
+                core.stats_log_interval_s = 0.0;
+            }
             cores.push(core);
         }
         let shell = ShellOptions {

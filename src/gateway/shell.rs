@@ -401,8 +401,16 @@ fn release_loop(
             out.flush(&mut core);
         }
         out.flush(&mut core);
-        core.handle_timeout(now_s);
-        out.flush(&mut core);
+        // One vehicle at a time, each at the time it runs, with what fell due meanwhile sent
+        // first: in a formation the vehicles' work would otherwise delay each other's frames.
+        for index in core.due_at(now_s) {
+            let now_s = secs(Instant::now());
+            while core.release_next(now_s) {
+                out.flush(&mut core);
+            }
+            core.handle_timeout_of(index, now_s);
+            out.flush(&mut core);
+        }
         if Instant::now() >= next_log {
             next_log += stats_log_interval;
             let s = out.release_error.summary();
