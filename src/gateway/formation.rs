@@ -414,6 +414,34 @@ mod tests {
         );
     }
 
+    /// Members boot a few ms apart (it spreads their 50 Hz streams over the period); each
+    /// core must still map its vehicle's clock (time since its boot) to gateway time. On a
+    /// zero-delay link the newest sample's age at each 10 Hz UCAV_PREDICTION is then exactly
+    /// (−boot offset) mod 20 ms; a core that ignored the offset would report 20 ms.
+    #[test]
+    fn staggered_boots_keep_each_vehicles_clock() {
+        let mut f = formation(3, "zero");
+        let mut out = Vec::new();
+        run_until(&mut f, 2.0, &mut out);
+        for (index, sysid) in (1..=3u8).enumerate() {
+            let offset_s = crate::gateway::core::formation_boot_offset_s(index);
+            let expected_s = (-offset_s).rem_euclid(0.02);
+            let ages: Vec<f64> = decoded(&out)
+                .into_iter()
+                .filter_map(|(s, _, m)| match m {
+                    MavMessage::UCAV_PREDICTION(p) if s == sysid => Some(f64::from(p.sample_age_s)),
+                    _ => None,
+                })
+                .skip(2)
+                .collect();
+            assert!(ages.len() > 10, "sysid {sysid}: {ages:?}");
+            assert!(
+                ages.iter().all(|a| (a - expected_s).abs() < 1.5e-3),
+                "sysid {sysid}, boot offset {offset_s}: ages {ages:?}, want {expected_s}"
+            );
+        }
+    }
+
     #[test]
     fn frames_go_to_their_target_system_broadcasts_to_all_unknown_targets_nowhere() {
         let mut f = formation(3, "zero");
