@@ -8,7 +8,9 @@ use proptest::prelude::*;
 use ucav::MavMessage;
 use ucavlink::estimate::EstimatorConfig;
 use ucavlink::gateway::access::MAX_LEARNED_CLIENTS;
-use ucavlink::gateway::{CoreOptions, GatewayConfig, GatewayCore, Peer, UdpEndpoint, VehicleSetup};
+use ucavlink::gateway::{
+    CoreOptions, Formation, GatewayConfig, GatewayCore, Peer, UdpEndpoint, VehicleSetup,
+};
 use ucavlink::link::LinkProfile;
 use ucavlink::proto::{Encoder, ucav};
 use ucavlink::replay::tlog::{TlogReader, TlogWriter};
@@ -198,6 +200,58 @@ proptest! {
         prop_assert_eq!(r.uplink.queue_len + r.downlink.queue_len, 0);
         let a = r.access;
         prop_assert!(a.rejected_samples <= r.downlink.frames_in);
+    }
+
+    /// A formation of three routes every uplink frame by its target: to one vehicle, to all
+    /// (broadcast), or nowhere (counted), whatever else the datagrams hold; it never panics.
+    #[test]
+    fn formation_routes_every_frame_by_target_and_survives_garbage(
+        inputs in proptest::collection::vec(
+            (0.0f64..0.05, proptest::collection::vec(any::<u8>(), 0..4), datagram_strategy()),
+            1..80,
+        )
+    ) {
+        let config = GatewayConfig {
+            gcs: vec!["udpin:127.0.0.1:0".to_string()],
+            count: 3,
+            link: "zero".to_string(),
+            ..GatewayConfig::default()
+        };
+        let (options, _) = config.resolve(0.0).unwrap();
+        let mut formation = Formation::new(options).unwrap();
+        let gcs = Peer::Gcs { endpoint: 0, addr: SocketAddr::from(([127, 0, 0, 1], 5000)) };
+        let mut enc = Encoder::new(255, 190);
+        let (mut expected_in, mut expected_unroutable) = (0u64, 0u64);
+        let mut now_s = 0.0;
+        for (dt, targets, noise) in inputs {
+            now_s += dt;
+            let mut datagram = Vec::new();
+            for target in targets {
+                datagram.extend(enc.encode(&MavMessage::PARAM_REQUEST_LIST(
+                    ucav::PARAM_REQUEST_LIST_DATA { target_system: target, target_component: 0 },
+                )));
+                match target {
+                    0 => expected_in += 3,
+                    1..=3 => expected_in += 1,
+                    _ => expected_unroutable += 1,
+                }
+            }
+            formation.handle_datagram(now_s, gcs, &datagram);
+            // Arbitrary bytes from the same station: whatever they route to is counted too.
+            let before = formation.report();
+            formation.handle_datagram(now_s, gcs, &noise);
+            let after = formation.report();
+            expected_in += after.uplink.frames_in - before.uplink.frames_in;
+            expected_unroutable += after.unroutable_frames - before.unroutable_frames;
+            formation.handle_timeout(now_s);
+            while formation.poll_transmit().is_some() {}
+        }
+        let r = formation.report();
+        prop_assert_eq!(r.uplink.frames_in, expected_in);
+        prop_assert_eq!(r.unroutable_frames, expected_unroutable);
+        prop_assert_eq!(r.vehicles.len(), 3);
+        let per_vehicle: u64 = r.vehicles.iter().map(|v| v.report.uplink.frames_in).sum();
+        prop_assert_eq!(per_vehicle, r.uplink.frames_in);
     }
 
     #[test]

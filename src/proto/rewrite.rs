@@ -77,7 +77,11 @@ fn patch_payload(msgid: u32, p: &mut [u8], target: &VerticalTarget) {
             // alt mm @12, relative_alt mm @16 (keeps its offset from alt), vz cm/s down @24.
             let old_alt = get_i32(p, 12) as i64;
             let old_rel = get_i32(p, 16) as i64;
-            let new_alt = (h * 1000.0).round() as i64;
+            // Within the field's range first: a finite but absurd prediction (a ground
+            // station commanding 1e30 m/s²) must saturate, not overflow the sum below.
+            let new_alt = (h * 1000.0)
+                .round()
+                .clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i64;
             put_i32(p, 12, new_alt);
             put_i32(p, 16, old_rel + (new_alt - old_alt));
             put_i16(p, 24, -target.climb_m_s * 100.0);

@@ -445,6 +445,28 @@ fn rewrite_refuses_other_messages_bad_crc_and_nan() {
     assert!(rewrite_vertical(&FrameView::new(&gpi).unwrap(), &target(1.0, 1.0), None).is_none());
 }
 
+/// A finite but absurd prediction (what a ground station commanding 1e30 m/s² makes of it)
+/// saturates every field instead of overflowing (a proptest of the formation found this).
+#[test]
+fn rewrite_saturates_absurd_altitudes_and_climbs() {
+    let mut enc = Encoder::new(1, 1);
+    for (h, v) in [(1e30, -1e30), (-1e30, 1e30), (f64::MAX, f64::MIN)] {
+        let gpi = enc.encode(&global_position(i32::MIN, i32::MAX, 3));
+        let out = rewrite_vertical(&FrameView::new(&gpi).unwrap(), &target(h, v), None).unwrap();
+        let Some(ucav::MavMessage::GLOBAL_POSITION_INT(d)) = decode(&FrameView::new(&out).unwrap())
+        else {
+            panic!("not decoded")
+        };
+        // vz points down: a climb of −1e30 m/s is the largest vz.
+        let (alt, vz) = if h > 0.0 {
+            (i32::MAX, i16::MAX)
+        } else {
+            (i32::MIN, i16::MIN)
+        };
+        assert_eq!((d.alt, d.vz), (alt, vz));
+    }
+}
+
 /// Valid frames of several kinds for the property tests.
 fn sample_frames() -> Vec<Vec<u8>> {
     let mut enc = Encoder::new(1, 1);
