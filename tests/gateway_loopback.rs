@@ -343,6 +343,16 @@ fn formation_of_eight_serves_every_sysid_and_routes_by_target() {
         stats["downlink"]["frames_out"].as_u64().unwrap(),
         per_vehicle
     );
+    // The shell times every vehicle's releases on its own as well.
+    let timed: u64 = vehicles
+        .iter()
+        .map(|v| {
+            v["release_error"]["count"]
+                .as_u64()
+                .expect("per-vehicle release error")
+        })
+        .sum();
+    assert_eq!(timed, stats["release_error"]["count"].as_u64().unwrap());
     // Vehicle 3 got the commands; the others only the heartbeats (broadcast).
     let uplink = |i: usize| vehicles[i]["uplink"]["frames_in"].as_u64().unwrap();
     let others: Vec<u64> = (0..N as usize).filter(|&i| i != 2).map(uplink).collect();

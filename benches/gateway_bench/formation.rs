@@ -30,6 +30,8 @@ pub struct FormationRun {
     /// The gateway's release error (actual − requested send time), µs.
     pub release_p50_us: f64,
     pub release_p99_us: f64,
+    /// The largest of the vehicles' own release-error p99s, µs (formations only).
+    pub worst_vehicle_release_p99_us: Option<f64>,
     pub stats: Value,
 }
 
@@ -62,6 +64,7 @@ impl FormationRun {
             },
             "release_error_p50_us": self.release_p50_us,
             "release_error_p99_us": self.release_p99_us,
+            "worst_vehicle_release_error_p99_us": self.worst_vehicle_release_p99_us,
         })
     }
 }
@@ -99,6 +102,13 @@ pub fn measure(
         .filter(|t| (t0_ns..t1_ns).contains(t))
         .count();
     let (p50, p99) = crate::targets::release_error_summary(&stats).unwrap_or((f64::NAN, f64::NAN));
+    let worst_vehicle_release_p99_us = stats["vehicles"].as_array().and_then(|vehicles| {
+        vehicles
+            .iter()
+            .filter_map(|v| v["release_error"]["p99_s"].as_f64())
+            .map(|s| s * 1e6)
+            .max_by(f64::total_cmp)
+    });
     Ok(FormationRun {
         vehicles,
         link,
@@ -109,6 +119,7 @@ pub fn measure(
         heartbeats: heartbeat_figures(&log.heartbeats_ns, t0_ns, t1_ns),
         release_p50_us: p50,
         release_p99_us: p99,
+        worst_vehicle_release_p99_us,
         stats,
     })
 }

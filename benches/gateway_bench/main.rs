@@ -508,6 +508,11 @@ fn run(options: &Options) -> Result<(), String> {
                     "formation: release error p50/p99 (gateway stats, µs)",
                     format!("{:.0} / {:.0}", run.release_p50_us, run.release_p99_us),
                 ),
+                (
+                    "formation: worst vehicle's own release error p99 (µs)",
+                    run.worst_vehicle_release_p99_us
+                        .map_or_else(|| "–".to_string(), |p| format!("{p:.0}")),
+                ),
             ] {
                 table.set(metric, &column, value);
             }

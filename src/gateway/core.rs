@@ -54,6 +54,8 @@ pub struct Transmit {
     pub bytes: Vec<u8>,
     /// When the core wanted it on the wire (gateway clock); the shell measures its lateness.
     pub requested_s: f64,
+    /// The vehicle (sysid) whose link this left: a formation's lateness is told per vehicle.
+    pub vehicle_sysid: u8,
 }
 
 /// Where the vehicle is, resolved.
@@ -705,6 +707,7 @@ impl GatewayCore {
                     dest,
                     bytes: frame,
                     requested_s: requested_release_s,
+                    vehicle_sysid: self.vehicle_sysid,
                 });
             }
             Vehicle::External { addr: None, .. } => {
@@ -862,6 +865,7 @@ impl GatewayCore {
                 },
                 bytes: bytes.clone(),
                 requested_s,
+                vehicle_sysid: self.vehicle_sysid,
             });
         }
         self.transmits.push_back(Transmit {
@@ -871,6 +875,7 @@ impl GatewayCore {
             },
             bytes,
             requested_s,
+            vehicle_sysid: self.vehicle_sysid,
         });
     }
 

@@ -3,6 +3,7 @@
 //! with 1 ns timer slack and sends what it releases, in order, on non-blocking sockets.
 //! tokio's own timers are ~1 ms coarse (SPEC 3); this thread is what keeps releases on time.
 
+use std::collections::BTreeMap;
 use std::net::{SocketAddr, UdpSocket};
 use std::path::PathBuf;
 use std::sync::{Arc, mpsc};
@@ -192,6 +193,13 @@ fn run_core(
         }
         None => (None, None),
     };
+    let release_error_by_vehicle: BTreeMap<u8, DelayHistogram> = match core.cores() {
+        [_] => BTreeMap::new(),
+        cores => cores
+            .iter()
+            .map(|c| (c.vehicle_sysid(), DelayHistogram::default()))
+            .collect(),
+    };
     let (tx, rx) = mpsc::sync_channel::<Event>(INGRESS_LIMIT_DATAGRAMS);
     let budget = Arc::new(IngressBudget::default());
     let release_budget = Arc::clone(&budget);
@@ -206,6 +214,7 @@ fn run_core(
                 n_gcs,
                 start,
                 release_error: DelayHistogram::default(),
+                release_error_by_vehicle,
                 send_failures: 0,
                 tlog,
                 vehicle_tlog,
@@ -429,6 +438,12 @@ fn release_loop(
     out.record_vehicle(&mut core);
     let mut report = core.report();
     report.release_error = Some(out.release_error.summary());
+    for vehicle in &mut report.vehicles {
+        vehicle.report.release_error = out
+            .release_error_by_vehicle
+            .get(&vehicle.sysid)
+            .map(DelayHistogram::summary);
+    }
     report.timer_wake_error = Some(wake_error.summary());
     report.send_failures = out.send_failures;
     for rec in [out.tlog.take(), out.vehicle_tlog.take()]
@@ -487,6 +502,8 @@ struct Outbound {
     n_gcs: usize,
     start: Instant,
     release_error: DelayHistogram,
+    /// With several vehicles, each one's release error too (empty for one vehicle).
+    release_error_by_vehicle: BTreeMap<u8, DelayHistogram>,
     send_failures: u64,
     tlog: Option<TlogRecorder>,
     vehicle_tlog: Option<TlogRecorder>,
@@ -536,6 +553,7 @@ impl Outbound {
             dest,
             bytes,
             requested_s,
+            vehicle_sysid,
         }) = core.poll_transmit()
         {
             let (socket, addr) = match dest {
@@ -546,6 +564,9 @@ impl Outbound {
                 Ok(_) => {
                     let sent_s = self.start.elapsed().as_secs_f64();
                     self.release_error.record_s(sent_s - requested_s);
+                    if let Some(h) = self.release_error_by_vehicle.get_mut(&vehicle_sysid) {
+                        h.record_s(sent_s - requested_s);
+                    }
                     if matches!(dest, Peer::Gcs { .. }) {
                         self.record_sent(sent_s, dest, &bytes);
                     }
@@ -591,6 +612,7 @@ mod tests {
             n_gcs: 2,
             start: Instant::now(),
             release_error: DelayHistogram::default(),
+            release_error_by_vehicle: BTreeMap::new(),
             send_failures: 0,
             tlog: Some(TlogRecorder::create(&dir, 1.7e9, TlogSide::Ground).unwrap()),
             vehicle_tlog: None,
