@@ -35,6 +35,13 @@ pub struct Formation {
     routed: Vec<Vec<u8>>,
     unroutable_frames: u64,
     ground_frames_received: u64,
+    /// Per core, its `next_deadline_s` and `next_release_s` (∞ for none), refreshed after
+    /// every call into it: a core changes only when called, and asking 50 cores anew on every
+    /// wake-up was the gateway's largest cost after the kernel's.
+    deadline_s: Vec<f64>,
+    release_s: Vec<f64>,
+    /// No core before this index has a transmit waiting.
+    transmit_from: usize,
 }
 
 impl Formation {
@@ -64,13 +71,27 @@ impl Formation {
                 )));
             }
         }
-        Ok(Self {
-            routed: vec![Vec::new(); cores.len()],
+        let n = cores.len();
+        let mut formation = Self {
+            routed: vec![Vec::new(); n],
             cores,
             by_sysid,
             unroutable_frames: 0,
             ground_frames_received: 0,
-        })
+            deadline_s: vec![f64::INFINITY; n],
+            release_s: vec![f64::INFINITY; n],
+            transmit_from: 0,
+        };
+        (0..n).for_each(|i| formation.called(i));
+        Ok(formation)
+    }
+
+    /// Core `index` was called: its timers may have moved and it may have transmits.
+    fn called(&mut self, index: usize) {
+        let core = &self.cores[index];
+        self.deadline_s[index] = core.next_deadline_s().unwrap_or(f64::INFINITY);
+        self.release_s[index] = core.next_release_s().unwrap_or(f64::INFINITY);
+        self.transmit_from = self.transmit_from.min(index);
     }
 
     pub fn cores(&self) -> &[GatewayCore] {
@@ -79,15 +100,17 @@ impl Formation {
 
     /// A datagram from a ground station or the (single, external) vehicle.
     pub fn handle_datagram(&mut self, received_s: f64, from: Peer, datagram: &[u8]) {
-        let [only] = self.cores.as_mut_slice() else {
-            match from {
-                Peer::Gcs { .. } => self.route_gcs_datagram(received_s, from, datagram),
-                // Only a one-vehicle formation has an external vehicle; its core says so.
-                Peer::Vehicle(_) => self.cores[0].handle_datagram(received_s, from, datagram),
+        match from {
+            Peer::Gcs { .. } if self.cores.len() > 1 => {
+                self.route_gcs_datagram(received_s, from, datagram)
             }
-            return;
-        };
-        only.handle_datagram(received_s, from, datagram);
+            // One vehicle takes everything as it is; only a one-vehicle formation has an
+            // external vehicle (its core says so otherwise).
+            _ => {
+                self.cores[0].handle_datagram(received_s, from, datagram);
+                self.called(0);
+            }
+        }
     }
 
     /// Splits a ground station's datagram by target system and hands every core its part.
@@ -116,6 +139,7 @@ impl Formation {
         for (core, part) in self.cores.iter_mut().zip(&self.routed) {
             core.handle_datagram(received_s, from, part);
         }
+        (0..self.cores.len()).for_each(|i| self.called(i));
     }
 
     fn route_of(&self, frame: &proto::FrameView) -> Route {
@@ -148,7 +172,7 @@ impl Formation {
             return vec![0];
         }
         (0..self.cores.len())
-            .filter(|&i| self.cores[i].next_deadline_s().is_some_and(|t| t <= now_s))
+            .filter(|&i| self.deadline_s[i] <= now_s)
             .collect()
     }
 
@@ -158,26 +182,35 @@ impl Formation {
     pub fn handle_timeout_of(&mut self, index: usize, now_s: f64) {
         if let Some(core) = self.cores.get_mut(index) {
             core.handle_timeout(now_s);
+            self.called(index);
         }
     }
 
     /// Releases the one frame due first at `now_s` among all vehicles' links, if any.
     pub fn release_next(&mut self, now_s: f64) -> bool {
         let first = self
-            .cores
+            .release_s
             .iter()
             .enumerate()
-            .filter_map(|(i, c)| c.next_release_s().map(|t| (i, t)))
-            .filter(|(_, t)| *t <= now_s)
-            .min_by(|a, b| a.1.total_cmp(&b.1));
-        match first {
-            Some((i, _)) => self.cores[i].release_next(now_s),
-            None => false,
-        }
+            .filter(|(_, t)| **t <= now_s)
+            .min_by(|a, b| a.1.total_cmp(b.1))
+            .map(|(i, _)| i);
+        let Some(i) = first else {
+            return false;
+        };
+        let released = self.cores[i].release_next(now_s);
+        self.called(i);
+        released
     }
 
     pub fn poll_transmit(&mut self) -> Option<Transmit> {
-        self.cores.iter_mut().find_map(GatewayCore::poll_transmit)
+        while let Some(core) = self.cores.get_mut(self.transmit_from) {
+            if let Some(t) = core.poll_transmit() {
+                return Some(t);
+            }
+            self.transmit_from += 1;
+        }
+        None
     }
 
     pub fn enable_vehicle_tap(&mut self, capacity: usize) {
@@ -193,9 +226,10 @@ impl Formation {
     }
 
     pub fn next_deadline_s(&self) -> Option<f64> {
-        self.cores
+        self.deadline_s
             .iter()
-            .filter_map(GatewayCore::next_deadline_s)
+            .copied()
+            .filter(|t| t.is_finite())
             .min_by(f64::total_cmp)
     }
 
