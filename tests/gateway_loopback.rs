@@ -318,6 +318,31 @@ fn formation_of_eight_serves_every_sysid_and_routes_by_target() {
         true
     });
     eprintln!("heartbeats {heartbeats:?} predictions {predictions:?}");
+    // Frames released together (a backlog the paper link lets go when its delay drops) share
+    // datagrams: never more than 1400 bytes, never a frame cut across two.
+    let (mut datagrams, mut frames, mut largest, mut broken) = (0u32, 0u32, 0usize, 0u32);
+    let mut buf = [0u8; 65536];
+    let until = Instant::now() + Duration::from_secs(2);
+    socket
+        .set_read_timeout(Some(Duration::from_millis(50)))
+        .unwrap();
+    while Instant::now() < until {
+        let Ok((n, _)) = socket.recv_from(&mut buf) else {
+            continue;
+        };
+        datagrams += 1;
+        largest = largest.max(n);
+        for chunk in ucavlink::proto::split(&buf[..n]) {
+            match chunk {
+                ucavlink::proto::Chunk::Frame(_) => frames += 1,
+                _ => broken += 1,
+            }
+        }
+    }
+    eprintln!("{frames} frames in {datagrams} datagrams, largest {largest} bytes");
+    assert_eq!(broken, 0);
+    assert!(largest <= 1400, "{largest}");
+    assert!(frames > datagrams, "{frames} frames, {datagrams} datagrams");
     for sysid in 1..=N as usize {
         assert!(heartbeats[sysid] >= 3, "sysid {sysid}: {heartbeats:?}");
         assert!(predictions[sysid] >= 20, "sysid {sysid}: {predictions:?}");

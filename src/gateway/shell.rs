@@ -26,6 +26,13 @@ use super::{GatewayConfig, GatewayError};
 /// The last stretch before a deadline is slept with clock_nanosleep, not a channel wait.
 const FINAL_SLEEP: Duration = Duration::from_micros(500);
 
+/// Frames released together for one ground station are packed into datagrams of at most this
+/// many bytes (under a 1500-byte MTU with IP and UDP headers: no fragmentation).
+const COALESCE_BYTES: usize = 1400;
+
+/// Frames released before what they produced is sent (see [`release_due`]).
+const RELEASE_BATCH: usize = 32;
+
 /// Largest datagram the receivers accept (UDP's limit).
 const MAX_DATAGRAM: usize = 65_536;
 
@@ -373,10 +380,7 @@ fn release_loop(
         };
         // What is due goes out first; datagrams that came during the final sleep keep their
         // receive time, so handing them over a few µs later costs them nothing.
-        let due_s = secs(Instant::now());
-        while core.release_next(due_s) {
-            out.flush(&mut core);
-        }
+        release_due(&mut core, &mut out, secs(Instant::now()));
         // Everything already waiting goes in before the timers run.
         for event in first
             .into_iter()
@@ -406,17 +410,12 @@ fn release_loop(
             }
         }
         let now_s = secs(Instant::now());
-        while core.release_next(now_s) {
-            out.flush(&mut core);
-        }
-        out.flush(&mut core);
+        release_due(&mut core, &mut out, now_s);
         // One vehicle at a time, each at the time it runs, with what fell due meanwhile sent
         // first: in a formation the vehicles' work would otherwise delay each other's frames.
         for index in core.due_at(now_s) {
             let now_s = secs(Instant::now());
-            while core.release_next(now_s) {
-                out.flush(&mut core);
-            }
+            release_due(&mut core, &mut out, now_s);
             core.handle_timeout_of(index, now_s);
             out.flush(&mut core);
         }
@@ -546,38 +545,74 @@ impl Outbound {
         }
     }
 
-    /// Sends everything the core released, recording each one's lateness.
+    /// Sends everything the core released, recording each frame's lateness. Frames released
+    /// together for one ground station share datagrams of up to [`COALESCE_BYTES`] (MAVLink
+    /// over UDP allows several frames per datagram; ArduPilot sends so, and QGroundControl,
+    /// MAVProxy, pymavlink and MAVSDK parse every frame of a datagram): a burst (a backlog the
+    /// link releases at once when its delay drops) then costs the kernel a few datagrams, not
+    /// one per frame. Frames for the vehicle go one per datagram, as they came.
     fn flush(&mut self, core: &mut Formation) {
         self.record_vehicle(core);
-        while let Some(Transmit {
-            dest,
-            bytes,
-            requested_s,
-            vehicle_sysid,
-        }) = core.poll_transmit()
-        {
-            let (socket, addr) = match dest {
-                Peer::Gcs { endpoint, addr } => (&self.sockets[endpoint], addr),
-                Peer::Vehicle(addr) => (&self.sockets[self.n_gcs], addr),
-            };
-            match socket.send_to(&bytes, addr) {
-                Ok(_) => {
-                    let sent_s = self.start.elapsed().as_secs_f64();
+        let mut pending: Vec<Transmit> = std::iter::from_fn(|| core.poll_transmit()).collect();
+        while !pending.is_empty() {
+            let dest = pending[0].dest;
+            let mut datagram = Vec::new();
+            let mut frames = Vec::new();
+            let mut rest = Vec::with_capacity(pending.len());
+            for t in pending {
+                let fits = datagram.is_empty() || datagram.len() + t.bytes.len() <= COALESCE_BYTES;
+                if t.dest == dest && fits && (frames.is_empty() || matches!(dest, Peer::Gcs { .. }))
+                {
+                    datagram.extend_from_slice(&t.bytes);
+                    frames.push((t.requested_s, t.vehicle_sysid));
+                } else {
+                    rest.push(t);
+                }
+            }
+            self.send(dest, &datagram, &frames);
+            pending = rest;
+        }
+    }
+
+    /// One datagram holding `frames` (requested send time, vehicle) to `dest`.
+    fn send(&mut self, dest: Peer, datagram: &[u8], frames: &[(f64, u8)]) {
+        let (socket, addr) = match dest {
+            Peer::Gcs { endpoint, addr } => (&self.sockets[endpoint], addr),
+            Peer::Vehicle(addr) => (&self.sockets[self.n_gcs], addr),
+        };
+        match socket.send_to(datagram, addr) {
+            Ok(_) => {
+                let sent_s = self.start.elapsed().as_secs_f64();
+                for &(requested_s, vehicle_sysid) in frames {
                     self.release_error.record_s(sent_s - requested_s);
                     if let Some(h) = self.release_error_by_vehicle.get_mut(&vehicle_sysid) {
                         h.record_s(sent_s - requested_s);
                     }
-                    if matches!(dest, Peer::Gcs { .. }) {
-                        self.record_sent(sent_s, dest, &bytes);
-                    }
                 }
-                Err(e) => {
-                    self.send_failures += 1;
-                    debug!(%addr, error = %e, "send failed");
+                if matches!(dest, Peer::Gcs { .. }) {
+                    self.record_sent(sent_s, dest, datagram);
                 }
+            }
+            Err(e) => {
+                self.send_failures += frames.len() as u64;
+                debug!(%addr, error = %e, "send failed");
             }
         }
     }
+}
+
+/// Releases everything due at `now_s` and sends it, flushing every [`RELEASE_BATCH`] frames so
+/// the first of a long burst does not wait for the last to be processed.
+fn release_due(core: &mut Formation, out: &mut Outbound, now_s: f64) {
+    let mut batch = 0;
+    while core.release_next(now_s) {
+        batch += 1;
+        if batch == RELEASE_BATCH {
+            out.flush(core);
+            batch = 0;
+        }
+    }
+    out.flush(core);
 }
 
 /// Writes to a recorder; a write error stops that recording (said once), not the gateway.
