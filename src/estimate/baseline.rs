@@ -3,7 +3,8 @@
 //! propagates a start state over the delay window; [`ModelPredictor`] wraps one as a predictor.
 
 use super::config::{AdaptiveSmithConfig, EstimatorConfig};
-use super::stream::{CommandHistory, Rls, SampleHistory, integrate_accel_model};
+use super::smith_form::{FirstOrderModel, SmithForecast, propagate_exact};
+use super::stream::{CommandHistory, Rls, SampleHistory};
 use super::{Predictor, PredictorDiagnostics, PredictorKind, VerticalState};
 
 /// What a causal predictor has received: samples and commands.
@@ -51,6 +52,12 @@ pub(crate) trait Model: Send {
         start: VerticalState,
         now_s: f64,
     ) -> VerticalState;
+    /// The linear first-order model forecasts may use in Smith form (same result as
+    /// `propagate`, without the walk over the window), if the model is one; `start_s` is the
+    /// forecast's start (adaptive models hold their parameters for a while).
+    fn first_order(&mut self, _start_s: f64) -> Option<FirstOrderModel> {
+        None
+    }
     fn diagnostics(&self) -> PredictorDiagnostics {
         PredictorDiagnostics::default()
     }
@@ -103,18 +110,30 @@ impl Model for ConstantAcceleration {
     }
 }
 
-/// `smith`: a_y' = (u − a_y)/T integrated with the buffered commands.
+/// `smith`: a_y' = (u − a_y)/T solved exactly with the buffered (piecewise-constant)
+/// commands (more accurate than the RK4 at h ≤ 10 ms of SPEC 4, to which it converges).
 pub(crate) struct FixedFirstOrder {
-    pub(crate) time_constant_s: f64,
-    pub(crate) step_s: f64,
+    model: FirstOrderModel,
+}
+
+impl FixedFirstOrder {
+    pub(crate) fn new(time_constant_s: f64) -> Self {
+        Self {
+            model: FirstOrderModel {
+                c: 1.0 / time_constant_s,
+                u_offset: 0.0,
+            },
+        }
+    }
 }
 
 impl Model for FixedFirstOrder {
     fn propagate(&self, r: &Received, start_s: f64, x: VerticalState, now_s: f64) -> VerticalState {
-        let t = self.time_constant_s;
-        integrate_accel_model(x, start_s, now_s, self.step_s, &r.commands, |u, a| {
-            (u - a) / t
-        })
+        propagate_exact(self.model, x, start_s, now_s, &r.commands)
+    }
+
+    fn first_order(&mut self, _start_s: f64) -> Option<FirstOrderModel> {
+        Some(self.model)
     }
 }
 
@@ -124,6 +143,8 @@ pub(crate) struct AdaptiveFirstOrder {
     cfg: AdaptiveSmithConfig,
     step_s: f64,
     rls: Rls,
+    /// The parameters the Smith-form forecast runs with, and the sample time they were taken.
+    forecast_model: Option<(FirstOrderModel, f64)>,
     /// Time up to which the filters have run, and the filtered a_y and u there.
     filtered_until_s: Option<f64>,
     accel_f: f64,
@@ -137,6 +158,7 @@ impl AdaptiveFirstOrder {
             cfg: a.clone(),
             step_s: cfg.integration_step_s,
             rls: Rls::new(&a.theta0, &a.p0),
+            forecast_model: None,
             filtered_until_s: None,
             accel_f: 0.0,
             command_f: 0.0,
@@ -150,7 +172,18 @@ impl AdaptiveFirstOrder {
             self.rls.theta[1],
         )
     }
+
+    /// a_y' = c (u − a_y) + b as c (u + b/c − a_y).
+    fn model(&self) -> FirstOrderModel {
+        let (c, b) = self.parameters();
+        FirstOrderModel { c, u_offset: b / c }
+    }
 }
+
+/// The forecast keeps the identified parameters this long (sample time) before taking the
+/// current ones: each change rebuilds its trajectory over the delay window, and RLS with a
+/// 20 s memory moves them by a negligible amount in this time.
+const FORECAST_PARAMETER_HOLD_S: f64 = 0.05;
 
 /// Longest sample gap the identification filters integrate across.
 pub(crate) const MAX_FILTER_GAP_S: f64 = 2.0;
@@ -199,9 +232,21 @@ impl Model for AdaptiveFirstOrder {
     }
 
     fn propagate(&self, r: &Received, start_s: f64, x: VerticalState, now_s: f64) -> VerticalState {
-        let (c, b) = self.parameters();
-        integrate_accel_model(x, start_s, now_s, self.step_s, &r.commands, |u, a| {
-            c * (u - a) + b
+        propagate_exact(self.model(), x, start_s, now_s, &r.commands)
+    }
+
+    fn first_order(&mut self, start_s: f64) -> Option<FirstOrderModel> {
+        Some(match self.forecast_model {
+            Some((model, since))
+                if (0.0..FORECAST_PARAMETER_HOLD_S).contains(&(start_s - since)) =>
+            {
+                model
+            }
+            _ => {
+                let model = self.model();
+                self.forecast_model = Some((model, start_s));
+                model
+            }
         })
     }
 
@@ -221,6 +266,8 @@ pub(crate) struct ModelPredictor<M: Model> {
     kind: PredictorKind,
     received: Received,
     model: M,
+    /// The Smith form of the model, when it is a linear first-order one.
+    smith: SmithForecast,
     initial: VerticalState,
 }
 
@@ -230,6 +277,7 @@ impl<M: Model> ModelPredictor<M> {
             kind,
             received: Received::new(keep_s),
             model,
+            smith: SmithForecast::default(),
             initial,
         }
     }
@@ -241,6 +289,7 @@ impl<M: Model> Predictor for ModelPredictor<M> {
     }
 
     fn on_command(&mut self, t_s: f64, accel_cmd_m_s2: f64) {
+        self.smith.on_command(t_s);
         self.received.commands.push(t_s, accel_cmd_m_s2);
     }
 
@@ -254,7 +303,11 @@ impl<M: Model> Predictor for ModelPredictor<M> {
         match self.received.samples.newest() {
             Some((s, x)) => {
                 let end = self.received.horizon_end(s, now_s);
-                self.model.propagate(&self.received, s, x, end)
+                let r = &self.received;
+                match self.model.first_order(s) {
+                    Some(model) => self.smith.forecast(model, s, x, end, &r.commands),
+                    None => self.model.propagate(r, s, x, end),
+                }
             }
             None => self.initial,
         }

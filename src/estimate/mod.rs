@@ -21,6 +21,7 @@ mod learned;
 mod rbf;
 #[cfg(test)]
 mod reference_tests;
+mod smith_form;
 mod stream;
 
 pub use config::{
@@ -212,7 +213,6 @@ pub fn build(
     }
     cfg.validate("estimator config")?;
     let keep_s = max_round_trip_delay_s + HISTORY_MARGIN_S;
-    let step_s = cfg.integration_step_s;
     Ok(match kind {
         PredictorKind::None => Box::new(ModelPredictor::new(kind, Hold, initial, keep_s)),
         PredictorKind::Cv => Box::new(ModelPredictor::new(kind, ConstantVelocity, initial, keep_s)),
@@ -226,10 +226,7 @@ pub fn build(
         )),
         PredictorKind::Smith => Box::new(ModelPredictor::new(
             kind,
-            FixedFirstOrder {
-                time_constant_s: cfg.smith.time_constant_s,
-                step_s,
-            },
+            FixedFirstOrder::new(cfg.smith.time_constant_s),
             initial,
             keep_s,
         )),

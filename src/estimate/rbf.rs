@@ -7,7 +7,7 @@ use std::collections::VecDeque;
 use super::baseline::{MAX_FILTER_GAP_S, Received};
 use super::config::{BasisKind, EstimatorConfig, RbfConfig, SignMode};
 use super::fast::{CommandCursor, UniformGaussians};
-use super::stream::lerp_state;
+use super::stream::{from_array, lerp_state, to_array};
 use super::{Predictor, PredictorDiagnostics, PredictorKind, VerticalState};
 
 /// Below this, a basis counts as inactive (every Gaussian has underflowed).
@@ -93,18 +93,6 @@ impl Basis {
         let mut phi = vec![0.0; self.len()];
         self.eval(&to_array(x), &mut phi);
         phi.into_iter().fold(0.0, f64::max)
-    }
-}
-
-fn to_array(x: &VerticalState) -> [f64; 3] {
-    [x.altitude_m, x.climb_m_s, x.accel_m_s2]
-}
-
-fn from_array(x: &[f64; 3]) -> VerticalState {
-    VerticalState {
-        altitude_m: x[0],
-        climb_m_s: x[1],
-        accel_m_s2: x[2],
     }
 }
 

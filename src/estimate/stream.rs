@@ -98,6 +98,18 @@ pub(crate) fn lerp_state(x0: &VerticalState, x1: &VerticalState, w: f64) -> Vert
     }
 }
 
+pub(crate) fn to_array(x: &VerticalState) -> [f64; 3] {
+    [x.altitude_m, x.climb_m_s, x.accel_m_s2]
+}
+
+pub(crate) fn from_array(x: &[f64; 3]) -> VerticalState {
+    VerticalState {
+        altitude_m: x[0],
+        climb_m_s: x[1],
+        accel_m_s2: x[2],
+    }
+}
+
 pub(crate) fn is_finite_state(x: &VerticalState) -> bool {
     x.altitude_m.is_finite() && x.climb_m_s.is_finite() && x.accel_m_s2.is_finite()
 }
@@ -135,8 +147,21 @@ impl CommandHistory {
 
     /// The command in effect at `t_s` (0 before the first command: the vehicle's default).
     pub(crate) fn at(&self, t_s: f64) -> f64 {
-        let i = self.commands.partition_point(|&(t, _)| t <= t_s);
+        let i = self.count_at_or_before(t_s);
         if i == 0 { 0.0 } else { self.commands[i - 1].1 }
+    }
+
+    /// The number of commands at or before `t_s`; O(1) for times at the newest end (the
+    /// usual query), a binary search otherwise.
+    pub(crate) fn count_at_or_before(&self, t_s: f64) -> usize {
+        let n = self.commands.len();
+        if n == 0 || self.commands[n - 1].0 <= t_s {
+            return n;
+        }
+        if n >= 2 && self.commands[n - 2].0 <= t_s {
+            return n - 1;
+        }
+        self.commands.partition_point(|&(t, _)| t <= t_s)
     }
 
     /// Reads means over consecutive intervals from `t0_s` on, walking forward (no searches).
@@ -209,7 +234,8 @@ impl CommandWalker<'_> {
 
 /// Integrates a_y' = `accel_rate(u, a_y)` together with V_y' = a_y, H' = V_y from `start` at
 /// `t0_s` to `t1_s` by RK4 with steps no longer than `max_step_s`, u held at each step's mean
-/// of the buffered commands.
+/// of the buffered commands (the tests' reference for the closed-form models).
+#[cfg(test)]
 pub(crate) fn integrate_accel_model(
     start: VerticalState,
     t0_s: f64,
@@ -246,6 +272,7 @@ pub(crate) fn integrate_accel_model(
     }
 }
 
+#[cfg(test)]
 pub(crate) fn add<const N: usize>(x: &[f64; N], k: &[f64; N], h: f64) -> [f64; N] {
     let mut out = *x;
     for i in 0..N {
