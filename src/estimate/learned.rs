@@ -5,7 +5,7 @@
 
 use super::baseline::{AdaptiveFirstOrder, ConstantAcceleration, Hold, Model, Received};
 use super::config::{EstimatorConfig, LearnedConfig};
-use super::stream::Rls;
+use super::stream::{Rls, from_array, to_array};
 use super::{Predictor, PredictorDiagnostics, PredictorKind, VerticalState};
 
 /// a_y on a grid of step Δ: the slope d_k = (a_k − a_{k−1})/Δ follows
@@ -71,10 +71,6 @@ impl GridModel {
         phi[na + 1..na + 1 + nb].copy_from_slice(commands);
         phi[na + 1 + nb] = 1.0;
         (phi, na + nb + 2)
-    }
-
-    fn slope(&self, phi: &[f64]) -> f64 {
-        phi.iter().zip(&self.rls.theta).map(|(p, t)| p * t).sum()
     }
 
     pub(crate) fn trained(&self) -> bool {
@@ -165,54 +161,93 @@ impl Model for GridModel {
     }
 
     fn propagate(&self, r: &Received, start_s: f64, x: VerticalState, now_s: f64) -> VerticalState {
-        let span = now_s - start_s;
-        if span <= 0.0 {
+        if now_s - start_s <= 0.0 {
             return x;
         }
         let dt = self.step_s;
-        let (na, nb) = (self.cfg.accel_order, self.cfg.command_order);
-        let accel_at = |t: f64| r.samples.at(t).map_or(x.accel_m_s2, |s| s.accel_m_s2);
-        // Slopes and command means before the start, newest first.
-        let mut past = [0.0; MAX_ORDER + 1];
-        for (j, a) in past.iter_mut().enumerate().take(na + 1) {
-            *a = accel_at(start_s - j as f64 * dt);
-        }
-        let mut slopes = [0.0; MAX_ORDER];
-        for j in 0..na {
-            slopes[j] = (past[j] - past[j + 1]) / dt;
-        }
-        let mut commands = [0.0; MAX_ORDER];
-        for (j, u) in commands.iter_mut().enumerate().take(nb) {
-            *u = r
-                .commands
-                .mean(start_s - (j + 1) as f64 * dt, start_s - j as f64 * dt);
-        }
-        let (mut h, mut v, mut a) = (x.altitude_m, x.climb_m_s, x.accel_m_s2);
+        let mut z = self.start_state(r, start_s, &x, true);
         let mut t = start_s;
         let mut walker = r.commands.walker(start_s);
         while t < now_s {
-            // Shift in the command of the step [t, t + Δ).
-            commands[..nb].rotate_right(1);
-            commands[0] = walker.mean_until(t + dt);
-            let (phi, n) = self.regressor(&slopes[..na], a, &commands[..nb]);
-            let d = self.slope(&phi[..n]);
-            let step = dt.min(now_s - t);
-            // a is linear over the step: exact kinematics.
-            h += v * step + a * step * step / 2.0 + d * step.powi(3) / 6.0;
-            v += a * step + d * step * step / 2.0;
-            a += d * step;
-            slopes[..na].rotate_right(1);
-            slopes[0] = d;
+            let u = walker.mean_until(t + dt);
+            z = self.full_step(&self.rls.theta, &z, u, dt.min(now_s - t), true);
             t += dt;
-            if !(a.is_finite() && a.abs() < MAX_FORECAST_ACCEL_M_S2) {
+            if !(z[2].is_finite() && z[2].abs() < MAX_FORECAST_ACCEL_M_S2) {
                 return ConstantAcceleration { jerk_window_s: dt }.propagate(r, start_s, x, now_s);
             }
         }
-        VerticalState {
-            altitude_m: h,
-            climb_m_s: v,
-            accel_m_s2: a,
+        from_array(&[z[0], z[1], z[2]])
+    }
+}
+
+/// The forecast state z = [H, V_y, a_y, slopes d (newest first), command means (newest
+/// first)]; one grid step is linear in z and the step's command mean.
+type GridState = [f64; 3 + 2 * MAX_ORDER];
+
+impl GridModel {
+    /// z at `start_s`: the sample's state, the slopes of the interpolated history before it and
+    /// (if `with_commands`) the command means of the grid steps before it.
+    fn start_state(
+        &self,
+        r: &Received,
+        start_s: f64,
+        x: &VerticalState,
+        with_commands: bool,
+    ) -> GridState {
+        let dt = self.step_s;
+        let (na, nb) = (self.cfg.accel_order, self.cfg.command_order);
+        let accel_at = |t: f64| r.samples.at(t).map_or(x.accel_m_s2, |s| s.accel_m_s2);
+        let mut z = [0.0; 3 + 2 * MAX_ORDER];
+        z[..3].copy_from_slice(&to_array(x));
+        let mut later = x.accel_m_s2;
+        for j in 0..na {
+            let earlier = accel_at(start_s - (j + 1) as f64 * dt);
+            z[3 + j] = (later - earlier) / dt;
+            later = earlier;
         }
+        if with_commands {
+            for j in 0..nb {
+                z[3 + na + j] = r
+                    .commands
+                    .mean(start_s - (j + 1) as f64 * dt, start_s - j as f64 * dt);
+            }
+        }
+        z
+    }
+
+    /// One grid step of `step_s` ≤ Δ with the command mean `u` of the step: the slope
+    /// d = θ·[slopes, a_y, commands, 1] (without the constant when `with_constant` is false:
+    /// the homogeneous part), a_y linear over the step (exact kinematics).
+    fn full_step(
+        &self,
+        theta: &[f64],
+        z: &GridState,
+        u: f64,
+        step_s: f64,
+        with_constant: bool,
+    ) -> GridState {
+        let (na, nb) = (self.cfg.accel_order, self.cfg.command_order);
+        let mut next = *z;
+        // Shift in the command of this step.
+        next[3 + na] = u;
+        next[3 + na + 1..3 + na + nb].copy_from_slice(&z[3 + na..3 + na + nb - 1]);
+        let mut d = theta[na] * z[2];
+        for i in 0..na {
+            d += theta[i] * z[3 + i];
+        }
+        for j in 0..nb {
+            d += theta[na + 1 + j] * next[3 + na + j];
+        }
+        if with_constant {
+            d += theta[na + 1 + nb];
+        }
+        let (h, v, a) = (z[0], z[1], z[2]);
+        next[0] = h + v * step_s + a * step_s * step_s / 2.0 + d * step_s.powi(3) / 6.0;
+        next[1] = v + a * step_s + d * step_s * step_s / 2.0;
+        next[2] = a + d * step_s;
+        next[3] = d;
+        next[4..3 + na].copy_from_slice(&z[3..3 + na - 1]);
+        next
     }
 }
 

@@ -57,14 +57,55 @@ impl SampleHistory {
         self.samples.front().map(|&(t, _)| t)
     }
 
+    /// The number of samples taken at or before `t_s`. Queries are mostly for recent times:
+    /// gallop back from the newest sample, then search the bracket found.
+    fn count_at_or_before(&self, t_s: f64) -> usize {
+        if t_s.is_nan() {
+            return 0;
+        }
+        let n = self.samples.len();
+        let mut back = 1;
+        // Invariant: samples[n − lo_back..] are all newer than t_s (lo_back samples).
+        let mut lo_back = 0;
+        while back <= n && self.samples[n - back].0 > t_s {
+            lo_back = back;
+            back *= 2;
+        }
+        // samples[n − back] (if any) is at or before t_s; search (n − min(back, n), n − lo_back].
+        let start = n.saturating_sub(back);
+        let end = n - lo_back;
+        let (front, tail) = self.samples.as_slices();
+        let search = |lo: usize, hi: usize| -> usize {
+            let (mut lo, mut hi) = (lo, hi);
+            while lo < hi {
+                let mid = lo + (hi - lo) / 2;
+                let t = if mid < front.len() {
+                    front[mid].0
+                } else {
+                    tail[mid - front.len()].0
+                };
+                if t <= t_s {
+                    lo = mid + 1;
+                } else {
+                    hi = mid;
+                }
+            }
+            lo
+        };
+        search(start, end)
+    }
+
     /// The newest sample taken at or before `t_s`.
     pub(crate) fn at_or_before(&self, t_s: f64) -> Option<(f64, VerticalState)> {
-        let i = self.samples.partition_point(|&(t, _)| t <= t_s);
+        let i = self.count_at_or_before(t_s);
         (i > 0).then(|| self.samples[i - 1])
     }
 
     /// Linear interpolation of the history at `t_s`, clamped to the ends.
     pub(crate) fn at(&self, t_s: f64) -> Option<VerticalState> {
+        if t_s.is_nan() {
+            return None;
+        }
         let (first_t, first) = *self.samples.front()?;
         let (last_t, last) = *self.samples.back()?;
         if t_s <= first_t {
@@ -73,7 +114,7 @@ impl SampleHistory {
         if t_s >= last_t {
             return Some(last);
         }
-        let i = self.samples.partition_point(|&(t, _)| t <= t_s);
+        let i = self.count_at_or_before(t_s);
         let (t0, x0) = self.samples[i - 1];
         let (t1, x1) = self.samples[i];
         let w = (t_s - t0) / (t1 - t0);
@@ -82,7 +123,7 @@ impl SampleHistory {
 
     /// The gap between the samples that bracket `t_s` (0 outside the history).
     pub(crate) fn gap_around_s(&self, t_s: f64) -> f64 {
-        let i = self.samples.partition_point(|&(t, _)| t <= t_s);
+        let i = self.count_at_or_before(t_s);
         if i == 0 || i >= self.samples.len() {
             return 0.0;
         }
@@ -166,7 +207,7 @@ impl CommandHistory {
 
     /// Reads means over consecutive intervals from `t0_s` on, walking forward (no searches).
     pub(crate) fn walker(&self, t0_s: f64) -> CommandWalker<'_> {
-        let i = self.commands.partition_point(|&(t, _)| t <= t0_s);
+        let i = self.count_at_or_before(t0_s);
         CommandWalker {
             commands: self,
             next: i,
@@ -180,7 +221,7 @@ impl CommandHistory {
         if t1_s <= t0_s {
             return self.at(t0_s);
         }
-        let mut i = self.commands.partition_point(|&(t, _)| t <= t0_s);
+        let mut i = self.count_at_or_before(t0_s);
         let mut value = if i == 0 { 0.0 } else { self.commands[i - 1].1 };
         let mut t = t0_s;
         let mut integral = 0.0;
@@ -362,6 +403,24 @@ mod tests {
         assert_eq!(h.at(0.0).unwrap(), state(1.0));
         assert_eq!(h.at(9.0).unwrap(), state(3.0));
         assert!(!h.push(f64::NAN, state(1.0)));
+    }
+
+    #[test]
+    fn galloping_search_counts_like_partition_point() {
+        let mut h = SampleHistory::new(100.0);
+        for k in 0..300 {
+            h.push(
+                k as f64 * 0.01 + if k % 7 == 0 { 0.003 } else { 0.0 },
+                state(1.0),
+            );
+        }
+        for q in 0..700 {
+            let t = q as f64 * 0.0047 - 0.1;
+            let expect = h.samples.partition_point(|&(ts, _)| ts <= t);
+            assert_eq!(h.count_at_or_before(t), expect, "t {t}");
+        }
+        assert_eq!(h.count_at_or_before(f64::NAN), 0);
+        assert_eq!(SampleHistory::new(1.0).count_at_or_before(0.0), 0);
     }
 
     #[test]
