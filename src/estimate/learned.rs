@@ -206,10 +206,10 @@ impl GridModel {
             later = earlier;
         }
         if with_commands {
-            for j in 0..nb {
-                z[3 + na + j] = r
-                    .commands
-                    .mean(start_s - (j + 1) as f64 * dt, start_s - j as f64 * dt);
+            // Oldest first with one walker (means over [s − (j+1)Δ, s − jΔ]).
+            let mut walker = r.commands.walker(start_s - nb as f64 * dt);
+            for j in (0..nb).rev() {
+                z[3 + na + j] = walker.mean_until(start_s - j as f64 * dt);
             }
         }
         z
@@ -228,9 +228,11 @@ impl GridModel {
     ) -> GridState {
         let (na, nb) = (self.cfg.accel_order, self.cfg.command_order);
         let mut next = *z;
-        // Shift in the command of this step.
+        // Shift in the command of this step (element-wise: these are a few entries).
+        for j in (1..nb).rev() {
+            next[3 + na + j] = z[3 + na + j - 1];
+        }
         next[3 + na] = u;
-        next[3 + na + 1..3 + na + nb].copy_from_slice(&z[3 + na..3 + na + nb - 1]);
         let mut d = theta[na] * z[2];
         for i in 0..na {
             d += theta[i] * z[3 + i];
@@ -245,8 +247,10 @@ impl GridModel {
         next[0] = h + v * step_s + a * step_s * step_s / 2.0 + d * step_s.powi(3) / 6.0;
         next[1] = v + a * step_s + d * step_s * step_s / 2.0;
         next[2] = a + d * step_s;
+        for i in (1..na).rev() {
+            next[3 + i] = z[3 + i - 1];
+        }
         next[3] = d;
-        next[4..3 + na].copy_from_slice(&z[3..3 + na - 1]);
         next
     }
 }

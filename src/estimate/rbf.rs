@@ -7,7 +7,7 @@ use std::collections::VecDeque;
 use super::baseline::{MAX_FILTER_GAP_S, Received};
 use super::config::{BasisKind, EstimatorConfig, RbfConfig, SignMode};
 use super::fast::{CommandCursor, UniformGaussians};
-use super::stream::{from_array, lerp_state, to_array};
+use super::stream::{count_at_or_before, from_array, lerp_state, to_array};
 use super::{Predictor, PredictorDiagnostics, PredictorKind, VerticalState};
 
 /// Below this, a basis counts as inactive (every Gaussian has underflowed).
@@ -98,7 +98,8 @@ impl Basis {
 
 /// Most neurons any configured basis may have (fixed-size state for RK4).
 const MAX_NEURONS: usize = 16;
-/// State: x̂ (3), W1, W2, filtered regressor Φ̄ (MAX_NEURONS each).
+/// State: x̂ (3), then W1, W2 and the filtered regressor Φ̄, n entries each, packed (W1 at 3,
+/// W2 at 3 + n, Φ̄ at 3 + 2n): only the first 3 + 3n entries are used.
 const OBS_DIM: usize = 3 + 3 * MAX_NEURONS;
 
 /// Sliding-term weight s(ỹ) so that v_i = −D_i s (Eq. 33).
@@ -159,10 +160,7 @@ impl Observer {
 
     fn weights(&self) -> (&[f64], &[f64]) {
         let n = self.n;
-        (
-            &self.state[3..3 + n],
-            &self.state[3 + MAX_NEURONS..3 + MAX_NEURONS + n],
-        )
+        (&self.state[3..3 + n], &self.state[3 + n..3 + 2 * n])
     }
 
     /// f̂(x) and ĝ(x) of Eq. 18 with the current weights.
@@ -183,41 +181,43 @@ impl Observer {
         }
     }
 
-    /// Derivative of the observer state; `y` is the measurement, `fixed_sliding` the sampled
-    /// sliding weight (trap mode). Returns the derivative and this stage's −v1 − v2.
+    /// Derivative of the observer state into `d` (its first 3 + 3n entries); `y` is the
+    /// measurement, `fixed_sliding` the sampled sliding weight (trap mode). Returns this
+    /// stage's −v1 − v2.
     fn derivative(
         &self,
         s: &[f64; OBS_DIM],
         y: &[f64; 3],
         u: f64,
         fixed_sliding: Option<f64>,
-    ) -> ([f64; OBS_DIM], f64) {
+        d: &mut [f64; OBS_DIM],
+    ) -> f64 {
         let c = &self.cfg;
         let n = self.n;
         let x = [s[0], s[1], s[2]];
         let mut phi = [0.0; MAX_NEURONS];
         self.basis.eval(&x, &mut phi[..n]);
         let w1 = &s[3..3 + n];
-        let w2 = &s[3 + MAX_NEURONS..3 + MAX_NEURONS + n];
-        let phi_f = &s[3 + 2 * MAX_NEURONS..3 + 2 * MAX_NEURONS + n];
+        let w2 = &s[3 + n..3 + 2 * n];
+        let phi_f = &s[3 + 2 * n..3 + 3 * n];
         let f_hat: f64 = w1.iter().zip(&phi).map(|(w, p)| w * p).sum();
         let g_hat: f64 = w2.iter().zip(&phi).map(|(w, p)| w * p).sum();
         let y_err = y[2] - x[2]; // the scalar ỹ of Eqs. 33–34 is the a_y channel
         let sl = fixed_sliding.unwrap_or_else(|| sliding(c.sign_mode, y_err, c.boundary_layer));
         let minus_v = (c.d1 + c.d2) * sl; // −v1 − v2, Eq. 33
-        let mut d = [0.0; OBS_DIM];
         // Eq. 24
         d[0] = x[1] + c.gamma[0] * (y[0] - x[0]);
         d[1] = x[2] + c.gamma[1] * (y[1] - x[1]);
         d[2] = f_hat + g_hat * u + minus_v + c.gamma[2] * y_err;
+        let (leak1, leak2) = (c.kappa * c.f1 * y_err.abs(), c.kappa * c.f2 * y_err.abs());
+        let (gain1, gain2) = (c.f1 * y_err, c.f2 * y_err * u);
         for j in 0..n {
             // Eq. 34 with the regressor filtered by L⁻¹(s) = 1/(s + p)
-            d[3 + j] = c.f1 * phi_f[j] * y_err - c.kappa * c.f1 * y_err.abs() * w1[j];
-            d[3 + MAX_NEURONS + j] =
-                c.f2 * phi_f[j] * y_err * u - c.kappa * c.f2 * y_err.abs() * w2[j];
-            d[3 + 2 * MAX_NEURONS + j] = -c.regressor_filter_pole * phi_f[j] + phi[j];
+            d[3 + j] = gain1 * phi_f[j] - leak1 * w1[j];
+            d[3 + n + j] = gain2 * phi_f[j] - leak2 * w2[j];
+            d[3 + 2 * n + j] = -c.regressor_filter_pole * phi_f[j] + phi[j];
         }
-        (d, minus_v)
+        minus_v
     }
 
     /// One RK4 step of length `h`; `y0`/`y1` the measurement at the step's ends (linear between),
@@ -237,31 +237,30 @@ impl Observer {
         let fixed = (self.cfg.sign_mode == SignMode::Sampled)
             .then(|| sliding(SignMode::Sampled, y0[2] - self.state[2], 1.0));
         let (u0, um, u1) = (u_at(0.0), u_at(h / 2.0), u_at(h));
-        let s0 = self.state;
-        // Only x̂ and the first n entries of W1, W2, Φ̄ move; the rest stay exactly 0.
-        let n = self.n;
-        let active = [
-            0..3 + n,
-            3 + MAX_NEURONS..3 + MAX_NEURONS + n,
-            3 + 2 * MAX_NEURONS..3 + 2 * MAX_NEURONS + n,
-        ];
-        let stage = |k: &[f64; OBS_DIM], h: f64| {
-            let mut out = s0;
-            for i in active.iter().cloned().flatten() {
-                out[i] += h * k[i];
-            }
-            out
-        };
-        let (k1, m1) = self.derivative(&s0, y0, u0, fixed);
-        let (k2, m2) = self.derivative(&stage(&k1, h / 2.0), &y_mid, um, fixed);
-        let (k3, m3) = self.derivative(&stage(&k2, h / 2.0), &y_mid, um, fixed);
-        let (k4, m4) = self.derivative(&stage(&k3, h), y1, u1, fixed);
-        let mut next = s0;
-        for i in active.iter().cloned().flatten() {
-            next[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+        // Only x̂ and the n entries of W1, W2, Φ̄ move; the rest stay exactly 0.
+        let dim = 3 + 3 * self.n;
+        let s0 = &self.state;
+        let mut k = [[0.0; OBS_DIM]; 4];
+        let mut stage = [0.0; OBS_DIM];
+        let m1 = self.derivative(s0, y0, u0, fixed, &mut k[0]);
+        for i in 0..dim {
+            stage[i] = s0[i] + h / 2.0 * k[0][i];
         }
-        if next.iter().all(|v| v.is_finite()) {
-            self.state = next;
+        let m2 = self.derivative(&stage, &y_mid, um, fixed, &mut k[1]);
+        for i in 0..dim {
+            stage[i] = s0[i] + h / 2.0 * k[1][i];
+        }
+        let m3 = self.derivative(&stage, &y_mid, um, fixed, &mut k[2]);
+        for i in 0..dim {
+            stage[i] = s0[i] + h * k[2][i];
+        }
+        let m4 = self.derivative(&stage, y1, u1, fixed, &mut k[3]);
+        let mut next = stage;
+        for i in 0..dim {
+            next[i] = s0[i] + h / 6.0 * (k[0][i] + 2.0 * k[1][i] + 2.0 * k[2][i] + k[3][i]);
+        }
+        if next[..dim].iter().all(|v| v.is_finite()) {
+            self.state[..dim].copy_from_slice(&next[..dim]);
         }
         self.sliding_sampled = m1;
         self.sliding_step_avg = (m1 + 2.0 * m2 + 2.0 * m3 + m4) / 6.0;
@@ -321,7 +320,7 @@ impl CausalRbf {
         if t_s < t_first {
             return None;
         }
-        let i = self.outputs.partition_point(|&(t, _)| t <= t_s);
+        let i = count_at_or_before(&self.outputs, t_s);
         if i >= self.outputs.len() {
             return self.outputs.back().map(|&(_, x)| x);
         }
@@ -486,7 +485,7 @@ impl PaperPredictor {
                 x_first
             };
         }
-        let i = self.history.partition_point(|&(t, _)| t <= t_s);
+        let i = count_at_or_before(&self.history, t_s);
         if i >= self.history.len() {
             return self.state;
         }

@@ -9,7 +9,7 @@
 use std::collections::VecDeque;
 
 use super::VerticalState;
-use super::stream::{CommandHistory, from_array, to_array};
+use super::stream::{CommandHistory, count_at_or_before, from_array, to_array};
 
 /// The exact step coefficients of the model over `h`: e = exp(−c h), p1 = (1 − e)/c,
 /// p2 = (h − p1)/c (the a_y → V_y and a_y → H weights of Φ(h)).
@@ -157,7 +157,7 @@ impl SmithForecast {
         t_s: f64,
         commands: &CommandHistory,
     ) -> Option<[f64; 3]> {
-        let i = self.points.partition_point(|&(t, _)| t <= t_s);
+        let i = count_at_or_before(&self.points, t_s);
         if i == 0 || (i == self.points.len() && self.points[i - 1].0 < t_s) {
             return None;
         }

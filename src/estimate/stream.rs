@@ -57,42 +57,8 @@ impl SampleHistory {
         self.samples.front().map(|&(t, _)| t)
     }
 
-    /// The number of samples taken at or before `t_s`. Queries are mostly for recent times:
-    /// gallop back from the newest sample, then search the bracket found.
     fn count_at_or_before(&self, t_s: f64) -> usize {
-        if t_s.is_nan() {
-            return 0;
-        }
-        let n = self.samples.len();
-        let mut back = 1;
-        // Invariant: samples[n − lo_back..] are all newer than t_s (lo_back samples).
-        let mut lo_back = 0;
-        while back <= n && self.samples[n - back].0 > t_s {
-            lo_back = back;
-            back *= 2;
-        }
-        // samples[n − back] (if any) is at or before t_s; search (n − min(back, n), n − lo_back].
-        let start = n.saturating_sub(back);
-        let end = n - lo_back;
-        let (front, tail) = self.samples.as_slices();
-        let search = |lo: usize, hi: usize| -> usize {
-            let (mut lo, mut hi) = (lo, hi);
-            while lo < hi {
-                let mid = lo + (hi - lo) / 2;
-                let t = if mid < front.len() {
-                    front[mid].0
-                } else {
-                    tail[mid - front.len()].0
-                };
-                if t <= t_s {
-                    lo = mid + 1;
-                } else {
-                    hi = mid;
-                }
-            }
-            lo
-        };
-        search(start, end)
+        count_at_or_before(&self.samples, t_s)
     }
 
     /// The newest sample taken at or before `t_s`.
@@ -129,6 +95,32 @@ impl SampleHistory {
         }
         self.samples[i].0 - self.samples[i - 1].0
     }
+}
+
+/// The number of entries of a time-ordered history at or before `t_s` (`partition_point`).
+/// Queries are mostly for recent times: gallop back from the newest entry, then search the
+/// bracket found.
+pub(crate) fn count_at_or_before<T>(history: &VecDeque<(f64, T)>, t_s: f64) -> usize {
+    if t_s.is_nan() {
+        return 0;
+    }
+    let n = history.len();
+    // history[n − lo_back..] are newer than t_s; grow `back` until history[n − back] is not.
+    let (mut lo_back, mut back) = (0, 1);
+    while back <= n && history[n - back].0 > t_s {
+        lo_back = back;
+        back *= 2;
+    }
+    let (mut lo, mut hi) = (n.saturating_sub(back), n - lo_back);
+    while lo < hi {
+        let mid = lo + (hi - lo) / 2;
+        if history[mid].0 <= t_s {
+            lo = mid + 1;
+        } else {
+            hi = mid;
+        }
+    }
+    lo
 }
 
 pub(crate) fn lerp_state(x0: &VerticalState, x1: &VerticalState, w: f64) -> VerticalState {
@@ -192,17 +184,9 @@ impl CommandHistory {
         if i == 0 { 0.0 } else { self.commands[i - 1].1 }
     }
 
-    /// The number of commands at or before `t_s`; O(1) for times at the newest end (the
-    /// usual query), a binary search otherwise.
+    /// The number of commands at or before `t_s` (fast for recent times).
     pub(crate) fn count_at_or_before(&self, t_s: f64) -> usize {
-        let n = self.commands.len();
-        if n == 0 || self.commands[n - 1].0 <= t_s {
-            return n;
-        }
-        if n >= 2 && self.commands[n - 2].0 <= t_s {
-            return n - 1;
-        }
-        self.commands.partition_point(|&(t, _)| t <= t_s)
+        count_at_or_before(&self.commands, t_s)
     }
 
     /// Reads means over consecutive intervals from `t0_s` on, walking forward (no searches).
