@@ -149,6 +149,8 @@ pub(crate) struct AdaptiveFirstOrder {
     filtered_until_s: Option<f64>,
     accel_f: f64,
     command_f: f64,
+    /// (h, exp(−w h), forgetting factor) of the last filter step length.
+    step_factors: (f64, f64, f64),
 }
 
 impl AdaptiveFirstOrder {
@@ -162,6 +164,7 @@ impl AdaptiveFirstOrder {
             filtered_until_s: None,
             accel_f: 0.0,
             command_f: 0.0,
+            step_factors: (f64::NAN, 0.0, 0.0),
         }
     }
 
@@ -189,9 +192,10 @@ const FORECAST_PARAMETER_HOLD_S: f64 = 0.05;
 pub(crate) const MAX_FILTER_GAP_S: f64 = 2.0;
 
 /// Exact response of x' = w (in − x) over `h` when `in` moves linearly from `in0` to `in1`.
-pub(crate) fn first_order_filter_step(x0: f64, in0: f64, in1: f64, w: f64, h: f64) -> f64 {
+/// `decay` = exp(−w h).
+fn filter_step(x0: f64, in0: f64, in1: f64, w: f64, h: f64, decay: f64) -> f64 {
     let lag = (in1 - in0) / h / w;
-    in1 - lag + (x0 - in0 + lag) * (-w * h).exp()
+    in1 - lag + (x0 - in0 + lag) * decay
 }
 
 impl Model for AdaptiveFirstOrder {
@@ -214,17 +218,31 @@ impl Model for AdaptiveFirstOrder {
         };
         let n = ((t_new - t) / self.step_s).ceil().max(1.0);
         let h = (t_new - t) / n;
+        // One step from the previous sample to this one (the usual case): both ends are samples.
+        let adjacent = n == 1.0 && r.samples.previous_time_s() == Some(t);
+        if self.step_factors.0 != h {
+            self.step_factors = (
+                h,
+                (-w * h).exp(),
+                (-h / self.cfg.forgetting_time_s).exp(),
+            );
+        }
+        let (_, decay, lambda) = self.step_factors;
         for _ in 0..n as usize {
-            let a0 = r.samples.at(t).map_or(0.0, |x| x.accel_m_s2);
-            let a1 = r.samples.at(t + h).map_or(0.0, |x| x.accel_m_s2);
+            let (a0, a1) = match (adjacent, r.samples.previous(), r.samples.newest()) {
+                (true, Some((_, x0)), Some((_, x1))) => (x0.accel_m_s2, x1.accel_m_s2),
+                _ => (
+                    r.samples.at(t).map_or(0.0, |x| x.accel_m_s2),
+                    r.samples.at(t + h).map_or(0.0, |x| x.accel_m_s2),
+                ),
+            };
             let u = r.commands.mean(t, t + h);
-            self.accel_f = first_order_filter_step(self.accel_f, a0, a1, w, h);
-            self.command_f = first_order_filter_step(self.command_f, u, u, w, h);
+            self.accel_f = filter_step(self.accel_f, a0, a1, w, h, decay);
+            self.command_f = filter_step(self.command_f, u, u, w, h, decay);
             t += h;
             // Filtered derivative: (w/(s+w)) s a = w (a − a_f).
             let target = w * (a1 - self.accel_f);
             let phi = [self.command_f - self.accel_f, 1.0];
-            let lambda = (-h / self.cfg.forgetting_time_s).exp();
             self.rls.update(&phi, target, lambda);
             self.rls.theta[0] = self.rls.theta[0].clamp(self.cfg.c_min, self.cfg.c_max);
         }

@@ -173,6 +173,37 @@ impl Observer {
         (f, g)
     }
 
+    /// f̂ and ĝ near a_y = `a` as quartic polynomials in ε = a_y − a (coefficients of ε⁰…ε⁴),
+    /// for the basis on a_y alone (None for the paper's 3-D basis). With p_j = −2k (a − c_j),
+    /// exp(−k (a + ε − c_j)²) = e_j exp(p_j ε − k ε²), expanded to ε⁴.
+    pub(crate) fn f_g_expansion(&self, a: f64) -> Option<([f64; 5], [f64; 5])> {
+        if self.basis.kind != BasisKind::Normalised {
+            return None;
+        }
+        let n = self.n;
+        let mut phi = [0.0; MAX_NEURONS];
+        self.basis.eval(&[0.0, 0.0, a], &mut phi[..n]);
+        let k = self.basis.inv_two_sigma2;
+        let (w1, w2) = self.weights();
+        let (mut f, mut g) = ([0.0; 5], [0.0; 5]);
+        for j in 0..n {
+            let p = -2.0 * k * (a - self.basis.centres[j][2]);
+            let p2 = p * p;
+            let terms = [
+                1.0,
+                p,
+                (p2 - 2.0 * k) / 2.0,
+                (p2 * p - 6.0 * k * p) / 6.0,
+                (p2 * p2 - 12.0 * k * p2 + 12.0 * k * k) / 24.0,
+            ];
+            for (m, t) in terms.iter().enumerate() {
+                f[m] += w1[j] * phi[j] * t;
+                g[m] += w2[j] * phi[j] * t;
+            }
+        }
+        Some((f, g))
+    }
+
     /// The slope the forward model adds for the sliding term (the trap: the sampled value).
     pub(crate) fn forward_sliding(&self) -> f64 {
         match self.cfg.sign_mode {
@@ -281,6 +312,9 @@ impl Observer {
         }
     }
 }
+
+/// How far a_y may move from the point f̂, ĝ were expanded about in the forward model.
+const EXPANSION_RADIUS_M_S2: f64 = 0.1;
 
 /// `rbf`: the observer runs on the delayed stream with time-aligned commands; the prediction
 /// integrates its learned model a_y' = f̂ + ĝ u − v̄ from the newest sample over the delay
@@ -393,9 +427,24 @@ impl Predictor for CausalRbf {
         let h = span / n;
         let mut x = to_array(&sample);
         let mut walker = commands.walker(s);
+        // f̂, ĝ from their quartic expansion about a reference a_y, renewed when a_y leaves
+        // its radius (error ~(|p| ε)⁵/120 relative: below 1e-6 at ε ≤ 0.1 m/s²).
+        let mut expansion: Option<(f64, [f64; 5], [f64; 5])> = None;
+        let poly = |c: &[f64; 5], e: f64| c[0] + e * (c[1] + e * (c[2] + e * (c[3] + e * c[4])));
         for _ in 0..n as usize {
             let u = walker.mean_over(h);
-            let (f, g) = obs.f_g(&x);
+            let (f, g) = match expansion {
+                Some((a_ref, ef, eg)) if (x[2] - a_ref).abs() <= EXPANSION_RADIUS_M_S2 => {
+                    (poly(&ef, x[2] - a_ref), poly(&eg, x[2] - a_ref))
+                }
+                _ => match obs.f_g_expansion(x[2]) {
+                    Some((ef, eg)) => {
+                        expansion = Some((x[2], ef, eg));
+                        (ef[0], eg[0])
+                    }
+                    None => obs.f_g(&x),
+                },
+            };
             let jerk = f + g * u + sliding;
             x = [
                 x[0] + x[1] * h + x[2] * h * h / 2.0 + jerk * h.powi(3) / 6.0,
@@ -612,6 +661,31 @@ mod tests {
             0.0
         );
         assert!(Basis::new(&cfg.rbf, BasisKind::Normalised).peak_activation(&x) > 0.5);
+    }
+
+    /// The quartic expansion of f̂, ĝ used by `rbf`'s forward model matches the Gaussians
+    /// within its radius (error ~ ε⁵) and is exact at its centre.
+    #[test]
+    fn f_g_expansion_matches_the_basis_within_its_radius() {
+        let cfg = EstimatorConfig::default();
+        let mut obs = Observer::new(&cfg.rbf, BasisKind::Normalised, VerticalState::default());
+        let n = obs.n;
+        for j in 0..n {
+            obs.state[3 + j] = 0.7 * j as f64 - 2.0;
+            obs.state[3 + n + j] = 1.5 - 0.3 * j as f64;
+        }
+        for a in [-7.0, -2.3, 0.0, 0.4, 3.9] {
+            let (ef, eg) = obs.f_g_expansion(a).unwrap();
+            for eps in [-EXPANSION_RADIUS_M_S2, -0.03, 0.0, 0.05, EXPANSION_RADIUS_M_S2] {
+                let (f, g) = obs.f_g(&[0.0, 0.0, a + eps]);
+                let poly = |c: &[f64; 5]| (0..5).map(|m| c[m] * eps.powi(m as i32)).sum::<f64>();
+                let tol = 1e-6 * (1.0 + f.abs() + g.abs());
+                assert!((poly(&ef) - f).abs() < tol, "a {a} eps {eps}: {} vs {f}", poly(&ef));
+                assert!((poly(&eg) - g).abs() < tol, "a {a} eps {eps}: {} vs {g}", poly(&eg));
+            }
+        }
+        let paper = Observer::new(&cfg.rbf, BasisKind::Paper, VerticalState::default());
+        assert!(paper.f_g_expansion(0.0).is_none());
     }
 
     /// Observer fed an exact plant a_y' = f + g u: it tracks, and the learned f̂ + ĝ u follows.

@@ -49,8 +49,13 @@ impl SampleHistory {
 
     /// The time of the sample before the newest.
     pub(crate) fn previous_time_s(&self) -> Option<f64> {
+        self.previous().map(|(t, _)| t)
+    }
+
+    /// The sample before the newest.
+    pub(crate) fn previous(&self) -> Option<(f64, VerticalState)> {
         let n = self.samples.len();
-        (n >= 2).then(|| self.samples[n - 2].0)
+        (n >= 2).then(|| self.samples[n - 2])
     }
 
     pub(crate) fn oldest_time_s(&self) -> Option<f64> {
@@ -333,15 +338,25 @@ impl Rls {
     /// One update with regressor `phi`, target `y` and forgetting factor `lambda` (0 < λ ≤ 1).
     pub(crate) fn update(&mut self, phi: &[f64], y: f64, lambda: f64) {
         let n = self.n;
-        let p_phi: Vec<f64> = (0..n)
-            .map(|i| (0..n).map(|j| self.p[i * n + j] * phi[j]).sum())
-            .collect();
-        let denom = lambda + phi.iter().zip(&p_phi).map(|(a, b)| a * b).sum::<f64>();
+        // P φ on the stack for the usual sizes (this runs once per sample).
+        let mut stack = [0.0; 32];
+        let mut heap = Vec::new();
+        let p_phi: &mut [f64] = if n <= stack.len() {
+            &mut stack[..n]
+        } else {
+            heap.resize(n, 0.0);
+            &mut heap
+        };
+        for (i, out) in p_phi.iter_mut().enumerate() {
+            *out = (0..n).map(|j| self.p[i * n + j] * phi[j]).sum();
+        }
+        let p_phi = &*p_phi;
+        let denom = lambda + phi.iter().zip(p_phi.iter()).map(|(a, b)| a * b).sum::<f64>();
         let err = y - phi.iter().zip(&self.theta).map(|(a, b)| a * b).sum::<f64>();
         if !(denom.is_finite() && denom > 0.0 && err.is_finite()) {
             return;
         }
-        for (theta, k) in self.theta.iter_mut().zip(&p_phi) {
+        for (theta, k) in self.theta.iter_mut().zip(p_phi.iter()) {
             *theta += k / denom * err;
         }
         for i in 0..n {
