@@ -4,7 +4,8 @@
 //!
 //! `cargo bench --bench paper_scenario` (add `-- --quick` for one repetition). Prints a table
 //! and writes `target/bench/paper_scenario.json`. `-- --rms [DIR]` prints the RMS table instead
-//! (and its change against earlier `sim --out DIR/<airframe>` runs).
+//! (and its change against earlier `sim --out DIR/<airframe>` runs); `-- --profile NAME` runs
+//! truth plus one predictor (for a profiler).
 mod common;
 use common::thread_cpu_s;
 
@@ -100,6 +101,13 @@ fn main() {
     let (compare, save) = (value_of("--rms"), value_of("--rms-save"));
     if compare.is_some() || save.is_some() {
         rms_table(compare.flatten().as_deref(), save.flatten().as_deref());
+        return;
+    }
+    // `--profile NAME`: truth plus one predictor, five times (for `perf record`).
+    if let Some(Some(name)) = value_of("--profile") {
+        let kind = PredictorKind::parse(&name).expect("a predictor name");
+        let s = spec("ucav-a", vec![kind]);
+        println!("{name}: {:.1} ms (truth + {name}, best of 5)", time_run(&s, 5) * 1e3);
         return;
     }
     // `cargo test --all-targets` runs bench binaries without `--bench`: a smoke run only.

@@ -170,7 +170,7 @@ impl Model for GridModel {
         let mut walker = r.commands.walker(start_s);
         while t < now_s {
             let u = walker.mean_until(t + dt);
-            z = self.full_step(&self.rls.theta, &z, u, dt.min(now_s - t), true);
+            self.full_step(&self.rls.theta, &mut z, u, dt.min(now_s - t), true);
             t += dt;
             if !(z[2].is_finite() && z[2].abs() < MAX_FORECAST_ACCEL_M_S2) {
                 return ConstantAcceleration { jerk_window_s: dt }.propagate(r, start_s, x, now_s);
@@ -221,37 +221,37 @@ impl GridModel {
     fn full_step(
         &self,
         theta: &[f64],
-        z: &GridState,
+        z: &mut GridState,
         u: f64,
         step_s: f64,
         with_constant: bool,
-    ) -> GridState {
+    ) {
+        // In place (a 19-entry copy per step would cost more than the step).
         let (na, nb) = (self.cfg.accel_order, self.cfg.command_order);
-        let mut next = *z;
-        // Shift in the command of this step (element-wise: these are a few entries).
-        for j in (1..nb).rev() {
-            next[3 + na + j] = z[3 + na + j - 1];
-        }
-        next[3 + na] = u;
         let mut d = theta[na] * z[2];
         for i in 0..na {
             d += theta[i] * z[3 + i];
         }
-        for j in 0..nb {
-            d += theta[na + 1 + j] * next[3 + na + j];
+        // The command means with this step's shifted in: [u, C0, C1, …].
+        d += theta[na + 1] * u;
+        for j in 1..nb {
+            d += theta[na + 1 + j] * z[3 + na + j - 1];
         }
         if with_constant {
             d += theta[na + 1 + nb];
         }
-        let (h, v, a) = (z[0], z[1], z[2]);
-        next[0] = h + v * step_s + a * step_s * step_s / 2.0 + d * step_s.powi(3) / 6.0;
-        next[1] = v + a * step_s + d * step_s * step_s / 2.0;
-        next[2] = a + d * step_s;
-        for i in (1..na).rev() {
-            next[3 + i] = z[3 + i - 1];
+        for j in (1..nb).rev() {
+            z[3 + na + j] = z[3 + na + j - 1];
         }
-        next[3] = d;
-        next
+        z[3 + na] = u;
+        let (h, v, a) = (z[0], z[1], z[2]);
+        z[0] = h + v * step_s + a * step_s * step_s / 2.0 + d * step_s.powi(3) / 6.0;
+        z[1] = v + a * step_s + d * step_s * step_s / 2.0;
+        z[2] = a + d * step_s;
+        for i in (1..na).rev() {
+            z[3 + i] = z[3 + i - 1];
+        }
+        z[3] = d;
     }
 }
 

@@ -152,16 +152,23 @@ pub(crate) fn is_finite_state(x: &VerticalState) -> bool {
     x.altitude_m.is_finite() && x.climb_m_s.is_finite() && x.accel_m_s2.is_finite()
 }
 
-/// Pilot commands as a piecewise-constant signal: each value holds from its time on.
+/// Pilot commands as a piecewise-constant signal: each value holds from its time on, with the
+/// running integral at each command time (the forecasts' means without walking the pieces).
 #[derive(Debug, Clone)]
 pub(crate) struct CommandHistory {
     pub(super) commands: VecDeque<(f64, f64)>,
+    /// ∫ u dt from an arbitrary origin to each command's time.
+    integral: VecDeque<f64>,
 }
+
+/// The running integral is rebased past this magnitude (differences of it would lose digits).
+const MAX_COMMAND_INTEGRAL: f64 = 1e4;
 
 impl CommandHistory {
     pub(crate) fn new() -> Self {
         Self {
             commands: VecDeque::new(),
+            integral: VecDeque::new(),
         }
     }
 
@@ -172,15 +179,37 @@ impl CommandHistory {
         // A command for an earlier time rewrites what follows it (a corrected schedule).
         while self.commands.back().is_some_and(|&(t, _)| t >= t_s) {
             self.commands.pop_back();
+            self.integral.pop_back();
         }
+        let integral = match (self.commands.back(), self.integral.back()) {
+            (Some(&(t, u)), Some(&i)) => i + u * (t_s - t),
+            _ => 0.0,
+        };
         self.commands.push_back((t_s, accel_cmd_m_s2));
+        self.integral.push_back(integral);
     }
 
     /// Drops commands no longer needed for times at or after `t_s` (keeps the one in effect).
     pub(crate) fn forget_before(&mut self, t_s: f64) {
         while self.commands.len() > 1 && self.commands.get(1).is_some_and(|&(t, _)| t <= t_s) {
             self.commands.pop_front();
+            self.integral.pop_front();
         }
+        if let Some(&base) = self.integral.front()
+            && base.abs() > MAX_COMMAND_INTEGRAL
+        {
+            self.integral.iter_mut().for_each(|i| *i -= base);
+        }
+    }
+
+    /// The running integral at `t_s`, given `i` = the number of commands at or before it.
+    fn integral_at(&self, i: usize, t_s: f64) -> f64 {
+        if i == 0 {
+            // u = 0 before the first command.
+            return self.integral.front().copied().unwrap_or(0.0);
+        }
+        let (t, u) = self.commands[i - 1];
+        self.integral[i - 1] + u * (t_s - t)
     }
 
     /// The command in effect at `t_s` (0 before the first command: the vehicle's default).
@@ -194,14 +223,15 @@ impl CommandHistory {
         count_at_or_before(&self.commands, t_s)
     }
 
-    /// Reads means over consecutive intervals from `t0_s` on, walking forward (no searches).
+    /// Reads means over consecutive intervals from `t0_s` on, from the running integral.
     pub(crate) fn walker(&self, t0_s: f64) -> CommandWalker<'_> {
         let i = self.count_at_or_before(t0_s);
         CommandWalker {
             commands: self,
-            next: i,
-            value: if i == 0 { 0.0 } else { self.commands[i - 1].1 },
+            count: i,
+            stride: 1,
             t_s: t0_s,
+            integral: self.integral_at(i, t0_s),
         }
     }
 
@@ -226,12 +256,15 @@ impl CommandHistory {
     }
 }
 
-/// A forward-only reader of command means over consecutive intervals.
+/// A forward-only reader of command means over consecutive intervals: the difference of the
+/// running integral at the interval's ends over its length.
 pub(crate) struct CommandWalker<'a> {
     commands: &'a CommandHistory,
-    next: usize,
-    value: f64,
+    /// The number of commands at or before `t_s`, and how far it moved last time.
+    count: usize,
+    stride: usize,
     t_s: f64,
+    integral: f64,
 }
 
 impl CommandWalker<'_> {
@@ -240,25 +273,58 @@ impl CommandWalker<'_> {
         self.mean_until(self.t_s + h_s)
     }
 
+    /// Moves `count` to the number of commands at or before `t_s` (≥ the current one): the last
+    /// stride first (regular command times), else galloping forward.
+    fn advance_count(&mut self, t_s: f64) {
+        let list = &self.commands.commands;
+        let n = list.len();
+        let at_or_before = |i: usize| list[i].0 <= t_s;
+        let i = self.count;
+        if i >= n || !at_or_before(i) {
+            return;
+        }
+        let guess = i + self.stride;
+        let found = if guess <= n && at_or_before(guess - 1) && (guess == n || !at_or_before(guess))
+        {
+            guess
+        } else {
+            // list[lo − 1] ≤ t_s; gallop until list[lo + step − 1] > t_s or the end.
+            let (mut lo, mut step) = (i + 1, 1);
+            while lo + step <= n && at_or_before(lo + step - 1) {
+                lo += step;
+                step *= 2;
+            }
+            let mut hi = (lo + step - 1).min(n);
+            while lo < hi {
+                let mid = lo + (hi - lo) / 2;
+                if at_or_before(mid) {
+                    lo = mid + 1;
+                } else {
+                    hi = mid;
+                }
+            }
+            lo
+        };
+        self.stride = (found - i).max(1);
+        self.count = found;
+    }
+
     /// Mean over [previous end, `t1_s`], then moves there.
     pub(crate) fn mean_until(&mut self, t1_s: f64) -> f64 {
-        let t0 = self.t_s;
-        if t1_s <= t0 {
-            return self.value;
+        let c = self.commands;
+        if t1_s <= self.t_s || t1_s.is_nan() {
+            return if self.count == 0 {
+                0.0
+            } else {
+                c.commands[self.count - 1].1
+            };
         }
-        let list = &self.commands.commands;
-        let mut integral = 0.0;
-        let mut t = t0;
-        while self.next < list.len() && list[self.next].0 < t1_s {
-            let (ti, ui) = list[self.next];
-            integral += self.value * (ti - t);
-            t = ti;
-            self.value = ui;
-            self.next += 1;
-        }
-        integral += self.value * (t1_s - t);
+        self.advance_count(t1_s);
+        let integral = c.integral_at(self.count, t1_s);
+        let mean = (integral - self.integral) / (t1_s - self.t_s);
+        self.integral = integral;
         self.t_s = t1_s;
-        integral / (t1_s - t0)
+        mean
     }
 }
 
@@ -436,6 +502,24 @@ mod tests {
         assert!((w.mean_until(0.5) - (0.5 / 1.5)).abs() < 1e-12);
         assert!((w.mean_until(1.5) - 2.0).abs() < 1e-12);
         assert!((w.mean_until(2.0) - 3.0).abs() < 1e-12);
+        // The walker (running integral) against the piecewise integral on a 1 kHz schedule
+        // with irregular bursts, a rewrite, and rebasing far from the origin.
+        let mut long = CommandHistory::new();
+        for k in 0..3000 {
+            let t = 5000.0 + k as f64 * 0.001 + if k % 97 < 3 { 0.0004 } else { 0.0 };
+            long.push(t, 3.0 * (0.25 * t).sin() + if k % 500 < 250 { 7.0 } else { -7.0 });
+        }
+        long.push(5002.5, 1.0);
+        long.forget_before(5000.5);
+        for (t0, h) in [(5000.9, 0.01), (5001.0003, 0.0107), (5002.45, 0.013), (4999.0, 0.5)] {
+            let mut w = long.walker(t0);
+            let mut t = t0;
+            for _ in 0..20 {
+                let (fast, exact) = (w.mean_over(h), long.mean(t, t + h));
+                assert!((fast - exact).abs() < 1e-9, "[{t}, +{h}]: {fast} vs {exact}");
+                t += h;
+            }
+        }
         c.forget_before(1.2);
         assert_eq!(c.at(1.1), 3.0);
     }
