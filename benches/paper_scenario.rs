@@ -107,7 +107,10 @@ fn main() {
     if let Some(Some(name)) = value_of("--profile") {
         let kind = PredictorKind::parse(&name).expect("a predictor name");
         let s = spec("ucav-a", vec![kind]);
-        println!("{name}: {:.1} ms (truth + {name}, best of 5)", time_run(&s, 5) * 1e3);
+        println!(
+            "{name}: {:.1} ms (truth + {name}, best of 5)",
+            time_run(&s, 5) * 1e3
+        );
         return;
     }
     // `cargo test --all-targets` runs bench binaries without `--bench`: a smoke run only.

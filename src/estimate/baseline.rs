@@ -221,11 +221,7 @@ impl Model for AdaptiveFirstOrder {
         // One step from the previous sample to this one (the usual case): both ends are samples.
         let adjacent = n == 1.0 && r.samples.previous_time_s() == Some(t);
         if self.step_factors.0 != h {
-            self.step_factors = (
-                h,
-                (-w * h).exp(),
-                (-h / self.cfg.forgetting_time_s).exp(),
-            );
+            self.step_factors = (h, (-w * h).exp(), (-h / self.cfg.forgetting_time_s).exp());
         }
         let (_, decay, lambda) = self.step_factors;
         for _ in 0..n as usize {

@@ -295,7 +295,8 @@ impl Observer {
         }
         self.sliding_sampled = m1;
         self.sliding_step_avg = (m1 + 2.0 * m2 + 2.0 * m3 + m4) / 6.0;
-        if self.smoothing.0 != h {
+        // (h repeats up to the rounding of the step's end times)
+        if (self.smoothing.0 - h).abs() > 1e-12 * h || self.smoothing.0.is_nan() {
             self.smoothing = (h, 1.0 - (-h / SLIDING_SMOOTHING_S).exp());
         }
         let w = self.smoothing.1;
@@ -430,6 +431,7 @@ impl Predictor for CausalRbf {
         // f̂, ĝ from their quartic expansion about a reference a_y, renewed when a_y leaves
         // its radius (error ~(|p| ε)⁵/120 relative: below 1e-6 at ε ≤ 0.1 m/s²).
         let mut expansion: Option<(f64, [f64; 5], [f64; 5])> = None;
+        let (h2, h3) = (h * h / 2.0, h * h * h / 6.0);
         let poly = |c: &[f64; 5], e: f64| c[0] + e * (c[1] + e * (c[2] + e * (c[3] + e * c[4])));
         for _ in 0..n as usize {
             let u = walker.mean_over(h);
@@ -447,8 +449,8 @@ impl Predictor for CausalRbf {
             };
             let jerk = f + g * u + sliding;
             x = [
-                x[0] + x[1] * h + x[2] * h * h / 2.0 + jerk * h.powi(3) / 6.0,
-                x[1] + x[2] * h + jerk * h * h / 2.0,
+                x[0] + x[1] * h + x[2] * h2 + jerk * h3,
+                x[1] + x[2] * h + jerk * h2,
                 x[2] + jerk * h,
             ];
         }
@@ -676,12 +678,26 @@ mod tests {
         }
         for a in [-7.0, -2.3, 0.0, 0.4, 3.9] {
             let (ef, eg) = obs.f_g_expansion(a).unwrap();
-            for eps in [-EXPANSION_RADIUS_M_S2, -0.03, 0.0, 0.05, EXPANSION_RADIUS_M_S2] {
+            for eps in [
+                -EXPANSION_RADIUS_M_S2,
+                -0.03,
+                0.0,
+                0.05,
+                EXPANSION_RADIUS_M_S2,
+            ] {
                 let (f, g) = obs.f_g(&[0.0, 0.0, a + eps]);
                 let poly = |c: &[f64; 5]| (0..5).map(|m| c[m] * eps.powi(m as i32)).sum::<f64>();
                 let tol = 1e-6 * (1.0 + f.abs() + g.abs());
-                assert!((poly(&ef) - f).abs() < tol, "a {a} eps {eps}: {} vs {f}", poly(&ef));
-                assert!((poly(&eg) - g).abs() < tol, "a {a} eps {eps}: {} vs {g}", poly(&eg));
+                assert!(
+                    (poly(&ef) - f).abs() < tol,
+                    "a {a} eps {eps}: {} vs {f}",
+                    poly(&ef)
+                );
+                assert!(
+                    (poly(&eg) - g).abs() < tol,
+                    "a {a} eps {eps}: {} vs {g}",
+                    poly(&eg)
+                );
             }
         }
         let paper = Observer::new(&cfg.rbf, BasisKind::Paper, VerticalState::default());

@@ -417,7 +417,12 @@ impl Rls {
             *out = (0..n).map(|j| self.p[i * n + j] * phi[j]).sum();
         }
         let p_phi = &*p_phi;
-        let denom = lambda + phi.iter().zip(p_phi.iter()).map(|(a, b)| a * b).sum::<f64>();
+        let denom = lambda
+            + phi
+                .iter()
+                .zip(p_phi.iter())
+                .map(|(a, b)| a * b)
+                .sum::<f64>();
         let err = y - phi.iter().zip(&self.theta).map(|(a, b)| a * b).sum::<f64>();
         if !(denom.is_finite() && denom > 0.0 && err.is_finite()) {
             return;
@@ -507,16 +512,27 @@ mod tests {
         let mut long = CommandHistory::new();
         for k in 0..3000 {
             let t = 5000.0 + k as f64 * 0.001 + if k % 97 < 3 { 0.0004 } else { 0.0 };
-            long.push(t, 3.0 * (0.25 * t).sin() + if k % 500 < 250 { 7.0 } else { -7.0 });
+            long.push(
+                t,
+                3.0 * (0.25 * t).sin() + if k % 500 < 250 { 7.0 } else { -7.0 },
+            );
         }
         long.push(5002.5, 1.0);
         long.forget_before(5000.5);
-        for (t0, h) in [(5000.9, 0.01), (5001.0003, 0.0107), (5002.45, 0.013), (4999.0, 0.5)] {
+        for (t0, h) in [
+            (5000.9, 0.01),
+            (5001.0003, 0.0107),
+            (5002.45, 0.013),
+            (4999.0, 0.5),
+        ] {
             let mut w = long.walker(t0);
             let mut t = t0;
             for _ in 0..20 {
                 let (fast, exact) = (w.mean_over(h), long.mean(t, t + h));
-                assert!((fast - exact).abs() < 1e-9, "[{t}, +{h}]: {fast} vs {exact}");
+                assert!(
+                    (fast - exact).abs() < 1e-9,
+                    "[{t}, +{h}]: {fast} vs {exact}"
+                );
                 t += h;
             }
         }
