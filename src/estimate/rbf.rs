@@ -89,6 +89,43 @@ impl Basis {
         }
     }
 
+    /// [`Basis::eval`] at `x` given the values `from_phi` at `from` (an RK4 stage near the
+    /// step start): on a_y alone, φ_j(a + ε) = φ_j(a) exp(p_j ε − k ε²), p_j = −2k (a − c_j),
+    /// the exp by its series while every argument is below 1e-2 (truncation under 1e-18).
+    pub(crate) fn eval_near(
+        &self,
+        x: &[f64; 3],
+        from: &[f64; 3],
+        from_phi: &[f64],
+        out: &mut [f64],
+    ) {
+        if self.kind == BasisKind::Normalised {
+            let k = self.inv_two_sigma2;
+            let eps = x[2] - from[2];
+            let n = out.len().min(from_phi.len());
+            let mut args = [0.0; MAX_NEURONS];
+            let mut small = true;
+            for j in 0..n {
+                let z = (-2.0 * k * (from[2] - self.centres[j][2]) - k * eps) * eps;
+                small &= z.abs() <= 1e-2;
+                args[j] = z;
+            }
+            if small {
+                for j in 0..n {
+                    let z = args[j];
+                    let series = 1.0
+                        + z * (1.0
+                            + z * (0.5
+                                + z * (1.0 / 6.0
+                                    + z * (1.0 / 24.0 + z * (1.0 / 120.0 + z / 720.0)))));
+                    out[j] = from_phi[j] * series;
+                }
+                return;
+            }
+        }
+        self.eval(x, out);
+    }
+
     pub(crate) fn peak_activation(&self, x: &VerticalState) -> f64 {
         let mut phi = vec![0.0; self.len()];
         self.eval(&to_array(x), &mut phi);
@@ -218,6 +255,7 @@ impl Observer {
     fn derivative(
         &self,
         s: &[f64; OBS_DIM],
+        phi: &[f64; MAX_NEURONS],
         y: &[f64; 3],
         u: f64,
         fixed_sliding: Option<f64>,
@@ -226,13 +264,11 @@ impl Observer {
         let c = &self.cfg;
         let n = self.n;
         let x = [s[0], s[1], s[2]];
-        let mut phi = [0.0; MAX_NEURONS];
-        self.basis.eval(&x, &mut phi[..n]);
         let w1 = &s[3..3 + n];
         let w2 = &s[3 + n..3 + 2 * n];
         let phi_f = &s[3 + 2 * n..3 + 3 * n];
-        let f_hat: f64 = w1.iter().zip(&phi).map(|(w, p)| w * p).sum();
-        let g_hat: f64 = w2.iter().zip(&phi).map(|(w, p)| w * p).sum();
+        let f_hat: f64 = w1.iter().zip(phi).map(|(w, p)| w * p).sum();
+        let g_hat: f64 = w2.iter().zip(phi).map(|(w, p)| w * p).sum();
         let y_err = y[2] - x[2]; // the scalar ỹ of Eqs. 33–34 is the a_y channel
         let sl = fixed_sliding.unwrap_or_else(|| sliding(c.sign_mode, y_err, c.boundary_layer));
         let minus_v = (c.d1 + c.d2) * sl; // −v1 − v2, Eq. 33
@@ -273,19 +309,43 @@ impl Observer {
         let s0 = &self.state;
         let mut k = [[0.0; OBS_DIM]; 4];
         let mut stage = [0.0; OBS_DIM];
-        let m1 = self.derivative(s0, y0, u0, fixed, &mut k[0]);
+        // The basis at the step start, then at each stage from it (the stages are close).
+        let n = self.n;
+        let x0 = [s0[0], s0[1], s0[2]];
+        let mut phi0 = [0.0; MAX_NEURONS];
+        self.basis.eval(&x0, &mut phi0[..n]);
+        let mut phi = [0.0; MAX_NEURONS];
+        let m1 = self.derivative(s0, &phi0, y0, u0, fixed, &mut k[0]);
         for i in 0..dim {
             stage[i] = s0[i] + h / 2.0 * k[0][i];
         }
-        let m2 = self.derivative(&stage, &y_mid, um, fixed, &mut k[1]);
+        self.basis.eval_near(
+            &[stage[0], stage[1], stage[2]],
+            &x0,
+            &phi0[..n],
+            &mut phi[..n],
+        );
+        let m2 = self.derivative(&stage, &phi, &y_mid, um, fixed, &mut k[1]);
         for i in 0..dim {
             stage[i] = s0[i] + h / 2.0 * k[1][i];
         }
-        let m3 = self.derivative(&stage, &y_mid, um, fixed, &mut k[2]);
+        self.basis.eval_near(
+            &[stage[0], stage[1], stage[2]],
+            &x0,
+            &phi0[..n],
+            &mut phi[..n],
+        );
+        let m3 = self.derivative(&stage, &phi, &y_mid, um, fixed, &mut k[2]);
         for i in 0..dim {
             stage[i] = s0[i] + h * k[2][i];
         }
-        let m4 = self.derivative(&stage, y1, u1, fixed, &mut k[3]);
+        self.basis.eval_near(
+            &[stage[0], stage[1], stage[2]],
+            &x0,
+            &phi0[..n],
+            &mut phi[..n],
+        );
+        let m4 = self.derivative(&stage, &phi, y1, u1, fixed, &mut k[3]);
         let mut next = stage;
         for i in 0..dim {
             next[i] = s0[i] + h / 6.0 * (k[0][i] + 2.0 * k[1][i] + 2.0 * k[2][i] + k[3][i]);
@@ -663,6 +723,33 @@ mod tests {
             0.0
         );
         assert!(Basis::new(&cfg.rbf, BasisKind::Normalised).peak_activation(&x) > 0.5);
+    }
+
+    /// The stage basis from the step start's values equals the direct Gaussians to rounding
+    /// (small offsets: the series) and falls back to them for large offsets and the paper basis.
+    #[test]
+    fn basis_near_a_point_equals_the_direct_gaussians() {
+        let cfg = EstimatorConfig::default();
+        for kind in [BasisKind::Normalised, BasisKind::Paper] {
+            let basis = Basis::new(&cfg.rbf, kind);
+            let n = basis.len();
+            for (from, eps) in [(0.3, 1e-4), (-5.9, -3e-3), (2.0, 0.02), (7.5, 0.8)] {
+                let x0 = [10.0, -1.0, from];
+                let x = [10.1, -1.0, from + eps];
+                let (mut phi0, mut near, mut direct) = ([0.0; 7], [0.0; 7], [0.0; 7]);
+                basis.eval(&x0, &mut phi0[..n]);
+                basis.eval_near(&x, &x0, &phi0[..n], &mut near[..n]);
+                basis.eval(&x, &mut direct[..n]);
+                for j in 0..n {
+                    assert!(
+                        (near[j] - direct[j]).abs() <= 1e-14 * direct[j] + 1e-300,
+                        "{kind:?} a {from} eps {eps} j {j}: {} vs {}",
+                        near[j],
+                        direct[j]
+                    );
+                }
+            }
+        }
     }
 
     /// The quartic expansion of f̂, ĝ used by `rbf`'s forward model matches the Gaussians
