@@ -356,7 +356,7 @@ impl Observer {
         self.sliding_sampled = m1;
         self.sliding_step_avg = (m1 + 2.0 * m2 + 2.0 * m3 + m4) / 6.0;
         // (h repeats up to the rounding of the step's end times)
-        if (self.smoothing.0 - h).abs() > 1e-12 * h || self.smoothing.0.is_nan() {
+        if (self.smoothing.0 - h).abs() > 1e-9 * h || self.smoothing.0.is_nan() {
             self.smoothing = (h, 1.0 - (-h / SLIDING_SMOOTHING_S).exp());
         }
         let w = self.smoothing.1;
