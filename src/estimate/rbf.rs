@@ -492,22 +492,29 @@ impl Predictor for CausalRbf {
         // its radius (error ~(|p| ε)⁵/120 relative: below 1e-6 at ε ≤ 0.1 m/s²).
         let mut expansion: Option<(f64, [f64; 5], [f64; 5])> = None;
         let (h2, h3) = (h * h / 2.0, h * h * h / 6.0);
-        let poly = |c: &[f64; 5], e: f64| c[0] + e * (c[1] + e * (c[2] + e * (c[3] + e * c[4])));
         for _ in 0..n as usize {
             let u = walker.mean_over(h);
-            let (f, g) = match expansion {
-                Some((a_ref, ef, eg)) if (x[2] - a_ref).abs() <= EXPANSION_RADIUS_M_S2 => {
-                    (poly(&ef, x[2] - a_ref), poly(&eg, x[2] - a_ref))
+            let near =
+                expansion.filter(|(a_ref, _, _)| (x[2] - a_ref).abs() <= EXPANSION_RADIUS_M_S2);
+            let jerk = match near {
+                Some((a_ref, ef, eg)) => {
+                    // f̂ + ĝ u as one quartic (coefficients off the step-to-step chain), Estrin.
+                    let c: [f64; 5] = std::array::from_fn(|m| ef[m] + eg[m] * u);
+                    let e = x[2] - a_ref;
+                    let e2 = e * e;
+                    (c[0] + c[1] * e) + e2 * ((c[2] + c[3] * e) + e2 * c[4]) + sliding
                 }
-                _ => match obs.f_g_expansion(x[2]) {
-                    Some((ef, eg)) => {
-                        expansion = Some((x[2], ef, eg));
-                        (ef[0], eg[0])
-                    }
-                    None => obs.f_g(&x),
-                },
+                None => {
+                    let (f, g) = match obs.f_g_expansion(x[2]) {
+                        Some((ef, eg)) => {
+                            expansion = Some((x[2], ef, eg));
+                            (ef[0], eg[0])
+                        }
+                        None => obs.f_g(&x),
+                    };
+                    f + g * u + sliding
+                }
             };
-            let jerk = f + g * u + sliding;
             x = [
                 x[0] + x[1] * h + x[2] * h2 + jerk * h3,
                 x[1] + x[2] * h + jerk * h2,
