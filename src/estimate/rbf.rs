@@ -72,20 +72,58 @@ impl Basis {
             uniform.eval(x[2], &mut out[..n]);
             return;
         }
-        for (o, c) in out.iter_mut().zip(&self.centres) {
-            let d2 = match self.kind {
-                BasisKind::Paper => {
-                    (x[0] - c[0]).powi(2) + (x[1] - c[1]).powi(2) + (x[2] - c[2]).powi(2)
-                }
-                BasisKind::Normalised => (x[2] - c[2]).powi(2),
-            };
-            let arg = -d2 * self.inv_two_sigma2;
-            // The paper's basis far from its centres: skip exp where it is exactly 0.
-            *o = if arg < EXP_UNDERFLOW_ARG {
+        let gaussian = |arg: f64| {
+            if arg < EXP_UNDERFLOW_ARG {
                 0.0
             } else {
                 arg.exp()
-            };
+            }
+        };
+        if out.len() > MAX_NEURONS {
+            for (o, c) in out.iter_mut().zip(&self.centres) {
+                *o = gaussian(-self.distance2(x, c) * self.inv_two_sigma2);
+            }
+            return;
+        }
+        let mut args = [0.0; MAX_NEURONS];
+        let mut peak = f64::NEG_INFINITY;
+        for ((a, c), _) in args.iter_mut().zip(&self.centres).zip(out.iter()) {
+            *a = -self.distance2(x, c) * self.inv_two_sigma2;
+            peak = peak.max(*a);
+        }
+        // The paper's basis far from its centres: every Gaussian is exactly 0, no exp at all
+        // (checked first: a per-neuron branch may be compiled into an unconditional exp).
+        if peak < EXP_UNDERFLOW_ARG {
+            out.iter_mut().for_each(|o| *o = 0.0);
+            return;
+        }
+        for (o, &arg) in out.iter_mut().zip(&args) {
+            *o = gaussian(arg);
+        }
+    }
+
+    /// The distance from `x` to the nearest centre (in the basis's own metric).
+    fn nearest_centre_distance(&self, x: &[f64; 3]) -> f64 {
+        self.centres
+            .iter()
+            .map(|c| self.distance2(x, c))
+            .fold(f64::INFINITY, f64::min)
+            .sqrt()
+    }
+
+    /// True when every Gaussian is exactly 0 (exp underflows, with a margin for rounding)
+    /// at every point within `radius` of a point `nearest` away from the nearest centre.
+    fn zero_within(&self, nearest: f64, radius: f64) -> bool {
+        let r = nearest - radius;
+        r > 0.0 && r * r * self.inv_two_sigma2 > -EXP_UNDERFLOW_ARG + 4.0
+    }
+
+    fn distance2(&self, x: &[f64; 3], c: &[f64; 3]) -> f64 {
+        match self.kind {
+            BasisKind::Paper => {
+                (x[0] - c[0]).powi(2) + (x[1] - c[1]).powi(2) + (x[2] - c[2]).powi(2)
+            }
+            BasisKind::Normalised => (x[2] - c[2]).powi(2),
         }
     }
 
@@ -173,6 +211,14 @@ pub(crate) struct Observer {
     smoothing: (f64, f64),
 }
 
+/// What one observer step integrates with: per RK4 stage the measurement and the command.
+struct StepInputs {
+    h: f64,
+    y: [[f64; 3]; 4],
+    u: [f64; 4],
+    fixed: Option<f64>,
+}
+
 /// Smoothing time of the sliding term handed to the forward model.
 const SLIDING_SMOOTHING_S: f64 = 0.1;
 
@@ -249,18 +295,19 @@ impl Observer {
         }
     }
 
-    /// Derivative of the observer state into `d` (its first 3 + 3n entries); `y` is the
-    /// measurement, `fixed_sliding` the sampled sliding weight (trap mode). Returns this
-    /// stage's −v1 − v2.
+    /// Derivative of the observer state into `d` (its first 3 + 3n entries, or x̂'s alone
+    /// without `neurons`) at RK4 stage `stage` of `inputs` (the measurement, the command, the
+    /// sampled sliding weight of the trap mode). Returns this stage's −v1 − v2.
     fn derivative(
         &self,
         s: &[f64; OBS_DIM],
         phi: &[f64; MAX_NEURONS],
-        y: &[f64; 3],
-        u: f64,
-        fixed_sliding: Option<f64>,
+        inputs: &StepInputs,
+        stage: usize,
+        neurons: bool,
         d: &mut [f64; OBS_DIM],
     ) -> f64 {
+        let (y, u, fixed_sliding) = (&inputs.y[stage], inputs.u[stage], inputs.fixed);
         let c = &self.cfg;
         let n = self.n;
         let x = [s[0], s[1], s[2]];
@@ -276,6 +323,9 @@ impl Observer {
         d[0] = x[1] + c.gamma[0] * (y[0] - x[0]);
         d[1] = x[2] + c.gamma[1] * (y[1] - x[1]);
         d[2] = f_hat + g_hat * u + minus_v + c.gamma[2] * y_err;
+        if !neurons {
+            return minus_v;
+        }
         let (leak1, leak2) = (c.kappa * c.f1 * y_err.abs(), c.kappa * c.f2 * y_err.abs());
         let (gain1, gain2) = (c.f1 * y_err, c.f2 * y_err * u);
         for j in 0..n {
@@ -285,6 +335,55 @@ impl Observer {
             d[3 + 2 * n + j] = -c.regressor_filter_pole * phi_f[j] + phi[j];
         }
         minus_v
+    }
+
+    /// The RK4 step over the first `dim` entries of the state (3: x̂ alone, valid only while
+    /// the network is dormant; None if a Gaussian is not 0 then). Returns the next state and
+    /// each stage's −v1 − v2.
+    fn rk4(&self, inp: &StepInputs, dim: usize) -> Option<([f64; OBS_DIM], [f64; 4])> {
+        let n = self.n;
+        let h = inp.h;
+        let s0 = &self.state;
+        let x0 = [s0[0], s0[1], s0[2]];
+        let mut k = [[0.0; OBS_DIM]; 4];
+        let mut stage = *s0;
+        let mut m = [0.0; 4];
+        // The basis at the step start, then at each stage from it (the stages are close).
+        let mut phi0 = [0.0; MAX_NEURONS];
+        // A dormant network far from every centre: the stages (closer to x̂ than that
+        // distance allows a Gaussian to appear) need no evaluation.
+        let nearest = if dim == 3 {
+            self.basis.nearest_centre_distance(&x0)
+        } else {
+            0.0
+        };
+        if !self.basis.zero_within(nearest, 0.0) {
+            self.basis.eval(&x0, &mut phi0[..n]);
+        }
+        let mut phi = phi0;
+        let weights = [0.0, 0.5, 0.5, 1.0];
+        for i in 0..4 {
+            if i > 0 {
+                for e in 0..dim {
+                    stage[e] = s0[e] + weights[i] * h * k[i - 1][e];
+                }
+                let x = [stage[0], stage[1], stage[2]];
+                // (the L1 norm bounds the distance moved without a square root)
+                let moved = (x[0] - x0[0]).abs() + (x[1] - x0[1]).abs() + (x[2] - x0[2]).abs();
+                if !self.basis.zero_within(nearest, moved) {
+                    self.basis.eval_near(&x, &x0, &phi0[..n], &mut phi[..n]);
+                }
+            }
+            if dim == 3 && phi[..n].iter().any(|&p| p != 0.0) {
+                return None;
+            }
+            m[i] = self.derivative(&stage, &phi, inp, i, dim > 3, &mut k[i]);
+        }
+        let mut next = *s0;
+        for e in 0..dim {
+            next[e] = s0[e] + h / 6.0 * (k[0][e] + 2.0 * k[1][e] + 2.0 * k[2][e] + k[3][e]);
+        }
+        Some((next, m))
     }
 
     /// One RK4 step of length `h`; `y0`/`y1` the measurement at the step's ends (linear between),
@@ -303,53 +402,25 @@ impl Observer {
         ];
         let fixed = (self.cfg.sign_mode == SignMode::Sampled)
             .then(|| sliding(SignMode::Sampled, y0[2] - self.state[2], 1.0));
-        let (u0, um, u1) = (u_at(0.0), u_at(h / 2.0), u_at(h));
-        // Only x̂ and the n entries of W1, W2, Φ̄ move; the rest stay exactly 0.
+        let inputs = StepInputs {
+            h,
+            y: [*y0, y_mid, y_mid, *y1],
+            u: [u_at(0.0), u_at(h / 2.0), u_at(h / 2.0), u_at(h)],
+            fixed,
+        };
+        // Only x̂ and the n entries of W1, W2, Φ̄ move; the rest stay exactly 0. A network
+        // with every entry 0 whose Gaussians are all 0 at every stage (the paper's basis far
+        // from its centres) stays exactly 0: then only x̂ needs integrating.
         let dim = 3 + 3 * self.n;
-        let s0 = &self.state;
-        let mut k = [[0.0; OBS_DIM]; 4];
-        let mut stage = [0.0; OBS_DIM];
-        // The basis at the step start, then at each stage from it (the stages are close).
-        let n = self.n;
-        let x0 = [s0[0], s0[1], s0[2]];
-        let mut phi0 = [0.0; MAX_NEURONS];
-        self.basis.eval(&x0, &mut phi0[..n]);
-        let mut phi = [0.0; MAX_NEURONS];
-        let m1 = self.derivative(s0, &phi0, y0, u0, fixed, &mut k[0]);
-        for i in 0..dim {
-            stage[i] = s0[i] + h / 2.0 * k[0][i];
-        }
-        self.basis.eval_near(
-            &[stage[0], stage[1], stage[2]],
-            &x0,
-            &phi0[..n],
-            &mut phi[..n],
-        );
-        let m2 = self.derivative(&stage, &phi, &y_mid, um, fixed, &mut k[1]);
-        for i in 0..dim {
-            stage[i] = s0[i] + h / 2.0 * k[1][i];
-        }
-        self.basis.eval_near(
-            &[stage[0], stage[1], stage[2]],
-            &x0,
-            &phi0[..n],
-            &mut phi[..n],
-        );
-        let m3 = self.derivative(&stage, &phi, &y_mid, um, fixed, &mut k[2]);
-        for i in 0..dim {
-            stage[i] = s0[i] + h * k[2][i];
-        }
-        self.basis.eval_near(
-            &[stage[0], stage[1], stage[2]],
-            &x0,
-            &phi0[..n],
-            &mut phi[..n],
-        );
-        let m4 = self.derivative(&stage, &phi, y1, u1, fixed, &mut k[3]);
-        let mut next = stage;
-        for i in 0..dim {
-            next[i] = s0[i] + h / 6.0 * (k[0][i] + 2.0 * k[1][i] + 2.0 * k[2][i] + k[3][i]);
-        }
+        let dormant = self.state[3..dim].iter().all(|&v| v == 0.0);
+        let (next, m) = match dormant.then(|| self.rk4(&inputs, 3)).flatten() {
+            Some(result) => result,
+            None => match self.rk4(&inputs, dim) {
+                Some(result) => result,
+                None => return,
+            },
+        };
+        let (m1, m2, m3, m4) = (m[0], m[1], m[2], m[3]);
         if next[..dim].iter().all(|v| v.is_finite()) {
             self.state[..dim].copy_from_slice(&next[..dim]);
         }
@@ -757,6 +828,39 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The x̂-only step of a dormant network (zero weights, every Gaussian 0: the paper's
+    /// basis at 8000 m) equals the full step bit for bit; near the centres it is refused.
+    #[test]
+    fn dormant_network_step_equals_the_full_step() {
+        let cfg = EstimatorConfig::default();
+        let inputs = StepInputs {
+            h: 0.001,
+            y: [
+                [8000.2, 0.4, 0.3],
+                [8000.2, 0.4, 0.35],
+                [8000.2, 0.4, 0.35],
+                [8000.3, 0.4, 0.4],
+            ],
+            u: [1.0, 1.1, 1.1, 1.2],
+            fixed: None,
+        };
+        let far = VerticalState {
+            altitude_m: 8000.0,
+            climb_m_s: 0.5,
+            accel_m_s2: 0.1,
+        };
+        let obs = Observer::new(&cfg.rbf, BasisKind::Paper, far);
+        let dim = 3 + 3 * obs.n;
+        let (x_only, m_only) = obs.rk4(&inputs, 3).expect("dormant far from the centres");
+        let (full, m_full) = obs.rk4(&inputs, dim).unwrap();
+        assert_eq!(x_only[..dim], full[..dim]);
+        assert_eq!(m_only, m_full);
+        let near = Observer::new(&cfg.rbf, BasisKind::Paper, VerticalState::default());
+        let mut inputs = inputs;
+        inputs.y = [[0.0; 3]; 4];
+        assert!(near.rk4(&inputs, 3).is_none());
     }
 
     /// The quartic expansion of f̂, ĝ used by `rbf`'s forward model matches the Gaussians
