@@ -340,12 +340,15 @@ impl Observer {
     /// The RK4 step over the first `dim` entries of the state (3: x̂ alone, valid only while
     /// the network is dormant; None if a Gaussian is not 0 then). Returns the next state and
     /// each stage's −v1 − v2.
-    fn rk4(&self, inp: &StepInputs, dim: usize) -> Option<([f64; OBS_DIM], [f64; 4])> {
+    fn rk4(&self, inp: &StepInputs, dim: usize, next: &mut [f64; OBS_DIM]) -> Option<[f64; 4]> {
         let n = self.n;
         let h = inp.h;
         let s0 = &self.state;
         let x0 = [s0[0], s0[1], s0[2]];
-        let mut k = [[0.0; OBS_DIM]; 4];
+        // The current stage's derivative and the running k1 + 2 k2 + 2 k3 + k4 (summed in
+        // that order, as the formula reads).
+        let mut k = [0.0; OBS_DIM];
+        let mut sum = [0.0; OBS_DIM];
         let mut stage = *s0;
         let mut m = [0.0; 4];
         // The basis at the step start, then at each stage from it (the stages are close).
@@ -365,7 +368,7 @@ impl Observer {
         for i in 0..4 {
             if i > 0 {
                 for e in 0..dim {
-                    stage[e] = s0[e] + weights[i] * h * k[i - 1][e];
+                    stage[e] = s0[e] + weights[i] * h * k[e];
                 }
                 let x = [stage[0], stage[1], stage[2]];
                 // (the L1 norm bounds the distance moved without a square root)
@@ -377,13 +380,16 @@ impl Observer {
             if dim == 3 && phi[..n].iter().any(|&p| p != 0.0) {
                 return None;
             }
-            m[i] = self.derivative(&stage, &phi, inp, i, dim > 3, &mut k[i]);
+            m[i] = self.derivative(&stage, &phi, inp, i, dim > 3, &mut k);
+            let factor = if i == 1 || i == 2 { 2.0 } else { 1.0 };
+            for e in 0..dim {
+                sum[e] = if i == 0 { k[e] } else { sum[e] + factor * k[e] };
+            }
         }
-        let mut next = *s0;
         for e in 0..dim {
-            next[e] = s0[e] + h / 6.0 * (k[0][e] + 2.0 * k[1][e] + 2.0 * k[2][e] + k[3][e]);
+            next[e] = s0[e] + h / 6.0 * sum[e];
         }
-        Some((next, m))
+        Some(m)
     }
 
     /// One RK4 step of length `h`; `y0`/`y1` the measurement at the step's ends (linear between),
@@ -413,10 +419,11 @@ impl Observer {
         // from its centres) stays exactly 0: then only x̂ needs integrating.
         let dim = 3 + 3 * self.n;
         let dormant = self.state[3..dim].iter().all(|&v| v == 0.0);
-        let (next, m) = match dormant.then(|| self.rk4(&inputs, 3)).flatten() {
-            Some(result) => result,
-            None => match self.rk4(&inputs, dim) {
-                Some(result) => result,
+        let mut next = self.state;
+        let m = match dormant.then(|| self.rk4(&inputs, 3, &mut next)).flatten() {
+            Some(m) => m,
+            None => match self.rk4(&inputs, dim, &mut next) {
+                Some(m) => m,
                 None => return,
             },
         };
@@ -853,14 +860,18 @@ mod tests {
         };
         let obs = Observer::new(&cfg.rbf, BasisKind::Paper, far);
         let dim = 3 + 3 * obs.n;
-        let (x_only, m_only) = obs.rk4(&inputs, 3).expect("dormant far from the centres");
-        let (full, m_full) = obs.rk4(&inputs, dim).unwrap();
+        let (mut x_only, mut full) = (obs.state, obs.state);
+        let m_only = obs
+            .rk4(&inputs, 3, &mut x_only)
+            .expect("dormant far from the centres");
+        let m_full = obs.rk4(&inputs, dim, &mut full).unwrap();
         assert_eq!(x_only[..dim], full[..dim]);
         assert_eq!(m_only, m_full);
         let near = Observer::new(&cfg.rbf, BasisKind::Paper, VerticalState::default());
         let mut inputs = inputs;
         inputs.y = [[0.0; 3]; 4];
-        assert!(near.rk4(&inputs, 3).is_none());
+        let mut next = near.state;
+        assert!(near.rk4(&inputs, 3, &mut next).is_none());
     }
 
     /// The quartic expansion of f̂, ĝ used by `rbf`'s forward model matches the Gaussians
