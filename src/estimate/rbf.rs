@@ -367,8 +367,9 @@ impl Observer {
         let weights = [0.0, 0.5, 0.5, 1.0];
         for i in 0..4 {
             if i > 0 {
+                let step = weights[i] * h;
                 for e in 0..dim {
-                    stage[e] = s0[e] + weights[i] * h * k[e];
+                    stage[e] = s0[e] + step * k[e];
                 }
                 let x = [stage[0], stage[1], stage[2]];
                 // (the L1 norm bounds the distance moved without a square root)
@@ -381,9 +382,13 @@ impl Observer {
                 return None;
             }
             m[i] = self.derivative(&stage, &phi, inp, i, dim > 3, &mut k);
-            let factor = if i == 1 || i == 2 { 2.0 } else { 1.0 };
-            for e in 0..dim {
-                sum[e] = if i == 0 { k[e] } else { sum[e] + factor * k[e] };
+            if i == 0 {
+                sum[..dim].copy_from_slice(&k[..dim]);
+            } else {
+                let factor = if i == 3 { 1.0 } else { 2.0 };
+                for e in 0..dim {
+                    sum[e] += factor * k[e];
+                }
             }
         }
         for e in 0..dim {
@@ -570,22 +575,23 @@ impl Predictor for CausalRbf {
         // its radius (error ~(|p| ε)⁵/120 relative: below 1e-6 at ε ≤ 0.1 m/s²).
         let mut expansion: Option<(f64, [f64; 5], [f64; 5])> = None;
         let (h2, h3) = (h * h / 2.0, h * h * h / 6.0);
+        // Inside the radius a_y is carried as a_ref + e: the step-to-step chain is then
+        // e → quartic → e (the rest hangs off it).
+        let mut e: f64 = 0.0;
         for _ in 0..n as usize {
             let u = walker.mean_over(h);
-            let near =
-                expansion.filter(|(a_ref, _, _)| (x[2] - a_ref).abs() <= EXPANSION_RADIUS_M_S2);
-            let jerk = match near {
-                Some((a_ref, ef, eg)) => {
-                    // f̂ + ĝ u as one quartic (coefficients off the step-to-step chain), Estrin.
+            let jerk = match expansion {
+                Some((_, ef, eg)) if e.abs() <= EXPANSION_RADIUS_M_S2 => {
+                    // f̂ + ĝ u − v̄ as one quartic (coefficients off the chain), Estrin form.
                     let c: [f64; 5] = std::array::from_fn(|m| ef[m] + eg[m] * u);
-                    let e = x[2] - a_ref;
                     let e2 = e * e;
-                    (c[0] + c[1] * e) + e2 * ((c[2] + c[3] * e) + e2 * c[4]) + sliding
+                    ((c[0] + sliding) + c[1] * e) + e2 * ((c[2] + c[3] * e) + e2 * c[4])
                 }
-                None => {
+                _ => {
                     let (f, g) = match obs.f_g_expansion(x[2]) {
                         Some((ef, eg)) => {
                             expansion = Some((x[2], ef, eg));
+                            e = 0.0;
                             (ef[0], eg[0])
                         }
                         None => obs.f_g(&x),
@@ -593,11 +599,15 @@ impl Predictor for CausalRbf {
                     f + g * u + sliding
                 }
             };
-            x = [
-                x[0] + x[1] * h + x[2] * h2 + jerk * h3,
-                x[1] + x[2] * h + jerk * h2,
-                x[2] + jerk * h,
-            ];
+            x[0] += x[1] * h + x[2] * h2 + jerk * h3;
+            x[1] += x[2] * h + jerk * h2;
+            match expansion {
+                Some((a_ref, _, _)) => {
+                    e += jerk * h;
+                    x[2] = a_ref + e;
+                }
+                None => x[2] += jerk * h,
+            }
         }
         let forward = from_array(&x);
         // Eq. 36's K (ȳ − x̂(t − τ)) with x̂ the predictor's own earlier output for time s.
