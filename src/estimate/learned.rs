@@ -5,7 +5,7 @@
 
 use super::baseline::{AdaptiveFirstOrder, ConstantAcceleration, Hold, Model, Received};
 use super::config::{EstimatorConfig, LearnedConfig};
-use super::stream::{Rls, from_array, to_array};
+use super::stream::{CommandWalker, Rls, from_array, to_array};
 use super::{Predictor, PredictorDiagnostics, PredictorKind, VerticalState};
 
 /// a_y on a grid of step Δ: the slope d_k = (a_k − a_{k−1})/Δ follows
@@ -165,9 +165,10 @@ impl Model for GridModel {
             return x;
         }
         let dt = self.step_s;
-        let mut z = self.start_state(r, start_s, &x, true);
+        let nb = self.cfg.command_order;
+        let mut walker = r.commands.walker(start_s - nb as f64 * dt);
+        let mut z = self.start_state(r, start_s, &x, &mut walker);
         let mut t = start_s;
-        let mut walker = r.commands.walker(start_s);
         while t < now_s {
             let u = walker.mean_until(t + dt);
             self.full_step(&self.rls.theta, &mut z, u, dt.min(now_s - t), true);
@@ -192,25 +193,23 @@ impl GridModel {
         r: &Received,
         start_s: f64,
         x: &VerticalState,
-        with_commands: bool,
+        commands: &mut CommandWalker<'_>,
     ) -> GridState {
         let dt = self.step_s;
         let (na, nb) = (self.cfg.accel_order, self.cfg.command_order);
-        let accel_at = |t: f64| r.samples.at(t).map_or(x.accel_m_s2, |s| s.accel_m_s2);
         let mut z = [0.0; 3 + 2 * MAX_ORDER];
         z[..3].copy_from_slice(&to_array(x));
+        let mut earlier = [0.0; MAX_ORDER];
+        r.samples
+            .accel_back_from(start_s, dt, &mut earlier[..na], x.accel_m_s2);
         let mut later = x.accel_m_s2;
         for j in 0..na {
-            let earlier = accel_at(start_s - (j + 1) as f64 * dt);
-            z[3 + j] = (later - earlier) / dt;
-            later = earlier;
+            z[3 + j] = (later - earlier[j]) / dt;
+            later = earlier[j];
         }
-        if with_commands {
-            // Oldest first with one walker (means over [s − (j+1)Δ, s − jΔ]).
-            let mut walker = r.commands.walker(start_s - nb as f64 * dt);
-            for j in (0..nb).rev() {
-                z[3 + na + j] = walker.mean_until(start_s - j as f64 * dt);
-            }
+        // Oldest first (means over [s − (j+1)Δ, s − jΔ]); the walker ends at `start_s`.
+        for j in (0..nb).rev() {
+            z[3 + na + j] = commands.mean_until(start_s - j as f64 * dt);
         }
         z
     }

@@ -92,6 +92,35 @@ impl SampleHistory {
         Some(lerp_state(&x0, &x1, w))
     }
 
+    /// a_y of [`SampleHistory::at`] at `t_s − (j+1)·step_s` for each `out[j]`, by one walk back
+    /// from the newest sample (the learned forecast's start); `missing` if there are none.
+    pub(crate) fn accel_back_from(&self, t_s: f64, step_s: f64, out: &mut [f64], missing: f64) {
+        let n = self.samples.len();
+        // i: the number of samples at or before the current query time (as `at` finds it).
+        let mut i = n;
+        for (j, o) in out.iter_mut().enumerate() {
+            let t = t_s - (j + 1) as f64 * step_s;
+            let mut walked = 0;
+            while i > 0 && self.samples[i - 1].0 > t && walked < 64 {
+                i -= 1;
+                walked += 1;
+            }
+            if i > 0 && self.samples[i - 1].0 > t {
+                i = self.count_at_or_before(t);
+            }
+            *o = match (i, self.samples.front(), self.samples.back()) {
+                (_, None, _) | (_, _, None) => missing,
+                (_, Some(&(t_first, first)), _) if t <= t_first => first.accel_m_s2,
+                (_, _, Some(&(t_last, last))) if t >= t_last => last.accel_m_s2,
+                (i, _, _) => {
+                    let (t0, x0) = self.samples[i - 1];
+                    let (t1, x1) = self.samples[i];
+                    lerp_state(&x0, &x1, (t - t0) / (t1 - t0)).accel_m_s2
+                }
+            };
+        }
+    }
+
     /// The gap between the samples that bracket `t_s` (0 outside the history).
     pub(crate) fn gap_around_s(&self, t_s: f64) -> f64 {
         let i = self.count_at_or_before(t_s);
@@ -473,6 +502,33 @@ mod tests {
         assert_eq!(h.at(0.0).unwrap(), state(1.0));
         assert_eq!(h.at(9.0).unwrap(), state(3.0));
         assert!(!h.push(f64::NAN, state(1.0)));
+    }
+
+    #[test]
+    fn backward_walk_reads_like_at() {
+        let mut h = SampleHistory::new(100.0);
+        let mut out = [0.0; 5];
+        h.accel_back_from(1.0, 0.01, &mut out, 7.0);
+        assert_eq!(out, [7.0; 5]);
+        for k in 0..400 {
+            let t = k as f64 * 0.001 + if k % 9 == 0 { 0.0003 } else { 0.0 };
+            let a = (5.0 * t).sin();
+            h.push(
+                t,
+                VerticalState {
+                    accel_m_s2: a,
+                    ..state(a)
+                },
+            );
+        }
+        h.push(0.9, state(2.0)); // a gap before the newest sample
+        for (start, step) in [(0.9, 0.01), (0.3997, 0.0013), (0.02, 0.01), (5.0, 0.3)] {
+            h.accel_back_from(start, step, &mut out, f64::NAN);
+            for (j, &a) in out.iter().enumerate() {
+                let expect = h.at(start - (j + 1) as f64 * step).unwrap().accel_m_s2;
+                assert_eq!(a, expect, "start {start} step {step} j {j}");
+            }
+        }
     }
 
     #[test]
