@@ -478,6 +478,58 @@ mod tests {
         assert!(b.abs() < 0.05, "b = {b}");
     }
 
+    /// `smith` through the Predictor interface at gateway-like times (irregular telemetry,
+    /// late and out-of-order samples, commands at their own rate, a clock jump back, an hour
+    /// of silence) answers what the direct integration from the newest sample answers.
+    #[test]
+    fn smith_form_predictor_matches_direct_integration_at_irregular_times() {
+        let cfg = cfg();
+        let mut p = predictor(PredictorKind::Smith);
+        let mut direct = Received::new(2.6);
+        let model = FixedFirstOrder::new(cfg.smith.time_constant_s);
+        // A deterministic irregular schedule from a linear congruential sequence.
+        let mut seed: u64 = 12345;
+        let mut next = move || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let (mut t, mut worst) = (0.0, 0.0f64);
+        for k in 0..4000 {
+            t += 0.002 + 0.03 * next();
+            if k == 2500 {
+                t += 3600.0;
+            }
+            if next() < 0.6 {
+                let u = 3.0 * (0.4 * t).sin();
+                p.on_command(t, u);
+                direct.commands.push(t, u);
+            }
+            if next() < 0.7 {
+                let s = t - 0.1 - 0.4 * next();
+                let x = cubic(s);
+                p.on_sample(s, x);
+                direct.push_sample(s, x);
+            }
+            // Mostly now, sometimes a little back (a clock stepping back), sometimes ahead.
+            let now = t + 0.05 * (next() - 0.3);
+            let fast = p.predict(now);
+            let expect = match direct.samples.newest() {
+                Some((s, x)) => model.propagate(&direct, s, x, direct.horizon_end(s, now)),
+                None => VerticalState::default(),
+            };
+            for (a, b) in [
+                (fast.altitude_m, expect.altitude_m),
+                (fast.climb_m_s, expect.climb_m_s),
+                (fast.accel_m_s2, expect.accel_m_s2),
+            ] {
+                worst = worst.max((a - b).abs() / (1.0 + b.abs()));
+            }
+        }
+        assert!(worst < 1e-9, "largest relative difference {worst}");
+    }
+
     #[test]
     fn stale_telemetry_is_held_at_the_horizon_not_extrapolated_forever() {
         for kind in super::super::PredictorKind::ALL
