@@ -3,7 +3,8 @@
 //! propagates a start state over the delay window; [`ModelPredictor`] wraps one as a predictor.
 
 use super::config::{AdaptiveSmithConfig, EstimatorConfig};
-use super::stream::{CommandHistory, Rls, SampleHistory, integrate_accel_model};
+use super::smith_form::{FirstOrderModel, SmithForecast, propagate_exact};
+use super::stream::{CommandHistory, Rls, SampleHistory};
 use super::{Predictor, PredictorDiagnostics, PredictorKind, VerticalState};
 
 /// What a causal predictor has received: samples and commands.
@@ -51,6 +52,12 @@ pub(crate) trait Model: Send {
         start: VerticalState,
         now_s: f64,
     ) -> VerticalState;
+    /// The linear first-order model forecasts may use in Smith form (same result as
+    /// `propagate`, without the walk over the window), if the model is one; `start_s` is the
+    /// forecast's start (adaptive models hold their parameters for a while).
+    fn first_order(&mut self, _start_s: f64) -> Option<FirstOrderModel> {
+        None
+    }
     fn diagnostics(&self) -> PredictorDiagnostics {
         PredictorDiagnostics::default()
     }
@@ -103,18 +110,30 @@ impl Model for ConstantAcceleration {
     }
 }
 
-/// `smith`: a_y' = (u − a_y)/T integrated with the buffered commands.
+/// `smith`: a_y' = (u − a_y)/T solved exactly with the buffered (piecewise-constant)
+/// commands (more accurate than the RK4 at h ≤ 10 ms of SPEC 4, to which it converges).
 pub(crate) struct FixedFirstOrder {
-    pub(crate) time_constant_s: f64,
-    pub(crate) step_s: f64,
+    model: FirstOrderModel,
+}
+
+impl FixedFirstOrder {
+    pub(crate) fn new(time_constant_s: f64) -> Self {
+        Self {
+            model: FirstOrderModel {
+                c: 1.0 / time_constant_s,
+                u_offset: 0.0,
+            },
+        }
+    }
 }
 
 impl Model for FixedFirstOrder {
     fn propagate(&self, r: &Received, start_s: f64, x: VerticalState, now_s: f64) -> VerticalState {
-        let t = self.time_constant_s;
-        integrate_accel_model(x, start_s, now_s, self.step_s, &r.commands, |u, a| {
-            (u - a) / t
-        })
+        propagate_exact(self.model, x, start_s, now_s, &r.commands)
+    }
+
+    fn first_order(&mut self, _start_s: f64) -> Option<FirstOrderModel> {
+        Some(self.model)
     }
 }
 
@@ -124,10 +143,14 @@ pub(crate) struct AdaptiveFirstOrder {
     cfg: AdaptiveSmithConfig,
     step_s: f64,
     rls: Rls,
+    /// The parameters the Smith-form forecast runs with, and the sample time they were taken.
+    forecast_model: Option<(FirstOrderModel, f64)>,
     /// Time up to which the filters have run, and the filtered a_y and u there.
     filtered_until_s: Option<f64>,
     accel_f: f64,
     command_f: f64,
+    /// (h, exp(−w h), forgetting factor) of the last filter step length.
+    step_factors: (f64, f64, f64),
 }
 
 impl AdaptiveFirstOrder {
@@ -137,9 +160,11 @@ impl AdaptiveFirstOrder {
             cfg: a.clone(),
             step_s: cfg.integration_step_s,
             rls: Rls::new(&a.theta0, &a.p0),
+            forecast_model: None,
             filtered_until_s: None,
             accel_f: 0.0,
             command_f: 0.0,
+            step_factors: (f64::NAN, 0.0, 0.0),
         }
     }
 
@@ -150,15 +175,27 @@ impl AdaptiveFirstOrder {
             self.rls.theta[1],
         )
     }
+
+    /// a_y' = c (u − a_y) + b as c (u + b/c − a_y).
+    fn model(&self) -> FirstOrderModel {
+        let (c, b) = self.parameters();
+        FirstOrderModel { c, u_offset: b / c }
+    }
 }
+
+/// The forecast keeps the identified parameters this long (sample time) before taking the
+/// current ones: each change rebuilds its trajectory over the delay window, and RLS with a
+/// 20 s memory moves them by a negligible amount in this time.
+const FORECAST_PARAMETER_HOLD_S: f64 = 0.05;
 
 /// Longest sample gap the identification filters integrate across.
 pub(crate) const MAX_FILTER_GAP_S: f64 = 2.0;
 
 /// Exact response of x' = w (in − x) over `h` when `in` moves linearly from `in0` to `in1`.
-pub(crate) fn first_order_filter_step(x0: f64, in0: f64, in1: f64, w: f64, h: f64) -> f64 {
+/// `decay` = exp(−w h).
+fn filter_step(x0: f64, in0: f64, in1: f64, w: f64, h: f64, decay: f64) -> f64 {
     let lag = (in1 - in0) / h / w;
-    in1 - lag + (x0 - in0 + lag) * (-w * h).exp()
+    in1 - lag + (x0 - in0 + lag) * decay
 }
 
 impl Model for AdaptiveFirstOrder {
@@ -181,17 +218,27 @@ impl Model for AdaptiveFirstOrder {
         };
         let n = ((t_new - t) / self.step_s).ceil().max(1.0);
         let h = (t_new - t) / n;
+        // One step from the previous sample to this one (the usual case): both ends are samples.
+        let adjacent = n == 1.0 && r.samples.previous_time_s() == Some(t);
+        if self.step_factors.0 != h {
+            self.step_factors = (h, (-w * h).exp(), (-h / self.cfg.forgetting_time_s).exp());
+        }
+        let (_, decay, lambda) = self.step_factors;
         for _ in 0..n as usize {
-            let a0 = r.samples.at(t).map_or(0.0, |x| x.accel_m_s2);
-            let a1 = r.samples.at(t + h).map_or(0.0, |x| x.accel_m_s2);
+            let (a0, a1) = match (adjacent, r.samples.previous(), r.samples.newest()) {
+                (true, Some((_, x0)), Some((_, x1))) => (x0.accel_m_s2, x1.accel_m_s2),
+                _ => (
+                    r.samples.at(t).map_or(0.0, |x| x.accel_m_s2),
+                    r.samples.at(t + h).map_or(0.0, |x| x.accel_m_s2),
+                ),
+            };
             let u = r.commands.mean(t, t + h);
-            self.accel_f = first_order_filter_step(self.accel_f, a0, a1, w, h);
-            self.command_f = first_order_filter_step(self.command_f, u, u, w, h);
+            self.accel_f = filter_step(self.accel_f, a0, a1, w, h, decay);
+            self.command_f = filter_step(self.command_f, u, u, w, h, decay);
             t += h;
             // Filtered derivative: (w/(s+w)) s a = w (a − a_f).
             let target = w * (a1 - self.accel_f);
             let phi = [self.command_f - self.accel_f, 1.0];
-            let lambda = (-h / self.cfg.forgetting_time_s).exp();
             self.rls.update(&phi, target, lambda);
             self.rls.theta[0] = self.rls.theta[0].clamp(self.cfg.c_min, self.cfg.c_max);
         }
@@ -199,9 +246,21 @@ impl Model for AdaptiveFirstOrder {
     }
 
     fn propagate(&self, r: &Received, start_s: f64, x: VerticalState, now_s: f64) -> VerticalState {
-        let (c, b) = self.parameters();
-        integrate_accel_model(x, start_s, now_s, self.step_s, &r.commands, |u, a| {
-            c * (u - a) + b
+        propagate_exact(self.model(), x, start_s, now_s, &r.commands)
+    }
+
+    fn first_order(&mut self, start_s: f64) -> Option<FirstOrderModel> {
+        Some(match self.forecast_model {
+            Some((model, since))
+                if (0.0..FORECAST_PARAMETER_HOLD_S).contains(&(start_s - since)) =>
+            {
+                model
+            }
+            _ => {
+                let model = self.model();
+                self.forecast_model = Some((model, start_s));
+                model
+            }
         })
     }
 
@@ -221,6 +280,8 @@ pub(crate) struct ModelPredictor<M: Model> {
     kind: PredictorKind,
     received: Received,
     model: M,
+    /// The Smith form of the model, when it is a linear first-order one.
+    smith: SmithForecast,
     initial: VerticalState,
 }
 
@@ -230,6 +291,7 @@ impl<M: Model> ModelPredictor<M> {
             kind,
             received: Received::new(keep_s),
             model,
+            smith: SmithForecast::default(),
             initial,
         }
     }
@@ -241,6 +303,7 @@ impl<M: Model> Predictor for ModelPredictor<M> {
     }
 
     fn on_command(&mut self, t_s: f64, accel_cmd_m_s2: f64) {
+        self.smith.on_command(t_s);
         self.received.commands.push(t_s, accel_cmd_m_s2);
     }
 
@@ -254,7 +317,11 @@ impl<M: Model> Predictor for ModelPredictor<M> {
         match self.received.samples.newest() {
             Some((s, x)) => {
                 let end = self.received.horizon_end(s, now_s);
-                self.model.propagate(&self.received, s, x, end)
+                let r = &self.received;
+                match self.model.first_order(s) {
+                    Some(model) => self.smith.forecast(model, s, x, end, &r.commands),
+                    None => self.model.propagate(r, s, x, end),
+                }
             }
             None => self.initial,
         }
@@ -409,6 +476,58 @@ mod tests {
         let (c, b) = model.parameters();
         assert!((c - 1.0 / t_const).abs() < 0.1, "c = {c}");
         assert!(b.abs() < 0.05, "b = {b}");
+    }
+
+    /// `smith` through the Predictor interface at gateway-like times (irregular telemetry,
+    /// late and out-of-order samples, commands at their own rate, a clock jump back, an hour
+    /// of silence) answers what the direct integration from the newest sample answers.
+    #[test]
+    fn smith_form_predictor_matches_direct_integration_at_irregular_times() {
+        let cfg = cfg();
+        let mut p = predictor(PredictorKind::Smith);
+        let mut direct = Received::new(2.6);
+        let model = FixedFirstOrder::new(cfg.smith.time_constant_s);
+        // A deterministic irregular schedule from a linear congruential sequence.
+        let mut seed: u64 = 12345;
+        let mut next = move || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let (mut t, mut worst) = (0.0, 0.0f64);
+        for k in 0..4000 {
+            t += 0.002 + 0.03 * next();
+            if k == 2500 {
+                t += 3600.0;
+            }
+            if next() < 0.6 {
+                let u = 3.0 * (0.4 * t).sin();
+                p.on_command(t, u);
+                direct.commands.push(t, u);
+            }
+            if next() < 0.7 {
+                let s = t - 0.1 - 0.4 * next();
+                let x = cubic(s);
+                p.on_sample(s, x);
+                direct.push_sample(s, x);
+            }
+            // Mostly now, sometimes a little back (a clock stepping back), sometimes ahead.
+            let now = t + 0.05 * (next() - 0.3);
+            let fast = p.predict(now);
+            let expect = match direct.samples.newest() {
+                Some((s, x)) => model.propagate(&direct, s, x, direct.horizon_end(s, now)),
+                None => VerticalState::default(),
+            };
+            for (a, b) in [
+                (fast.altitude_m, expect.altitude_m),
+                (fast.climb_m_s, expect.climb_m_s),
+                (fast.accel_m_s2, expect.accel_m_s2),
+            ] {
+                worst = worst.max((a - b).abs() / (1.0 + b.abs()));
+            }
+        }
+        assert!(worst < 1e-9, "largest relative difference {worst}");
     }
 
     #[test]

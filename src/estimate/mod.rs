@@ -7,9 +7,10 @@
 //! - `build(kind, &EstimatorConfig, initial: VerticalState, max_round_trip_delay_s)
 //!    -> Result<Box<dyn Predictor>, EstimateError>`, and `Predictor` (below).
 //!
-//! Files: `config` (the TOML parameters), `stream` (sample/command histories, RK4, RLS),
-//! `baseline` (none, cv, ca, smith, adaptive-smith), `rbf` (the RBF observer, `rbf`, `paper`),
-//! `learned` (the default causal predictor).
+//! Files: `config` (the TOML parameters), `stream` (sample/command histories, RLS),
+//! `baseline` (none, cv, ca, smith, adaptive-smith), `smith_form` (the first-order models'
+//! exact solution and Smith-form forecast), `rbf` (the RBF observer, `rbf`, `paper`),
+//! `learned` (the default causal predictor), `fast` (hot-loop helpers).
 
 // Numerical code indexes state vectors by component on purpose.
 #![allow(clippy::needless_range_loop)]
@@ -21,6 +22,7 @@ mod learned;
 mod rbf;
 #[cfg(test)]
 mod reference_tests;
+mod smith_form;
 mod stream;
 
 pub use config::{
@@ -212,7 +214,6 @@ pub fn build(
     }
     cfg.validate("estimator config")?;
     let keep_s = max_round_trip_delay_s + HISTORY_MARGIN_S;
-    let step_s = cfg.integration_step_s;
     Ok(match kind {
         PredictorKind::None => Box::new(ModelPredictor::new(kind, Hold, initial, keep_s)),
         PredictorKind::Cv => Box::new(ModelPredictor::new(kind, ConstantVelocity, initial, keep_s)),
@@ -226,10 +227,7 @@ pub fn build(
         )),
         PredictorKind::Smith => Box::new(ModelPredictor::new(
             kind,
-            FixedFirstOrder {
-                time_constant_s: cfg.smith.time_constant_s,
-                step_s,
-            },
+            FixedFirstOrder::new(cfg.smith.time_constant_s),
             initial,
             keep_s,
         )),

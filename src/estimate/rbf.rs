@@ -7,7 +7,7 @@ use std::collections::VecDeque;
 use super::baseline::{MAX_FILTER_GAP_S, Received};
 use super::config::{BasisKind, EstimatorConfig, RbfConfig, SignMode};
 use super::fast::{CommandCursor, UniformGaussians};
-use super::stream::lerp_state;
+use super::stream::{count_at_or_before, from_array, lerp_state, to_array};
 use super::{Predictor, PredictorDiagnostics, PredictorKind, VerticalState};
 
 /// Below this, a basis counts as inactive (every Gaussian has underflowed).
@@ -72,21 +72,96 @@ impl Basis {
             uniform.eval(x[2], &mut out[..n]);
             return;
         }
-        for (o, c) in out.iter_mut().zip(&self.centres) {
-            let d2 = match self.kind {
-                BasisKind::Paper => {
-                    (x[0] - c[0]).powi(2) + (x[1] - c[1]).powi(2) + (x[2] - c[2]).powi(2)
-                }
-                BasisKind::Normalised => (x[2] - c[2]).powi(2),
-            };
-            let arg = -d2 * self.inv_two_sigma2;
-            // The paper's basis far from its centres: skip exp where it is exactly 0.
-            *o = if arg < EXP_UNDERFLOW_ARG {
+        let gaussian = |arg: f64| {
+            if arg < EXP_UNDERFLOW_ARG {
                 0.0
             } else {
                 arg.exp()
-            };
+            }
+        };
+        if out.len() > MAX_NEURONS {
+            for (o, c) in out.iter_mut().zip(&self.centres) {
+                *o = gaussian(-self.distance2(x, c) * self.inv_two_sigma2);
+            }
+            return;
         }
+        let mut args = [0.0; MAX_NEURONS];
+        let mut peak = f64::NEG_INFINITY;
+        for ((a, c), _) in args.iter_mut().zip(&self.centres).zip(out.iter()) {
+            *a = -self.distance2(x, c) * self.inv_two_sigma2;
+            peak = peak.max(*a);
+        }
+        // The paper's basis far from its centres: every Gaussian is exactly 0, no exp at all
+        // (checked first: a per-neuron branch may be compiled into an unconditional exp).
+        if peak < EXP_UNDERFLOW_ARG {
+            out.iter_mut().for_each(|o| *o = 0.0);
+            return;
+        }
+        for (o, &arg) in out.iter_mut().zip(&args) {
+            *o = gaussian(arg);
+        }
+    }
+
+    /// The distance from `x` to the nearest centre (in the basis's own metric).
+    fn nearest_centre_distance(&self, x: &[f64; 3]) -> f64 {
+        self.centres
+            .iter()
+            .map(|c| self.distance2(x, c))
+            .fold(f64::INFINITY, f64::min)
+            .sqrt()
+    }
+
+    /// True when every Gaussian is exactly 0 (exp underflows, with a margin for rounding)
+    /// at every point within `radius` of a point `nearest` away from the nearest centre.
+    fn zero_within(&self, nearest: f64, radius: f64) -> bool {
+        let r = nearest - radius;
+        r > 0.0 && r * r * self.inv_two_sigma2 > -EXP_UNDERFLOW_ARG + 4.0
+    }
+
+    fn distance2(&self, x: &[f64; 3], c: &[f64; 3]) -> f64 {
+        match self.kind {
+            BasisKind::Paper => {
+                (x[0] - c[0]).powi(2) + (x[1] - c[1]).powi(2) + (x[2] - c[2]).powi(2)
+            }
+            BasisKind::Normalised => (x[2] - c[2]).powi(2),
+        }
+    }
+
+    /// [`Basis::eval`] at `x` given the values `from_phi` at `from` (an RK4 stage near the
+    /// step start): on a_y alone, φ_j(a + ε) = φ_j(a) exp(p_j ε − k ε²), p_j = −2k (a − c_j),
+    /// the exp by its series while every argument is below 1e-2 (truncation under 1e-18).
+    pub(crate) fn eval_near(
+        &self,
+        x: &[f64; 3],
+        from: &[f64; 3],
+        from_phi: &[f64],
+        out: &mut [f64],
+    ) {
+        if self.kind == BasisKind::Normalised {
+            let k = self.inv_two_sigma2;
+            let eps = x[2] - from[2];
+            let n = out.len().min(from_phi.len());
+            let mut args = [0.0; MAX_NEURONS];
+            let mut small = true;
+            for j in 0..n {
+                let z = (-2.0 * k * (from[2] - self.centres[j][2]) - k * eps) * eps;
+                small &= z.abs() <= 1e-2;
+                args[j] = z;
+            }
+            if small {
+                for j in 0..n {
+                    let z = args[j];
+                    let series = 1.0
+                        + z * (1.0
+                            + z * (0.5
+                                + z * (1.0 / 6.0
+                                    + z * (1.0 / 24.0 + z * (1.0 / 120.0 + z / 720.0)))));
+                    out[j] = from_phi[j] * series;
+                }
+                return;
+            }
+        }
+        self.eval(x, out);
     }
 
     pub(crate) fn peak_activation(&self, x: &VerticalState) -> f64 {
@@ -96,21 +171,10 @@ impl Basis {
     }
 }
 
-fn to_array(x: &VerticalState) -> [f64; 3] {
-    [x.altitude_m, x.climb_m_s, x.accel_m_s2]
-}
-
-fn from_array(x: &[f64; 3]) -> VerticalState {
-    VerticalState {
-        altitude_m: x[0],
-        climb_m_s: x[1],
-        accel_m_s2: x[2],
-    }
-}
-
 /// Most neurons any configured basis may have (fixed-size state for RK4).
 const MAX_NEURONS: usize = 16;
-/// State: x̂ (3), W1, W2, filtered regressor Φ̄ (MAX_NEURONS each).
+/// State: x̂ (3), then W1, W2 and the filtered regressor Φ̄, n entries each, packed (W1 at 3,
+/// W2 at 3 + n, Φ̄ at 3 + 2n): only the first 3 + 3n entries are used.
 const OBS_DIM: usize = 3 + 3 * MAX_NEURONS;
 
 /// Sliding-term weight s(ỹ) so that v_i = −D_i s (Eq. 33).
@@ -147,6 +211,14 @@ pub(crate) struct Observer {
     smoothing: (f64, f64),
 }
 
+/// What one observer step integrates with: per RK4 stage the measurement and the command.
+struct StepInputs {
+    h: f64,
+    y: [[f64; 3]; 4],
+    u: [f64; 4],
+    fixed: Option<f64>,
+}
+
 /// Smoothing time of the sliding term handed to the forward model.
 const SLIDING_SMOOTHING_S: f64 = 0.1;
 
@@ -171,10 +243,7 @@ impl Observer {
 
     fn weights(&self) -> (&[f64], &[f64]) {
         let n = self.n;
-        (
-            &self.state[3..3 + n],
-            &self.state[3 + MAX_NEURONS..3 + MAX_NEURONS + n],
-        )
+        (&self.state[3..3 + n], &self.state[3 + n..3 + 2 * n])
     }
 
     /// f̂(x) and ĝ(x) of Eq. 18 with the current weights.
@@ -187,6 +256,37 @@ impl Observer {
         (f, g)
     }
 
+    /// f̂ and ĝ near a_y = `a` as quartic polynomials in ε = a_y − a (coefficients of ε⁰…ε⁴),
+    /// for the basis on a_y alone (None for the paper's 3-D basis). With p_j = −2k (a − c_j),
+    /// exp(−k (a + ε − c_j)²) = e_j exp(p_j ε − k ε²), expanded to ε⁴.
+    pub(crate) fn f_g_expansion(&self, a: f64) -> Option<([f64; 5], [f64; 5])> {
+        if self.basis.kind != BasisKind::Normalised {
+            return None;
+        }
+        let n = self.n;
+        let mut phi = [0.0; MAX_NEURONS];
+        self.basis.eval(&[0.0, 0.0, a], &mut phi[..n]);
+        let k = self.basis.inv_two_sigma2;
+        let (w1, w2) = self.weights();
+        let (mut f, mut g) = ([0.0; 5], [0.0; 5]);
+        for j in 0..n {
+            let p = -2.0 * k * (a - self.basis.centres[j][2]);
+            let p2 = p * p;
+            let terms = [
+                1.0,
+                p,
+                (p2 - 2.0 * k) / 2.0,
+                (p2 * p - 6.0 * k * p) / 6.0,
+                (p2 * p2 - 12.0 * k * p2 + 12.0 * k * k) / 24.0,
+            ];
+            for (m, t) in terms.iter().enumerate() {
+                f[m] += w1[j] * phi[j] * t;
+                g[m] += w2[j] * phi[j] * t;
+            }
+        }
+        Some((f, g))
+    }
+
     /// The slope the forward model adds for the sliding term (the trap: the sampled value).
     pub(crate) fn forward_sliding(&self) -> f64 {
         match self.cfg.sign_mode {
@@ -195,41 +295,106 @@ impl Observer {
         }
     }
 
-    /// Derivative of the observer state; `y` is the measurement, `fixed_sliding` the sampled
-    /// sliding weight (trap mode). Returns the derivative and this stage's −v1 − v2.
+    /// Derivative of the observer state into `d` (its first 3 + 3n entries, or x̂'s alone
+    /// without `neurons`) at RK4 stage `stage` of `inputs` (the measurement, the command, the
+    /// sampled sliding weight of the trap mode). Returns this stage's −v1 − v2.
     fn derivative(
         &self,
         s: &[f64; OBS_DIM],
-        y: &[f64; 3],
-        u: f64,
-        fixed_sliding: Option<f64>,
-    ) -> ([f64; OBS_DIM], f64) {
+        phi: &[f64; MAX_NEURONS],
+        inputs: &StepInputs,
+        stage: usize,
+        neurons: bool,
+        d: &mut [f64; OBS_DIM],
+    ) -> f64 {
+        let (y, u, fixed_sliding) = (&inputs.y[stage], inputs.u[stage], inputs.fixed);
         let c = &self.cfg;
         let n = self.n;
         let x = [s[0], s[1], s[2]];
-        let mut phi = [0.0; MAX_NEURONS];
-        self.basis.eval(&x, &mut phi[..n]);
         let w1 = &s[3..3 + n];
-        let w2 = &s[3 + MAX_NEURONS..3 + MAX_NEURONS + n];
-        let phi_f = &s[3 + 2 * MAX_NEURONS..3 + 2 * MAX_NEURONS + n];
-        let f_hat: f64 = w1.iter().zip(&phi).map(|(w, p)| w * p).sum();
-        let g_hat: f64 = w2.iter().zip(&phi).map(|(w, p)| w * p).sum();
+        let w2 = &s[3 + n..3 + 2 * n];
+        let phi_f = &s[3 + 2 * n..3 + 3 * n];
+        let f_hat: f64 = w1.iter().zip(phi).map(|(w, p)| w * p).sum();
+        let g_hat: f64 = w2.iter().zip(phi).map(|(w, p)| w * p).sum();
         let y_err = y[2] - x[2]; // the scalar ỹ of Eqs. 33–34 is the a_y channel
         let sl = fixed_sliding.unwrap_or_else(|| sliding(c.sign_mode, y_err, c.boundary_layer));
         let minus_v = (c.d1 + c.d2) * sl; // −v1 − v2, Eq. 33
-        let mut d = [0.0; OBS_DIM];
         // Eq. 24
         d[0] = x[1] + c.gamma[0] * (y[0] - x[0]);
         d[1] = x[2] + c.gamma[1] * (y[1] - x[1]);
         d[2] = f_hat + g_hat * u + minus_v + c.gamma[2] * y_err;
+        if !neurons {
+            return minus_v;
+        }
+        let (leak1, leak2) = (c.kappa * c.f1 * y_err.abs(), c.kappa * c.f2 * y_err.abs());
+        let (gain1, gain2) = (c.f1 * y_err, c.f2 * y_err * u);
         for j in 0..n {
             // Eq. 34 with the regressor filtered by L⁻¹(s) = 1/(s + p)
-            d[3 + j] = c.f1 * phi_f[j] * y_err - c.kappa * c.f1 * y_err.abs() * w1[j];
-            d[3 + MAX_NEURONS + j] =
-                c.f2 * phi_f[j] * y_err * u - c.kappa * c.f2 * y_err.abs() * w2[j];
-            d[3 + 2 * MAX_NEURONS + j] = -c.regressor_filter_pole * phi_f[j] + phi[j];
+            d[3 + j] = gain1 * phi_f[j] - leak1 * w1[j];
+            d[3 + n + j] = gain2 * phi_f[j] - leak2 * w2[j];
+            d[3 + 2 * n + j] = -c.regressor_filter_pole * phi_f[j] + phi[j];
         }
-        (d, minus_v)
+        minus_v
+    }
+
+    /// The RK4 step over the first `dim` entries of the state (3: x̂ alone, valid only while
+    /// the network is dormant; None if a Gaussian is not 0 then). Returns the next state and
+    /// each stage's −v1 − v2.
+    fn rk4(&self, inp: &StepInputs, dim: usize, next: &mut [f64; OBS_DIM]) -> Option<[f64; 4]> {
+        let n = self.n;
+        let h = inp.h;
+        let s0 = &self.state;
+        let x0 = [s0[0], s0[1], s0[2]];
+        // The current stage's derivative and the running k1 + 2 k2 + 2 k3 + k4 (summed in
+        // that order, as the formula reads).
+        let mut k = [0.0; OBS_DIM];
+        let mut sum = [0.0; OBS_DIM];
+        let mut stage = *s0;
+        let mut m = [0.0; 4];
+        // The basis at the step start, then at each stage from it (the stages are close).
+        let mut phi0 = [0.0; MAX_NEURONS];
+        // A dormant network far from every centre: the stages (closer to x̂ than that
+        // distance allows a Gaussian to appear) need no evaluation.
+        let nearest = if dim == 3 {
+            self.basis.nearest_centre_distance(&x0)
+        } else {
+            0.0
+        };
+        if !self.basis.zero_within(nearest, 0.0) {
+            self.basis.eval(&x0, &mut phi0[..n]);
+        }
+        let mut phi = phi0;
+        let weights = [0.0, 0.5, 0.5, 1.0];
+        for i in 0..4 {
+            if i > 0 {
+                let step = weights[i] * h;
+                for e in 0..dim {
+                    stage[e] = s0[e] + step * k[e];
+                }
+                let x = [stage[0], stage[1], stage[2]];
+                // (the L1 norm bounds the distance moved without a square root)
+                let moved = (x[0] - x0[0]).abs() + (x[1] - x0[1]).abs() + (x[2] - x0[2]).abs();
+                if !self.basis.zero_within(nearest, moved) {
+                    self.basis.eval_near(&x, &x0, &phi0[..n], &mut phi[..n]);
+                }
+            }
+            if dim == 3 && phi[..n].iter().any(|&p| p != 0.0) {
+                return None;
+            }
+            m[i] = self.derivative(&stage, &phi, inp, i, dim > 3, &mut k);
+            if i == 0 {
+                sum[..dim].copy_from_slice(&k[..dim]);
+            } else {
+                let factor = if i == 3 { 1.0 } else { 2.0 };
+                for e in 0..dim {
+                    sum[e] += factor * k[e];
+                }
+            }
+        }
+        for e in 0..dim {
+            next[e] = s0[e] + h / 6.0 * sum[e];
+        }
+        Some(m)
     }
 
     /// One RK4 step of length `h`; `y0`/`y1` the measurement at the step's ends (linear between),
@@ -248,36 +413,33 @@ impl Observer {
         ];
         let fixed = (self.cfg.sign_mode == SignMode::Sampled)
             .then(|| sliding(SignMode::Sampled, y0[2] - self.state[2], 1.0));
-        let (u0, um, u1) = (u_at(0.0), u_at(h / 2.0), u_at(h));
-        let s0 = self.state;
-        // Only x̂ and the first n entries of W1, W2, Φ̄ move; the rest stay exactly 0.
-        let n = self.n;
-        let active = [
-            0..3 + n,
-            3 + MAX_NEURONS..3 + MAX_NEURONS + n,
-            3 + 2 * MAX_NEURONS..3 + 2 * MAX_NEURONS + n,
-        ];
-        let stage = |k: &[f64; OBS_DIM], h: f64| {
-            let mut out = s0;
-            for i in active.iter().cloned().flatten() {
-                out[i] += h * k[i];
-            }
-            out
+        let inputs = StepInputs {
+            h,
+            y: [*y0, y_mid, y_mid, *y1],
+            u: [u_at(0.0), u_at(h / 2.0), u_at(h / 2.0), u_at(h)],
+            fixed,
         };
-        let (k1, m1) = self.derivative(&s0, y0, u0, fixed);
-        let (k2, m2) = self.derivative(&stage(&k1, h / 2.0), &y_mid, um, fixed);
-        let (k3, m3) = self.derivative(&stage(&k2, h / 2.0), &y_mid, um, fixed);
-        let (k4, m4) = self.derivative(&stage(&k3, h), y1, u1, fixed);
-        let mut next = s0;
-        for i in active.iter().cloned().flatten() {
-            next[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
-        }
-        if next.iter().all(|v| v.is_finite()) {
-            self.state = next;
+        // Only x̂ and the n entries of W1, W2, Φ̄ move; the rest stay exactly 0. A network
+        // with every entry 0 whose Gaussians are all 0 at every stage (the paper's basis far
+        // from its centres) stays exactly 0: then only x̂ needs integrating.
+        let dim = 3 + 3 * self.n;
+        let dormant = self.state[3..dim].iter().all(|&v| v == 0.0);
+        let mut next = self.state;
+        let m = match dormant.then(|| self.rk4(&inputs, 3, &mut next)).flatten() {
+            Some(m) => m,
+            None => match self.rk4(&inputs, dim, &mut next) {
+                Some(m) => m,
+                None => return,
+            },
+        };
+        let (m1, m2, m3, m4) = (m[0], m[1], m[2], m[3]);
+        if next[..dim].iter().all(|v| v.is_finite()) {
+            self.state[..dim].copy_from_slice(&next[..dim]);
         }
         self.sliding_sampled = m1;
         self.sliding_step_avg = (m1 + 2.0 * m2 + 2.0 * m3 + m4) / 6.0;
-        if self.smoothing.0 != h {
+        // (h repeats up to the rounding of the step's end times)
+        if (self.smoothing.0 - h).abs() > 1e-9 * h || self.smoothing.0.is_nan() {
             self.smoothing = (h, 1.0 - (-h / SLIDING_SMOOTHING_S).exp());
         }
         let w = self.smoothing.1;
@@ -294,6 +456,9 @@ impl Observer {
         }
     }
 }
+
+/// How far a_y may move from the point f̂, ĝ were expanded about in the forward model.
+const EXPANSION_RADIUS_M_S2: f64 = 0.1;
 
 /// `rbf`: the observer runs on the delayed stream with time-aligned commands; the prediction
 /// integrates its learned model a_y' = f̂ + ĝ u − v̄ from the newest sample over the delay
@@ -333,7 +498,7 @@ impl CausalRbf {
         if t_s < t_first {
             return None;
         }
-        let i = self.outputs.partition_point(|&(t, _)| t <= t_s);
+        let i = count_at_or_before(&self.outputs, t_s);
         if i >= self.outputs.len() {
             return self.outputs.back().map(|&(_, x)| x);
         }
@@ -406,15 +571,43 @@ impl Predictor for CausalRbf {
         let h = span / n;
         let mut x = to_array(&sample);
         let mut walker = commands.walker(s);
+        // f̂, ĝ from their quartic expansion about a reference a_y, renewed when a_y leaves
+        // its radius (error ~(|p| ε)⁵/120 relative: below 1e-6 at ε ≤ 0.1 m/s²).
+        let mut expansion: Option<(f64, [f64; 5], [f64; 5])> = None;
+        let (h2, h3) = (h * h / 2.0, h * h * h / 6.0);
+        // Inside the radius a_y is carried as a_ref + e: the step-to-step chain is then
+        // e → quartic → e (the rest hangs off it).
+        let mut e: f64 = 0.0;
         for _ in 0..n as usize {
             let u = walker.mean_over(h);
-            let (f, g) = obs.f_g(&x);
-            let jerk = f + g * u + sliding;
-            x = [
-                x[0] + x[1] * h + x[2] * h * h / 2.0 + jerk * h.powi(3) / 6.0,
-                x[1] + x[2] * h + jerk * h * h / 2.0,
-                x[2] + jerk * h,
-            ];
+            let jerk = match expansion {
+                Some((_, ef, eg)) if e.abs() <= EXPANSION_RADIUS_M_S2 => {
+                    // f̂ + ĝ u − v̄ as one quartic (coefficients off the chain), Estrin form.
+                    let c: [f64; 5] = std::array::from_fn(|m| ef[m] + eg[m] * u);
+                    let e2 = e * e;
+                    ((c[0] + sliding) + c[1] * e) + e2 * ((c[2] + c[3] * e) + e2 * c[4])
+                }
+                _ => {
+                    let (f, g) = match obs.f_g_expansion(x[2]) {
+                        Some((ef, eg)) => {
+                            expansion = Some((x[2], ef, eg));
+                            e = 0.0;
+                            (ef[0], eg[0])
+                        }
+                        None => obs.f_g(&x),
+                    };
+                    f + g * u + sliding
+                }
+            };
+            x[0] += x[1] * h + x[2] * h2 + jerk * h3;
+            x[1] += x[2] * h + jerk * h2;
+            match expansion {
+                Some((a_ref, _, _)) => {
+                    e += jerk * h;
+                    x[2] = a_ref + e;
+                }
+                None => x[2] += jerk * h,
+            }
         }
         let forward = from_array(&x);
         // Eq. 36's K (ȳ − x̂(t − τ)) with x̂ the predictor's own earlier output for time s.
@@ -498,7 +691,7 @@ impl PaperPredictor {
                 x_first
             };
         }
-        let i = self.history.partition_point(|&(t, _)| t <= t_s);
+        let i = count_at_or_before(&self.history, t_s);
         if i >= self.history.len() {
             return self.state;
         }
@@ -625,6 +818,109 @@ mod tests {
             0.0
         );
         assert!(Basis::new(&cfg.rbf, BasisKind::Normalised).peak_activation(&x) > 0.5);
+    }
+
+    /// The stage basis from the step start's values equals the direct Gaussians to rounding
+    /// (small offsets: the series) and falls back to them for large offsets and the paper basis.
+    #[test]
+    fn basis_near_a_point_equals_the_direct_gaussians() {
+        let cfg = EstimatorConfig::default();
+        for kind in [BasisKind::Normalised, BasisKind::Paper] {
+            let basis = Basis::new(&cfg.rbf, kind);
+            let n = basis.len();
+            for (from, eps) in [(0.3, 1e-4), (-5.9, -3e-3), (2.0, 0.02), (7.5, 0.8)] {
+                let x0 = [10.0, -1.0, from];
+                let x = [10.1, -1.0, from + eps];
+                let (mut phi0, mut near, mut direct) = ([0.0; 7], [0.0; 7], [0.0; 7]);
+                basis.eval(&x0, &mut phi0[..n]);
+                basis.eval_near(&x, &x0, &phi0[..n], &mut near[..n]);
+                basis.eval(&x, &mut direct[..n]);
+                for j in 0..n {
+                    assert!(
+                        (near[j] - direct[j]).abs() <= 1e-14 * direct[j] + 1e-300,
+                        "{kind:?} a {from} eps {eps} j {j}: {} vs {}",
+                        near[j],
+                        direct[j]
+                    );
+                }
+            }
+        }
+    }
+
+    /// The x̂-only step of a dormant network (zero weights, every Gaussian 0: the paper's
+    /// basis at 8000 m) equals the full step bit for bit; near the centres it is refused.
+    #[test]
+    fn dormant_network_step_equals_the_full_step() {
+        let cfg = EstimatorConfig::default();
+        let inputs = StepInputs {
+            h: 0.001,
+            y: [
+                [8000.2, 0.4, 0.3],
+                [8000.2, 0.4, 0.35],
+                [8000.2, 0.4, 0.35],
+                [8000.3, 0.4, 0.4],
+            ],
+            u: [1.0, 1.1, 1.1, 1.2],
+            fixed: None,
+        };
+        let far = VerticalState {
+            altitude_m: 8000.0,
+            climb_m_s: 0.5,
+            accel_m_s2: 0.1,
+        };
+        let obs = Observer::new(&cfg.rbf, BasisKind::Paper, far);
+        let dim = 3 + 3 * obs.n;
+        let (mut x_only, mut full) = (obs.state, obs.state);
+        let m_only = obs
+            .rk4(&inputs, 3, &mut x_only)
+            .expect("dormant far from the centres");
+        let m_full = obs.rk4(&inputs, dim, &mut full).unwrap();
+        assert_eq!(x_only[..dim], full[..dim]);
+        assert_eq!(m_only, m_full);
+        let near = Observer::new(&cfg.rbf, BasisKind::Paper, VerticalState::default());
+        let mut inputs = inputs;
+        inputs.y = [[0.0; 3]; 4];
+        let mut next = near.state;
+        assert!(near.rk4(&inputs, 3, &mut next).is_none());
+    }
+
+    /// The quartic expansion of f̂, ĝ used by `rbf`'s forward model matches the Gaussians
+    /// within its radius (error ~ ε⁵) and is exact at its centre.
+    #[test]
+    fn f_g_expansion_matches_the_basis_within_its_radius() {
+        let cfg = EstimatorConfig::default();
+        let mut obs = Observer::new(&cfg.rbf, BasisKind::Normalised, VerticalState::default());
+        let n = obs.n;
+        for j in 0..n {
+            obs.state[3 + j] = 0.7 * j as f64 - 2.0;
+            obs.state[3 + n + j] = 1.5 - 0.3 * j as f64;
+        }
+        for a in [-7.0, -2.3, 0.0, 0.4, 3.9] {
+            let (ef, eg) = obs.f_g_expansion(a).unwrap();
+            for eps in [
+                -EXPANSION_RADIUS_M_S2,
+                -0.03,
+                0.0,
+                0.05,
+                EXPANSION_RADIUS_M_S2,
+            ] {
+                let (f, g) = obs.f_g(&[0.0, 0.0, a + eps]);
+                let poly = |c: &[f64; 5]| (0..5).map(|m| c[m] * eps.powi(m as i32)).sum::<f64>();
+                let tol = 1e-6 * (1.0 + f.abs() + g.abs());
+                assert!(
+                    (poly(&ef) - f).abs() < tol,
+                    "a {a} eps {eps}: {} vs {f}",
+                    poly(&ef)
+                );
+                assert!(
+                    (poly(&eg) - g).abs() < tol,
+                    "a {a} eps {eps}: {} vs {g}",
+                    poly(&eg)
+                );
+            }
+        }
+        let paper = Observer::new(&cfg.rbf, BasisKind::Paper, VerticalState::default());
+        assert!(paper.f_g_expansion(0.0).is_none());
     }
 
     /// Observer fed an exact plant a_y' = f + g u: it tracks, and the learned f̂ + ĝ u follows.

@@ -49,22 +49,34 @@ impl SampleHistory {
 
     /// The time of the sample before the newest.
     pub(crate) fn previous_time_s(&self) -> Option<f64> {
+        self.previous().map(|(t, _)| t)
+    }
+
+    /// The sample before the newest.
+    pub(crate) fn previous(&self) -> Option<(f64, VerticalState)> {
         let n = self.samples.len();
-        (n >= 2).then(|| self.samples[n - 2].0)
+        (n >= 2).then(|| self.samples[n - 2])
     }
 
     pub(crate) fn oldest_time_s(&self) -> Option<f64> {
         self.samples.front().map(|&(t, _)| t)
     }
 
+    fn count_at_or_before(&self, t_s: f64) -> usize {
+        count_at_or_before(&self.samples, t_s)
+    }
+
     /// The newest sample taken at or before `t_s`.
     pub(crate) fn at_or_before(&self, t_s: f64) -> Option<(f64, VerticalState)> {
-        let i = self.samples.partition_point(|&(t, _)| t <= t_s);
+        let i = self.count_at_or_before(t_s);
         (i > 0).then(|| self.samples[i - 1])
     }
 
     /// Linear interpolation of the history at `t_s`, clamped to the ends.
     pub(crate) fn at(&self, t_s: f64) -> Option<VerticalState> {
+        if t_s.is_nan() {
+            return None;
+        }
         let (first_t, first) = *self.samples.front()?;
         let (last_t, last) = *self.samples.back()?;
         if t_s <= first_t {
@@ -73,21 +85,76 @@ impl SampleHistory {
         if t_s >= last_t {
             return Some(last);
         }
-        let i = self.samples.partition_point(|&(t, _)| t <= t_s);
+        let i = self.count_at_or_before(t_s);
         let (t0, x0) = self.samples[i - 1];
         let (t1, x1) = self.samples[i];
         let w = (t_s - t0) / (t1 - t0);
         Some(lerp_state(&x0, &x1, w))
     }
 
+    /// a_y of [`SampleHistory::at`] at `t_s − (j+1)·step_s` for each `out[j]`, by one walk back
+    /// from the newest sample (the learned forecast's start); `missing` if there are none.
+    pub(crate) fn accel_back_from(&self, t_s: f64, step_s: f64, out: &mut [f64], missing: f64) {
+        let n = self.samples.len();
+        // i: the number of samples at or before the current query time (as `at` finds it).
+        let mut i = n;
+        for (j, o) in out.iter_mut().enumerate() {
+            let t = t_s - (j + 1) as f64 * step_s;
+            let mut walked = 0;
+            while i > 0 && self.samples[i - 1].0 > t && walked < 64 {
+                i -= 1;
+                walked += 1;
+            }
+            if i > 0 && self.samples[i - 1].0 > t {
+                i = self.count_at_or_before(t);
+            }
+            *o = match (i, self.samples.front(), self.samples.back()) {
+                (_, None, _) | (_, _, None) => missing,
+                (_, Some(&(t_first, first)), _) if t <= t_first => first.accel_m_s2,
+                (_, _, Some(&(t_last, last))) if t >= t_last => last.accel_m_s2,
+                (i, _, _) => {
+                    let (t0, x0) = self.samples[i - 1];
+                    let (t1, x1) = self.samples[i];
+                    lerp_state(&x0, &x1, (t - t0) / (t1 - t0)).accel_m_s2
+                }
+            };
+        }
+    }
+
     /// The gap between the samples that bracket `t_s` (0 outside the history).
     pub(crate) fn gap_around_s(&self, t_s: f64) -> f64 {
-        let i = self.samples.partition_point(|&(t, _)| t <= t_s);
+        let i = self.count_at_or_before(t_s);
         if i == 0 || i >= self.samples.len() {
             return 0.0;
         }
         self.samples[i].0 - self.samples[i - 1].0
     }
+}
+
+/// The number of entries of a time-ordered history at or before `t_s` (`partition_point`).
+/// Queries are mostly for recent times: gallop back from the newest entry, then search the
+/// bracket found.
+pub(crate) fn count_at_or_before<T>(history: &VecDeque<(f64, T)>, t_s: f64) -> usize {
+    if t_s.is_nan() {
+        return 0;
+    }
+    let n = history.len();
+    // history[n − lo_back..] are newer than t_s; grow `back` until history[n − back] is not.
+    let (mut lo_back, mut back) = (0, 1);
+    while back <= n && history[n - back].0 > t_s {
+        lo_back = back;
+        back *= 2;
+    }
+    let (mut lo, mut hi) = (n.saturating_sub(back), n - lo_back);
+    while lo < hi {
+        let mid = lo + (hi - lo) / 2;
+        if history[mid].0 <= t_s {
+            lo = mid + 1;
+        } else {
+            hi = mid;
+        }
+    }
+    lo
 }
 
 pub(crate) fn lerp_state(x0: &VerticalState, x1: &VerticalState, w: f64) -> VerticalState {
@@ -98,20 +165,39 @@ pub(crate) fn lerp_state(x0: &VerticalState, x1: &VerticalState, w: f64) -> Vert
     }
 }
 
+pub(crate) fn to_array(x: &VerticalState) -> [f64; 3] {
+    [x.altitude_m, x.climb_m_s, x.accel_m_s2]
+}
+
+pub(crate) fn from_array(x: &[f64; 3]) -> VerticalState {
+    VerticalState {
+        altitude_m: x[0],
+        climb_m_s: x[1],
+        accel_m_s2: x[2],
+    }
+}
+
 pub(crate) fn is_finite_state(x: &VerticalState) -> bool {
     x.altitude_m.is_finite() && x.climb_m_s.is_finite() && x.accel_m_s2.is_finite()
 }
 
-/// Pilot commands as a piecewise-constant signal: each value holds from its time on.
+/// Pilot commands as a piecewise-constant signal: each value holds from its time on, with the
+/// running integral at each command time (the forecasts' means without walking the pieces).
 #[derive(Debug, Clone)]
 pub(crate) struct CommandHistory {
     pub(super) commands: VecDeque<(f64, f64)>,
+    /// ∫ u dt from an arbitrary origin to each command's time.
+    integral: VecDeque<f64>,
 }
+
+/// The running integral is rebased past this magnitude (differences of it would lose digits).
+const MAX_COMMAND_INTEGRAL: f64 = 1e4;
 
 impl CommandHistory {
     pub(crate) fn new() -> Self {
         Self {
             commands: VecDeque::new(),
+            integral: VecDeque::new(),
         }
     }
 
@@ -122,31 +208,59 @@ impl CommandHistory {
         // A command for an earlier time rewrites what follows it (a corrected schedule).
         while self.commands.back().is_some_and(|&(t, _)| t >= t_s) {
             self.commands.pop_back();
+            self.integral.pop_back();
         }
+        let integral = match (self.commands.back(), self.integral.back()) {
+            (Some(&(t, u)), Some(&i)) => i + u * (t_s - t),
+            _ => 0.0,
+        };
         self.commands.push_back((t_s, accel_cmd_m_s2));
+        self.integral.push_back(integral);
     }
 
     /// Drops commands no longer needed for times at or after `t_s` (keeps the one in effect).
     pub(crate) fn forget_before(&mut self, t_s: f64) {
         while self.commands.len() > 1 && self.commands.get(1).is_some_and(|&(t, _)| t <= t_s) {
             self.commands.pop_front();
+            self.integral.pop_front();
         }
+        if let Some(&base) = self.integral.front()
+            && base.abs() > MAX_COMMAND_INTEGRAL
+        {
+            self.integral.iter_mut().for_each(|i| *i -= base);
+        }
+    }
+
+    /// The running integral at `t_s`, given `i` = the number of commands at or before it.
+    fn integral_at(&self, i: usize, t_s: f64) -> f64 {
+        if i == 0 {
+            // u = 0 before the first command.
+            return self.integral.front().copied().unwrap_or(0.0);
+        }
+        let (t, u) = self.commands[i - 1];
+        self.integral[i - 1] + u * (t_s - t)
     }
 
     /// The command in effect at `t_s` (0 before the first command: the vehicle's default).
     pub(crate) fn at(&self, t_s: f64) -> f64 {
-        let i = self.commands.partition_point(|&(t, _)| t <= t_s);
+        let i = self.count_at_or_before(t_s);
         if i == 0 { 0.0 } else { self.commands[i - 1].1 }
     }
 
-    /// Reads means over consecutive intervals from `t0_s` on, walking forward (no searches).
+    /// The number of commands at or before `t_s` (fast for recent times).
+    pub(crate) fn count_at_or_before(&self, t_s: f64) -> usize {
+        count_at_or_before(&self.commands, t_s)
+    }
+
+    /// Reads means over consecutive intervals from `t0_s` on, from the running integral.
     pub(crate) fn walker(&self, t0_s: f64) -> CommandWalker<'_> {
-        let i = self.commands.partition_point(|&(t, _)| t <= t0_s);
+        let i = self.count_at_or_before(t0_s);
         CommandWalker {
             commands: self,
-            next: i,
-            value: if i == 0 { 0.0 } else { self.commands[i - 1].1 },
+            count: i,
+            stride: 1,
             t_s: t0_s,
+            integral: self.integral_at(i, t0_s),
         }
     }
 
@@ -155,7 +269,7 @@ impl CommandHistory {
         if t1_s <= t0_s {
             return self.at(t0_s);
         }
-        let mut i = self.commands.partition_point(|&(t, _)| t <= t0_s);
+        let mut i = self.count_at_or_before(t0_s);
         let mut value = if i == 0 { 0.0 } else { self.commands[i - 1].1 };
         let mut t = t0_s;
         let mut integral = 0.0;
@@ -171,12 +285,15 @@ impl CommandHistory {
     }
 }
 
-/// A forward-only reader of command means over consecutive intervals.
+/// A forward-only reader of command means over consecutive intervals: the difference of the
+/// running integral at the interval's ends over its length.
 pub(crate) struct CommandWalker<'a> {
     commands: &'a CommandHistory,
-    next: usize,
-    value: f64,
+    /// The number of commands at or before `t_s`, and how far it moved last time.
+    count: usize,
+    stride: usize,
     t_s: f64,
+    integral: f64,
 }
 
 impl CommandWalker<'_> {
@@ -185,31 +302,65 @@ impl CommandWalker<'_> {
         self.mean_until(self.t_s + h_s)
     }
 
+    /// Moves `count` to the number of commands at or before `t_s` (≥ the current one): the last
+    /// stride first (regular command times), else galloping forward.
+    fn advance_count(&mut self, t_s: f64) {
+        let list = &self.commands.commands;
+        let n = list.len();
+        let at_or_before = |i: usize| list[i].0 <= t_s;
+        let i = self.count;
+        if i >= n || !at_or_before(i) {
+            return;
+        }
+        let guess = i + self.stride;
+        let found = if guess <= n && at_or_before(guess - 1) && (guess == n || !at_or_before(guess))
+        {
+            guess
+        } else {
+            // list[lo − 1] ≤ t_s; gallop until list[lo + step − 1] > t_s or the end.
+            let (mut lo, mut step) = (i + 1, 1);
+            while lo + step <= n && at_or_before(lo + step - 1) {
+                lo += step;
+                step *= 2;
+            }
+            let mut hi = (lo + step - 1).min(n);
+            while lo < hi {
+                let mid = lo + (hi - lo) / 2;
+                if at_or_before(mid) {
+                    lo = mid + 1;
+                } else {
+                    hi = mid;
+                }
+            }
+            lo
+        };
+        self.stride = (found - i).max(1);
+        self.count = found;
+    }
+
     /// Mean over [previous end, `t1_s`], then moves there.
     pub(crate) fn mean_until(&mut self, t1_s: f64) -> f64 {
-        let t0 = self.t_s;
-        if t1_s <= t0 {
-            return self.value;
+        let c = self.commands;
+        if t1_s <= self.t_s || t1_s.is_nan() {
+            return if self.count == 0 {
+                0.0
+            } else {
+                c.commands[self.count - 1].1
+            };
         }
-        let list = &self.commands.commands;
-        let mut integral = 0.0;
-        let mut t = t0;
-        while self.next < list.len() && list[self.next].0 < t1_s {
-            let (ti, ui) = list[self.next];
-            integral += self.value * (ti - t);
-            t = ti;
-            self.value = ui;
-            self.next += 1;
-        }
-        integral += self.value * (t1_s - t);
+        self.advance_count(t1_s);
+        let integral = c.integral_at(self.count, t1_s);
+        let mean = (integral - self.integral) / (t1_s - self.t_s);
+        self.integral = integral;
         self.t_s = t1_s;
-        integral / (t1_s - t0)
+        mean
     }
 }
 
 /// Integrates a_y' = `accel_rate(u, a_y)` together with V_y' = a_y, H' = V_y from `start` at
 /// `t0_s` to `t1_s` by RK4 with steps no longer than `max_step_s`, u held at each step's mean
-/// of the buffered commands.
+/// of the buffered commands (the tests' reference for the closed-form models).
+#[cfg(test)]
 pub(crate) fn integrate_accel_model(
     start: VerticalState,
     t0_s: f64,
@@ -246,6 +397,7 @@ pub(crate) fn integrate_accel_model(
     }
 }
 
+#[cfg(test)]
 pub(crate) fn add<const N: usize>(x: &[f64; N], k: &[f64; N], h: f64) -> [f64; N] {
     let mut out = *x;
     for i in 0..N {
@@ -281,15 +433,30 @@ impl Rls {
     /// One update with regressor `phi`, target `y` and forgetting factor `lambda` (0 < λ ≤ 1).
     pub(crate) fn update(&mut self, phi: &[f64], y: f64, lambda: f64) {
         let n = self.n;
-        let p_phi: Vec<f64> = (0..n)
-            .map(|i| (0..n).map(|j| self.p[i * n + j] * phi[j]).sum())
-            .collect();
-        let denom = lambda + phi.iter().zip(&p_phi).map(|(a, b)| a * b).sum::<f64>();
+        // P φ on the stack for the usual sizes (this runs once per sample).
+        let mut stack = [0.0; 32];
+        let mut heap = Vec::new();
+        let p_phi: &mut [f64] = if n <= stack.len() {
+            &mut stack[..n]
+        } else {
+            heap.resize(n, 0.0);
+            &mut heap
+        };
+        for (i, out) in p_phi.iter_mut().enumerate() {
+            *out = (0..n).map(|j| self.p[i * n + j] * phi[j]).sum();
+        }
+        let p_phi = &*p_phi;
+        let denom = lambda
+            + phi
+                .iter()
+                .zip(p_phi.iter())
+                .map(|(a, b)| a * b)
+                .sum::<f64>();
         let err = y - phi.iter().zip(&self.theta).map(|(a, b)| a * b).sum::<f64>();
         if !(denom.is_finite() && denom > 0.0 && err.is_finite()) {
             return;
         }
-        for (theta, k) in self.theta.iter_mut().zip(&p_phi) {
+        for (theta, k) in self.theta.iter_mut().zip(p_phi.iter()) {
             *theta += k / denom * err;
         }
         for i in 0..n {
@@ -338,6 +505,51 @@ mod tests {
     }
 
     #[test]
+    fn backward_walk_reads_like_at() {
+        let mut h = SampleHistory::new(100.0);
+        let mut out = [0.0; 5];
+        h.accel_back_from(1.0, 0.01, &mut out, 7.0);
+        assert_eq!(out, [7.0; 5]);
+        for k in 0..400 {
+            let t = k as f64 * 0.001 + if k % 9 == 0 { 0.0003 } else { 0.0 };
+            let a = (5.0 * t).sin();
+            h.push(
+                t,
+                VerticalState {
+                    accel_m_s2: a,
+                    ..state(a)
+                },
+            );
+        }
+        h.push(0.9, state(2.0)); // a gap before the newest sample
+        for (start, step) in [(0.9, 0.01), (0.3997, 0.0013), (0.02, 0.01), (5.0, 0.3)] {
+            h.accel_back_from(start, step, &mut out, f64::NAN);
+            for (j, &a) in out.iter().enumerate() {
+                let expect = h.at(start - (j + 1) as f64 * step).unwrap().accel_m_s2;
+                assert_eq!(a, expect, "start {start} step {step} j {j}");
+            }
+        }
+    }
+
+    #[test]
+    fn galloping_search_counts_like_partition_point() {
+        let mut h = SampleHistory::new(100.0);
+        for k in 0..300 {
+            h.push(
+                k as f64 * 0.01 + if k % 7 == 0 { 0.003 } else { 0.0 },
+                state(1.0),
+            );
+        }
+        for q in 0..700 {
+            let t = q as f64 * 0.0047 - 0.1;
+            let expect = h.samples.partition_point(|&(ts, _)| ts <= t);
+            assert_eq!(h.count_at_or_before(t), expect, "t {t}");
+        }
+        assert_eq!(h.count_at_or_before(f64::NAN), 0);
+        assert_eq!(SampleHistory::new(1.0).count_at_or_before(0.0), 0);
+    }
+
+    #[test]
     fn command_mean_is_the_exact_integral() {
         let mut c = CommandHistory::new();
         c.push(0.0, 1.0);
@@ -351,6 +563,35 @@ mod tests {
         assert!((w.mean_until(0.5) - (0.5 / 1.5)).abs() < 1e-12);
         assert!((w.mean_until(1.5) - 2.0).abs() < 1e-12);
         assert!((w.mean_until(2.0) - 3.0).abs() < 1e-12);
+        // The walker (running integral) against the piecewise integral on a 1 kHz schedule
+        // with irregular bursts, a rewrite, and rebasing far from the origin.
+        let mut long = CommandHistory::new();
+        for k in 0..3000 {
+            let t = 5000.0 + k as f64 * 0.001 + if k % 97 < 3 { 0.0004 } else { 0.0 };
+            long.push(
+                t,
+                3.0 * (0.25 * t).sin() + if k % 500 < 250 { 7.0 } else { -7.0 },
+            );
+        }
+        long.push(5002.5, 1.0);
+        long.forget_before(5000.5);
+        for (t0, h) in [
+            (5000.9, 0.01),
+            (5001.0003, 0.0107),
+            (5002.45, 0.013),
+            (4999.0, 0.5),
+        ] {
+            let mut w = long.walker(t0);
+            let mut t = t0;
+            for _ in 0..20 {
+                let (fast, exact) = (w.mean_over(h), long.mean(t, t + h));
+                assert!(
+                    (fast - exact).abs() < 1e-9,
+                    "[{t}, +{h}]: {fast} vs {exact}"
+                );
+                t += h;
+            }
+        }
         c.forget_before(1.2);
         assert_eq!(c.at(1.1), 3.0);
     }
