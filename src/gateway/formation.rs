@@ -247,8 +247,8 @@ impl Formation {
             down_delay.merge(down);
         }
         let mut total = reports[0].clone();
-        total.uplink = merge_directions(reports.iter().map(|r| &r.uplink), &up_delay);
-        total.downlink = merge_directions(reports.iter().map(|r| &r.downlink), &down_delay);
+        total.uplink = DirectionReport::merged(reports.iter().map(|r| &r.uplink), &up_delay);
+        total.downlink = DirectionReport::merged(reports.iter().map(|r| &r.downlink), &down_delay);
         // Every core is handed every datagram (a part of it): count datagrams once.
         total.uplink.datagrams_in = reports[0].uplink.datagrams_in;
         for r in &reports[1..] {
@@ -268,7 +268,7 @@ impl Formation {
             total.ground.vehicle_tap_overflowed += r.ground.vehicle_tap_overflowed;
         }
         total.ground.frames_received = self.ground_frames_received;
-        total.shown_error = merge_shown(reports.iter().filter_map(|r| r.shown_error));
+        total.shown_error = ShownError::combined(reports.iter().filter_map(|r| r.shown_error));
         total.unroutable_frames = self.unroutable_frames;
         total.vehicles = self
             .cores
@@ -281,63 +281,6 @@ impl Formation {
             .collect();
         total
     }
-}
-
-/// Several vehicles' directions as one: counts summed, the delay distribution merged.
-fn merge_directions<'a>(
-    mut parts: impl Iterator<Item = &'a DirectionReport>,
-    delay: &DelayHistogram,
-) -> DirectionReport {
-    let mut total = parts.next().cloned().unwrap_or_else(|| DirectionReport {
-        delay: delay.summary(),
-        ..DirectionReport::default()
-    });
-    for d in parts {
-        total.datagrams_in += d.datagrams_in;
-        total.frames_in += d.frames_in;
-        total.frames_out += d.frames_out;
-        total.dropped_by_loss += d.dropped_by_loss;
-        total.dropped_other += d.dropped_other;
-        total.dropped_queue_full += d.dropped_queue_full;
-        total.corrupted += d.corrupted;
-        total.duplicated += d.duplicated;
-        total.crc_failures += d.crc_failures;
-        total.unknown_ids_forwarded += d.unknown_ids_forwarded;
-        total.garbage_bytes += d.garbage_bytes;
-        total.truncated_frames += d.truncated_frames;
-        total.signing_rejections += d.signing_rejections;
-        total.frames_rewritten += d.frames_rewritten;
-        total.queue_len += d.queue_len;
-        total.max_queue_len = total.max_queue_len.max(d.max_queue_len);
-    }
-    total.delay = delay.summary();
-    total
-}
-
-/// RMS over every vehicle's samples together.
-fn merge_shown(parts: impl Iterator<Item = ShownError>) -> Option<ShownError> {
-    let mut n = 0u64;
-    let mut sums = [0.0f64; 4];
-    for e in parts {
-        let w = e.samples as f64;
-        n += e.samples;
-        for (sum, rms) in sums.iter_mut().zip([
-            e.compensated_altitude_rms_m,
-            e.compensated_climb_rms_m_s,
-            e.delayed_altitude_rms_m,
-            e.delayed_climb_rms_m_s,
-        ]) {
-            *sum += w * rms * rms;
-        }
-    }
-    let rms = |s: f64| (s / n as f64).sqrt();
-    (n > 0).then(|| ShownError {
-        samples: n,
-        compensated_altitude_rms_m: rms(sums[0]),
-        compensated_climb_rms_m_s: rms(sums[1]),
-        delayed_altitude_rms_m: rms(sums[2]),
-        delayed_climb_rms_m_s: rms(sums[3]),
-    })
 }
 
 #[cfg(test)]

@@ -15,7 +15,7 @@ use tracing::{debug, info, warn};
 
 use crate::link::stats::DelayHistogram;
 
-use super::core::{Peer, Transmit};
+use super::core::Peer;
 use super::endpoint::UdpEndpoint;
 use super::formation::Formation;
 use super::ingress::{INGRESS_LIMIT_DATAGRAMS, IngressBudget};
@@ -553,29 +553,37 @@ impl Outbound {
     /// one per frame. Frames for the vehicle go one per datagram, as they came.
     fn flush(&mut self, core: &mut Formation) {
         self.record_vehicle(core);
-        let mut pending: Vec<Transmit> = std::iter::from_fn(|| core.poll_transmit()).collect();
-        while !pending.is_empty() {
-            let dest = pending[0].dest;
-            let mut datagram = Vec::new();
-            let mut frames = Vec::new();
-            let mut rest = Vec::with_capacity(pending.len());
-            for t in pending {
-                let fits = datagram.is_empty() || datagram.len() + t.bytes.len() <= COALESCE_BYTES;
-                if t.dest == dest && fits && (frames.is_empty() || matches!(dest, Peer::Gcs { .. }))
-                {
-                    datagram.extend_from_slice(&t.bytes);
-                    frames.push((t.requested_s, t.vehicle_sysid));
-                } else {
-                    rest.push(t);
-                }
+        // One datagram being filled per ground station (a few stations at most).
+        let mut open: Vec<(Peer, Vec<u8>, Vec<SentFrame>)> = Vec::new();
+        while let Some(t) = core.poll_transmit() {
+            let frame = (t.requested_s, t.vehicle_sysid);
+            if matches!(t.dest, Peer::Vehicle(_)) {
+                self.send(t.dest, &t.bytes, &[frame]);
+                continue;
             }
+            let at = match open.iter().position(|(dest, _, _)| *dest == t.dest) {
+                Some(at) => at,
+                None => {
+                    open.push((t.dest, Vec::new(), Vec::new()));
+                    open.len() - 1
+                }
+            };
+            let (dest, datagram, frames) = &mut open[at];
+            if !datagram.is_empty() && datagram.len() + t.bytes.len() > COALESCE_BYTES {
+                self.send(*dest, datagram, frames);
+                datagram.clear();
+                frames.clear();
+            }
+            datagram.extend_from_slice(&t.bytes);
+            frames.push(frame);
+        }
+        for (dest, datagram, frames) in open {
             self.send(dest, &datagram, &frames);
-            pending = rest;
         }
     }
 
-    /// One datagram holding `frames` (requested send time, vehicle) to `dest`.
-    fn send(&mut self, dest: Peer, datagram: &[u8], frames: &[(f64, u8)]) {
+    /// One datagram holding `frames` to `dest`.
+    fn send(&mut self, dest: Peer, datagram: &[u8], frames: &[SentFrame]) {
         let (socket, addr) = match dest {
             Peer::Gcs { endpoint, addr } => (&self.sockets[endpoint], addr),
             Peer::Vehicle(addr) => (&self.sockets[self.n_gcs], addr),
@@ -600,6 +608,9 @@ impl Outbound {
         }
     }
 }
+
+/// A frame inside a datagram: when the core wanted it sent, and whose link it left.
+type SentFrame = (f64, u8);
 
 /// Releases everything due at `now_s` and sends it, flushing every [`RELEASE_BATCH`] frames so
 /// the first of a long burst does not wait for the last to be processed.

@@ -3,7 +3,7 @@
 
 use serde::Serialize;
 
-use crate::link::stats::DelaySummary;
+use crate::link::stats::{DelayHistogram, DelaySummary};
 
 /// What the gateway counted on one direction (uplink GCS → vehicle, downlink vehicle → GCS).
 #[derive(Debug, Clone, Default)]
@@ -118,4 +118,62 @@ pub struct ShownError {
     pub compensated_climb_rms_m_s: f64,
     pub delayed_altitude_rms_m: f64,
     pub delayed_climb_rms_m_s: f64,
+}
+
+impl DirectionReport {
+    /// Several vehicles' directions as one: counts summed, the delay distribution merged.
+    pub fn merged<'a>(
+        mut parts: impl Iterator<Item = &'a DirectionReport>,
+        delay: &DelayHistogram,
+    ) -> DirectionReport {
+        let mut total = parts.next().cloned().unwrap_or_default();
+        for d in parts {
+            total.datagrams_in += d.datagrams_in;
+            total.frames_in += d.frames_in;
+            total.frames_out += d.frames_out;
+            total.dropped_by_loss += d.dropped_by_loss;
+            total.dropped_other += d.dropped_other;
+            total.dropped_queue_full += d.dropped_queue_full;
+            total.corrupted += d.corrupted;
+            total.duplicated += d.duplicated;
+            total.crc_failures += d.crc_failures;
+            total.unknown_ids_forwarded += d.unknown_ids_forwarded;
+            total.garbage_bytes += d.garbage_bytes;
+            total.truncated_frames += d.truncated_frames;
+            total.signing_rejections += d.signing_rejections;
+            total.frames_rewritten += d.frames_rewritten;
+            total.queue_len += d.queue_len;
+            total.max_queue_len = total.max_queue_len.max(d.max_queue_len);
+        }
+        total.delay = delay.summary();
+        total
+    }
+}
+
+impl ShownError {
+    /// RMS over every vehicle's samples together.
+    pub fn combined(parts: impl Iterator<Item = ShownError>) -> Option<ShownError> {
+        let mut n = 0u64;
+        let mut sums = [0.0f64; 4];
+        for e in parts {
+            let w = e.samples as f64;
+            n += e.samples;
+            for (sum, rms) in sums.iter_mut().zip([
+                e.compensated_altitude_rms_m,
+                e.compensated_climb_rms_m_s,
+                e.delayed_altitude_rms_m,
+                e.delayed_climb_rms_m_s,
+            ]) {
+                *sum += w * rms * rms;
+            }
+        }
+        let rms = |s: f64| (s / n as f64).sqrt();
+        (n > 0).then(|| ShownError {
+            samples: n,
+            compensated_altitude_rms_m: rms(sums[0]),
+            compensated_climb_rms_m_s: rms(sums[1]),
+            delayed_altitude_rms_m: rms(sums[2]),
+            delayed_climb_rms_m_s: rms(sums[3]),
+        })
+    }
 }
