@@ -5,7 +5,8 @@
 //! `cargo bench --bench paper_scenario` (add `-- --quick` for one repetition). Prints a table
 //! and writes `target/bench/paper_scenario.json`. `-- --rms [DIR]` prints the RMS table instead
 //! (and its change against earlier `sim --out DIR/<airframe>` runs); `-- --profile NAME` runs
-//! truth plus one predictor (for a profiler).
+//! truth plus one predictor (for a profiler); `-- --only NAME` times one predictor alone, fed a
+//! recorded flight.
 mod common;
 use common::thread_cpu_s;
 
@@ -37,6 +38,41 @@ fn time_run(s: &ExperimentSpec, reps: usize) -> f64 {
             let r = run_experiment(s, &mut |_| {}).expect("paper scenario runs");
             std::hint::black_box(&r);
             thread_cpu_s() - c0
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// µs per 1 ms sample of `kind` alone, fed the inputs of a recorded paper flight (the newest
+/// sample time s_eff(t_k) = max(s_eff(t_{k−1}), t_k − τ_d(t_k)) rebuilt from the trace).
+fn predictor_only_us(airframe: &str, kind: PredictorKind, reps: usize) -> f64 {
+    let mut s = spec(airframe, vec![]);
+    s.record_every = 1;
+    let flight = run_experiment(&s, &mut |_| {}).expect("paper scenario runs");
+    let tr = &flight.trace;
+    let mut sample_times = Vec::with_capacity(tr.t_s.len());
+    let mut newest = f64::NEG_INFINITY;
+    for (t, d) in tr.t_s.iter().zip(&tr.delay_s) {
+        newest = newest.max(t - d);
+        sample_times.push(newest);
+    }
+    let initial = tr.truth[0];
+    let max_delay_s = s.link.max_round_trip_s();
+    (0..reps)
+        .map(|_| {
+            let mut p = ucavlink::estimate::build(kind, &s.estimator, initial, max_delay_s)
+                .expect("predictor builds");
+            let c0 = thread_cpu_s();
+            let mut sum = 0.0;
+            for (k, (&t, &s)) in tr.t_s.iter().zip(&sample_times).enumerate() {
+                p.on_command(t, tr.command_m_s2[k]);
+                p.on_sample(s, tr.delayed[k]);
+                if !kind.is_causal() {
+                    p.on_truth(t, tr.truth[k]);
+                }
+                sum += p.predict(t).accel_m_s2;
+            }
+            std::hint::black_box(sum);
+            (thread_cpu_s() - c0) / tr.t_s.len() as f64 * 1e6
         })
         .fold(f64::INFINITY, f64::min)
 }
@@ -111,6 +147,16 @@ fn main() {
             "{name}: {:.1} ms (truth + {name}, best of 5)",
             time_run(&s, 5) * 1e3
         );
+        return;
+    }
+    // `--only NAME`: one predictor fed the recorded flight, without the truth simulation
+    // (a quicker, steadier measure of its own cost while optimising it).
+    if let Some(Some(name)) = value_of("--only") {
+        let kind = PredictorKind::parse(&name).expect("a predictor name");
+        for airframe in ["ucav-a", "ucav-b"] {
+            let us = predictor_only_us(airframe, kind, 9);
+            println!("{airframe}: {name} alone {us:.3} us/sample (best of 9)");
+        }
         return;
     }
     // `cargo test --all-targets` runs bench binaries without `--bench`: a smoke run only.

@@ -167,17 +167,61 @@ impl Model for GridModel {
         let dt = self.step_s;
         let nb = self.cfg.command_order;
         let mut walker = r.commands.walker(start_s - nb as f64 * dt);
-        let mut z = self.start_state(r, start_s, &x, &mut walker);
+        let z = self.start_state(r, start_s, &x, &mut walker);
+        let (na, nb) = (self.cfg.accel_order, self.cfg.command_order);
+        let theta = &self.rls.theta;
+        // The step d_k = Σ α_i d_{k−1−i} + γ a_{k−1} + Σ β_j ū_{k−j} + c of `full_step`, with
+        // a_{k−1} = a_{k−2} + Δ d_{k−1} folded in: d_k = (α_0 + γΔ) d_{k−1} + (γ a_{k−2} + the
+        // rest). Only one multiply-add then depends on the step before (the forecast is a
+        // chain of dependent steps: its length, not its arithmetic, sets the time).
+        let (alpha, gamma) = (&theta[..na], theta[na]);
+        let (beta, constant) = (&theta[na + 1..na + 1 + nb], theta[na + 1 + nb]);
+        let chained = alpha[0] + gamma * dt;
+        let (mut h, mut v, mut a) = (z[0], z[1], z[2]);
+        // Slopes and command means, newest first.
+        let mut slopes = [0.0; MAX_ORDER];
+        slopes[..na].copy_from_slice(&z[3..3 + na]);
+        let mut means = [0.0; MAX_ORDER];
+        means[..nb].copy_from_slice(&z[3 + na..3 + na + nb]);
+        // a_{k−2}: a_{k−1} less the newest slope's step (the history's slope, for k = 1).
+        let mut a_before = a - slopes[0] * dt;
+        let kinematics = |step_s: f64| (step_s, step_s * step_s / 2.0, step_s.powi(3) / 6.0);
+        let full = kinematics(dt);
         let mut t = start_s;
         while t < now_s {
             let u = walker.mean_until(t + dt);
-            self.full_step(&self.rls.theta, &mut z, u, dt.min(now_s - t), true);
+            for j in (1..nb).rev() {
+                means[j] = means[j - 1];
+            }
+            means[0] = u;
+            let mut rest = gamma * a_before + constant;
+            for i in 1..na {
+                rest += alpha[i] * slopes[i];
+            }
+            for j in 0..nb {
+                rest += beta[j] * means[j];
+            }
+            let d = chained * slopes[0] + rest;
+            // Exact kinematics with a_y linear over the step (the last one may be shorter).
+            let (step_s, half_step2, sixth_step3) = if now_s - t >= dt {
+                full
+            } else {
+                kinematics(now_s - t)
+            };
+            h += v * step_s + a * half_step2 + d * sixth_step3;
+            v += a * step_s + d * half_step2;
+            a_before = a;
+            a += d * step_s;
+            for i in (1..na).rev() {
+                slopes[i] = slopes[i - 1];
+            }
+            slopes[0] = d;
             t += dt;
-            if !(z[2].is_finite() && z[2].abs() < MAX_FORECAST_ACCEL_M_S2) {
+            if !(a.is_finite() && a.abs() < MAX_FORECAST_ACCEL_M_S2) {
                 return ConstantAcceleration { jerk_window_s: dt }.propagate(r, start_s, x, now_s);
             }
         }
-        from_array(&[z[0], z[1], z[2]])
+        from_array(&[h, v, a])
     }
 }
 
@@ -212,45 +256,6 @@ impl GridModel {
             z[3 + na + j] = commands.mean_until(start_s - j as f64 * dt);
         }
         z
-    }
-
-    /// One grid step of `step_s` ≤ Δ with the command mean `u` of the step: the slope
-    /// d = θ·[slopes, a_y, commands, 1] (without the constant when `with_constant` is false:
-    /// the homogeneous part), a_y linear over the step (exact kinematics).
-    fn full_step(
-        &self,
-        theta: &[f64],
-        z: &mut GridState,
-        u: f64,
-        step_s: f64,
-        with_constant: bool,
-    ) {
-        // In place (a 19-entry copy per step would cost more than the step).
-        let (na, nb) = (self.cfg.accel_order, self.cfg.command_order);
-        let mut d = theta[na] * z[2];
-        for i in 0..na {
-            d += theta[i] * z[3 + i];
-        }
-        // The command means with this step's shifted in: [u, C0, C1, …].
-        d += theta[na + 1] * u;
-        for j in 1..nb {
-            d += theta[na + 1 + j] * z[3 + na + j - 1];
-        }
-        if with_constant {
-            d += theta[na + 1 + nb];
-        }
-        for j in (1..nb).rev() {
-            z[3 + na + j] = z[3 + na + j - 1];
-        }
-        z[3 + na] = u;
-        let (h, v, a) = (z[0], z[1], z[2]);
-        z[0] = h + v * step_s + a * step_s * step_s / 2.0 + d * step_s.powi(3) / 6.0;
-        z[1] = v + a * step_s + d * step_s * step_s / 2.0;
-        z[2] = a + d * step_s;
-        for i in (1..na).rev() {
-            z[3 + i] = z[3 + i - 1];
-        }
-        z[3] = d;
     }
 }
 
