@@ -4,13 +4,11 @@
 //! instead of one per neuron).
 //! Each computes what the general path computes, to floating-point rounding.
 
-use std::collections::VecDeque;
-
 use super::stream::CommandHistory;
 
 /// Reads a [`CommandHistory`] at times that mostly increase: O(1) per query once placed.
 pub(crate) struct CommandCursor<'a> {
-    commands: &'a VecDeque<(f64, f64)>,
+    commands: &'a [(f64, f64)],
     /// `partition_point(|t| t <= last query)`; None until the first query.
     index: Option<usize>,
 }
@@ -21,7 +19,7 @@ const MAX_BACKWARD_WALK: usize = 8;
 impl<'a> CommandCursor<'a> {
     pub(crate) fn new(history: &'a CommandHistory) -> Self {
         Self {
-            commands: &history.commands,
+            commands: history.pieces(),
             index: None,
         }
     }

@@ -169,60 +169,113 @@ impl Model for GridModel {
         let mut walker = r.commands.walker(start_s - nb as f64 * dt);
         let z = self.start_state(r, start_s, &x, &mut walker);
         let (na, nb) = (self.cfg.accel_order, self.cfg.command_order);
-        let theta = &self.rls.theta;
-        // The step d_k = Σ α_i d_{k−1−i} + γ a_{k−1} + Σ β_j ū_{k−j} + c of `full_step`, with
-        // a_{k−1} = a_{k−2} + Δ d_{k−1} folded in: d_k = (α_0 + γΔ) d_{k−1} + (γ a_{k−2} + the
-        // rest). Only one multiply-add then depends on the step before (the forecast is a
-        // chain of dependent steps: its length, not its arithmetic, sets the time).
-        let (alpha, gamma) = (&theta[..na], theta[na]);
-        let (beta, constant) = (&theta[na + 1..na + 1 + nb], theta[na + 1 + nb]);
-        let chained = alpha[0] + gamma * dt;
-        let (mut h, mut v, mut a) = (z[0], z[1], z[2]);
-        // Slopes and command means, newest first.
-        let mut slopes = [0.0; MAX_ORDER];
-        slopes[..na].copy_from_slice(&z[3..3 + na]);
-        let mut means = [0.0; MAX_ORDER];
-        means[..nb].copy_from_slice(&z[3 + na..3 + na + nb]);
-        // a_{k−2}: a_{k−1} less the newest slope's step (the history's slope, for k = 1).
-        let mut a_before = a - slopes[0] * dt;
-        let kinematics = |step_s: f64| (step_s, step_s * step_s / 2.0, step_s.powi(3) / 6.0);
-        let full = kinematics(dt);
-        let mut t = start_s;
-        while t < now_s {
-            let u = walker.mean_until(t + dt);
-            for j in (1..nb).rev() {
-                means[j] = means[j - 1];
-            }
-            means[0] = u;
-            let mut rest = gamma * a_before + constant;
-            for i in 1..na {
-                rest += alpha[i] * slopes[i];
-            }
-            for j in 0..nb {
-                rest += beta[j] * means[j];
-            }
-            let d = chained * slopes[0] + rest;
-            // Exact kinematics with a_y linear over the step (the last one may be shorter).
-            let (step_s, half_step2, sixth_step3) = if now_s - t >= dt {
-                full
-            } else {
-                kinematics(now_s - t)
-            };
-            h += v * step_s + a * half_step2 + d * sixth_step3;
-            v += a * step_s + d * half_step2;
-            a_before = a;
-            a += d * step_s;
-            for i in (1..na).rev() {
-                slopes[i] = slopes[i - 1];
-            }
-            slopes[0] = d;
-            t += dt;
-            if !(a.is_finite() && a.abs() < MAX_FORECAST_ACCEL_M_S2) {
-                return ConstantAcceleration { jerk_window_s: dt }.propagate(r, start_s, x, now_s);
-            }
+        let forecast = if (na, nb) == (DEFAULT_ORDER, DEFAULT_ORDER) {
+            forecast::<DEFAULT_ORDER, DEFAULT_ORDER>(
+                &self.rls.theta,
+                na,
+                nb,
+                &z,
+                walker,
+                dt,
+                start_s,
+                now_s,
+            )
+        } else {
+            forecast::<MAX_ORDER, MAX_ORDER>(
+                &self.rls.theta,
+                na,
+                nb,
+                &z,
+                walker,
+                dt,
+                start_s,
+                now_s,
+            )
+        };
+        match forecast {
+            Some(x) => from_array(&x),
+            None => ConstantAcceleration { jerk_window_s: dt }.propagate(r, start_s, x, now_s),
         }
-        from_array(&[h, v, a])
     }
+}
+
+/// The orders of the built-in configuration (its forecast loop is compiled for them).
+const DEFAULT_ORDER: usize = 4;
+
+/// The grid steps of [`GridModel::propagate`] from the start state `z` (orders `na` ≤ NA,
+/// `nb` ≤ NB: the coefficients beyond them are 0): d_k = Σ α_i d_{k−1−i} + γ a_{k−1} +
+/// Σ β_j ū_{k−j} + c, a_y linear over each step (exact kinematics; the last step may be
+/// shorter). None if the forecast diverges.
+///
+/// The forecast is a chain of dependent steps: its length, not its arithmetic, sets the time.
+/// So a_{k−1} = a_{k−1−NA} + Δ (d_{k−1} + … + d_{k−NA}) is folded in: d_k = Σ (α_i + γΔ)
+/// d_{k−1−i} + γ a_{k−1−NA} + inputs, and only one multiply-add depends on the step before.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn forecast<const NA: usize, const NB: usize>(
+    theta: &[f64],
+    na: usize,
+    nb: usize,
+    z: &GridState,
+    mut walker: CommandWalker<'_>,
+    dt: f64,
+    start_s: f64,
+    now_s: f64,
+) -> Option<[f64; 3]> {
+    let gamma = theta[na];
+    let mut folded = [gamma * dt; NA];
+    for (k, alpha) in folded.iter_mut().zip(&theta[..na]) {
+        *k += alpha;
+    }
+    let mut beta = [0.0; NB];
+    beta[..nb].copy_from_slice(&theta[na + 1..na + 1 + nb]);
+    let constant = theta[na + 1 + nb];
+    let (mut h, mut v, mut a) = (z[0], z[1], z[2]);
+    // Slopes and command means, newest first (beyond the orders: 0, with 0 coefficients).
+    let (mut slopes, mut means) = ([0.0; NA], [0.0; NB]);
+    slopes[..na].copy_from_slice(&z[3..3 + na]);
+    means[..nb].copy_from_slice(&z[3 + na..3 + na + nb]);
+    // a_{k−2} … a_{k−1−NA}, newest first, consistent with the slopes.
+    let mut earlier_accel = [0.0; NA];
+    let mut back = a;
+    for (e, d) in earlier_accel.iter_mut().zip(&slopes) {
+        back -= d * dt;
+        *e = back;
+    }
+    let (inv_dt, half_dt2, sixth_dt3) = (1.0 / dt, dt * dt / 2.0, dt.powi(3) / 6.0);
+    let mut t = start_s;
+    while t < now_s {
+        // (shifted by value: the arrays stay in registers)
+        let u = walker.integral_until(t + dt) * inv_dt;
+        means = std::array::from_fn(|j| if j == 0 { u } else { means[j - 1] });
+        // Everything but the newest slope's term is known a step ahead (the late terms last).
+        let mut early = constant + gamma * earlier_accel[NA - 1];
+        for j in 0..NB {
+            early += beta[j] * means[j];
+        }
+        for i in (1..NA).rev() {
+            early += folded[i] * slopes[i];
+        }
+        let d = folded[0] * slopes[0] + early;
+        let remaining = now_s - t;
+        if remaining < dt {
+            let (h2, h3) = (remaining * remaining / 2.0, remaining.powi(3) / 6.0);
+            h += v * remaining + a * h2 + d * h3;
+            v += a * remaining + d * h2;
+            a += d * remaining;
+            break;
+        }
+        h += v * dt + a * half_dt2 + d * sixth_dt3;
+        v += a * dt + d * half_dt2;
+        earlier_accel = std::array::from_fn(|i| if i == 0 { a } else { earlier_accel[i - 1] });
+        a += d * dt;
+        slopes = std::array::from_fn(|i| if i == 0 { d } else { slopes[i - 1] });
+        t += dt;
+        if !(a.is_finite() && a.abs() < MAX_FORECAST_ACCEL_M_S2) {
+            return None;
+        }
+    }
+    (a.is_finite() && a.abs() < MAX_FORECAST_ACCEL_M_S2).then_some([h, v, a])
 }
 
 /// The forecast state z = [H, V_y, a_y, slopes d (newest first), command means (newest

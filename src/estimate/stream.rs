@@ -6,17 +6,115 @@ use std::collections::VecDeque;
 
 use super::VerticalState;
 
+/// A queue in one contiguous allocation: the front is dropped lazily and compacted in bulk,
+/// so the hot loops index it as a plain slice (no ring buffer's wrap-around per access).
+#[derive(Debug, Clone)]
+pub(crate) struct Fifo<T> {
+    items: Vec<T>,
+    start: usize,
+}
+
+/// Dropped front entries compacted away once they are this many and half the buffer.
+const FIFO_COMPACT_MIN: usize = 256;
+
+impl<T: Copy> Fifo<T> {
+    pub(crate) fn new() -> Self {
+        Self {
+            items: Vec::new(),
+            start: 0,
+        }
+    }
+
+    #[inline]
+    pub(crate) fn as_slice(&self) -> &[T] {
+        &self.items[self.start..]
+    }
+
+    pub(crate) fn len(&self) -> usize {
+        self.items.len() - self.start
+    }
+
+    pub(crate) fn front(&self) -> Option<&T> {
+        self.items.get(self.start)
+    }
+
+    pub(crate) fn back(&self) -> Option<&T> {
+        self.as_slice().last()
+    }
+
+    pub(crate) fn get(&self, i: usize) -> Option<&T> {
+        self.as_slice().get(i)
+    }
+
+    pub(crate) fn push_back(&mut self, item: T) {
+        if self.start >= FIFO_COMPACT_MIN && 2 * self.start >= self.items.len() {
+            self.items.drain(..self.start);
+            self.start = 0;
+        }
+        self.items.push(item);
+    }
+
+    pub(crate) fn pop_back(&mut self) -> Option<T> {
+        if self.len() == 0 {
+            return None;
+        }
+        self.items.pop()
+    }
+
+    pub(crate) fn pop_front(&mut self) -> Option<T> {
+        let front = self.front().copied()?;
+        self.start += 1;
+        Some(front)
+    }
+
+    pub(crate) fn iter_mut(&mut self) -> std::slice::IterMut<'_, T> {
+        self.items[self.start..].iter_mut()
+    }
+}
+
+impl<T> std::ops::Index<usize> for Fifo<T> {
+    type Output = T;
+    #[inline]
+    fn index(&self, i: usize) -> &T {
+        &self.items[self.start + i]
+    }
+}
+
+/// A time-ordered history: entry times by index (`count_at_or_before` searches any of them).
+pub(crate) trait TimeOrdered {
+    fn len(&self) -> usize;
+    fn time_s(&self, i: usize) -> f64;
+}
+
+impl<T> TimeOrdered for VecDeque<(f64, T)> {
+    fn len(&self) -> usize {
+        VecDeque::len(self)
+    }
+    fn time_s(&self, i: usize) -> f64 {
+        self[i].0
+    }
+}
+
+impl<T> TimeOrdered for [(f64, T)] {
+    fn len(&self) -> usize {
+        <[(f64, T)]>::len(self)
+    }
+    fn time_s(&self, i: usize) -> f64 {
+        self[i].0
+    }
+}
+
 /// Delayed samples, oldest first; only strictly newer samples are kept.
 #[derive(Debug, Clone)]
 pub(crate) struct SampleHistory {
-    samples: VecDeque<(f64, VerticalState)>,
+    samples: Fifo<(f64, VerticalState)>,
     keep_s: f64,
 }
 
 impl SampleHistory {
     pub(crate) fn new(keep_s: f64) -> Self {
         Self {
-            samples: VecDeque::new(),
+            samples: Fifo::new(),
             keep_s,
         }
     }
@@ -63,7 +161,7 @@ impl SampleHistory {
     }
 
     fn count_at_or_before(&self, t_s: f64) -> usize {
-        count_at_or_before(&self.samples, t_s)
+        count_at_or_before(self.samples.as_slice(), t_s)
     }
 
     /// The newest sample taken at or before `t_s`.
@@ -95,18 +193,28 @@ impl SampleHistory {
     /// a_y of [`SampleHistory::at`] at `t_s − (j+1)·step_s` for each `out[j]`, by one walk back
     /// from the newest sample (the learned forecast's start); `missing` if there are none.
     pub(crate) fn accel_back_from(&self, t_s: f64, step_s: f64, out: &mut [f64], missing: f64) {
-        let n = self.samples.len();
-        // i: the number of samples at or before the current query time (as `at` finds it).
-        let mut i = n;
+        let samples = self.samples.as_slice();
+        let n = samples.len();
+        // i: the number of samples at or before the current query time (as `at` finds it);
+        // regular samples move it by the same stride each time.
+        let (mut i, mut stride) = (n, 0);
         for (j, o) in out.iter_mut().enumerate() {
             let t = t_s - (j + 1) as f64 * step_s;
-            let mut walked = 0;
-            while i > 0 && self.samples[i - 1].0 > t && walked < 64 {
-                i -= 1;
-                walked += 1;
-            }
-            if i > 0 && self.samples[i - 1].0 > t {
-                i = self.count_at_or_before(t);
+            let placed =
+                |i: usize| (i == 0 || samples[i - 1].0 <= t) && (i == n || samples[i].0 > t);
+            if stride > 0 && i >= stride && placed(i - stride) {
+                i -= stride;
+            } else {
+                let before = i;
+                let mut walked = 0;
+                while i > 0 && samples[i - 1].0 > t && walked < 64 {
+                    i -= 1;
+                    walked += 1;
+                }
+                if i > 0 && samples[i - 1].0 > t {
+                    i = self.count_at_or_before(t);
+                }
+                stride = before - i;
             }
             *o = match (i, self.samples.front(), self.samples.back()) {
                 (_, None, _) | (_, _, None) => missing,
@@ -134,21 +242,21 @@ impl SampleHistory {
 /// The number of entries of a time-ordered history at or before `t_s` (`partition_point`).
 /// Queries are mostly for recent times: gallop back from the newest entry, then search the
 /// bracket found.
-pub(crate) fn count_at_or_before<T>(history: &VecDeque<(f64, T)>, t_s: f64) -> usize {
+pub(crate) fn count_at_or_before<H: TimeOrdered + ?Sized>(history: &H, t_s: f64) -> usize {
     if t_s.is_nan() {
         return 0;
     }
     let n = history.len();
     // history[n − lo_back..] are newer than t_s; grow `back` until history[n − back] is not.
     let (mut lo_back, mut back) = (0, 1);
-    while back <= n && history[n - back].0 > t_s {
+    while back <= n && history.time_s(n - back) > t_s {
         lo_back = back;
         back *= 2;
     }
     let (mut lo, mut hi) = (n.saturating_sub(back), n - lo_back);
     while lo < hi {
         let mid = lo + (hi - lo) / 2;
-        if history[mid].0 <= t_s {
+        if history.time_s(mid) <= t_s {
             lo = mid + 1;
         } else {
             hi = mid;
@@ -185,9 +293,9 @@ pub(crate) fn is_finite_state(x: &VerticalState) -> bool {
 /// running integral at each command time (the forecasts' means without walking the pieces).
 #[derive(Debug, Clone)]
 pub(crate) struct CommandHistory {
-    pub(super) commands: VecDeque<(f64, f64)>,
+    pub(super) commands: Fifo<(f64, f64)>,
     /// ∫ u dt from an arbitrary origin to each command's time.
-    integral: VecDeque<f64>,
+    integral: Fifo<f64>,
 }
 
 /// The running integral is rebased past this magnitude (differences of it would lose digits).
@@ -196,8 +304,8 @@ const MAX_COMMAND_INTEGRAL: f64 = 1e4;
 impl CommandHistory {
     pub(crate) fn new() -> Self {
         Self {
-            commands: VecDeque::new(),
-            integral: VecDeque::new(),
+            commands: Fifo::new(),
+            integral: Fifo::new(),
         }
     }
 
@@ -231,16 +339,6 @@ impl CommandHistory {
         }
     }
 
-    /// The running integral at `t_s`, given `i` = the number of commands at or before it.
-    fn integral_at(&self, i: usize, t_s: f64) -> f64 {
-        if i == 0 {
-            // u = 0 before the first command.
-            return self.integral.front().copied().unwrap_or(0.0);
-        }
-        let (t, u) = self.commands[i - 1];
-        self.integral[i - 1] + u * (t_s - t)
-    }
-
     /// The command in effect at `t_s` (0 before the first command: the vehicle's default).
     pub(crate) fn at(&self, t_s: f64) -> f64 {
         let i = self.count_at_or_before(t_s);
@@ -249,18 +347,25 @@ impl CommandHistory {
 
     /// The number of commands at or before `t_s` (fast for recent times).
     pub(crate) fn count_at_or_before(&self, t_s: f64) -> usize {
-        count_at_or_before(&self.commands, t_s)
+        count_at_or_before(self.commands.as_slice(), t_s)
+    }
+
+    /// (time, value) of each command, oldest first.
+    pub(crate) fn pieces(&self) -> &[(f64, f64)] {
+        self.commands.as_slice()
     }
 
     /// Reads means over consecutive intervals from `t0_s` on, from the running integral.
     pub(crate) fn walker(&self, t0_s: f64) -> CommandWalker<'_> {
         let i = self.count_at_or_before(t0_s);
+        let (pieces, integrals) = (self.commands.as_slice(), self.integral.as_slice());
         CommandWalker {
-            commands: self,
+            pieces,
+            integrals,
             count: i,
             stride: 1,
             t_s: t0_s,
-            integral: self.integral_at(i, t0_s),
+            integral: integral_at(pieces, integrals, i, t0_s),
         }
     }
 
@@ -288,7 +393,9 @@ impl CommandHistory {
 /// A forward-only reader of command means over consecutive intervals: the difference of the
 /// running integral at the interval's ends over its length.
 pub(crate) struct CommandWalker<'a> {
-    commands: &'a CommandHistory,
+    /// The history's commands and running integrals, as slices (kept in registers).
+    pieces: &'a [(f64, f64)],
+    integrals: &'a [f64],
     /// The number of commands at or before `t_s`, and how far it moved last time.
     count: usize,
     stride: usize,
@@ -298,14 +405,16 @@ pub(crate) struct CommandWalker<'a> {
 
 impl CommandWalker<'_> {
     /// Mean over the next `h_s` seconds, then moves there.
+    #[inline]
     pub(crate) fn mean_over(&mut self, h_s: f64) -> f64 {
         self.mean_until(self.t_s + h_s)
     }
 
     /// Moves `count` to the number of commands at or before `t_s` (≥ the current one): the last
     /// stride first (regular command times), else galloping forward.
+    #[inline]
     fn advance_count(&mut self, t_s: f64) {
-        let list = &self.commands.commands;
+        let list = self.pieces;
         let n = list.len();
         let at_or_before = |i: usize| list[i].0 <= t_s;
         let i = self.count;
@@ -313,48 +422,81 @@ impl CommandWalker<'_> {
             return;
         }
         let guess = i + self.stride;
-        let found = if guess <= n && at_or_before(guess - 1) && (guess == n || !at_or_before(guess))
-        {
-            guess
+        if guess <= n && at_or_before(guess - 1) && (guess == n || !at_or_before(guess)) {
+            self.count = guess;
         } else {
-            // list[lo − 1] ≤ t_s; gallop until list[lo + step − 1] > t_s or the end.
-            let (mut lo, mut step) = (i + 1, 1);
-            while lo + step <= n && at_or_before(lo + step - 1) {
-                lo += step;
-                step *= 2;
+            self.gallop(t_s);
+        }
+    }
+
+    /// [`CommandWalker::advance_count`] when the last stride does not land: galloping.
+    #[inline(never)]
+    fn gallop(&mut self, t_s: f64) {
+        let list = self.pieces;
+        let n = list.len();
+        let at_or_before = |i: usize| list[i].0 <= t_s;
+        let i = self.count;
+        // list[lo − 1] ≤ t_s; gallop until list[lo + step − 1] > t_s or the end.
+        let (mut lo, mut step) = (i + 1, 1);
+        while lo + step <= n && at_or_before(lo + step - 1) {
+            lo += step;
+            step *= 2;
+        }
+        let mut hi = (lo + step - 1).min(n);
+        while lo < hi {
+            let mid = lo + (hi - lo) / 2;
+            if at_or_before(mid) {
+                lo = mid + 1;
+            } else {
+                hi = mid;
             }
-            let mut hi = (lo + step - 1).min(n);
-            while lo < hi {
-                let mid = lo + (hi - lo) / 2;
-                if at_or_before(mid) {
-                    lo = mid + 1;
-                } else {
-                    hi = mid;
-                }
-            }
-            lo
-        };
-        self.stride = (found - i).max(1);
-        self.count = found;
+        }
+        self.stride = (lo - i).max(1);
+        self.count = lo;
+    }
+
+    /// The running integral at `t_s` (`count` placed for it).
+    #[inline]
+    fn integral_at(&self, t_s: f64) -> f64 {
+        integral_at(self.pieces, self.integrals, self.count, t_s)
+    }
+
+    /// ∫ u dt over [previous end, `t1_s`] (`t1_s` later than the previous end), then moves
+    /// there: a mean for a caller that knows the interval's length.
+    #[inline]
+    pub(crate) fn integral_until(&mut self, t1_s: f64) -> f64 {
+        self.advance_count(t1_s);
+        let integral = self.integral_at(t1_s);
+        let delta = integral - self.integral;
+        self.integral = integral;
+        self.t_s = t1_s;
+        delta
     }
 
     /// Mean over [previous end, `t1_s`], then moves there.
+    #[inline]
     pub(crate) fn mean_until(&mut self, t1_s: f64) -> f64 {
-        let c = self.commands;
         if t1_s <= self.t_s || t1_s.is_nan() {
             return if self.count == 0 {
                 0.0
             } else {
-                c.commands[self.count - 1].1
+                self.pieces[self.count - 1].1
             };
         }
-        self.advance_count(t1_s);
-        let integral = c.integral_at(self.count, t1_s);
-        let mean = (integral - self.integral) / (t1_s - self.t_s);
-        self.integral = integral;
-        self.t_s = t1_s;
-        mean
+        let span = t1_s - self.t_s;
+        self.integral_until(t1_s) / span
     }
+}
+
+/// The running integral at `t_s`, given `i` = the number of commands at or before it.
+#[inline]
+fn integral_at(pieces: &[(f64, f64)], integrals: &[f64], i: usize, t_s: f64) -> f64 {
+    if i == 0 {
+        // u = 0 before the first command.
+        return integrals.first().copied().unwrap_or(0.0);
+    }
+    let (t, u) = pieces[i - 1];
+    integrals[i - 1] + u * (t_s - t)
 }
 
 /// Integrates a_y' = `accel_rate(u, a_y)` together with V_y' = a_y, H' = V_y from `start` at
@@ -505,6 +647,39 @@ mod tests {
     }
 
     #[test]
+    fn fifo_behaves_like_a_deque_across_compactions() {
+        let (mut fifo, mut deque) = (Fifo::new(), VecDeque::new());
+        // A pseudo-random mix of pushes, front and back pops (long enough to compact often).
+        let mut state = 12345u64;
+        for k in 0..20_000u64 {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            match state >> 61 {
+                0 => assert_eq!(fifo.pop_back(), deque.pop_back()),
+                1 | 2 => assert_eq!(fifo.pop_front(), deque.pop_front()),
+                _ => {
+                    fifo.push_back(k);
+                    deque.push_back(k);
+                }
+            }
+            assert_eq!(fifo.len(), deque.len());
+            assert_eq!(fifo.front(), deque.front());
+            assert_eq!(fifo.back(), deque.back());
+            assert_eq!(fifo.get(1), deque.get(1));
+        }
+        assert!(fifo.as_slice().iter().eq(deque.iter()));
+        fifo.iter_mut().for_each(|x| *x += 1);
+        assert!(
+            fifo.as_slice()
+                .iter()
+                .eq(deque.iter().map(|x| x + 1).collect::<Vec<_>>().iter())
+        );
+        // The storage does not grow with the number of items ever pushed.
+        assert!(fifo.items.len() <= 2 * (deque.len() + FIFO_COMPACT_MIN));
+    }
+
+    #[test]
     fn backward_walk_reads_like_at() {
         let mut h = SampleHistory::new(100.0);
         let mut out = [0.0; 5];
@@ -542,7 +717,7 @@ mod tests {
         }
         for q in 0..700 {
             let t = q as f64 * 0.0047 - 0.1;
-            let expect = h.samples.partition_point(|&(ts, _)| ts <= t);
+            let expect = h.samples.as_slice().partition_point(|&(ts, _)| ts <= t);
             assert_eq!(h.count_at_or_before(t), expect, "t {t}");
         }
         assert_eq!(h.count_at_or_before(f64::NAN), 0);
