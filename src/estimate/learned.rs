@@ -169,29 +169,13 @@ impl Model for GridModel {
         let mut walker = r.commands.walker(start_s - nb as f64 * dt);
         let z = self.start_state(r, start_s, &x, &mut walker);
         let (na, nb) = (self.cfg.accel_order, self.cfg.command_order);
+        // (compiled for the built-in orders; any other is padded to the largest)
         let forecast = if (na, nb) == (DEFAULT_ORDER, DEFAULT_ORDER) {
-            forecast::<DEFAULT_ORDER, DEFAULT_ORDER>(
-                &self.rls.theta,
-                na,
-                nb,
-                &z,
-                walker,
-                dt,
-                start_s,
-                now_s,
-            )
+            forecast::<DEFAULT_ORDER, DEFAULT_ORDER>
         } else {
-            forecast::<MAX_ORDER, MAX_ORDER>(
-                &self.rls.theta,
-                na,
-                nb,
-                &z,
-                walker,
-                dt,
-                start_s,
-                now_s,
-            )
+            forecast::<MAX_ORDER, MAX_ORDER>
         };
+        let forecast = forecast(&self.rls.theta, na, nb, &z, walker, dt, start_s, now_s);
         match forecast {
             Some(x) => from_array(&x),
             None => ConstantAcceleration { jerk_window_s: dt }.propagate(r, start_s, x, now_s),
@@ -467,6 +451,68 @@ impl Predictor for LearnedPredictor {
 mod tests {
     use super::super::{Predictor, build};
     use super::*;
+
+    /// The forecast loop folds a_{k−1} into the slopes; against the grid step written out
+    /// (d = θ·[slopes, a, commands, 1], then a += Δ d), for the compiled orders and the padded
+    /// general path, over a window ending mid-step.
+    #[test]
+    fn folded_forecast_equals_the_plain_grid_recurrence() {
+        let mut commands = super::super::stream::CommandHistory::new();
+        for k in 0..2000 {
+            let t = k as f64 * 0.001;
+            commands.push(
+                t,
+                2.0 * (3.0 * t).sin() + if k % 300 < 150 { 1.0 } else { -1.0 },
+            );
+        }
+        let (dt, start_s, now_s) = (0.01, 1.2003, 1.6471);
+        for (na, nb) in [(4, 4), (2, 3), (8, 8)] {
+            let theta: Vec<f64> = (0..na + nb + 2)
+                .map(|i| 0.9 * (-(i as f64)).exp() * if i % 2 == 0 { 1.0 } else { -0.5 })
+                .collect();
+            let mut z = [0.0; 3 + 2 * MAX_ORDER];
+            z[..3].copy_from_slice(&[8000.0, 3.0, 0.7]);
+            for j in 0..na {
+                z[3 + j] = 0.3 - 0.1 * j as f64;
+            }
+            for j in 0..nb {
+                z[3 + na + j] = 1.0 + 0.2 * j as f64;
+            }
+            let walker = commands.walker(start_s);
+            let got = if (na, nb) == (4, 4) {
+                forecast::<4, 4>(&theta, na, nb, &z, walker, dt, start_s, now_s)
+            } else {
+                forecast::<MAX_ORDER, MAX_ORDER>(&theta, na, nb, &z, walker, dt, start_s, now_s)
+            }
+            .expect("a stable model does not diverge");
+            // The plain recurrence.
+            let (mut h, mut v, mut a) = (z[0], z[1], z[2]);
+            let mut slopes: Vec<f64> = z[3..3 + na].to_vec();
+            let mut means: Vec<f64> = z[3 + na..3 + na + nb].to_vec();
+            let mut t = start_s;
+            while t < now_s {
+                means.insert(0, commands.mean(t, t + dt));
+                means.truncate(nb);
+                let d = (0..na).map(|i| theta[i] * slopes[i]).sum::<f64>()
+                    + theta[na] * a
+                    + (0..nb).map(|j| theta[na + 1 + j] * means[j]).sum::<f64>()
+                    + theta[na + 1 + nb];
+                let step = dt.min(now_s - t);
+                h += v * step + a * step * step / 2.0 + d * step.powi(3) / 6.0;
+                v += a * step + d * step * step / 2.0;
+                a += d * step;
+                slopes.insert(0, d);
+                slopes.truncate(na);
+                t += dt;
+            }
+            for (g, e) in got.iter().zip([h, v, a]) {
+                assert!(
+                    (g - e).abs() <= 1e-10 * e.abs().max(1.0),
+                    "orders {na},{nb}: {g} vs {e}"
+                );
+            }
+        }
+    }
 
     /// Second-order plant a'' = ω² (u − a) − 2ζω a', exact enough at 0.1 ms sub-steps.
     struct SecondOrder {
