@@ -127,14 +127,24 @@ fn for_each_piece(
 /// form subtracts m from y, and a far-drifted m would cost digits.
 const MAX_DRIFT: [f64; 3] = [1e4, 1e3, 1e3];
 
+/// m at a point of the trajectory, and the command of the piece that ends there (the first
+/// point has none).
+#[derive(Debug, Clone, Copy)]
+struct TrajectoryPoint {
+    m: [f64; 3],
+    piece_command: f64,
+}
+
 /// The open-loop trajectory m of one [`FirstOrderModel`] and the Smith-form forecast on it.
 /// Between consecutive stored points the command is constant (a point sits at every command
 /// change), so m is exact at any time inside them.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct SmithForecast {
     model: Option<FirstOrderModel>,
-    points: VecDeque<(f64, [f64; 3])>,
+    points: VecDeque<(f64, TrajectoryPoint)>,
     cache: CoefficientCache,
+    /// Coefficients from a point to the sample time (a span that repeats while the delay holds).
+    offset_cache: CoefficientCache,
     /// Coefficients of the last Φ(t − s) (the span repeats while the delay holds).
     phi_cache: CoefficientCache,
 }
@@ -151,33 +161,39 @@ impl SmithForecast {
     }
 
     /// m at `t_s` from the stored point at or before it (None outside the points).
-    fn value_at(
-        &mut self,
-        model: FirstOrderModel,
-        t_s: f64,
-        commands: &CommandHistory,
-    ) -> Option<[f64; 3]> {
-        let i = count_at_or_before(&self.points, t_s);
-        if i == 0 || (i == self.points.len() && self.points[i - 1].0 < t_s) {
+    fn value_at(&mut self, model: FirstOrderModel, t_s: f64) -> Option<[f64; 3]> {
+        let points = &self.points;
+        // The sample time lies in the first piece (earlier points are dropped), the forecast's
+        // end at the last point.
+        let i = if points.len() >= 2 && points[0].0 <= t_s && t_s < points[1].0 {
+            1
+        } else {
+            count_at_or_before(points, t_s)
+        };
+        if i == 0 || (i == points.len() && points[i - 1].0 < t_s) {
             return None;
         }
-        let (t0, m0) = self.points[i - 1];
+        let (t0, TrajectoryPoint { m: m0, .. }) = points[i - 1];
         if t0 == t_s {
             return Some(m0);
         }
-        let u = commands.at(t0) + model.u_offset;
-        Some(self.cache.get(model.c, t_s - t0).step(&m0, u))
+        let u = points[i].1.piece_command + model.u_offset;
+        Some(self.offset_cache.get(model.c, t_s - t0).step(&m0, u))
     }
 
     /// Advances m from its last point to `t_s` through the command pieces.
     fn advance_to(&mut self, model: FirstOrderModel, t_s: f64, commands: &CommandHistory) {
-        let Some(&(t, mut m)) = self.points.back() else {
+        let Some(&(t, TrajectoryPoint { mut m, .. })) = self.points.back() else {
             return;
         };
         let (cache, points) = (&mut self.cache, &mut self.points);
         for_each_piece(commands, t, t_s, |t0, t1, u| {
             m = cache.get(model.c, t1 - t0).step(&m, u + model.u_offset);
-            points.push_back((t1, m));
+            let point = TrajectoryPoint {
+                m,
+                piece_command: u,
+            };
+            points.push_back((t1, point));
         });
     }
 
@@ -199,7 +215,7 @@ impl SmithForecast {
         while self.points.len() >= 2 && self.points[1].0 <= s {
             self.points.pop_front();
         }
-        let mut m_s = self.value_at(model, s, commands);
+        let mut m_s = self.value_at(model, s);
         let drifted = m_s.is_some_and(|m| {
             (0..3).any(|i| {
                 let d = (y[i] - m[i]).abs();
@@ -208,14 +224,18 @@ impl SmithForecast {
         });
         if m_s.is_none() || drifted {
             self.points.clear();
-            self.points.push_back((s, y));
+            let first = TrajectoryPoint {
+                m: y,
+                piece_command: f64::NAN,
+            };
+            self.points.push_back((s, first));
             m_s = Some(y);
         }
         let m_s = m_s.unwrap_or(y);
         if self.points.back().is_some_and(|&(t, _)| t < end_s) {
             self.advance_to(model, end_s, commands);
         }
-        let Some(m_end) = self.value_at(model, end_s, commands) else {
+        let Some(m_end) = self.value_at(model, end_s) else {
             return from_array(&y);
         };
         let delta = [y[0] - m_s[0], y[1] - m_s[1], y[2] - m_s[2]];
