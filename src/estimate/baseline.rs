@@ -220,7 +220,8 @@ impl Model for AdaptiveFirstOrder {
         let h = (t_new - t) / n;
         // One step from the previous sample to this one (the usual case): both ends are samples.
         let adjacent = n == 1.0 && r.samples.previous_time_s() == Some(t);
-        if self.step_factors.0 != h {
+        // (h repeats up to the rounding of the sample times)
+        if (self.step_factors.0 - h).abs() > 1e-12 * h || self.step_factors.0.is_nan() {
             self.step_factors = (h, (-w * h).exp(), (-h / self.cfg.forgetting_time_s).exp());
         }
         let (_, decay, lambda) = self.step_factors;

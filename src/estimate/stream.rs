@@ -296,7 +296,13 @@ pub(crate) struct CommandHistory {
     pub(super) commands: Fifo<(f64, f64)>,
     /// ∫ u dt from an arbitrary origin to each command's time.
     integral: Fifo<f64>,
+    /// The last answer of a search well behind the newest command: such queries (a sample's
+    /// time, a delay behind the clock) creep forward by about one command per call.
+    search_hint: std::cell::Cell<usize>,
 }
+
+/// Searches ending this close to the newest command do not move the search hint.
+const NEAR_NEWEST: usize = 8;
 
 /// The running integral is rebased past this magnitude (differences of it would lose digits).
 const MAX_COMMAND_INTEGRAL: f64 = 1e4;
@@ -306,6 +312,7 @@ impl CommandHistory {
         Self {
             commands: Fifo::new(),
             integral: Fifo::new(),
+            search_hint: std::cell::Cell::new(0),
         }
     }
 
@@ -331,6 +338,8 @@ impl CommandHistory {
         while self.commands.len() > 1 && self.commands.get(1).is_some_and(|&(t, _)| t <= t_s) {
             self.commands.pop_front();
             self.integral.pop_front();
+            let hint = self.search_hint.get_mut();
+            *hint = hint.saturating_sub(1);
         }
         if let Some(&base) = self.integral.front()
             && base.abs() > MAX_COMMAND_INTEGRAL
@@ -347,7 +356,22 @@ impl CommandHistory {
 
     /// The number of commands at or before `t_s` (fast for recent times).
     pub(crate) fn count_at_or_before(&self, t_s: f64) -> usize {
-        count_at_or_before(self.commands.as_slice(), t_s)
+        let pieces = self.commands.as_slice();
+        let n = pieces.len();
+        let placed = |i: usize| {
+            i <= n && (i == 0 || pieces[i - 1].0 <= t_s) && (i == n || pieces[i].0 > t_s)
+        };
+        let hint = self.search_hint.get();
+        if let Some(i) = [hint, hint + 1].into_iter().find(|&i| placed(i)) {
+            self.search_hint.set(i);
+            return i;
+        }
+        let i = count_at_or_before(pieces, t_s);
+        // (a query near the newest end is found quickly without the hint: keep it)
+        if n - i > NEAR_NEWEST {
+            self.search_hint.set(i);
+        }
+        i
     }
 
     /// (time, value) of each command, oldest first.
@@ -722,6 +746,30 @@ mod tests {
         }
         assert_eq!(h.count_at_or_before(f64::NAN), 0);
         assert_eq!(SampleHistory::new(1.0).count_at_or_before(0.0), 0);
+    }
+
+    /// The command search with its hint answers like `partition_point` for queries that creep
+    /// forward, jump about, follow forgotten commands and a rewritten schedule.
+    #[test]
+    fn hinted_command_search_counts_like_partition_point() {
+        let mut c = CommandHistory::new();
+        let check = |c: &CommandHistory, t: f64| {
+            let expect = c.pieces().partition_point(|&(tc, _)| tc <= t);
+            assert_eq!(c.count_at_or_before(t), expect, "t {t}");
+        };
+        for k in 0..3000 {
+            let now = k as f64 * 0.001;
+            c.push(now, k as f64);
+            if k % 400 == 399 {
+                c.forget_before(now - 1.0);
+            }
+            if k == 2000 {
+                c.push(1.5, -1.0); // a corrected schedule drops what followed 1.5 s
+            }
+            for t in [now - 0.3, now - 0.3004, now - 2.5, now, now + 1.0, f64::NAN] {
+                check(&c, t);
+            }
+        }
     }
 
     #[test]
