@@ -7,7 +7,7 @@ use crate::estimate::{
 };
 use crate::link::{DelayedStream, LinkProfile};
 use crate::offline::score::{ErrorAccumulator, StateErrors};
-use crate::sim::{Airframe, Scenario, Vehicle, VehicleState};
+use crate::sim::{Airframe, RememberedSignal, Scenario, Vehicle, VehicleState};
 
 /// Everything that defines one offline flight.
 pub struct ExperimentSpec {
@@ -127,15 +127,16 @@ pub fn run_experiment(
     let mut delayed_score = ErrorAccumulator::default();
     let mut scores = vec![ErrorAccumulator::default(); predictors.len()];
     let scenario = &spec.scenario;
-    let command = |t: f64| scenario.command_m_s2(t);
-    let disturbance = |t: f64| scenario.disturbance_accel_m_s2(t);
+    // The vehicle's stage times: each step starts where the last ended (vehicle time, not k dt).
+    let stage_command = RememberedSignal::new(|t| scenario.command_m_s2(t));
+    let stage_disturbance = RememberedSignal::new(|t| scenario.disturbance_accel_m_s2(t));
     let progress_every = (steps / 100).max(1);
 
     for k in 0..=steps {
         let t_s = k as f64 * dt_s;
         let state = vehicle.state();
         let truth = vertical(&state);
-        let u = command(t_s);
+        let u = scenario.command_m_s2(t_s);
         stream.push(t_s, [truth.altitude_m, truth.climb_m_s, truth.accel_m_s2]);
         let sample = stream.delayed(t_s);
         let delayed = VerticalState {
@@ -173,7 +174,7 @@ pub fn run_experiment(
             trace.elevator_rad.push(state.elevator_rad);
         }
         if k < steps {
-            vehicle.step(dt_s, &command, &disturbance)?;
+            vehicle.step(dt_s, &|t| stage_command.at(t), &|t| stage_disturbance.at(t))?;
         }
         if k % progress_every == 0 {
             progress(k as f64 / steps as f64);

@@ -32,7 +32,7 @@ pub use actuator::Actuator;
 pub use airframe::{Aero, Airframe, BUILTIN_AIRFRAMES};
 pub use atmosphere::{Atmosphere, ISA_MAX_ALTITUDE_M, ISA_MIN_ALTITUDE_M};
 pub use cas::CasGains;
-pub use scenario::{BUILTIN_SCENARIOS, Scenario, Sine, Step};
+pub use scenario::{BUILTIN_SCENARIOS, RememberedSignal, Scenario, Sine, Step};
 pub use step_response::{STEP_COMMAND_M_S2, STEP_DURATION_S, StepResponse, step_response};
 pub use vehicle::{MAX_ALPHA_RAD, Vehicle};
 

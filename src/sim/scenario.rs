@@ -2,6 +2,8 @@
 //! acceleration command (sum of sines, optional step) and the disturbance d(t) = amp cos(ω t),
 //! which enters the vehicle as the specific force a_d(t) = (amp/ω) sin(ω t).
 
+use std::cell::Cell;
+
 use serde::Deserialize;
 
 use super::atmosphere::{ISA_MAX_ALTITUDE_M, ISA_MIN_ALTITUDE_M};
@@ -128,6 +130,38 @@ impl Scenario {
     }
 }
 
+/// A pure input signal f(t) (a scenario's command or disturbance) that remembers its last
+/// value: an RK4 step's end time is the next step's start time, so `Vehicle::step` then evaluates
+/// the signal at two new times per step instead of three. Bit-exact: a hit returns the value
+/// f gave for that very time. Use one per signal (another caller in between would evict it).
+pub struct RememberedSignal<F> {
+    signal: F,
+    /// (time bits, value) of the last evaluation.
+    last: Cell<Option<(u64, f64)>>,
+}
+
+impl<F: Fn(f64) -> f64> RememberedSignal<F> {
+    pub fn new(signal: F) -> RememberedSignal<F> {
+        RememberedSignal {
+            signal,
+            last: Cell::new(None),
+        }
+    }
+
+    /// f(t_s), from memory when t_s is the last time asked.
+    pub fn at(&self, t_s: f64) -> f64 {
+        let bits = t_s.to_bits();
+        match self.last.get() {
+            Some((last_bits, value)) if last_bits == bits => value,
+            _ => {
+                let value = (self.signal)(t_s);
+                self.last.set(Some((bits, value)));
+                value
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -156,6 +190,30 @@ mod tests {
             assert!((slope - s.disturbance_m_s3(t)).abs() < 1e-8);
         }
         assert_eq!(s.disturbance_accel_m_s2(0.0), 0.0);
+    }
+
+    #[test]
+    fn remembered_signal_evaluates_each_new_time_once() {
+        let calls = Cell::new(0);
+        let s = Scenario::load("paper").unwrap();
+        let memo = RememberedSignal::new(|t| {
+            calls.set(calls.get() + 1);
+            s.command_m_s2(t)
+        });
+        // The stage times of two RK4 steps: t, t + h/2 (twice), t + h, then again from t + h.
+        let (t0, h) = (0.3, 0.001);
+        for t in [t0, t0 + 0.5 * h, t0 + 0.5 * h, t0 + h] {
+            assert_eq!(memo.at(t).to_bits(), s.command_m_s2(t).to_bits());
+        }
+        assert_eq!(calls.get(), 3);
+        let t1 = t0 + h;
+        for t in [t1, t1 + 0.5 * h, t1 + h] {
+            assert_eq!(memo.at(t).to_bits(), s.command_m_s2(t).to_bits());
+        }
+        assert_eq!(calls.get(), 5);
+        // A time asked earlier but not last is evaluated again (and is still exact).
+        assert_eq!(memo.at(t0).to_bits(), s.command_m_s2(t0).to_bits());
+        assert_eq!(calls.get(), 6);
     }
 
     #[test]
