@@ -15,6 +15,7 @@ pub struct Actuator {
 
 impl Actuator {
     /// servo' = clip((clip(δc, ±pos_max) − servo)/T_s, ±rate_max).
+    #[inline]
     pub fn servo_rate(&self, commanded_rad: f64, servo_rad: f64) -> f64 {
         let target = commanded_rad.clamp(-self.position_max_rad, self.position_max_rad);
         ((target - servo_rad) / self.time_constant_s)
@@ -23,23 +24,27 @@ impl Actuator {
 
     /// Backlash output: the previous output dragged along once the servo reaches either side
     /// of the gap.
+    #[inline]
     pub fn backlash(&self, previous_output_rad: f64, servo_rad: f64) -> f64 {
         let half = 0.5 * self.backlash_rad;
         previous_output_rad.clamp(servo_rad - half, servo_rad + half)
     }
 
     /// δe = sign(x) max(|x| − dz, 0).
+    #[inline]
     pub fn dead_zone(&self, x_rad: f64) -> f64 {
         sign(x_rad) * (x_rad.abs() - self.dead_zone_rad).max(0.0)
     }
 
     /// The input that lands just outside the dead zone for output `elevator_rad` (trim).
+    #[inline]
     pub fn dead_zone_inverse(&self, elevator_rad: f64) -> f64 {
         elevator_rad + self.dead_zone_rad * sign(elevator_rad)
     }
 }
 
 /// sign with sign(0) = 0 (f64::signum gives ±1 at ±0).
+#[inline]
 fn sign(x: f64) -> f64 {
     if x > 0.0 {
         1.0

@@ -69,12 +69,14 @@ pub struct Aero {
 
 impl Aero {
     /// C_Lα(Ma) = CLa0 kL(Ma), with the transonic bump kL = 1 + kL_bump exp(−((Ma−1)/w)²).
+    #[inline]
     pub fn lift_slope(&self, mach: f64) -> f64 {
         let x = (mach - 1.0) / self.ma_bump_w;
         self.cla0 * (1.0 + self.kl_bump * (-x * x).exp())
     }
 
     /// SM(Ma) = SM_sub + dSM ½(1 + tanh((Ma − 1)/w)); negative means statically unstable.
+    #[inline]
     pub fn static_margin(&self, mach: f64) -> f64 {
         // ½(1 + tanh x) = 1 − 1/(e^{2x} + 1): one exp instead of libm's slower tanh (this
         // runs at every RK4 stage); e^{2x} overflowing to inf still gives the limit 1.
@@ -83,12 +85,14 @@ impl Aero {
     }
 
     /// C_L with the cubic stall softening alpha − alpha³/(3 alpha_s²).
+    #[inline]
     pub fn lift_coefficient(&self, lift_slope: f64, alpha_rad: f64, elevator_rad: f64) -> f64 {
         let alpha_eff = alpha_rad - alpha_rad.powi(3) / (3.0 * self.alpha_s_rad * self.alpha_s_rad);
         self.cl0 + lift_slope * alpha_eff + self.cld * elevator_rad
     }
 
     /// C_M without the elevator term: CM0 − SM C_Lα alpha + CM3 alpha³ + CMq q cbar/(2 V0).
+    #[inline]
     pub fn moment_without_elevator(
         &self,
         lift_slope: f64,

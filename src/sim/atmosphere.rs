@@ -26,6 +26,7 @@ pub struct Atmosphere {
 }
 
 impl Atmosphere {
+    #[inline]
     pub fn at(altitude_m: f64) -> Result<Atmosphere, SimError> {
         if !(ISA_MIN_ALTITUDE_M..=ISA_MAX_ALTITUDE_M).contains(&altitude_m) {
             return Err(SimError::OutsideAtmosphere {

@@ -33,6 +33,7 @@ impl CasGains {
     }
 
     /// The gain scale k: 1, or clip(q̄_design/q̄, 0.25, 4) when scheduled.
+    #[inline]
     pub fn schedule_factor(&self, design_qbar_pa: f64, qbar_pa: f64) -> f64 {
         if self.schedule {
             (design_qbar_pa / qbar_pa).clamp(0.25, 4.0)
@@ -44,6 +45,7 @@ impl CasGains {
     /// Elevator command δc = servo_trim + k (Kq q + Ka (alpha − alpha_trim) − Kp e + Kff u) − I
     /// and the integrator rate I' = k Ki e, with e = u − a_y.
     #[allow(clippy::too_many_arguments)]
+    #[inline]
     pub fn elevator_command(
         &self,
         k: f64,

@@ -135,6 +135,7 @@ impl Vehicle {
 
     /// Eq. 1 with the actuator and CAS: derivatives at state `x` with backlash memory
     /// `backlash_rad`, pilot command `command` and disturbance specific force `disturbance`.
+    #[inline(always)]
     fn evaluate(
         &self,
         x: &StateVector,
