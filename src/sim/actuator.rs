@@ -17,9 +17,12 @@ impl Actuator {
     /// servo' = clip((clip(δc, ±pos_max) − servo)/T_s, ±rate_max).
     #[inline]
     pub fn servo_rate(&self, commanded_rad: f64, servo_rad: f64) -> f64 {
-        let target = commanded_rad.clamp(-self.position_max_rad, self.position_max_rad);
-        ((target - servo_rad) / self.time_constant_s)
-            .clamp(-self.rate_max_rad_s, self.rate_max_rad_s)
+        let target = clip(commanded_rad, -self.position_max_rad, self.position_max_rad);
+        clip(
+            (target - servo_rad) / self.time_constant_s,
+            -self.rate_max_rad_s,
+            self.rate_max_rad_s,
+        )
     }
 
     /// Backlash output: the previous output dragged along once the servo reaches either side
@@ -27,7 +30,7 @@ impl Actuator {
     #[inline]
     pub fn backlash(&self, previous_output_rad: f64, servo_rad: f64) -> f64 {
         let half = 0.5 * self.backlash_rad;
-        previous_output_rad.clamp(servo_rad - half, servo_rad + half)
+        clip(previous_output_rad, servo_rad - half, servo_rad + half)
     }
 
     /// δe = sign(x) max(|x| − dz, 0).
@@ -40,6 +43,19 @@ impl Actuator {
     #[inline]
     pub fn dead_zone_inverse(&self, elevator_rad: f64) -> f64 {
         elevator_rad + self.dead_zone_rad * sign(elevator_rad)
+    }
+}
+
+/// f64::clamp without its bounds assertion (which kept it out of line in the RK4 stages); the
+/// same comparisons, so the same result, NaN included.
+#[inline]
+fn clip(x: f64, lo: f64, hi: f64) -> f64 {
+    if x < lo {
+        lo
+    } else if x > hi {
+        hi
+    } else {
+        x
     }
 }
 

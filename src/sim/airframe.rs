@@ -71,8 +71,18 @@ impl Aero {
     /// C_Lα(Ma) = CLa0 kL(Ma), with the transonic bump kL = 1 + kL_bump exp(−((Ma−1)/w)²).
     #[inline]
     pub fn lift_slope(&self, mach: f64) -> f64 {
+        self.lift_slope_with_bump(self.bump_exponent(mach).exp())
+    }
+
+    /// −((Ma − 1)/w)², the exponent of the transonic lift bump.
+    pub(crate) fn bump_exponent(&self, mach: f64) -> f64 {
         let x = (mach - 1.0) / self.ma_bump_w;
-        self.cla0 * (1.0 + self.kl_bump * (-x * x).exp())
+        -x * x
+    }
+
+    /// C_Lα from the bump exp(−((Ma − 1)/w)²).
+    pub(crate) fn lift_slope_with_bump(&self, bump: f64) -> f64 {
+        self.cla0 * (1.0 + self.kl_bump * bump)
     }
 
     /// SM(Ma) = SM_sub + dSM ½(1 + tanh((Ma − 1)/w)); negative means statically unstable.
@@ -80,7 +90,16 @@ impl Aero {
     pub fn static_margin(&self, mach: f64) -> f64 {
         // ½(1 + tanh x) = 1 − 1/(e^{2x} + 1): one exp instead of libm's slower tanh (this
         // runs at every RK4 stage); e^{2x} overflowing to inf still gives the limit 1.
-        let e2x = (2.0 * (mach - 1.0) / self.ma_trans_w).exp();
+        self.static_margin_with_transition(self.transition_exponent(mach).exp())
+    }
+
+    /// 2 (Ma − 1)/w, the exponent of the static margin's transonic shift.
+    pub(crate) fn transition_exponent(&self, mach: f64) -> f64 {
+        2.0 * (mach - 1.0) / self.ma_trans_w
+    }
+
+    /// SM from e^{2 (Ma − 1)/w}.
+    pub(crate) fn static_margin_with_transition(&self, e2x: f64) -> f64 {
         self.sm_sub + self.dsm * (1.0 - 1.0 / (e2x + 1.0))
     }
 

@@ -7,13 +7,16 @@ use crate::G0_M_S2;
 pub const ISA_MIN_ALTITUDE_M: f64 = -500.0;
 pub const ISA_MAX_ALTITUDE_M: f64 = 20_000.0;
 /// Specific gas constant of air, J/(kg K).
-const R_AIR: f64 = 287.05287;
+pub(super) const R_AIR: f64 = 287.05287;
 const GAMMA_AIR: f64 = 1.4;
 const T_SEA_LEVEL_K: f64 = 288.15;
 const P_SEA_LEVEL_PA: f64 = 101_325.0;
-const LAPSE_K_PER_M: f64 = 0.0065;
-const TROPOPAUSE_M: f64 = 11_000.0;
-const T_TROPOPAUSE_K: f64 = 216.65;
+pub(super) const LAPSE_K_PER_M: f64 = 0.0065;
+/// The troposphere includes this altitude; the isothermal layer starts above it.
+pub(super) const TROPOPAUSE_M: f64 = 11_000.0;
+pub(super) const T_TROPOPAUSE_K: f64 = 216.65;
+/// The troposphere's pressure exponent g/(R L): p ∝ T^n, so ρ ∝ T^(n−1).
+pub(super) const TROPOSPHERE_PRESSURE_EXPONENT: f64 = G0_M_S2 / (R_AIR * LAPSE_K_PER_M);
 const P_TROPOPAUSE_PA: f64 = 22_632.06;
 
 /// Air properties at one altitude.
@@ -37,7 +40,7 @@ impl Atmosphere {
         }
         let (temperature_k, pressure_pa) = if altitude_m <= TROPOPAUSE_M {
             let t = T_SEA_LEVEL_K - LAPSE_K_PER_M * altitude_m;
-            let exponent = G0_M_S2 / (R_AIR * LAPSE_K_PER_M);
+            let exponent = TROPOSPHERE_PRESSURE_EXPONENT;
             (t, P_SEA_LEVEL_PA * (t / T_SEA_LEVEL_K).powf(exponent))
         } else {
             let t = T_TROPOPAUSE_K;

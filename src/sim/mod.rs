@@ -18,6 +18,7 @@
 //! (pilot command and disturbance), `step_response` (rise time, overshoot, chatter).
 
 mod actuator;
+mod air_data;
 mod airframe;
 mod atmosphere;
 mod cas;

@@ -2,7 +2,7 @@
 //! backlash memory, the derivatives, the trim at level flight, and the fixed-step RK4 whose four
 //! stages share the backlash memory of the step start (committed once per step, SPEC 2).
 
-use super::atmosphere::Atmosphere;
+use super::air_data::{AirAnchor, AirData};
 use super::{Airframe, CasGains, SimError, VehicleState};
 use crate::G0_M_S2;
 
@@ -41,30 +41,106 @@ struct Evaluation {
     outputs: Outputs,
 }
 
+/// What the derivatives depend on besides the state: the airframe and the trim the CAS
+/// references.
+#[derive(Debug, Clone)]
+struct Plant {
+    airframe: Airframe,
+    alpha_trim_rad: f64,
+    servo_trim_rad: f64,
+    design_qbar_pa: f64,
+}
+
 /// The simulated UCAV, trimmed at construction, advanced by `step`.
 #[derive(Debug, Clone)]
 pub struct Vehicle {
-    airframe: Airframe,
+    plant: Plant,
     x: StateVector,
     /// Backlash output memory, committed at the end of each step.
     backlash_rad: f64,
     time_s: f64,
-    alpha_trim_rad: f64,
-    servo_trim_rad: f64,
-    design_qbar_pa: f64,
     current: Evaluation,
+    /// q̄ and the Mach-dependent coefficients near the last altitude evaluated exactly (a
+    /// cache: it moves on its own, the state does not depend on where it is beyond ~1e-15).
+    air: AirAnchor,
+}
+
+impl Plant {
+    /// Eq. 1 with the actuator and CAS: derivatives at state `x` with backlash memory
+    /// `backlash_rad`, pilot command `command` and disturbance specific force `disturbance`;
+    /// the air data come from `air` (which moves its anchor when H has gone far). Outside the
+    /// ISA range: its error, which the caller turns into an envelope error.
+    #[inline(always)]
+    fn evaluate(
+        &self,
+        air: &mut AirAnchor,
+        x: &StateVector,
+        backlash_rad: f64,
+        command: f64,
+        disturbance: f64,
+    ) -> Result<Evaluation, SimError> {
+        let af = &self.airframe;
+        let air_data = air.at(af, x[H])?;
+        let v0 = af.v0_m_s();
+        let qbar = air_data.dynamic_pressure_pa;
+        let mach = air_data.mach;
+        let aero = af.aero();
+        let actuator = af.actuator();
+        let lift_slope = air_data.lift_slope;
+        let static_margin = air_data.static_margin;
+
+        let (alpha, q, theta, servo) = (x[ALPHA], x[Q], x[THETA], x[SERVO]);
+        let elevator = actuator.dead_zone(actuator.backlash(backlash_rad, servo));
+        let cl = aero.lift_coefficient(lift_slope, alpha, elevator);
+        let damping = q * af.ref_length_m() / (2.0 * v0);
+        let cm = aero.moment_without_elevator(lift_slope, static_margin, alpha, damping)
+            + aero.cmd * elevator;
+        // Eq. 1; a_d is an external normal specific force, so the CAS senses it.
+        let accel = qbar * af.ref_area_m2() * cl / af.mass_kg() - G0_M_S2 * (theta - alpha).cos()
+            + disturbance;
+
+        let gains = af.cas_gains();
+        let k = gains.schedule_factor(self.design_qbar_pa, qbar);
+        let (elevator_cmd, integrator_rate) = gains.elevator_command(
+            k,
+            self.servo_trim_rad,
+            self.alpha_trim_rad,
+            q,
+            alpha,
+            x[INTEGRATOR],
+            command,
+            accel,
+        );
+
+        let mut dx = [0.0; N];
+        dx[ALPHA] = q - accel / v0;
+        dx[Q] = qbar * af.ref_area_m2() * af.ref_length_m() * cm / af.iyy_kg_m2();
+        dx[THETA] = q;
+        dx[VY] = accel;
+        dx[H] = x[VY];
+        dx[SERVO] = actuator.servo_rate(elevator_cmd, servo);
+        dx[INTEGRATOR] = integrator_rate;
+        Ok(Evaluation {
+            command_m_s2: command,
+            disturbance_m_s2: disturbance,
+            derivative: dx,
+            outputs: Outputs {
+                accel_m_s2: accel,
+                elevator_rad: elevator,
+                mach,
+                dynamic_pressure_pa: qbar,
+            },
+        })
+    }
 }
 
 impl Vehicle {
     /// Trimmed level flight at `altitude_m` (a_y = 0, C_M = 0, q = 0), time 0.
     pub fn trimmed(airframe: &Airframe, altitude_m: f64) -> Result<Vehicle, SimError> {
-        let atm = Atmosphere::at(altitude_m)?;
-        let v0 = airframe.v0_m_s();
-        let qbar = 0.5 * atm.density_kg_m3 * v0 * v0;
-        let mach = v0 / atm.speed_of_sound_m_s;
+        let air = AirData::direct(airframe, altitude_m)?;
+        let qbar = air.dynamic_pressure_pa;
         let aero = airframe.aero();
-        let lift_slope = aero.lift_slope(mach);
-        let static_margin = aero.static_margin(mach);
+        let (lift_slope, static_margin) = (air.lift_slope, air.static_margin);
         let trim_error = |reason: String| SimError::Trim {
             airframe: airframe.name().to_string(),
             altitude_m,
@@ -114,92 +190,27 @@ impl Vehicle {
         x[THETA] = alpha_trim; // level: flight-path angle theta − alpha = 0
         x[H] = altitude_m;
         x[SERVO] = servo_trim;
-        let mut vehicle = Vehicle {
+        let plant = Plant {
             airframe: airframe.clone(),
-            x,
-            backlash_rad: servo_trim,
-            time_s: 0.0,
             alpha_trim_rad: alpha_trim,
             servo_trim_rad: servo_trim,
             design_qbar_pa: airframe.design_dynamic_pressure_pa(),
-            current: Evaluation {
-                command_m_s2: 0.0,
-                disturbance_m_s2: 0.0,
-                derivative: [0.0; N],
-                outputs: Outputs::default(),
-            },
         };
-        vehicle.current = vehicle.evaluate(&x, servo_trim, 0.0, 0.0)?;
-        Ok(vehicle)
-    }
-
-    /// Eq. 1 with the actuator and CAS: derivatives at state `x` with backlash memory
-    /// `backlash_rad`, pilot command `command` and disturbance specific force `disturbance`.
-    #[inline(always)]
-    fn evaluate(
-        &self,
-        x: &StateVector,
-        backlash_rad: f64,
-        command: f64,
-        disturbance: f64,
-    ) -> Result<Evaluation, SimError> {
-        let af = &self.airframe;
-        let atm = Atmosphere::at(x[H]).map_err(|e| self.envelope(e.to_string()))?;
-        let v0 = af.v0_m_s();
-        let qbar = 0.5 * atm.density_kg_m3 * v0 * v0;
-        let mach = v0 / atm.speed_of_sound_m_s;
-        let aero = af.aero();
-        let actuator = af.actuator();
-        let lift_slope = aero.lift_slope(mach);
-        let static_margin = aero.static_margin(mach);
-
-        let (alpha, q, theta, servo) = (x[ALPHA], x[Q], x[THETA], x[SERVO]);
-        let elevator = actuator.dead_zone(actuator.backlash(backlash_rad, servo));
-        let cl = aero.lift_coefficient(lift_slope, alpha, elevator);
-        let damping = q * af.ref_length_m() / (2.0 * v0);
-        let cm = aero.moment_without_elevator(lift_slope, static_margin, alpha, damping)
-            + aero.cmd * elevator;
-        // Eq. 1; a_d is an external normal specific force, so the CAS senses it.
-        let accel = qbar * af.ref_area_m2() * cl / af.mass_kg() - G0_M_S2 * (theta - alpha).cos()
-            + disturbance;
-
-        let gains = af.cas_gains();
-        let k = gains.schedule_factor(self.design_qbar_pa, qbar);
-        let (elevator_cmd, integrator_rate) = gains.elevator_command(
-            k,
-            self.servo_trim_rad,
-            self.alpha_trim_rad,
-            q,
-            alpha,
-            x[INTEGRATOR],
-            command,
-            accel,
-        );
-
-        let mut dx = [0.0; N];
-        dx[ALPHA] = q - accel / v0;
-        dx[Q] = qbar * af.ref_area_m2() * af.ref_length_m() * cm / af.iyy_kg_m2();
-        dx[THETA] = q;
-        dx[VY] = accel;
-        dx[H] = x[VY];
-        dx[SERVO] = actuator.servo_rate(elevator_cmd, servo);
-        dx[INTEGRATOR] = integrator_rate;
-        Ok(Evaluation {
-            command_m_s2: command,
-            disturbance_m_s2: disturbance,
-            derivative: dx,
-            outputs: Outputs {
-                accel_m_s2: accel,
-                elevator_rad: elevator,
-                mach,
-                dynamic_pressure_pa: qbar,
-            },
+        let mut air = AirAnchor::new(airframe, altitude_m)?;
+        let current = plant.evaluate(&mut air, &x, servo_trim, 0.0, 0.0)?;
+        Ok(Vehicle {
+            plant,
+            x,
+            backlash_rad: servo_trim,
+            time_s: 0.0,
+            current,
+            air,
         })
     }
 
     fn envelope(&self, reason: String) -> SimError {
         SimError::Envelope {
-            airframe: self.airframe.name().to_string(),
+            airframe: self.plant.airframe.name().to_string(),
             time_s: self.time_s,
             reason,
         }
@@ -222,14 +233,14 @@ impl Vehicle {
         }
         let t = self.time_s;
         let mem = self.backlash_rad;
-        let inputs = |time: f64| -> Result<(f64, f64), SimError> {
+        let inputs = |time: f64| {
             let (u, ad) = (command(time), disturbance_accel(time));
             if u.is_finite() && ad.is_finite() {
                 Ok((u, ad))
             } else {
-                Err(self.envelope(format!(
+                Err(format!(
                     "non-finite input at t = {time}: command {u}, disturbance {ad}"
-                )))
+                ))
             }
         };
         let stage = |x: &StateVector, k: &StateVector, h: f64| {
@@ -239,42 +250,56 @@ impl Vehicle {
             }
             out
         };
+        let (plant, air, x0, current) = (&self.plant, &mut self.air, self.x, &self.current);
+        // The stages and the end-of-step evaluation; an error message for `envelope`.
+        let mut integrate = || -> Result<(StateVector, f64, Evaluation), String> {
+            let outside = |e: SimError| e.to_string();
+            let (u1, ad1) = inputs(t)?;
+            let k1 = if u1.to_bits() == current.command_m_s2.to_bits()
+                && ad1.to_bits() == current.disturbance_m_s2.to_bits()
+            {
+                current.derivative
+            } else {
+                plant
+                    .evaluate(air, &x0, mem, u1, ad1)
+                    .map_err(outside)?
+                    .derivative
+            };
+            let (u2, ad2) = inputs(t + 0.5 * dt_s)?;
+            let k2 = plant
+                .evaluate(air, &stage(&x0, &k1, 0.5 * dt_s), mem, u2, ad2)
+                .map_err(outside)?
+                .derivative;
+            let k3 = plant
+                .evaluate(air, &stage(&x0, &k2, 0.5 * dt_s), mem, u2, ad2)
+                .map_err(outside)?
+                .derivative;
+            let (u4, ad4) = inputs(t + dt_s)?;
+            let k4 = plant
+                .evaluate(air, &stage(&x0, &k3, dt_s), mem, u4, ad4)
+                .map_err(outside)?
+                .derivative;
 
-        let (u1, ad1) = inputs(t)?;
-        let k1 = if u1.to_bits() == self.current.command_m_s2.to_bits()
-            && ad1.to_bits() == self.current.disturbance_m_s2.to_bits()
-        {
-            self.current.derivative
-        } else {
-            self.evaluate(&self.x, mem, u1, ad1)?.derivative
+            let mut x = x0;
+            for i in 0..N {
+                x[i] += dt_s / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+            }
+            if let Some(i) = x.iter().position(|v| !v.is_finite()) {
+                return Err(format!("state component {i} became {}", x[i]));
+            }
+            if x[ALPHA].abs() > MAX_ALPHA_RAD {
+                return Err(format!(
+                    "|alpha| = {:.3} rad exceeds {MAX_ALPHA_RAD} rad",
+                    x[ALPHA].abs()
+                ));
+            }
+            let backlash = plant.airframe.actuator().backlash(mem, x[SERVO]);
+            let end = plant
+                .evaluate(air, &x, backlash, u4, ad4)
+                .map_err(outside)?;
+            Ok((x, backlash, end))
         };
-        let (u2, ad2) = inputs(t + 0.5 * dt_s)?;
-        let k2 = self
-            .evaluate(&stage(&self.x, &k1, 0.5 * dt_s), mem, u2, ad2)?
-            .derivative;
-        let k3 = self
-            .evaluate(&stage(&self.x, &k2, 0.5 * dt_s), mem, u2, ad2)?
-            .derivative;
-        let (u4, ad4) = inputs(t + dt_s)?;
-        let k4 = self
-            .evaluate(&stage(&self.x, &k3, dt_s), mem, u4, ad4)?
-            .derivative;
-
-        let mut x = self.x;
-        for i in 0..N {
-            x[i] += dt_s / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
-        }
-        if let Some(i) = x.iter().position(|v| !v.is_finite()) {
-            return Err(self.envelope(format!("state component {i} became {}", x[i])));
-        }
-        if x[ALPHA].abs() > MAX_ALPHA_RAD {
-            return Err(self.envelope(format!(
-                "|alpha| = {:.3} rad exceeds {MAX_ALPHA_RAD} rad",
-                x[ALPHA].abs()
-            )));
-        }
-        let backlash = self.airframe.actuator().backlash(mem, x[SERVO]);
-        let current = self.evaluate(&x, backlash, u4, ad4)?;
+        let (x, backlash, current) = integrate().map_err(|reason| self.envelope(reason))?;
         self.x = x;
         self.backlash_rad = backlash;
         self.current = current;
@@ -298,7 +323,7 @@ impl Vehicle {
             mach: out.mach,
             dynamic_pressure_pa: out.dynamic_pressure_pa,
             applied_command_m_s2: self.current.command_m_s2,
-            airspeed_m_s: self.airframe.v0_m_s(),
+            airspeed_m_s: self.plant.airframe.v0_m_s(),
         }
     }
 
@@ -307,33 +332,37 @@ impl Vehicle {
     }
 
     pub fn airframe(&self) -> &Airframe {
-        &self.airframe
+        &self.plant.airframe
     }
 
     /// Trim values (alpha, servo) the CAS references.
     pub fn trim_alpha_rad(&self) -> f64 {
-        self.alpha_trim_rad
+        self.plant.alpha_trim_rad
     }
     pub fn trim_servo_rad(&self) -> f64 {
-        self.servo_trim_rad
+        self.plant.servo_trim_rad
     }
 
     /// Replaces the CAS gains in flight (MAVLink parameters); the trim stays.
     pub fn set_cas_gains(&mut self, gains: CasGains) -> Result<(), SimError> {
-        self.airframe = self.airframe.with_cas_gains(gains)?;
+        self.plant.airframe = self.plant.airframe.with_cas_gains(gains)?;
         let (x, mem, u, ad) = (
             self.x,
             self.backlash_rad,
             self.current.command_m_s2,
             self.current.disturbance_m_s2,
         );
-        self.current = self.evaluate(&x, mem, u, ad)?;
+        self.current = self
+            .plant
+            .evaluate(&mut self.air, &x, mem, u, ad)
+            .map_err(|e| self.envelope(e.to_string()))?;
         Ok(())
     }
 }
 
 #[cfg(test)]
 mod tests {
+    use super::super::Atmosphere;
     use super::*;
 
     fn zero(_: f64) -> f64 {
