@@ -25,6 +25,22 @@ impl Actuator {
         )
     }
 
+    /// `servo_rate` with 1/T_s given (the RK4 stages multiply instead of dividing).
+    #[inline]
+    pub(crate) fn servo_rate_with(
+        &self,
+        commanded_rad: f64,
+        servo_rad: f64,
+        inv_time_constant: f64,
+    ) -> f64 {
+        let target = clip(commanded_rad, -self.position_max_rad, self.position_max_rad);
+        clip(
+            (target - servo_rad) * inv_time_constant,
+            -self.rate_max_rad_s,
+            self.rate_max_rad_s,
+        )
+    }
+
     /// Backlash output: the previous output dragged along once the servo reaches either side
     /// of the gap.
     #[inline]

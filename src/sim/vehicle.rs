@@ -41,14 +41,72 @@ struct Evaluation {
     outputs: Outputs,
 }
 
-/// What the derivatives depend on besides the state: the airframe and the trim the CAS
-/// references.
+/// What the derivatives depend on besides the state: the airframe, the trim the CAS
+/// references, and the airframe's factors the RK4 stages use (products and reciprocals of its
+/// parameters, so a stage divides nowhere; each within an ulp of the formula's own division).
 #[derive(Debug, Clone)]
 struct Plant {
     airframe: Airframe,
     alpha_trim_rad: f64,
     servo_trim_rad: f64,
     design_qbar_pa: f64,
+    /// S/m: a_y per q̄ and C_L.
+    lift_accel_per_qbar: f64,
+    /// S cbar/Iyy: q' per q̄ and C_M.
+    pitch_accel_per_qbar: f64,
+    inv_v0: f64,
+    /// cbar/(2 V0): the pitch-damping argument per unit q.
+    damping_per_pitch_rate: f64,
+    /// 1/(3 alpha_s²) of the stall softening.
+    stall_cubic: f64,
+    inv_servo_time_constant: f64,
+}
+
+/// Where the slowly varying terms of the derivatives are continued from (caches: exact values
+/// at an anchor, short series near it; see `AirAnchor` and `CosineAnchor`).
+#[derive(Debug, Clone, Copy)]
+struct Anchors {
+    air: AirAnchor,
+    flight_path: CosineAnchor,
+}
+
+/// Largest |angle − anchor| `CosineAnchor` serves: the series below are then exact to 1e-17.
+const MAX_COSINE_OFFSET_RAD: f64 = 1e-3;
+
+/// cos near an angle where cos and sin were evaluated exactly: cos(a + δ) = cos a cos δ −
+/// sin a sin δ, with cos δ = 1 − δ²/2 + δ⁴/24 (next term δ⁶/720 < 2e-21) and sin δ = δ − δ³/6
+/// (next term δ⁵/120 < 1e-17). Farther than `MAX_COSINE_OFFSET_RAD` the anchor moves there.
+/// The flight-path angle theta − alpha moves ~0.03 rad/s, so libm runs every ~40 steps.
+#[derive(Debug, Clone, Copy)]
+struct CosineAnchor {
+    angle_rad: f64,
+    cos: f64,
+    sin: f64,
+}
+
+impl CosineAnchor {
+    fn new(angle_rad: f64) -> CosineAnchor {
+        CosineAnchor {
+            angle_rad,
+            cos: angle_rad.cos(),
+            sin: angle_rad.sin(),
+        }
+    }
+
+    #[inline]
+    fn cos(&mut self, angle_rad: f64) -> f64 {
+        let d = angle_rad - self.angle_rad;
+        if d.abs() <= MAX_COSINE_OFFSET_RAD {
+            let d2 = d * d;
+            let cos_d = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0));
+            let sin_d = d * (1.0 - d2 * (1.0 / 6.0));
+            self.cos * cos_d - self.sin * sin_d
+        } else {
+            // Also a NaN angle: its NaN reaches the state check.
+            *self = CosineAnchor::new(angle_rad);
+            self.cos
+        }
+    }
 }
 
 /// The simulated UCAV, trimmed at construction, advanced by `step`.
@@ -60,28 +118,63 @@ pub struct Vehicle {
     backlash_rad: f64,
     time_s: f64,
     current: Evaluation,
-    /// q̄ and the Mach-dependent coefficients near the last altitude evaluated exactly (a
-    /// cache: it moves on its own, the state does not depend on where it is beyond ~1e-15).
-    air: AirAnchor,
+    /// q̄, the Mach-dependent coefficients and cos(theta − alpha) near the last values
+    /// evaluated exactly (caches: they move on their own; the state depends on where they are
+    /// only at the 1e-15 level).
+    anchors: Anchors,
 }
 
 impl Plant {
+    fn new(airframe: &Airframe, alpha_trim_rad: f64, servo_trim_rad: f64) -> Plant {
+        let (v0, cbar) = (airframe.v0_m_s(), airframe.ref_length_m());
+        let alpha_s = airframe.aero().alpha_s_rad;
+        Plant {
+            airframe: airframe.clone(),
+            alpha_trim_rad,
+            servo_trim_rad,
+            design_qbar_pa: airframe.design_dynamic_pressure_pa(),
+            lift_accel_per_qbar: airframe.ref_area_m2() / airframe.mass_kg(),
+            pitch_accel_per_qbar: airframe.ref_area_m2() * cbar / airframe.iyy_kg_m2(),
+            inv_v0: 1.0 / v0,
+            damping_per_pitch_rate: cbar / (2.0 * v0),
+            stall_cubic: 1.0 / (3.0 * alpha_s * alpha_s),
+            inv_servo_time_constant: 1.0 / airframe.actuator().time_constant_s,
+        }
+    }
+
+    /// The CAS at state `x` (SPEC 2): elevator command and integrator rate.
+    #[inline(always)]
+    fn cas(&self, qbar_pa: f64, x: &StateVector, command: f64, accel: f64) -> (f64, f64) {
+        let gains = self.airframe.cas_gains();
+        gains.elevator_command(
+            gains.schedule_factor(self.design_qbar_pa, qbar_pa),
+            self.servo_trim_rad,
+            self.alpha_trim_rad,
+            x[Q],
+            x[ALPHA],
+            x[INTEGRATOR],
+            command,
+            accel,
+        )
+    }
+
     /// Eq. 1 with the actuator and CAS: derivatives at state `x` with backlash memory
     /// `backlash_rad`, pilot command `command` and disturbance specific force `disturbance`;
-    /// the air data come from `air` (which moves its anchor when H has gone far). Outside the
-    /// ISA range: its error, which the caller turns into an envelope error.
+    /// the air data and cos(theta − alpha) come from `anchors` (which move when the state has
+    /// gone far). Outside the ISA range: its error, which the caller turns into an envelope
+    /// error. The formulas are those of `Aero`, `Actuator` and `CasGains` with the divisions by
+    /// parameters turned into the `Plant` factors (the test `matches_the_direct_formulas`).
     #[inline(always)]
     fn evaluate(
         &self,
-        air: &mut AirAnchor,
+        anchors: &mut Anchors,
         x: &StateVector,
         backlash_rad: f64,
         command: f64,
         disturbance: f64,
     ) -> Result<Evaluation, SimError> {
         let af = &self.airframe;
-        let air_data = air.at(af, x[H])?;
-        let v0 = af.v0_m_s();
+        let air_data = anchors.air.at(af, x[H])?;
         let qbar = air_data.dynamic_pressure_pa;
         let mach = air_data.mach;
         let aero = af.aero();
@@ -91,34 +184,28 @@ impl Plant {
 
         let (alpha, q, theta, servo) = (x[ALPHA], x[Q], x[THETA], x[SERVO]);
         let elevator = actuator.dead_zone(actuator.backlash(backlash_rad, servo));
-        let cl = aero.lift_coefficient(lift_slope, alpha, elevator);
-        let damping = q * af.ref_length_m() / (2.0 * v0);
-        let cm = aero.moment_without_elevator(lift_slope, static_margin, alpha, damping)
+        let alpha_cubed = alpha * alpha * alpha;
+        // Aero::lift_coefficient and Aero::moment_without_elevator.
+        let cl =
+            aero.cl0 + lift_slope * (alpha - alpha_cubed * self.stall_cubic) + aero.cld * elevator;
+        let cm = aero.cm0 - static_margin * lift_slope * alpha
+            + aero.cm3 * alpha_cubed
+            + aero.cmq * (q * self.damping_per_pitch_rate)
             + aero.cmd * elevator;
         // Eq. 1; a_d is an external normal specific force, so the CAS senses it.
-        let accel = qbar * af.ref_area_m2() * cl / af.mass_kg() - G0_M_S2 * (theta - alpha).cos()
+        let accel = qbar * self.lift_accel_per_qbar * cl
+            - G0_M_S2 * anchors.flight_path.cos(theta - alpha)
             + disturbance;
 
-        let gains = af.cas_gains();
-        let k = gains.schedule_factor(self.design_qbar_pa, qbar);
-        let (elevator_cmd, integrator_rate) = gains.elevator_command(
-            k,
-            self.servo_trim_rad,
-            self.alpha_trim_rad,
-            q,
-            alpha,
-            x[INTEGRATOR],
-            command,
-            accel,
-        );
+        let (elevator_cmd, integrator_rate) = self.cas(qbar, x, command, accel);
 
         let mut dx = [0.0; N];
-        dx[ALPHA] = q - accel / v0;
-        dx[Q] = qbar * af.ref_area_m2() * af.ref_length_m() * cm / af.iyy_kg_m2();
+        dx[ALPHA] = q - accel * self.inv_v0;
+        dx[Q] = qbar * self.pitch_accel_per_qbar * cm;
         dx[THETA] = q;
         dx[VY] = accel;
         dx[H] = x[VY];
-        dx[SERVO] = actuator.servo_rate(elevator_cmd, servo);
+        dx[SERVO] = actuator.servo_rate_with(elevator_cmd, servo, self.inv_servo_time_constant);
         dx[INTEGRATOR] = integrator_rate;
         Ok(Evaluation {
             command_m_s2: command,
@@ -190,21 +277,19 @@ impl Vehicle {
         x[THETA] = alpha_trim; // level: flight-path angle theta − alpha = 0
         x[H] = altitude_m;
         x[SERVO] = servo_trim;
-        let plant = Plant {
-            airframe: airframe.clone(),
-            alpha_trim_rad: alpha_trim,
-            servo_trim_rad: servo_trim,
-            design_qbar_pa: airframe.design_dynamic_pressure_pa(),
+        let plant = Plant::new(airframe, alpha_trim, servo_trim);
+        let mut anchors = Anchors {
+            air: AirAnchor::new(airframe, altitude_m)?,
+            flight_path: CosineAnchor::new(0.0),
         };
-        let mut air = AirAnchor::new(airframe, altitude_m)?;
-        let current = plant.evaluate(&mut air, &x, servo_trim, 0.0, 0.0)?;
+        let current = plant.evaluate(&mut anchors, &x, servo_trim, 0.0, 0.0)?;
         Ok(Vehicle {
             plant,
             x,
             backlash_rad: servo_trim,
             time_s: 0.0,
             current,
-            air,
+            anchors,
         })
     }
 
@@ -250,7 +335,7 @@ impl Vehicle {
             }
             out
         };
-        let (plant, air, x0, current) = (&self.plant, &mut self.air, self.x, &self.current);
+        let (plant, air, x0, current) = (&self.plant, &mut self.anchors, self.x, &self.current);
         // The stages and the end-of-step evaluation; an error message for `envelope`.
         let mut integrate = || -> Result<(StateVector, f64, Evaluation), String> {
             let outside = |e: SimError| e.to_string();
@@ -345,7 +430,12 @@ impl Vehicle {
 
     /// Replaces the CAS gains in flight (MAVLink parameters); the trim stays.
     pub fn set_cas_gains(&mut self, gains: CasGains) -> Result<(), SimError> {
-        self.plant.airframe = self.plant.airframe.with_cas_gains(gains)?;
+        let airframe = self.plant.airframe.with_cas_gains(gains)?;
+        self.plant = Plant::new(
+            &airframe,
+            self.plant.alpha_trim_rad,
+            self.plant.servo_trim_rad,
+        );
         let (x, mem, u, ad) = (
             self.x,
             self.backlash_rad,
@@ -354,7 +444,7 @@ impl Vehicle {
         );
         self.current = self
             .plant
-            .evaluate(&mut self.air, &x, mem, u, ad)
+            .evaluate(&mut self.anchors, &x, mem, u, ad)
             .map_err(|e| self.envelope(e.to_string()))?;
         Ok(())
     }
@@ -362,11 +452,129 @@ impl Vehicle {
 
 #[cfg(test)]
 mod tests {
-    use super::super::Atmosphere;
+    use super::super::{Atmosphere, ISA_MAX_ALTITUDE_M, ISA_MIN_ALTITUDE_M};
     use super::*;
 
     fn zero(_: f64) -> f64 {
         0.0
+    }
+
+    /// Eq. 1 straight from SPEC 2's formulas (the ISA, `Aero`, `Actuator` and `CasGains` as
+    /// they stand, libm cos), the reference of `Plant::evaluate`.
+    fn direct_derivative(
+        plant: &Plant,
+        x: &StateVector,
+        backlash_rad: f64,
+        command: f64,
+        disturbance: f64,
+    ) -> StateVector {
+        let af = &plant.airframe;
+        let atm = Atmosphere::at(x[H]).unwrap();
+        let v0 = af.v0_m_s();
+        let qbar = 0.5 * atm.density_kg_m3 * v0 * v0;
+        let mach = v0 / atm.speed_of_sound_m_s;
+        let (aero, actuator) = (af.aero(), af.actuator());
+        let lift_slope = aero.lift_slope(mach);
+        let (alpha, q, theta, servo) = (x[ALPHA], x[Q], x[THETA], x[SERVO]);
+        let elevator = actuator.dead_zone(actuator.backlash(backlash_rad, servo));
+        let cl = aero.lift_coefficient(lift_slope, alpha, elevator);
+        let damping = q * af.ref_length_m() / (2.0 * v0);
+        let cm = aero.moment_without_elevator(lift_slope, aero.static_margin(mach), alpha, damping)
+            + aero.cmd * elevator;
+        let accel = qbar * af.ref_area_m2() * cl / af.mass_kg() - G0_M_S2 * (theta - alpha).cos()
+            + disturbance;
+        let (elevator_cmd, integrator_rate) = plant.cas(qbar, x, command, accel);
+        [
+            q - accel / v0,
+            qbar * af.ref_area_m2() * af.ref_length_m() * cm / af.iyy_kg_m2(),
+            q,
+            accel,
+            x[VY],
+            actuator.servo_rate(elevator_cmd, servo),
+            integrator_rate,
+        ]
+    }
+
+    #[test]
+    fn derivatives_match_the_direct_formulas() {
+        // A fixed pseudo-random walk over the envelope: altitudes over the whole ISA range
+        // (both layers), |alpha| < 0.6, flight-path angles of ±1.5 rad, servo inside and at its
+        // limits, the anchors left wherever the walk took them.
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut uniform = |lo: f64, hi: f64| {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            lo + (hi - lo) * (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for name in ["ucav-a", "ucav-b", "ucav-c"] {
+            let af = Airframe::load(name).unwrap();
+            let v = Vehicle::trimmed(&af, 8000.0).unwrap();
+            let mut anchors = v.anchors;
+            let (mut worst_error, mut scale) = ([0.0f64; N], [0.0f64; N]);
+            let mut h = ISA_MIN_ALTITUDE_M;
+            let mut gamma = -1.5;
+            while h < ISA_MAX_ALTITUDE_M {
+                for _ in 0..4 {
+                    let x: StateVector = [
+                        uniform(-0.59, 0.59),
+                        uniform(-1.0, 1.0),
+                        gamma + uniform(-0.59, 0.59),
+                        uniform(-300.0, 300.0),
+                        (h + uniform(-3.0, 3.0)).clamp(ISA_MIN_ALTITUDE_M, ISA_MAX_ALTITUDE_M),
+                        uniform(-0.5, 0.5),
+                        uniform(-0.2, 0.2),
+                    ];
+                    let (mem, u, ad) = (
+                        x[SERVO] + uniform(-0.002, 0.002),
+                        uniform(-20.0, 20.0),
+                        uniform(-1.0, 1.0),
+                    );
+                    let fast = v
+                        .plant
+                        .evaluate(&mut anchors, &x, mem, u, ad)
+                        .unwrap()
+                        .derivative;
+                    let direct = direct_derivative(&v.plant, &x, mem, u, ad);
+                    for i in 0..N {
+                        worst_error[i] = worst_error[i].max((fast[i] - direct[i]).abs());
+                        scale[i] = scale[i].max(direct[i].abs());
+                    }
+                }
+                h += uniform(0.0, 9.0);
+                gamma = (gamma + uniform(0.0, 4e-4)).min(1.5);
+            }
+            for i in 0..N {
+                assert!(
+                    worst_error[i] <= 1e-13 * scale[i],
+                    "{name}: component {i} off by {:e} of {:e}",
+                    worst_error[i],
+                    scale[i]
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn cosine_anchor_matches_libm() {
+        let mut worst = 0.0f64;
+        let mut anchor = CosineAnchor::new(-3.2);
+        let mut angle = -3.2;
+        while angle < 3.2 {
+            // Every offset within the bound of a fresh anchor, then a walk that moves it.
+            let fresh = CosineAnchor::new(angle);
+            for d in [-1.0, -0.5, -1e-6, 0.0, 3e-4, 1.0].map(|f| f * MAX_COSINE_OFFSET_RAD) {
+                worst = worst.max(({ fresh }.cos(angle + d) - (angle + d).cos()).abs());
+            }
+            worst = worst.max((anchor.cos(angle) - angle.cos()).abs());
+            angle += 7.7e-4;
+        }
+        assert!(worst <= 1e-15, "off by {worst:e}");
+        // The walk moved the anchor along; at an anchor the value is libm's to the bit.
+        assert!(anchor.angle_rad > 3.2 - 2.0 * MAX_COSINE_OFFSET_RAD);
+        for a in [-2.0, 0.0, 0.3] {
+            assert_eq!(CosineAnchor::new(a).cos(a).to_bits(), a.cos().to_bits());
+        }
     }
 
     #[test]
