@@ -7,7 +7,7 @@ use crate::estimate::{
 };
 use crate::link::{DelayedStream, LinkProfile};
 use crate::offline::score::{ErrorAccumulator, StateErrors};
-use crate::sim::{Airframe, RememberedSignal, Scenario, Vehicle, VehicleState};
+use crate::sim::{Airframe, Scenario, Vehicle, VehicleState};
 
 /// Everything that defines one offline flight.
 pub struct ExperimentSpec {
@@ -127,9 +127,8 @@ pub fn run_experiment(
     let mut delayed_score = ErrorAccumulator::default();
     let mut scores = vec![ErrorAccumulator::default(); predictors.len()];
     let scenario = &spec.scenario;
-    // The vehicle's stage times: each step starts where the last ended (vehicle time, not k dt).
-    let stage_command = RememberedSignal::new(|t| scenario.command_m_s2(t));
-    let stage_disturbance = RememberedSignal::new(|t| scenario.disturbance_accel_m_s2(t));
+    // The vehicle's stage times (its own clock, not k dt); the predictors get command_m_s2.
+    let stage_inputs = scenario.stage_inputs();
     let progress_every = (steps / 100).max(1);
 
     for k in 0..=steps {
@@ -174,7 +173,9 @@ pub fn run_experiment(
             trace.elevator_rad.push(state.elevator_rad);
         }
         if k < steps {
-            vehicle.step(dt_s, &|t| stage_command.at(t), &|t| stage_disturbance.at(t))?;
+            vehicle.step(dt_s, &|t| stage_inputs.command_m_s2(t), &|t| {
+                stage_inputs.disturbance_accel_m_s2(t)
+            })?;
         }
         if k % progress_every == 0 {
             progress(k as f64 / steps as f64);

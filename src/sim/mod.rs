@@ -6,7 +6,8 @@
 //! - `Airframe::load(name_or_path) -> Result<Airframe, SimError>` (built-ins `ucav-a`, `ucav-b`,
 //!   `ucav-c`), `Airframe::from_toml_str(text, origin)`, `airframe.name()`, `airframe.h0_m()`.
 //! - `Scenario::load(name_or_path)`, fields `name`, `duration_s`, `dt_s`, `h_init_m: Option<f64>`,
-//!   `estimator_offset: [f64; 3]`; `scenario.command_m_s2(t_s)`, `scenario.disturbance_accel_m_s2(t_s)`.
+//!   `estimator_offset: [f64; 3]`; `scenario.command_m_s2(t_s)`, `scenario.disturbance_accel_m_s2(t_s)`;
+//!   `scenario.stage_inputs()` (the same signals for an integrator's closely spaced stage times).
 //! - `Vehicle::trimmed(&Airframe, altitude_m) -> Result<Vehicle, SimError>`;
 //!   `vehicle.step(dt_s, &dyn Fn(f64) -> f64 /*command at stage time*/, &dyn Fn(f64) -> f64
 //!   /*a_d at stage time*/) -> Result<(), SimError>`; `vehicle.state() -> VehicleState`;
@@ -15,7 +16,9 @@
 //!
 //! Files: `atmosphere` (ISA), `airframe` (config + aerodynamic coefficients), `actuator` (servo,
 //! backlash, dead zone), `cas` (control augmentation), `vehicle` (Eq. 1, trim, RK4), `scenario`
-//! (pilot command and disturbance), `step_response` (rise time, overshoot, chatter).
+//! (pilot command and disturbance), `step_response` (rise time, overshoot, chatter); for speed,
+//! `air_data` (q̄ and the Mach terms as polynomials around an exact ISA anchor) and `trig` (sin
+//! and cos near an exact anchor), both within ~1e-15 of the direct formulas.
 
 mod actuator;
 mod air_data;
@@ -24,6 +27,7 @@ mod atmosphere;
 mod cas;
 mod scenario;
 mod step_response;
+mod trig;
 mod vehicle;
 
 #[cfg(test)]
@@ -33,7 +37,7 @@ pub use actuator::Actuator;
 pub use airframe::{Aero, Airframe, BUILTIN_AIRFRAMES};
 pub use atmosphere::{Atmosphere, ISA_MAX_ALTITUDE_M, ISA_MIN_ALTITUDE_M};
 pub use cas::CasGains;
-pub use scenario::{BUILTIN_SCENARIOS, RememberedSignal, Scenario, Sine, Step};
+pub use scenario::{BUILTIN_SCENARIOS, Scenario, Sine, StageInputs, Step};
 pub use step_response::{STEP_COMMAND_M_S2, STEP_DURATION_S, StepResponse, step_response};
 pub use vehicle::{MAX_ALPHA_RAD, Vehicle};
 

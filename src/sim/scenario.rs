@@ -7,6 +7,7 @@ use std::cell::Cell;
 use serde::Deserialize;
 
 use super::atmosphere::{ISA_MAX_ALTITUDE_M, ISA_MIN_ALTITUDE_M};
+use super::trig::TrigAnchor;
 use super::{SimError, check_param, parse_toml, read_config};
 
 /// Built-in scenarios, selectable by name wherever a path is accepted.
@@ -102,10 +103,17 @@ impl Scenario {
 
     /// The pilot's command a_yc(t) = Σ amp sin(omega t) (+ the step once t ≥ at_s).
     pub fn command_m_s2(&self, t_s: f64) -> f64 {
+        self.command_with(t_s, |_, angle| angle.sin())
+    }
+
+    /// `command_m_s2` with `sin(i, angle)` for the sine of term i.
+    #[inline]
+    fn command_with(&self, t_s: f64, mut sin: impl FnMut(usize, f64) -> f64) -> f64 {
         let sines: f64 = self
             .command
             .iter()
-            .map(|term| term.amp * (term.omega * t_s).sin())
+            .enumerate()
+            .map(|(i, term)| term.amp * sin(i, term.omega * t_s))
             .sum();
         match self.step {
             Some(step) if t_s >= step.at_s => sines + step.amp,
@@ -120,8 +128,28 @@ impl Scenario {
 
     /// The specific force a_d(t) = (amp/omega) sin(omega t) whose derivative is d(t).
     pub fn disturbance_accel_m_s2(&self, t_s: f64) -> f64 {
+        self.disturbance_accel_with(t_s, f64::sin)
+    }
+
+    #[inline]
+    fn disturbance_accel_with(&self, t_s: f64, sin: impl FnOnce(f64) -> f64) -> f64 {
         let d = &self.disturbance;
-        d.amp / d.omega * (d.omega * t_s).sin()
+        d.amp / d.omega * sin(d.omega * t_s)
+    }
+
+    /// The command and disturbance for an integrator's stage times, which advance by small
+    /// steps: each sine continued from an exact libm value by `TrigAnchor` (within 1e-15 of the
+    /// amplitude of `command_m_s2` / `disturbance_accel_m_s2`, no drift).
+    pub fn stage_inputs(&self) -> StageInputs<'_> {
+        StageInputs {
+            scenario: self,
+            command: self
+                .command
+                .iter()
+                .map(|_| Cell::new(TrigAnchor::new(0.0)))
+                .collect(),
+            disturbance: Cell::new(TrigAnchor::new(0.0)),
+        }
     }
 
     /// The number of fixed steps covering `duration_s`.
@@ -130,35 +158,30 @@ impl Scenario {
     }
 }
 
-/// A pure input signal f(t) (a scenario's command or disturbance) that remembers its last
-/// value: an RK4 step's end time is the next step's start time, so `Vehicle::step` then evaluates
-/// the signal at two new times per step instead of three. Bit-exact: a hit returns the value
-/// f gave for that very time. Use one per signal (another caller in between would evict it).
-pub struct RememberedSignal<F> {
-    signal: F,
-    /// (time bits, value) of the last evaluation.
-    last: Cell<Option<(u64, f64)>>,
+/// `Scenario::stage_inputs`: the scenario's signals with a sine anchor per term.
+pub struct StageInputs<'a> {
+    scenario: &'a Scenario,
+    command: Vec<Cell<TrigAnchor>>,
+    disturbance: Cell<TrigAnchor>,
 }
 
-impl<F: Fn(f64) -> f64> RememberedSignal<F> {
-    pub fn new(signal: F) -> RememberedSignal<F> {
-        RememberedSignal {
-            signal,
-            last: Cell::new(None),
-        }
+impl StageInputs<'_> {
+    pub fn command_m_s2(&self, t_s: f64) -> f64 {
+        self.scenario.command_with(t_s, |i, angle| {
+            let mut anchor = self.command[i].get();
+            let sin = anchor.sin(angle);
+            self.command[i].set(anchor);
+            sin
+        })
     }
 
-    /// f(t_s), from memory when t_s is the last time asked.
-    pub fn at(&self, t_s: f64) -> f64 {
-        let bits = t_s.to_bits();
-        match self.last.get() {
-            Some((last_bits, value)) if last_bits == bits => value,
-            _ => {
-                let value = (self.signal)(t_s);
-                self.last.set(Some((bits, value)));
-                value
-            }
-        }
+    pub fn disturbance_accel_m_s2(&self, t_s: f64) -> f64 {
+        self.scenario.disturbance_accel_with(t_s, |angle| {
+            let mut anchor = self.disturbance.get();
+            let sin = anchor.sin(angle);
+            self.disturbance.set(anchor);
+            sin
+        })
     }
 }
 
@@ -193,27 +216,30 @@ mod tests {
     }
 
     #[test]
-    fn remembered_signal_evaluates_each_new_time_once() {
-        let calls = Cell::new(0);
+    fn stage_inputs_match_the_direct_signals() {
         let s = Scenario::load("paper").unwrap();
-        let memo = RememberedSignal::new(|t| {
-            calls.set(calls.get() + 1);
-            s.command_m_s2(t)
-        });
-        // The stage times of two RK4 steps: t, t + h/2 (twice), t + h, then again from t + h.
-        let (t0, h) = (0.3, 0.001);
-        for t in [t0, t0 + 0.5 * h, t0 + 0.5 * h, t0 + h] {
-            assert_eq!(memo.at(t).to_bits(), s.command_m_s2(t).to_bits());
+        let inputs = s.stage_inputs();
+        let (mut worst_command, mut worst_disturbance) = (0.0f64, 0.0f64);
+        // The stage times of the 100 s flight, accumulated as the vehicle does.
+        let (mut t, h) = (0.0, s.dt_s);
+        for _ in 0..s.steps() {
+            for time in [t, t + 0.5 * h, t + 0.5 * h, t + h] {
+                worst_command =
+                    worst_command.max((inputs.command_m_s2(time) - s.command_m_s2(time)).abs());
+                worst_disturbance = worst_disturbance.max(
+                    (inputs.disturbance_accel_m_s2(time) - s.disturbance_accel_m_s2(time)).abs(),
+                );
+            }
+            t += h;
         }
-        assert_eq!(calls.get(), 3);
-        let t1 = t0 + h;
-        for t in [t1, t1 + 0.5 * h, t1 + h] {
-            assert_eq!(memo.at(t).to_bits(), s.command_m_s2(t).to_bits());
-        }
-        assert_eq!(calls.get(), 5);
-        // A time asked earlier but not last is evaluated again (and is still exact).
-        assert_eq!(memo.at(t0).to_bits(), s.command_m_s2(t0).to_bits());
-        assert_eq!(calls.get(), 6);
+        // Amplitudes: 3 + 3 m/s² and 0.1/0.7 m/s².
+        assert!(worst_command <= 6.0 * 1e-15, "{worst_command:e}");
+        assert!(worst_disturbance <= 0.15 * 1e-15, "{worst_disturbance:e}");
+        // A jump far ahead moves the anchors; the step term is kept.
+        let step = Scenario::load("step").unwrap();
+        let jumpy = step.stage_inputs();
+        assert_eq!(jumpy.command_m_s2(50.0), step.command_m_s2(50.0));
+        assert_eq!(inputs.command_m_s2(1e4), s.command_m_s2(1e4));
     }
 
     #[test]

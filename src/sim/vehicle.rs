@@ -3,6 +3,7 @@
 //! stages share the backlash memory of the step start (committed once per step, SPEC 2).
 
 use super::air_data::{AirAnchor, AirData};
+use super::trig::TrigAnchor;
 use super::{Airframe, CasGains, SimError, VehicleState};
 use crate::G0_M_S2;
 
@@ -63,50 +64,12 @@ struct Plant {
 }
 
 /// Where the slowly varying terms of the derivatives are continued from (caches: exact values
-/// at an anchor, short series near it; see `AirAnchor` and `CosineAnchor`).
+/// at an anchor, short series near it; see `AirAnchor` and `TrigAnchor`). The flight-path
+/// angle theta − alpha moves ~0.03 rad/s: libm's cos runs every few hundred steps.
 #[derive(Debug, Clone, Copy)]
 struct Anchors {
     air: AirAnchor,
-    flight_path: CosineAnchor,
-}
-
-/// Largest |angle − anchor| `CosineAnchor` serves: the series below are then exact to 1e-17.
-const MAX_COSINE_OFFSET_RAD: f64 = 1e-3;
-
-/// cos near an angle where cos and sin were evaluated exactly: cos(a + δ) = cos a cos δ −
-/// sin a sin δ, with cos δ = 1 − δ²/2 + δ⁴/24 (next term δ⁶/720 < 2e-21) and sin δ = δ − δ³/6
-/// (next term δ⁵/120 < 1e-17). Farther than `MAX_COSINE_OFFSET_RAD` the anchor moves there.
-/// The flight-path angle theta − alpha moves ~0.03 rad/s, so libm runs every ~40 steps.
-#[derive(Debug, Clone, Copy)]
-struct CosineAnchor {
-    angle_rad: f64,
-    cos: f64,
-    sin: f64,
-}
-
-impl CosineAnchor {
-    fn new(angle_rad: f64) -> CosineAnchor {
-        CosineAnchor {
-            angle_rad,
-            cos: angle_rad.cos(),
-            sin: angle_rad.sin(),
-        }
-    }
-
-    #[inline]
-    fn cos(&mut self, angle_rad: f64) -> f64 {
-        let d = angle_rad - self.angle_rad;
-        if d.abs() <= MAX_COSINE_OFFSET_RAD {
-            let d2 = d * d;
-            let cos_d = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0));
-            let sin_d = d * (1.0 - d2 * (1.0 / 6.0));
-            self.cos * cos_d - self.sin * sin_d
-        } else {
-            // Also a NaN angle: its NaN reaches the state check.
-            *self = CosineAnchor::new(angle_rad);
-            self.cos
-        }
-    }
+    flight_path: TrigAnchor,
 }
 
 /// The simulated UCAV, trimmed at construction, advanced by `step`.
@@ -280,7 +243,7 @@ impl Vehicle {
         let plant = Plant::new(airframe, alpha_trim, servo_trim);
         let mut anchors = Anchors {
             air: AirAnchor::new(airframe, altitude_m)?,
-            flight_path: CosineAnchor::new(0.0),
+            flight_path: TrigAnchor::new(0.0),
         };
         let current = plant.evaluate(&mut anchors, &x, servo_trim, 0.0, 0.0)?;
         Ok(Vehicle {
@@ -498,8 +461,8 @@ mod tests {
     #[test]
     fn derivatives_match_the_direct_formulas() {
         // A fixed pseudo-random walk over the envelope: altitudes over the whole ISA range
-        // (both layers), |alpha| < 0.6, flight-path angles of ±1.5 rad, servo inside and at its
-        // limits, the anchors left wherever the walk took them.
+        // (both layers), |alpha| < 0.6, flight-path angles from −1.5 to 1.5 rad, servo inside
+        // and at its limits; the anchors follow the walk (mostly served from the series).
         let mut seed = 0x2545_f491_4f6c_dd1du64;
         let mut uniform = |lo: f64, hi: f64| {
             seed ^= seed << 13;
@@ -516,10 +479,11 @@ mod tests {
             let mut gamma = -1.5;
             while h < ISA_MAX_ALTITUDE_M {
                 for _ in 0..4 {
+                    let alpha = uniform(-0.59, 0.59);
                     let x: StateVector = [
-                        uniform(-0.59, 0.59),
+                        alpha,
                         uniform(-1.0, 1.0),
-                        gamma + uniform(-0.59, 0.59),
+                        alpha + gamma + uniform(-0.004, 0.004),
                         uniform(-300.0, 300.0),
                         (h + uniform(-3.0, 3.0)).clamp(ISA_MIN_ALTITUDE_M, ISA_MAX_ALTITUDE_M),
                         uniform(-0.5, 0.5),
@@ -556,24 +520,47 @@ mod tests {
     }
 
     #[test]
-    fn cosine_anchor_matches_libm() {
-        let mut worst = 0.0f64;
-        let mut anchor = CosineAnchor::new(-3.2);
-        let mut angle = -3.2;
-        while angle < 3.2 {
-            // Every offset within the bound of a fresh anchor, then a walk that moves it.
-            let fresh = CosineAnchor::new(angle);
-            for d in [-1.0, -0.5, -1e-6, 0.0, 3e-4, 1.0].map(|f| f * MAX_COSINE_OFFSET_RAD) {
-                worst = worst.max(({ fresh }.cos(angle + d) - (angle + d).cos()).abs());
+    fn flies_the_trajectory_of_the_direct_formulas() {
+        // The RK4 of SPEC 2 on `direct_derivative` (libm everywhere, no anchors, no memory of
+        // earlier evaluations): over the 100 s paper flight the vehicle stays within rounding.
+        let scenario = super::super::Scenario::load("paper").unwrap();
+        let (command, disturbance) = (
+            |t: f64| scenario.command_m_s2(t),
+            |t: f64| scenario.disturbance_accel_m_s2(t),
+        );
+        for name in ["ucav-a", "ucav-b", "ucav-c"] {
+            let af = Airframe::load(name).unwrap();
+            let mut v = Vehicle::trimmed(&af, 8000.0).unwrap();
+            let (mut x, mut mem, mut t) = (v.x, v.backlash_rad, 0.0);
+            let (h, mut worst_accel, mut worst_altitude) = (scenario.dt_s, 0.0f64, 0.0f64);
+            for _ in 0..scenario.steps() {
+                let f = |x: &StateVector, t: f64| {
+                    direct_derivative(&v.plant, x, mem, command(t), disturbance(t))
+                };
+                let k1 = f(&x, t);
+                let k2 = f(
+                    &std::array::from_fn(|i| x[i] + 0.5 * h * k1[i]),
+                    t + 0.5 * h,
+                );
+                let k3 = f(
+                    &std::array::from_fn(|i| x[i] + 0.5 * h * k2[i]),
+                    t + 0.5 * h,
+                );
+                let k4 = f(&std::array::from_fn(|i| x[i] + h * k3[i]), t + h);
+                for i in 0..N {
+                    x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+                }
+                mem = af.actuator().backlash(mem, x[SERVO]);
+                t += h;
+                v.step(h, &command, &disturbance).unwrap();
+                let accel = direct_derivative(&v.plant, &x, mem, command(t), disturbance(t))[VY];
+                worst_accel = worst_accel.max((v.state().accel_m_s2 - accel).abs());
+                worst_altitude = worst_altitude.max((v.state().altitude_m - x[H]).abs());
             }
-            worst = worst.max((anchor.cos(angle) - angle.cos()).abs());
-            angle += 7.7e-4;
-        }
-        assert!(worst <= 1e-15, "off by {worst:e}");
-        // The walk moved the anchor along; at an anchor the value is libm's to the bit.
-        assert!(anchor.angle_rad > 3.2 - 2.0 * MAX_COSINE_OFFSET_RAD);
-        for a in [-2.0, 0.0, 0.3] {
-            assert_eq!(CosineAnchor::new(a).cos(a).to_bits(), a.cos().to_bits());
+            assert!(
+                worst_accel < 1e-9 && worst_altitude < 1e-9,
+                "{name}: a_y off by {worst_accel:e} m/s², H by {worst_altitude:e} m"
+            );
         }
     }
 
