@@ -127,15 +127,17 @@ pub fn run_experiment(
     let mut delayed_score = ErrorAccumulator::default();
     let mut scores = vec![ErrorAccumulator::default(); predictors.len()];
     let scenario = &spec.scenario;
-    // The vehicle's stage times (its own clock, not k dt); the predictors get command_m_s2.
+    // The vehicle's stage times (its own clock, not k dt) and the predictors' k dt: two
+    // sets of sine anchors, each following its own closely spaced times.
     let stage_inputs = scenario.stage_inputs();
+    let sample_inputs = scenario.stage_inputs();
     let progress_every = (steps / 100).max(1);
 
     for k in 0..=steps {
         let t_s = k as f64 * dt_s;
         let state = vehicle.state();
         let truth = vertical(&state);
-        let u = scenario.command_m_s2(t_s);
+        let u = sample_inputs.command_m_s2(t_s);
         stream.push(t_s, [truth.altitude_m, truth.climb_m_s, truth.accel_m_s2]);
         let sample = stream.delayed(t_s);
         let delayed = VerticalState {

@@ -279,6 +279,19 @@ impl Vehicle {
                 reason: "the step must be positive and finite",
             });
         }
+        self.advance(dt_s, command, disturbance_accel)
+            .map_err(|reason| self.envelope(reason))
+    }
+
+    /// `step` after its argument check; the error is the envelope's reason. Commits the state
+    /// only at the end (the anchors are caches and may move before a failure).
+    #[inline(always)]
+    fn advance(
+        &mut self,
+        dt_s: f64,
+        command: &dyn Fn(f64) -> f64,
+        disturbance_accel: &dyn Fn(f64) -> f64,
+    ) -> Result<(), String> {
         let t = self.time_s;
         let mem = self.backlash_rad;
         let inputs = |time: f64| {
@@ -298,59 +311,53 @@ impl Vehicle {
             }
             out
         };
-        let (plant, air, x0, current) = (&self.plant, &mut self.anchors, self.x, &self.current);
-        // The stages and the end-of-step evaluation; an error message for `envelope`.
-        let mut integrate = || -> Result<(StateVector, f64, Evaluation), String> {
-            let outside = |e: SimError| e.to_string();
-            let (u1, ad1) = inputs(t)?;
-            let k1 = if u1.to_bits() == current.command_m_s2.to_bits()
-                && ad1.to_bits() == current.disturbance_m_s2.to_bits()
-            {
-                current.derivative
-            } else {
-                plant
-                    .evaluate(air, &x0, mem, u1, ad1)
-                    .map_err(outside)?
-                    .derivative
-            };
-            let (u2, ad2) = inputs(t + 0.5 * dt_s)?;
-            let k2 = plant
-                .evaluate(air, &stage(&x0, &k1, 0.5 * dt_s), mem, u2, ad2)
+        let outside = |e: SimError| e.to_string();
+        let (plant, anchors, x0) = (&self.plant, &mut self.anchors, self.x);
+        let (u1, ad1) = inputs(t)?;
+        let k1 = if u1.to_bits() == self.current.command_m_s2.to_bits()
+            && ad1.to_bits() == self.current.disturbance_m_s2.to_bits()
+        {
+            self.current.derivative
+        } else {
+            plant
+                .evaluate(anchors, &x0, mem, u1, ad1)
                 .map_err(outside)?
-                .derivative;
-            let k3 = plant
-                .evaluate(air, &stage(&x0, &k2, 0.5 * dt_s), mem, u2, ad2)
-                .map_err(outside)?
-                .derivative;
-            let (u4, ad4) = inputs(t + dt_s)?;
-            let k4 = plant
-                .evaluate(air, &stage(&x0, &k3, dt_s), mem, u4, ad4)
-                .map_err(outside)?
-                .derivative;
-
-            let mut x = x0;
-            for i in 0..N {
-                x[i] += dt_s / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
-            }
-            if let Some(i) = x.iter().position(|v| !v.is_finite()) {
-                return Err(format!("state component {i} became {}", x[i]));
-            }
-            if x[ALPHA].abs() > MAX_ALPHA_RAD {
-                return Err(format!(
-                    "|alpha| = {:.3} rad exceeds {MAX_ALPHA_RAD} rad",
-                    x[ALPHA].abs()
-                ));
-            }
-            let backlash = plant.airframe.actuator().backlash(mem, x[SERVO]);
-            let end = plant
-                .evaluate(air, &x, backlash, u4, ad4)
-                .map_err(outside)?;
-            Ok((x, backlash, end))
+                .derivative
         };
-        let (x, backlash, current) = integrate().map_err(|reason| self.envelope(reason))?;
+        let (u2, ad2) = inputs(t + 0.5 * dt_s)?;
+        let k2 = plant
+            .evaluate(anchors, &stage(&x0, &k1, 0.5 * dt_s), mem, u2, ad2)
+            .map_err(outside)?
+            .derivative;
+        let k3 = plant
+            .evaluate(anchors, &stage(&x0, &k2, 0.5 * dt_s), mem, u2, ad2)
+            .map_err(outside)?
+            .derivative;
+        let (u4, ad4) = inputs(t + dt_s)?;
+        let k4 = plant
+            .evaluate(anchors, &stage(&x0, &k3, dt_s), mem, u4, ad4)
+            .map_err(outside)?
+            .derivative;
+
+        let mut x = x0;
+        for i in 0..N {
+            x[i] += dt_s / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+        }
+        if let Some(i) = x.iter().position(|v| !v.is_finite()) {
+            return Err(format!("state component {i} became {}", x[i]));
+        }
+        if x[ALPHA].abs() > MAX_ALPHA_RAD {
+            return Err(format!(
+                "|alpha| = {:.3} rad exceeds {MAX_ALPHA_RAD} rad",
+                x[ALPHA].abs()
+            ));
+        }
+        let backlash = plant.airframe.actuator().backlash(mem, x[SERVO]);
+        self.current = plant
+            .evaluate(anchors, &x, backlash, u4, ad4)
+            .map_err(outside)?;
         self.x = x;
         self.backlash_rad = backlash;
-        self.current = current;
         self.time_s = t + dt_s;
         Ok(())
     }
