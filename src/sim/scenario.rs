@@ -2,9 +2,12 @@
 //! acceleration command (sum of sines, optional step) and the disturbance d(t) = amp cos(ω t),
 //! which enters the vehicle as the specific force a_d(t) = (amp/ω) sin(ω t).
 
+use std::cell::Cell;
+
 use serde::Deserialize;
 
 use super::atmosphere::{ISA_MAX_ALTITUDE_M, ISA_MIN_ALTITUDE_M};
+use super::trig::TrigAnchor;
 use super::{SimError, check_param, parse_toml, read_config};
 
 /// Built-in scenarios, selectable by name wherever a path is accepted.
@@ -100,10 +103,17 @@ impl Scenario {
 
     /// The pilot's command a_yc(t) = Σ amp sin(omega t) (+ the step once t ≥ at_s).
     pub fn command_m_s2(&self, t_s: f64) -> f64 {
+        self.command_with(t_s, |_, angle| angle.sin())
+    }
+
+    /// `command_m_s2` with `sin(i, angle)` for the sine of term i.
+    #[inline]
+    fn command_with(&self, t_s: f64, mut sin: impl FnMut(usize, f64) -> f64) -> f64 {
         let sines: f64 = self
             .command
             .iter()
-            .map(|term| term.amp * (term.omega * t_s).sin())
+            .enumerate()
+            .map(|(i, term)| term.amp * sin(i, term.omega * t_s))
             .sum();
         match self.step {
             Some(step) if t_s >= step.at_s => sines + step.amp,
@@ -118,13 +128,60 @@ impl Scenario {
 
     /// The specific force a_d(t) = (amp/omega) sin(omega t) whose derivative is d(t).
     pub fn disturbance_accel_m_s2(&self, t_s: f64) -> f64 {
+        self.disturbance_accel_with(t_s, f64::sin)
+    }
+
+    #[inline]
+    fn disturbance_accel_with(&self, t_s: f64, sin: impl FnOnce(f64) -> f64) -> f64 {
         let d = &self.disturbance;
-        d.amp / d.omega * (d.omega * t_s).sin()
+        d.amp / d.omega * sin(d.omega * t_s)
+    }
+
+    /// The command and disturbance for an integrator's stage times, which advance by small
+    /// steps: each sine continued from an exact libm value by `TrigAnchor` (within 1e-15 of the
+    /// amplitude of `command_m_s2` / `disturbance_accel_m_s2`, no drift).
+    pub fn stage_inputs(&self) -> StageInputs<'_> {
+        StageInputs {
+            scenario: self,
+            command: self
+                .command
+                .iter()
+                .map(|_| Cell::new(TrigAnchor::new(0.0)))
+                .collect(),
+            disturbance: Cell::new(TrigAnchor::new(0.0)),
+        }
     }
 
     /// The number of fixed steps covering `duration_s`.
     pub fn steps(&self) -> usize {
         (self.duration_s / self.dt_s).round() as usize
+    }
+}
+
+/// `Scenario::stage_inputs`: the scenario's signals with a sine anchor per term.
+pub struct StageInputs<'a> {
+    scenario: &'a Scenario,
+    command: Vec<Cell<TrigAnchor>>,
+    disturbance: Cell<TrigAnchor>,
+}
+
+impl StageInputs<'_> {
+    pub fn command_m_s2(&self, t_s: f64) -> f64 {
+        self.scenario.command_with(t_s, |i, angle| {
+            let mut anchor = self.command[i].get();
+            let sin = anchor.sin(angle);
+            self.command[i].set(anchor);
+            sin
+        })
+    }
+
+    pub fn disturbance_accel_m_s2(&self, t_s: f64) -> f64 {
+        self.scenario.disturbance_accel_with(t_s, |angle| {
+            let mut anchor = self.disturbance.get();
+            let sin = anchor.sin(angle);
+            self.disturbance.set(anchor);
+            sin
+        })
     }
 }
 
@@ -156,6 +213,33 @@ mod tests {
             assert!((slope - s.disturbance_m_s3(t)).abs() < 1e-8);
         }
         assert_eq!(s.disturbance_accel_m_s2(0.0), 0.0);
+    }
+
+    #[test]
+    fn stage_inputs_match_the_direct_signals() {
+        let s = Scenario::load("paper").unwrap();
+        let inputs = s.stage_inputs();
+        let (mut worst_command, mut worst_disturbance) = (0.0f64, 0.0f64);
+        // The stage times of the 100 s flight, accumulated as the vehicle does.
+        let (mut t, h) = (0.0, s.dt_s);
+        for _ in 0..s.steps() {
+            for time in [t, t + 0.5 * h, t + 0.5 * h, t + h] {
+                worst_command =
+                    worst_command.max((inputs.command_m_s2(time) - s.command_m_s2(time)).abs());
+                worst_disturbance = worst_disturbance.max(
+                    (inputs.disturbance_accel_m_s2(time) - s.disturbance_accel_m_s2(time)).abs(),
+                );
+            }
+            t += h;
+        }
+        // Amplitudes: 3 + 3 m/s² and 0.1/0.7 m/s².
+        assert!(worst_command <= 6.0 * 1e-15, "{worst_command:e}");
+        assert!(worst_disturbance <= 0.15 * 1e-15, "{worst_disturbance:e}");
+        // A jump far ahead moves the anchors; the step term is kept.
+        let step = Scenario::load("step").unwrap();
+        let jumpy = step.stage_inputs();
+        assert_eq!(jumpy.command_m_s2(50.0), step.command_m_s2(50.0));
+        assert_eq!(inputs.command_m_s2(1e4), s.command_m_s2(1e4));
     }
 
     #[test]
