@@ -9,6 +9,8 @@ use super::delay::DelayProcess;
 /// How far `push` may run ahead of `delayed` (the history kept covers it, so memory is bounded
 /// by (max delay + this) × push rate even when nobody asks).
 pub const PUSH_AHEAD_ALLOWANCE_S: f64 = 1.0;
+/// Entries of the history looked at from the front before a binary search (s_eff sits there).
+const FRONT_SCAN: usize = 8;
 
 /// What the ground side sees at one instant.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -108,7 +110,10 @@ impl<const N: usize> DelayedStream<N> {
                 self.initial.unwrap_or(oldest)
             };
         }
-        let upper = self.history.partition_point(|&(t, _)| t <= s);
+        // Pruning leaves s_eff near the front: look there first (a short scan), then search.
+        let upper = (1..self.history.len().min(FRONT_SCAN + 1))
+            .find(|&i| self.history[i].0 > s)
+            .unwrap_or_else(|| self.history.partition_point(|&(t, _)| t <= s));
         let (t0, y0) = self.history[upper - 1];
         let (t1, y1) = self.history[upper];
         let fraction = (s - t0) / (t1 - t0);
