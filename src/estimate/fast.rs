@@ -6,55 +6,84 @@
 
 use std::collections::VecDeque;
 
-use super::stream::CommandHistory;
+use super::stream::{CommandHistory, count_at_or_before};
+
+/// The number of entries of a time-ordered history at or before a query time
+/// (`partition_point`), for queries that mostly move forward: O(1) per query once placed. It
+/// is only a starting guess: any history, changed or not since the last query, is read right.
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct TimeCursor {
+    count: usize,
+}
+
+/// A backward (or forward) walk longer than this re-places a cursor by binary search.
+const MAX_CURSOR_WALK: usize = 8;
+
+impl TimeCursor {
+    pub(crate) fn new() -> Self {
+        Self::default()
+    }
+
+    /// The number of entries of `history` at or before `t_s` (0 for NaN), and places the
+    /// cursor there.
+    pub(crate) fn count_at_or_before<T>(
+        &mut self,
+        history: &VecDeque<(f64, T)>,
+        t_s: f64,
+    ) -> usize {
+        let n = history.len();
+        let mut i = self.count.min(n);
+        let mut walked = 0;
+        while i > 0 && history[i - 1].0 > t_s && walked < MAX_CURSOR_WALK {
+            i -= 1;
+            walked += 1;
+        }
+        if t_s.is_nan() {
+            i = 0;
+        } else if i > 0 && history[i - 1].0 > t_s {
+            i = count_at_or_before(history, t_s);
+        } else {
+            while i < n && history[i].0 <= t_s && walked < MAX_CURSOR_WALK {
+                i += 1;
+                walked += 1;
+            }
+            if i < n && history[i].0 <= t_s {
+                i = count_at_or_before(history, t_s);
+            }
+        }
+        self.count = i;
+        i
+    }
+
+    /// The history dropped `dropped` entries from its front since the last query.
+    pub(crate) fn dropped_front(&mut self, dropped: usize) {
+        self.count = self.count.saturating_sub(dropped);
+    }
+}
 
 /// Reads a [`CommandHistory`] at times that mostly increase: O(1) per query once placed.
 pub(crate) struct CommandCursor<'a> {
     commands: &'a VecDeque<(f64, f64)>,
-    /// `partition_point(|t| t <= last query)`; None until the first query.
-    index: Option<usize>,
+    cursor: TimeCursor,
 }
 
-/// A backward move longer than this re-places the cursor by binary search.
-const MAX_BACKWARD_WALK: usize = 8;
-
 impl<'a> CommandCursor<'a> {
-    pub(crate) fn new(history: &'a CommandHistory) -> Self {
+    /// A cursor starting from where `hint` (an earlier cursor's [`CommandCursor::hint`] on the
+    /// same history, or a new one) was left.
+    pub(crate) fn resume(history: &'a CommandHistory, hint: TimeCursor) -> Self {
         Self {
             commands: &history.commands,
-            index: None,
+            cursor: hint,
         }
     }
 
-    /// Places the cursor at `t_s` and returns the number of commands at or before it.
-    fn seek(&mut self, t_s: f64) -> usize {
-        let c = self.commands;
-        let by_search = || c.partition_point(|&(t, _)| t <= t_s);
-        let i = match self.index {
-            Some(mut i) if !t_s.is_nan() => {
-                let mut back = 0;
-                while i > 0 && c[i - 1].0 > t_s && back < MAX_BACKWARD_WALK {
-                    i -= 1;
-                    back += 1;
-                }
-                if i > 0 && c[i - 1].0 > t_s {
-                    by_search()
-                } else {
-                    while i < c.len() && c[i].0 <= t_s {
-                        i += 1;
-                    }
-                    i
-                }
-            }
-            _ => by_search(),
-        };
-        self.index = Some(i);
-        i
+    pub(crate) fn hint(&self) -> TimeCursor {
+        self.cursor
     }
 
     /// [`CommandHistory::at`].
     pub(crate) fn at(&mut self, t_s: f64) -> f64 {
-        let i = self.seek(t_s);
+        let i = self.cursor.count_at_or_before(self.commands, t_s);
         if i == 0 { 0.0 } else { self.commands[i - 1].1 }
     }
 }
@@ -143,7 +172,7 @@ mod tests {
             let t = k as f64 * 0.001;
             h.push(t, (7.3 * t).sin() + if k % 37 == 0 { 1.0 } else { 0.0 });
         }
-        let mut cursor = CommandCursor::new(&h);
+        let mut cursor = CommandCursor::resume(&h, TimeCursor::new());
         // Increasing queries, small steps back, a jump back, outside the history, NaN.
         let queries = [
             0.2,
@@ -166,6 +195,38 @@ mod tests {
         for &t in &queries {
             let (a, b) = (cursor.at(t), h.at(t));
             assert!(a == b || (a.is_nan() && b.is_nan()), "at({t}): {a} vs {b}");
+        }
+    }
+
+    /// The cursor counts like `partition_point` on a history that grows at the back and
+    /// loses entries at the front between queries (told, or not: the count is only a guess).
+    #[test]
+    fn time_cursor_counts_like_partition_point() {
+        let mut history: VecDeque<(f64, ())> = VecDeque::new();
+        let (mut told, mut untold) = (TimeCursor::new(), TimeCursor::new());
+        for k in 0..3000 {
+            let t = k as f64 * 0.001 + if k % 13 == 0 { 0.0004 } else { 0.0 };
+            history.push_back((t, ()));
+            if history.len() > 400 {
+                history.pop_front();
+                told.dropped_front(1);
+            }
+            // Mostly forward by a step, jumps forward and back, out of range, NaN.
+            let query = match k % 50 {
+                7 => t - 0.35,
+                19 => t + 1.0,
+                23 => -1.0,
+                31 => f64::NAN,
+                41 => t - 0.001 * (k % 9) as f64,
+                _ => t - 0.3,
+            };
+            let expect = if query.is_nan() {
+                0
+            } else {
+                history.partition_point(|&(ts, _)| ts <= query)
+            };
+            assert_eq!(told.count_at_or_before(&history, query), expect, "k {k}");
+            assert_eq!(untold.count_at_or_before(&history, query), expect, "k {k}");
         }
     }
 

@@ -6,8 +6,8 @@ use std::collections::VecDeque;
 
 use super::baseline::{MAX_FILTER_GAP_S, Received};
 use super::config::{BasisKind, EstimatorConfig, RbfConfig, SignMode};
-use super::fast::{CommandCursor, UniformGaussians};
-use super::stream::{count_at_or_before, from_array, lerp_state, to_array};
+use super::fast::{CommandCursor, TimeCursor, UniformGaussians};
+use super::stream::{from_array, lerp_state, to_array};
 use super::{Predictor, PredictorDiagnostics, PredictorKind, VerticalState};
 
 /// Below this, a basis counts as inactive (every Gaussian has underflowed).
@@ -19,6 +19,8 @@ pub(crate) struct Basis {
     kind: BasisKind,
     centres: Vec<[f64; 3]>,
     inv_two_sigma2: f64,
+    /// The a_y coordinate of each centre, padded with the last one (fixed-size stage loops).
+    centre_a: [f64; MAX_NEURONS],
     /// The normalised basis on equally spaced a_y centres: the fast recurrence.
     uniform: Option<UniformGaussians>,
 }
@@ -54,10 +56,13 @@ impl Basis {
             }
             BasisKind::Paper => None,
         };
+        let last_a = centres.last().map_or(0.0, |c| c[2]);
+        let centre_a = std::array::from_fn(|j| centres.get(j).map_or(last_a, |c| c[2]));
         Self {
             kind,
             centres,
             inv_two_sigma2,
+            centre_a,
             uniform,
         }
     }
@@ -128,40 +133,38 @@ impl Basis {
     }
 
     /// [`Basis::eval`] at `x` given the values `from_phi` at `from` (an RK4 stage near the
-    /// step start): on a_y alone, φ_j(a + ε) = φ_j(a) exp(p_j ε − k ε²), p_j = −2k (a − c_j),
-    /// the exp by its series while every argument is below 1e-2 (truncation under 1e-18).
-    pub(crate) fn eval_near(
+    /// step start) into the first n of N entries (the rest 0): on a_y alone,
+    /// φ_j(a + ε) = φ_j(a) exp(p_j ε − k ε²), p_j = −2k (a − c_j), the exp by its series while
+    /// every argument is below 1e-2 (truncation under 1e-18).
+    fn eval_near<const N: usize>(
         &self,
         x: &[f64; 3],
         from: &[f64; 3],
-        from_phi: &[f64],
-        out: &mut [f64],
+        from_phi: &[f64; N],
+        out: &mut [f64; N],
     ) {
         if self.kind == BasisKind::Normalised {
             let k = self.inv_two_sigma2;
             let eps = x[2] - from[2];
-            let n = out.len().min(from_phi.len());
-            let mut args = [0.0; MAX_NEURONS];
-            let mut small = true;
-            for j in 0..n {
-                let z = (-2.0 * k * (from[2] - self.centres[j][2]) - k * eps) * eps;
-                small &= z.abs() <= 1e-2;
-                args[j] = z;
-            }
-            if small {
-                for j in 0..n {
-                    let z = args[j];
-                    let series = 1.0
-                        + z * (1.0
-                            + z * (0.5
-                                + z * (1.0 / 6.0
-                                    + z * (1.0 / 24.0 + z * (1.0 / 120.0 + z / 720.0)))));
-                    out[j] = from_phi[j] * series;
+            // (padded entries repeat the last centre: they never decide `small`)
+            let z: [f64; N] =
+                std::array::from_fn(|j| (-2.0 * k * (from[2] - self.centre_a[j]) - k * eps) * eps);
+            let largest = z.iter().fold(0.0, |m: f64, z| m.max(z.abs()));
+            if eps.is_finite() && largest <= 1e-2 {
+                for j in 0..N {
+                    out[j] = from_phi[j] * exp_series(z[j]);
                 }
                 return;
             }
         }
-        self.eval(x, out);
+        *out = [0.0; N];
+        let n = self.len().min(N);
+        self.eval(x, &mut out[..n]);
+    }
+
+    /// True when the Gaussians can all underflow in flight (the paper's 3-D basis).
+    fn can_underflow(&self) -> bool {
+        self.kind == BasisKind::Paper
     }
 
     pub(crate) fn peak_activation(&self, x: &VerticalState) -> f64 {
@@ -171,11 +174,84 @@ impl Basis {
     }
 }
 
+/// exp(z) by its Taylor series to z⁶ (|z| ≤ 1e-2: truncation under 1e-18), in Estrin's form.
+fn exp_series(z: f64) -> f64 {
+    let z2 = z * z;
+    let z4 = z2 * z2;
+    ((1.0 + z) + z2 * (0.5 + z * (1.0 / 6.0)))
+        + z4 * ((1.0 / 24.0 + z * (1.0 / 120.0)) + z2 * (1.0 / 720.0))
+}
+
 /// Most neurons any configured basis may have (fixed-size state for RK4).
 const MAX_NEURONS: usize = 16;
-/// State: x̂ (3), then W1, W2 and the filtered regressor Φ̄, n entries each, packed (W1 at 3,
-/// W2 at 3 + n, Φ̄ at 3 + 2n): only the first 3 + 3n entries are used.
-const OBS_DIM: usize = 3 + 3 * MAX_NEURONS;
+
+/// The network part of the observer state: the weights W1, W2 of Eq. 34 and the filtered
+/// regressor Φ̄, one entry per neuron; entries past the basis's neuron count stay exactly 0.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Network<const N: usize> {
+    w1: [f64; N],
+    w2: [f64; N],
+    filtered: [f64; N],
+}
+
+impl<const N: usize> Network<N> {
+    const ZERO: Self = Self {
+        w1: [0.0; N],
+        w2: [0.0; N],
+        filtered: [0.0; N],
+    };
+
+    /// The first N entries of a larger network.
+    fn head<const M: usize>(big: &Network<M>) -> Self {
+        Self {
+            w1: std::array::from_fn(|j| big.w1[j]),
+            w2: std::array::from_fn(|j| big.w2[j]),
+            filtered: std::array::from_fn(|j| big.filtered[j]),
+        }
+    }
+
+    fn store_into<const M: usize>(&self, big: &mut Network<M>) {
+        big.w1[..N].copy_from_slice(&self.w1);
+        big.w2[..N].copy_from_slice(&self.w2);
+        big.filtered[..N].copy_from_slice(&self.filtered);
+    }
+
+    /// self + step · k, entry by entry.
+    fn plus(&self, step: f64, k: &Self) -> Self {
+        Self {
+            w1: std::array::from_fn(|j| self.w1[j] + step * k.w1[j]),
+            w2: std::array::from_fn(|j| self.w2[j] + step * k.w2[j]),
+            filtered: std::array::from_fn(|j| self.filtered[j] + step * k.filtered[j]),
+        }
+    }
+
+    /// self += factor · k, entry by entry.
+    fn add_scaled(&mut self, factor: f64, k: &Self) {
+        for j in 0..N {
+            self.w1[j] += factor * k.w1[j];
+            self.w2[j] += factor * k.w2[j];
+            self.filtered[j] += factor * k.filtered[j];
+        }
+    }
+
+    fn entries(&self) -> impl Iterator<Item = &f64> {
+        self.w1.iter().chain(&self.w2).chain(&self.filtered)
+    }
+}
+
+/// Σ a_j b_j, summed in four interleaved partial sums (a shorter dependency chain).
+fn dot<const N: usize>(a: &[f64; N], b: &[f64; N]) -> f64 {
+    let mut partial = [0.0; 4];
+    for j in 0..N {
+        partial[j % 4] += a[j] * b[j];
+    }
+    (partial[0] + partial[1]) + (partial[2] + partial[3])
+}
+
+/// The L1 distance, an upper bound of the Euclidean one (no square root).
+fn l1_distance(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    (a[0] - b[0]).abs() + (a[1] - b[1]).abs() + (a[2] - b[2]).abs()
+}
 
 /// Sliding-term weight s(ỹ) so that v_i = −D_i s (Eq. 33).
 fn sliding(mode: SignMode, y_err: f64, boundary_layer: f64) -> f64 {
@@ -199,7 +275,16 @@ pub(crate) struct Observer {
     cfg: RbfConfig,
     basis: Basis,
     n: usize,
-    state: [f64; OBS_DIM],
+    /// x̂ of Eq. 24.
+    x: [f64; 3],
+    net: Network<MAX_NEURONS>,
+    /// Every entry of `net` is 0: with every Gaussian 0 it stays so (a dormant network).
+    net_zero: bool,
+    /// A point and its distance to the nearest centre, for a basis that underflows: less the
+    /// distance moved since, a lower bound of the nearest-centre distance.
+    far_ball: Option<([f64; 3], f64)>,
+    /// The x̂-only step of a dormant network (off: the full step always, for the tests).
+    dormant_path: bool,
     /// Step-averaged −v1 − v2 of the last step, and its smoothed value for the forward model.
     sliding_step_avg: f64,
     sliding_smoothed: f64,
@@ -211,28 +296,77 @@ pub(crate) struct Observer {
     smoothing: (f64, f64),
 }
 
-/// What one observer step integrates with: per RK4 stage the measurement and the command.
+/// What one observer step integrates with: per RK4 stage the measurement, and the sampled
+/// sliding weight of the trap mode.
 struct StepInputs {
     h: f64,
     y: [[f64; 3]; 4],
-    u: [f64; 4],
     fixed: Option<f64>,
 }
 
 /// Smoothing time of the sliding term handed to the forward model.
 const SLIDING_SMOOTHING_S: f64 = 0.1;
 
+/// RK4 stages 2–4 start this many steps h from the step start along the previous derivative.
+const STAGE_OFFSET: [f64; 3] = [0.5, 0.5, 1.0];
+
+/// A far point's nearest-centre bound is renewed when this close to the underflow distance
+/// (in the basis's own metric; an RK4 stage moves far less).
+const FAR_BALL_SLACK: f64 = 1.0;
+
+/// x̂' of Eq. 24 at `x` with the measurement `y`, f̂ + ĝ u and the sliding weight (`fixed`: the
+/// trap's sampled one); returns it with −v1 − v2 (Eq. 33) and the scalar ỹ of Eqs. 33–34
+/// (the a_y channel).
+fn x_derivative(
+    c: &RbfConfig,
+    x: &[f64; 3],
+    y: &[f64; 3],
+    f_g_u: f64,
+    fixed: Option<f64>,
+) -> ([f64; 3], f64, f64) {
+    let y_err = y[2] - x[2];
+    let sl = fixed.unwrap_or_else(|| sliding(c.sign_mode, y_err, c.boundary_layer));
+    let minus_v = (c.d1 + c.d2) * sl;
+    let d = [
+        x[1] + c.gamma[0] * (y[0] - x[0]),
+        x[2] + c.gamma[1] * (y[1] - x[1]),
+        f_g_u + minus_v + c.gamma[2] * y_err,
+    ];
+    (d, minus_v, y_err)
+}
+
+/// The network's derivative (Eq. 34, the regressor filtered by L⁻¹(s) = 1/(s + p)) given the
+/// basis `phi` at the stage, ỹ and the command.
+fn network_derivative<const N: usize>(
+    c: &RbfConfig,
+    net: &Network<N>,
+    phi: &[f64; N],
+    y_err: f64,
+    u: f64,
+) -> Network<N> {
+    let (leak1, leak2) = (c.kappa * c.f1 * y_err.abs(), c.kappa * c.f2 * y_err.abs());
+    let (gain1, gain2) = (c.f1 * y_err, c.f2 * y_err * u);
+    let pole = c.regressor_filter_pole;
+    Network {
+        w1: std::array::from_fn(|j| gain1 * net.filtered[j] - leak1 * net.w1[j]),
+        w2: std::array::from_fn(|j| gain2 * net.filtered[j] - leak2 * net.w2[j]),
+        filtered: std::array::from_fn(|j| -pole * net.filtered[j] + phi[j]),
+    }
+}
+
 impl Observer {
     pub(crate) fn new(cfg: &RbfConfig, basis: BasisKind, initial: VerticalState) -> Self {
         let basis = Basis::new(cfg, basis);
         let n = basis.len().min(MAX_NEURONS);
-        let mut state = [0.0; OBS_DIM];
-        state[..3].copy_from_slice(&to_array(&initial));
         Self {
             cfg: cfg.clone(),
             basis,
             n,
-            state,
+            x: to_array(&initial),
+            net: Network::ZERO,
+            net_zero: true,
+            far_ball: None,
+            dormant_path: true,
             sliding_step_avg: 0.0,
             sliding_smoothed: 0.0,
             sliding_sampled: 0.0,
@@ -241,19 +375,11 @@ impl Observer {
         }
     }
 
-    fn weights(&self) -> (&[f64], &[f64]) {
-        let n = self.n;
-        (&self.state[3..3 + n], &self.state[3 + n..3 + 2 * n])
-    }
-
     /// f̂(x) and ĝ(x) of Eq. 18 with the current weights.
     pub(crate) fn f_g(&self, x: &[f64; 3]) -> (f64, f64) {
         let mut phi = [0.0; MAX_NEURONS];
         self.basis.eval(x, &mut phi[..self.n]);
-        let (w1, w2) = self.weights();
-        let f = w1.iter().zip(&phi).map(|(w, p)| w * p).sum();
-        let g = w2.iter().zip(&phi).map(|(w, p)| w * p).sum();
-        (f, g)
+        (dot(&self.net.w1, &phi), dot(&self.net.w2, &phi))
     }
 
     /// f̂ and ĝ near a_y = `a` as quartic polynomials in ε = a_y − a (coefficients of ε⁰…ε⁴),
@@ -267,10 +393,9 @@ impl Observer {
         let mut phi = [0.0; MAX_NEURONS];
         self.basis.eval(&[0.0, 0.0, a], &mut phi[..n]);
         let k = self.basis.inv_two_sigma2;
-        let (w1, w2) = self.weights();
         let (mut f, mut g) = ([0.0; 5], [0.0; 5]);
         for j in 0..n {
-            let p = -2.0 * k * (a - self.basis.centres[j][2]);
+            let p = -2.0 * k * (a - self.basis.centre_a[j]);
             let p2 = p * p;
             let terms = [
                 1.0,
@@ -279,9 +404,10 @@ impl Observer {
                 (p2 * p - 6.0 * k * p) / 6.0,
                 (p2 * p2 - 12.0 * k * p2 + 12.0 * k * k) / 24.0,
             ];
+            let (wf, wg) = (self.net.w1[j] * phi[j], self.net.w2[j] * phi[j]);
             for (m, t) in terms.iter().enumerate() {
-                f[m] += w1[j] * phi[j] * t;
-                g[m] += w2[j] * phi[j] * t;
+                f[m] += wf * t;
+                g[m] += wg * t;
             }
         }
         Some((f, g))
@@ -295,110 +421,127 @@ impl Observer {
         }
     }
 
-    /// Derivative of the observer state into `d` (its first 3 + 3n entries, or x̂'s alone
-    /// without `neurons`) at RK4 stage `stage` of `inputs` (the measurement, the command, the
-    /// sampled sliding weight of the trap mode). Returns this stage's −v1 − v2.
-    fn derivative(
-        &self,
-        s: &[f64; OBS_DIM],
-        phi: &[f64; MAX_NEURONS],
-        inputs: &StepInputs,
-        stage: usize,
-        neurons: bool,
-        d: &mut [f64; OBS_DIM],
-    ) -> f64 {
-        let (y, u, fixed_sliding) = (&inputs.y[stage], inputs.u[stage], inputs.fixed);
-        let c = &self.cfg;
-        let n = self.n;
-        let x = [s[0], s[1], s[2]];
-        let w1 = &s[3..3 + n];
-        let w2 = &s[3 + n..3 + 2 * n];
-        let phi_f = &s[3 + 2 * n..3 + 3 * n];
-        let f_hat: f64 = w1.iter().zip(phi).map(|(w, p)| w * p).sum();
-        let g_hat: f64 = w2.iter().zip(phi).map(|(w, p)| w * p).sum();
-        let y_err = y[2] - x[2]; // the scalar ỹ of Eqs. 33–34 is the a_y channel
-        let sl = fixed_sliding.unwrap_or_else(|| sliding(c.sign_mode, y_err, c.boundary_layer));
-        let minus_v = (c.d1 + c.d2) * sl; // −v1 − v2, Eq. 33
-        // Eq. 24
-        d[0] = x[1] + c.gamma[0] * (y[0] - x[0]);
-        d[1] = x[2] + c.gamma[1] * (y[1] - x[1]);
-        d[2] = f_hat + g_hat * u + minus_v + c.gamma[2] * y_err;
-        if !neurons {
-            return minus_v;
+    /// A lower bound of the distance from x̂ to the nearest centre, for a basis that can
+    /// underflow (None otherwise): from the last point where it was computed, renewed there
+    /// when the bound comes near the underflow distance.
+    fn far_bound(&mut self) -> Option<f64> {
+        if !self.basis.can_underflow() {
+            return None;
         }
-        let (leak1, leak2) = (c.kappa * c.f1 * y_err.abs(), c.kappa * c.f2 * y_err.abs());
-        let (gain1, gain2) = (c.f1 * y_err, c.f2 * y_err * u);
-        for j in 0..n {
-            // Eq. 34 with the regressor filtered by L⁻¹(s) = 1/(s + p)
-            d[3 + j] = gain1 * phi_f[j] - leak1 * w1[j];
-            d[3 + n + j] = gain2 * phi_f[j] - leak2 * w2[j];
-            d[3 + 2 * n + j] = -c.regressor_filter_pole * phi_f[j] + phi[j];
+        if let Some((point, distance)) = self.far_ball {
+            let bound = distance - l1_distance(&self.x, &point);
+            if self.basis.zero_within(bound, FAR_BALL_SLACK) {
+                return Some(bound);
+            }
         }
-        minus_v
+        let distance = self.basis.nearest_centre_distance(&self.x);
+        self.far_ball = Some((self.x, distance));
+        Some(distance)
     }
 
-    /// The RK4 step over the first `dim` entries of the state (3: x̂ alone, valid only while
-    /// the network is dormant; None if a Gaussian is not 0 then). Returns the next state and
-    /// each stage's −v1 − v2.
-    fn rk4(&self, inp: &StepInputs, dim: usize, next: &mut [f64; OBS_DIM]) -> Option<[f64; 4]> {
-        let n = self.n;
-        let h = inp.h;
-        let s0 = &self.state;
-        let x0 = [s0[0], s0[1], s0[2]];
-        // The current stage's derivative and the running k1 + 2 k2 + 2 k3 + k4 (summed in
-        // that order, as the formula reads).
-        let mut k = [0.0; OBS_DIM];
-        let mut sum = [0.0; OBS_DIM];
-        let mut stage = *s0;
-        let mut m = [0.0; 4];
-        // The basis at the step start, then at each stage from it (the stages are close).
-        let mut phi0 = [0.0; MAX_NEURONS];
-        // A dormant network far from every centre: the stages (closer to x̂ than that
-        // distance allows a Gaussian to appear) need no evaluation.
-        let nearest = if dim == 3 {
-            self.basis.nearest_centre_distance(&x0)
-        } else {
-            0.0
-        };
-        if !self.basis.zero_within(nearest, 0.0) {
-            self.basis.eval(&x0, &mut phi0[..n]);
+    /// The RK4 step of x̂ alone for a dormant network (every entry 0) whose Gaussians are all 0
+    /// at every stage (`far`: a lower bound of the nearest-centre distance at x̂): the network
+    /// stays exactly 0 and f̂ + ĝ u is 0, so this is the full step to the bit. None if a stage
+    /// may come near a centre. Returns x̂ after the step and each stage's −v1 − v2.
+    fn rk4_dormant(&self, inp: &StepInputs, far: f64) -> Option<([f64; 3], [f64; 4])> {
+        if !self.basis.zero_within(far, 0.0) {
+            return None;
         }
-        let mut phi = phi0;
-        let weights = [0.0, 0.5, 0.5, 1.0];
+        let (c, h, x0) = (&self.cfg, inp.h, self.x);
+        let (mut stage, mut sum, mut m) = (x0, [0.0; 3], [0.0; 4]);
         for i in 0..4 {
-            if i > 0 {
-                let step = weights[i] * h;
-                for e in 0..dim {
-                    stage[e] = s0[e] + step * k[e];
-                }
-                let x = [stage[0], stage[1], stage[2]];
-                // (the L1 norm bounds the distance moved without a square root)
-                let moved = (x[0] - x0[0]).abs() + (x[1] - x0[1]).abs() + (x[2] - x0[2]).abs();
-                if !self.basis.zero_within(nearest, moved) {
-                    self.basis.eval_near(&x, &x0, &phi0[..n], &mut phi[..n]);
-                }
-            }
-            if dim == 3 && phi[..n].iter().any(|&p| p != 0.0) {
-                return None;
-            }
-            m[i] = self.derivative(&stage, &phi, inp, i, dim > 3, &mut k);
+            // (0 is what f̂ + ĝ u sums to with zero weights and Gaussians)
+            let (k, minus_v, _) = x_derivative(c, &stage, &inp.y[i], 0.0, inp.fixed);
+            m[i] = minus_v;
+            // k1 + 2 k2 + 2 k3 + k4, summed in that order, as the formula reads
             if i == 0 {
-                sum[..dim].copy_from_slice(&k[..dim]);
+                sum = k;
             } else {
                 let factor = if i == 3 { 1.0 } else { 2.0 };
-                for e in 0..dim {
+                for e in 0..3 {
                     sum[e] += factor * k[e];
                 }
             }
+            if i < 3 {
+                let step = STAGE_OFFSET[i] * h;
+                stage = std::array::from_fn(|e| x0[e] + step * k[e]);
+                if !self.basis.zero_within(far, l1_distance(&stage, &x0)) {
+                    return None;
+                }
+            }
         }
-        for e in 0..dim {
-            next[e] = s0[e] + h / 6.0 * sum[e];
+        Some((std::array::from_fn(|e| x0[e] + h / 6.0 * sum[e]), m))
+    }
+
+    /// The full RK4 step on x̂ and the first N neurons (N ≥ n; the rest stay 0), commands `u`
+    /// per stage; `far` as for [`Observer::rk4_dormant`], if the basis can underflow. Returns
+    /// the state after the step and each stage's −v1 − v2.
+    fn rk4_full<const N: usize>(
+        &self,
+        inp: &StepInputs,
+        u: &[f64; 4],
+        far: Option<f64>,
+    ) -> ([f64; 3], Network<N>, [f64; 4]) {
+        let (c, h, x0) = (&self.cfg, inp.h, self.x);
+        let n = self.n.min(N);
+        let net0 = Network::<N>::head(&self.net);
+        // Gaussians that are exactly 0 need no evaluation (a stage within `moved` of x̂).
+        let zero_at = |moved: f64| far.is_some_and(|d| self.basis.zero_within(d, moved));
+        // The basis at the step start, then at each stage from it (the stages are close).
+        let mut phi0 = [0.0; N];
+        if !zero_at(0.0) {
+            self.basis.eval(&x0, &mut phi0[..n]);
         }
-        Some(m)
+        let (mut xs, mut ns, mut phi) = (x0, net0, phi0);
+        let (mut sum_x, mut sum_net, mut m) = ([0.0; 3], Network::ZERO, [0.0; 4]);
+        for i in 0..4 {
+            let f_g_u = dot(&ns.w1, &phi) + dot(&ns.w2, &phi) * u[i];
+            let (kx, minus_v, y_err) = x_derivative(c, &xs, &inp.y[i], f_g_u, inp.fixed);
+            let k_net = network_derivative(c, &ns, &phi, y_err, u[i]);
+            m[i] = minus_v;
+            if i == 0 {
+                (sum_x, sum_net) = (kx, k_net);
+            } else {
+                let factor = if i == 3 { 1.0 } else { 2.0 };
+                for e in 0..3 {
+                    sum_x[e] += factor * kx[e];
+                }
+                sum_net.add_scaled(factor, &k_net);
+            }
+            if i < 3 {
+                let step = STAGE_OFFSET[i] * h;
+                xs = std::array::from_fn(|e| x0[e] + step * kx[e]);
+                ns = net0.plus(step, &k_net);
+                // (the L1 norm bounds the distance moved without a square root)
+                if zero_at(l1_distance(&xs, &x0)) {
+                    phi = [0.0; N];
+                } else {
+                    self.basis.eval_near(&xs, &x0, &phi0, &mut phi);
+                }
+            }
+        }
+        let x = std::array::from_fn(|e| x0[e] + h / 6.0 * sum_x[e]);
+        (x, net0.plus(h / 6.0, &sum_net), m)
+    }
+
+    /// [`Observer::rk4_full`], stored if finite; returns each stage's −v1 − v2.
+    fn full_step<const N: usize>(
+        &mut self,
+        inp: &StepInputs,
+        u: &[f64; 4],
+        far: Option<f64>,
+    ) -> [f64; 4] {
+        let (x, net, m) = self.rk4_full::<N>(inp, u, far);
+        if x.iter().chain(net.entries()).all(|v| v.is_finite()) {
+            self.x = x;
+            net.store_into(&mut self.net);
+            self.net_zero = net.entries().all(|&v| v == 0.0);
+        }
+        m
     }
 
     /// One RK4 step of length `h`; `y0`/`y1` the measurement at the step's ends (linear between),
-    /// `u_at` the command at a time offset into the step.
+    /// `u_at` the command at a time offset into the step (not read by a dormant network).
     pub(crate) fn step(
         &mut self,
         h: f64,
@@ -412,30 +555,36 @@ impl Observer {
             0.5 * (y0[2] + y1[2]),
         ];
         let fixed = (self.cfg.sign_mode == SignMode::Sampled)
-            .then(|| sliding(SignMode::Sampled, y0[2] - self.state[2], 1.0));
+            .then(|| sliding(SignMode::Sampled, y0[2] - self.x[2], 1.0));
         let inputs = StepInputs {
             h,
             y: [*y0, y_mid, y_mid, *y1],
-            u: [u_at(0.0), u_at(h / 2.0), u_at(h / 2.0), u_at(h)],
             fixed,
         };
-        // Only x̂ and the n entries of W1, W2, Φ̄ move; the rest stay exactly 0. A network
-        // with every entry 0 whose Gaussians are all 0 at every stage (the paper's basis far
-        // from its centres) stays exactly 0: then only x̂ needs integrating.
-        let dim = 3 + 3 * self.n;
-        let dormant = self.state[3..dim].iter().all(|&v| v == 0.0);
-        let mut next = self.state;
-        let m = match dormant.then(|| self.rk4(&inputs, 3, &mut next)).flatten() {
-            Some(m) => m,
-            None => match self.rk4(&inputs, dim, &mut next) {
-                Some(m) => m,
-                None => return,
-            },
+        let far = self.far_bound();
+        let dormant = match far {
+            Some(far) if self.net_zero && self.dormant_path => self.rk4_dormant(&inputs, far),
+            _ => None,
+        };
+        let m = match dormant {
+            Some((x, m)) => {
+                if x.iter().all(|v| v.is_finite()) {
+                    self.x = x;
+                }
+                m
+            }
+            None => {
+                let (u0, u_mid) = (u_at(0.0), u_at(h / 2.0));
+                let u = [u0, u_mid, u_mid, u_at(h)];
+                // Sized for the configured neurons (7 by default), the rest 0.
+                if self.n <= 8 {
+                    self.full_step::<8>(&inputs, &u, far)
+                } else {
+                    self.full_step::<MAX_NEURONS>(&inputs, &u, far)
+                }
+            }
         };
         let (m1, m2, m3, m4) = (m[0], m[1], m[2], m[3]);
-        if next[..dim].iter().all(|v| v.is_finite()) {
-            self.state[..dim].copy_from_slice(&next[..dim]);
-        }
         self.sliding_sampled = m1;
         self.sliding_step_avg = (m1 + 2.0 * m2 + 2.0 * m3 + m4) / 6.0;
         // (h repeats up to the rounding of the step's end times)
@@ -444,7 +593,7 @@ impl Observer {
         }
         let w = self.smoothing.1;
         self.sliding_smoothed += w * (self.sliding_step_avg - self.sliding_smoothed);
-        self.diagnosed_at = Some([self.state[0], self.state[1], self.state[2]]);
+        self.diagnosed_at = Some(self.x);
     }
 
     pub(crate) fn diagnostics(&self) -> PredictorDiagnostics {
@@ -460,6 +609,38 @@ impl Observer {
 /// How far a_y may move from the point f̂, ĝ were expanded about in the forward model.
 const EXPANSION_RADIUS_M_S2: f64 = 0.1;
 
+/// One forward-model step inside the expansion radius of f̂, ĝ about `a_ref`, as the map
+/// e ↦ e + h (f̂ + ĝ u − v̄)(a_ref + e): a quartic in e whose coefficients are affine in the
+/// step's command, h (and v̄, and the 1 of e) folded in. The step-to-step dependency is then
+/// one polynomial; the coefficients hang off it.
+struct ForwardQuartic {
+    a_ref: f64,
+    /// e ↦ Σ (base_m + per_u_m u) e^m.
+    base: [f64; 5],
+    per_u: [f64; 5],
+}
+
+impl ForwardQuartic {
+    /// f̂, ĝ expanded about `a_ref` (their ε⁰…ε⁴ coefficients), step `h`, sliding slope `sliding`.
+    fn new(a_ref: f64, f: &[f64; 5], g: &[f64; 5], h: f64, sliding: f64) -> Self {
+        let mut base: [f64; 5] = std::array::from_fn(|m| h * f[m]);
+        base[0] += h * sliding;
+        base[1] += 1.0;
+        Self {
+            a_ref,
+            base,
+            per_u: std::array::from_fn(|m| h * g[m]),
+        }
+    }
+
+    /// e after one step from `e` with the step's mean command `u` (Estrin's form).
+    fn step(&self, e: f64, u: f64) -> f64 {
+        let d: [f64; 5] = std::array::from_fn(|m| self.base[m] + self.per_u[m] * u);
+        let e2 = e * e;
+        (d[0] + d[1] * e) + e2 * ((d[2] + d[3] * e) + e2 * d[4])
+    }
+}
+
 /// `rbf`: the observer runs on the delayed stream with time-aligned commands; the prediction
 /// integrates its learned model a_y' = f̂ + ĝ u − v̄ from the newest sample over the delay
 /// window, plus the K correction of Eq. 36 computed from delayed data only.
@@ -467,6 +648,8 @@ pub(crate) struct CausalRbf {
     received: Received,
     observer: Observer,
     observed_until: Option<(f64, VerticalState)>,
+    /// Where the observer's last command lookup was (its next one is just after).
+    command_hint: TimeCursor,
     k: [f64; 3],
     obs_step_s: f64,
     step_s: f64,
@@ -474,6 +657,7 @@ pub(crate) struct CausalRbf {
     /// The K correction (integrated) and the predictor's own outputs, for x̂(t − τ).
     correction: [f64; 3],
     outputs: VecDeque<(f64, VerticalState)>,
+    output_cursor: TimeCursor,
     keep_s: f64,
 }
 
@@ -483,28 +667,79 @@ impl CausalRbf {
             received: Received::new(keep_s),
             observer: Observer::new(&cfg.rbf, cfg.rbf.basis, initial),
             observed_until: None,
+            command_hint: TimeCursor::new(),
             k: cfg.rbf.k,
             obs_step_s: cfg.rbf.observer_step_s,
             step_s: cfg.integration_step_s,
             initial,
             correction: [0.0; 3],
             outputs: VecDeque::new(),
+            output_cursor: TimeCursor::new(),
             keep_s,
         }
     }
 
-    fn output_at(&self, t_s: f64) -> Option<VerticalState> {
+    /// The predictor's own output for time `t_s` (linear between outputs, the newest after
+    /// them), None before them.
+    fn output_at(&mut self, t_s: f64) -> Option<VerticalState> {
         let (t_first, _) = *self.outputs.front()?;
         if t_s < t_first {
             return None;
         }
-        let i = count_at_or_before(&self.outputs, t_s);
+        let i = self.output_cursor.count_at_or_before(&self.outputs, t_s);
         if i >= self.outputs.len() {
             return self.outputs.back().map(|&(_, x)| x);
         }
         let (t0, x0) = self.outputs[i - 1];
         let (t1, x1) = self.outputs[i];
         Some(lerp_state(&x0, &x1, (t_s - t0) / (t1 - t0)))
+    }
+
+    /// The learned a_y' = f̂(x) + ĝ(x) u − v̄ integrated from the newest sample (`start` at
+    /// `s`) to `now_s` in equal steps of at most the integration step, f̂ and ĝ at each step's
+    /// start (they vary slowly; a quarter of the Gaussians of RK4), exact kinematics within
+    /// the step, u each step's mean command.
+    fn forecast(&self, s: f64, start: &VerticalState, now_s: f64) -> [f64; 3] {
+        let obs = &self.observer;
+        let sliding = obs.forward_sliding();
+        let span = now_s - s;
+        let n = (span / self.step_s).ceil().max(1.0);
+        let h = span / n;
+        let (h_2, h2_2, h2_6) = (h / 2.0, h * h / 2.0, h * h / 6.0);
+        let mut x = to_array(start);
+        let mut walker = self.received.commands.walker(s);
+        // f̂, ĝ from their quartic expansion about a reference a_y, renewed when a_y leaves
+        // its radius (error ~(|p| ε)⁵/120 relative: below 1e-6 at ε ≤ 0.1 m/s²); inside it a_y
+        // is carried as a_ref + e.
+        let mut quartic: Option<ForwardQuartic> = None;
+        let mut e: f64 = 0.0;
+        for _ in 0..n as usize {
+            let u = walker.mean_over(h);
+            if quartic.is_none() || e.abs() > EXPANSION_RADIUS_M_S2 || e.is_nan() {
+                quartic = obs
+                    .f_g_expansion(x[2])
+                    .map(|(f, g)| ForwardQuartic::new(x[2], &f, &g, h, sliding));
+                e = 0.0;
+            }
+            // The step's a_y increment (jerk · h).
+            let (increment, accel) = match &quartic {
+                Some(q) => {
+                    let next = q.step(e, u);
+                    let increment = next - e;
+                    e = next;
+                    (increment, q.a_ref + e)
+                }
+                None => {
+                    let (f, g) = obs.f_g(&x);
+                    let increment = (f + g * u + sliding) * h;
+                    (increment, x[2] + increment)
+                }
+            };
+            x[0] += x[1] * h + x[2] * h2_2 + increment * h2_6;
+            x[1] += x[2] * h + increment * h_2;
+            x[2] = accel;
+        }
+        x
     }
 }
 
@@ -528,7 +763,7 @@ impl Predictor for CausalRbf {
             // After a long outage the observer restarts at the sample; the first sample only
             // starts the clock (the observer begins at the configured initial estimate).
             if self.observed_until.is_some() {
-                self.observer.state[..3].copy_from_slice(&to_array(&sample));
+                self.observer.x = to_array(&sample);
             }
             self.observed_until = Some((sample_time_s, sample));
             return;
@@ -538,21 +773,23 @@ impl Predictor for CausalRbf {
         let n = (span / self.obs_step_s).ceil().max(1.0) as usize;
         let h = span / n as f64;
         let (a0, a1) = (to_array(&y0), to_array(&sample));
-        let mut commands = CommandCursor::new(&self.received.commands);
+        let lerp = |w: f64| {
+            [
+                a0[0] + w * (a1[0] - a0[0]),
+                a0[1] + w * (a1[1] - a0[1]),
+                a0[2] + w * (a1[2] - a0[2]),
+            ]
+        };
+        let mut commands = CommandCursor::resume(&self.received.commands, self.command_hint);
+        let mut y_start = lerp(0.0);
         for i in 0..n {
-            let w0 = i as f64 / n as f64;
-            let w1 = (i + 1) as f64 / n as f64;
-            let lerp = |w: f64| {
-                [
-                    a0[0] + w * (a1[0] - a0[0]),
-                    a0[1] + w * (a1[1] - a0[1]),
-                    a0[2] + w * (a1[2] - a0[2]),
-                ]
-            };
+            let y_end = lerp((i + 1) as f64 / n as f64);
             let t_start = t0 + i as f64 * h;
             self.observer
-                .step(h, &lerp(w0), &lerp(w1), |dt| commands.at(t_start + dt));
+                .step(h, &y_start, &y_end, |dt| commands.at(t_start + dt));
+            y_start = y_end;
         }
+        self.command_hint = commands.hint();
         self.observed_until = Some((sample_time_s, sample));
     }
 
@@ -561,57 +798,10 @@ impl Predictor for CausalRbf {
             return self.initial;
         };
         let now_s = self.received.horizon_end(s, now_s);
-        let obs = &self.observer;
-        let sliding = obs.forward_sliding();
-        let commands = &self.received.commands;
-        // The learned a_y' = f̂(x) + ĝ(x) u − v̄, f̂ and ĝ taken at each step's start (they vary
-        // slowly; a quarter of the Gaussians of RK4), exact kinematics within the step.
-        let span = now_s - s;
-        let n = (span / self.step_s).ceil().max(1.0);
-        let h = span / n;
-        let mut x = to_array(&sample);
-        let mut walker = commands.walker(s);
-        // f̂, ĝ from their quartic expansion about a reference a_y, renewed when a_y leaves
-        // its radius (error ~(|p| ε)⁵/120 relative: below 1e-6 at ε ≤ 0.1 m/s²).
-        let mut expansion: Option<(f64, [f64; 5], [f64; 5])> = None;
-        let (h2, h3) = (h * h / 2.0, h * h * h / 6.0);
-        // Inside the radius a_y is carried as a_ref + e: the step-to-step chain is then
-        // e → quartic → e (the rest hangs off it).
-        let mut e: f64 = 0.0;
-        for _ in 0..n as usize {
-            let u = walker.mean_over(h);
-            let jerk = match expansion {
-                Some((_, ef, eg)) if e.abs() <= EXPANSION_RADIUS_M_S2 => {
-                    // f̂ + ĝ u − v̄ as one quartic (coefficients off the chain), Estrin form.
-                    let c: [f64; 5] = std::array::from_fn(|m| ef[m] + eg[m] * u);
-                    let e2 = e * e;
-                    ((c[0] + sliding) + c[1] * e) + e2 * ((c[2] + c[3] * e) + e2 * c[4])
-                }
-                _ => {
-                    let (f, g) = match obs.f_g_expansion(x[2]) {
-                        Some((ef, eg)) => {
-                            expansion = Some((x[2], ef, eg));
-                            e = 0.0;
-                            (ef[0], eg[0])
-                        }
-                        None => obs.f_g(&x),
-                    };
-                    f + g * u + sliding
-                }
-            };
-            x[0] += x[1] * h + x[2] * h2 + jerk * h3;
-            x[1] += x[2] * h + jerk * h2;
-            match expansion {
-                Some((a_ref, _, _)) => {
-                    e += jerk * h;
-                    x[2] = a_ref + e;
-                }
-                None => x[2] += jerk * h,
-            }
-        }
-        let forward = from_array(&x);
+        let forward = from_array(&self.forecast(s, &sample, now_s));
         // Eq. 36's K (ȳ − x̂(t − τ)) with x̂ the predictor's own earlier output for time s.
-        if let (Some(past), Some(&(t_last, _))) = (self.output_at(s), self.outputs.back()) {
+        let t_last = self.outputs.back().map(|&(t, _)| t);
+        if let (Some(past), Some(t_last)) = (self.output_at(s), t_last) {
             let dt = (now_s - t_last).max(0.0);
             let err = [
                 sample.altitude_m - past.altitude_m,
@@ -636,6 +826,7 @@ impl Predictor for CausalRbf {
             .is_some_and(|&(t, _)| now_s - t > self.keep_s)
         {
             self.outputs.pop_front();
+            self.output_cursor.dropped_front(1);
         }
         out
     }
@@ -651,13 +842,58 @@ impl Predictor for CausalRbf {
 pub(crate) struct PaperPredictor {
     observer: Observer,
     commands: super::stream::CommandHistory,
+    /// Where the observer's last command lookup was.
+    command_hint: TimeCursor,
     state: [f64; 3],
     initial: VerticalState,
     truth: Option<(f64, VerticalState)>,
     newest_sample: Option<(f64, VerticalState)>,
-    history: VecDeque<(f64, [f64; 3])>,
+    history: StateHistory,
     cfg: RbfConfig,
     keep_s: f64,
+}
+
+/// The predictor's past states, oldest first, read at the (mostly increasing) sample times.
+struct StateHistory {
+    states: VecDeque<(f64, [f64; 3])>,
+    cursor: TimeCursor,
+}
+
+impl StateHistory {
+    /// The state at `t_s`, linear between entries; `current` after them, before them the
+    /// first (or `initial` for a history that starts at 0: the pre-history).
+    fn at(&mut self, t_s: f64, current: [f64; 3], initial: &VerticalState) -> [f64; 3] {
+        let Some(&(t_first, x_first)) = self.states.front() else {
+            return current;
+        };
+        if t_s <= t_first {
+            return if t_first <= 1e-12 {
+                to_array(initial)
+            } else {
+                x_first
+            };
+        }
+        let i = self.cursor.count_at_or_before(&self.states, t_s);
+        if i >= self.states.len() {
+            return current;
+        }
+        let (t0, x0) = self.states[i - 1];
+        let (t1, x1) = self.states[i];
+        let w = (t_s - t0) / (t1 - t0);
+        [
+            x0[0] + w * (x1[0] - x0[0]),
+            x0[1] + w * (x1[1] - x0[1]),
+            x0[2] + w * (x1[2] - x0[2]),
+        ]
+    }
+
+    /// Drops the entries more than `keep_s` before `t_s`.
+    fn forget_before(&mut self, t_s: f64, keep_s: f64) {
+        while self.states.front().is_some_and(|&(t, _)| t_s - t > keep_s) {
+            self.states.pop_front();
+            self.cursor.dropped_front(1);
+        }
+    }
 }
 
 impl PaperPredictor {
@@ -669,40 +905,18 @@ impl PaperPredictor {
         Self {
             observer: Observer::new(&rbf, cfg.paper.basis, initial),
             commands: super::stream::CommandHistory::new(),
+            command_hint: TimeCursor::new(),
             state: to_array(&initial),
             initial,
             truth: None,
             newest_sample: None,
-            history: VecDeque::new(),
+            history: StateHistory {
+                states: VecDeque::new(),
+                cursor: TimeCursor::new(),
+            },
             keep_s: 5.0,
             cfg: rbf,
         }
-    }
-
-    /// x̂(t) from the stored history; before it starts, the initial value (pre-history).
-    fn delayed_state(&self, t_s: f64) -> [f64; 3] {
-        let Some(&(t_first, x_first)) = self.history.front() else {
-            return self.state;
-        };
-        if t_s <= t_first {
-            return if t_first <= 1e-12 {
-                to_array(&self.initial)
-            } else {
-                x_first
-            };
-        }
-        let i = count_at_or_before(&self.history, t_s);
-        if i >= self.history.len() {
-            return self.state;
-        }
-        let (t0, x0) = self.history[i - 1];
-        let (t1, x1) = self.history[i];
-        let w = (t_s - t0) / (t1 - t0);
-        [
-            x0[0] + w * (x1[0] - x0[0]),
-            x0[1] + w * (x1[1] - x0[1]),
-            x0[2] + w * (x1[2] - x0[2]),
-        ]
     }
 
     fn advance(&mut self, t0: f64, y0: VerticalState, t1: f64, y1: VerticalState) {
@@ -717,14 +931,16 @@ impl PaperPredictor {
                 a0[2] + w * (a1[2] - a0[2]),
             ]
         };
-        let mut commands = CommandCursor::new(&self.commands);
+        let mut commands = CommandCursor::resume(&self.commands, self.command_hint);
+        let (h2_2, h3_6) = (h * h / 2.0, h.powi(3) / 6.0);
+        let mut ys = lerp(0.0);
         for i in 0..n {
             let ts = t0 + i as f64 * h;
-            let (ys, ye) = (lerp(i as f64 / n as f64), lerp((i + 1) as f64 / n as f64));
+            let ye = lerp((i + 1) as f64 / n as f64);
             // K (ȳ − x̂(t − τ)) held over the step (Eq. 36).
             let k = match self.newest_sample {
                 Some((s, bar)) => {
-                    let past = self.delayed_state(s);
+                    let past = self.history.at(s, self.state, &self.initial);
                     let bar = to_array(&bar);
                     [
                         self.cfg.k[0] * (bar[0] - past[0]),
@@ -736,29 +952,25 @@ impl PaperPredictor {
             };
             // χ̂ of Eq. 35 is the observer's own a_y slope (f̂ + ĝ u − v1 − v2 + Γ3 ỹ), taken
             // as its step average.
-            let before = self.observer.state[2];
+            let before = self.observer.x[2];
             self.observer.step(h, &ys, &ye, |dt| commands.at(ts + dt));
-            let chi = (self.observer.state[2] - before) / h;
+            let chi = (self.observer.x[2] - before) / h;
             // Exact over the step: a_y moves linearly with slope χ̂ + K3 (…).
             let x = self.state;
             let jerk = chi + k[2];
             let next = [
-                x[0] + (x[1] + k[0]) * h + (x[2] + k[1]) * h * h / 2.0 + jerk * h.powi(3) / 6.0,
-                x[1] + (x[2] + k[1]) * h + jerk * h * h / 2.0,
+                x[0] + (x[1] + k[0]) * h + (x[2] + k[1]) * h2_2 + jerk * h3_6,
+                x[1] + (x[2] + k[1]) * h + jerk * h2_2,
                 x[2] + jerk * h,
             ];
             if next.iter().all(|v| v.is_finite()) {
                 self.state = next;
             }
-            self.history.push_back((ts + h, self.state));
+            self.history.states.push_back((ts + h, self.state));
+            ys = ye;
         }
-        while self
-            .history
-            .front()
-            .is_some_and(|&(t, _)| t1 - t > self.keep_s)
-        {
-            self.history.pop_front();
-        }
+        self.command_hint = commands.hint();
+        self.history.forget_before(t1, self.keep_s);
     }
 }
 
@@ -781,7 +993,7 @@ impl Predictor for PaperPredictor {
     fn on_truth(&mut self, t_s: f64, truth: VerticalState) {
         match self.truth {
             None => {
-                self.history.push_back((t_s, self.state));
+                self.history.states.push_back((t_s, self.state));
                 self.truth = Some((t_s, truth));
             }
             Some((t0, y0)) if t_s > t0 => {
@@ -831,11 +1043,11 @@ mod tests {
             for (from, eps) in [(0.3, 1e-4), (-5.9, -3e-3), (2.0, 0.02), (7.5, 0.8)] {
                 let x0 = [10.0, -1.0, from];
                 let x = [10.1, -1.0, from + eps];
-                let (mut phi0, mut near, mut direct) = ([0.0; 7], [0.0; 7], [0.0; 7]);
+                let (mut phi0, mut near, mut direct) = ([0.0; 8], [0.0; 8], [0.0; 8]);
                 basis.eval(&x0, &mut phi0[..n]);
-                basis.eval_near(&x, &x0, &phi0[..n], &mut near[..n]);
+                basis.eval_near(&x, &x0, &phi0, &mut near);
                 basis.eval(&x, &mut direct[..n]);
-                for j in 0..n {
+                for j in 0..8 {
                     assert!(
                         (near[j] - direct[j]).abs() <= 1e-14 * direct[j] + 1e-300,
                         "{kind:?} a {from} eps {eps} j {j}: {} vs {}",
@@ -847,41 +1059,75 @@ mod tests {
         }
     }
 
+    fn step_inputs(y: [[f64; 3]; 4]) -> StepInputs {
+        StepInputs {
+            h: 0.001,
+            y,
+            fixed: None,
+        }
+    }
+
     /// The x̂-only step of a dormant network (zero weights, every Gaussian 0: the paper's
     /// basis at 8000 m) equals the full step bit for bit; near the centres it is refused.
     #[test]
     fn dormant_network_step_equals_the_full_step() {
         let cfg = EstimatorConfig::default();
-        let inputs = StepInputs {
-            h: 0.001,
-            y: [
-                [8000.2, 0.4, 0.3],
-                [8000.2, 0.4, 0.35],
-                [8000.2, 0.4, 0.35],
-                [8000.3, 0.4, 0.4],
-            ],
-            u: [1.0, 1.1, 1.1, 1.2],
-            fixed: None,
-        };
+        let inputs = step_inputs([
+            [8000.2, 0.4, 0.3],
+            [8000.2, 0.4, 0.35],
+            [8000.2, 0.4, 0.35],
+            [8000.3, 0.4, 0.4],
+        ]);
+        let u = [1.0, 1.1, 1.1, 1.2];
         let far = VerticalState {
             altitude_m: 8000.0,
             climb_m_s: 0.5,
             accel_m_s2: 0.1,
         };
-        let obs = Observer::new(&cfg.rbf, BasisKind::Paper, far);
-        let dim = 3 + 3 * obs.n;
-        let (mut x_only, mut full) = (obs.state, obs.state);
-        let m_only = obs
-            .rk4(&inputs, 3, &mut x_only)
+        let mut obs = Observer::new(&cfg.rbf, BasisKind::Paper, far);
+        let bound = obs.far_bound().expect("the paper basis underflows");
+        let (x_only, m_only) = obs
+            .rk4_dormant(&inputs, bound)
             .expect("dormant far from the centres");
-        let m_full = obs.rk4(&inputs, dim, &mut full).unwrap();
-        assert_eq!(x_only[..dim], full[..dim]);
+        let (x_full, net, m_full) = obs.rk4_full::<8>(&inputs, &u, Some(bound));
+        let (x_general, _, m_general) = obs.rk4_full::<8>(&inputs, &u, None);
+        assert_eq!(x_only, x_full);
+        assert_eq!(x_only, x_general);
+        assert_eq!(net, Network::ZERO);
         assert_eq!(m_only, m_full);
-        let near = Observer::new(&cfg.rbf, BasisKind::Paper, VerticalState::default());
-        let mut inputs = inputs;
-        inputs.y = [[0.0; 3]; 4];
-        let mut next = near.state;
-        assert!(near.rk4(&inputs, 3, &mut next).is_none());
+        assert_eq!(m_only, m_general);
+        let mut near = Observer::new(&cfg.rbf, BasisKind::Paper, VerticalState::default());
+        let bound = near.far_bound().unwrap();
+        assert!(
+            near.rk4_dormant(&step_inputs([[0.0; 3]; 4]), bound)
+                .is_none()
+        );
+    }
+
+    /// The full step sized for 8 neurons equals the one sized for 16 (padding stays 0).
+    #[test]
+    fn full_step_does_not_depend_on_its_padding() {
+        let cfg = EstimatorConfig::default();
+        let mut obs = Observer::new(&cfg.rbf, BasisKind::Normalised, VerticalState::default());
+        for j in 0..obs.n {
+            obs.net.w1[j] = 0.3 * j as f64 - 1.0;
+            obs.net.w2[j] = 0.8 - 0.1 * j as f64;
+            obs.net.filtered[j] = 0.05 * j as f64;
+        }
+        let inputs = step_inputs([
+            [1.0, 0.2, 0.4],
+            [1.0, 0.2, 0.45],
+            [1.0, 0.2, 0.45],
+            [1.0, 0.2, 0.5],
+        ]);
+        let u = [0.7, 0.8, 0.8, 0.9];
+        let (x8, net8, m8) = obs.rk4_full::<8>(&inputs, &u, None);
+        let (x16, net16, m16) = obs.rk4_full::<MAX_NEURONS>(&inputs, &u, None);
+        assert_eq!(x8, x16);
+        assert_eq!(m8, m16);
+        assert_eq!(Network::<8>::head(&net16), net8);
+        assert!(net16.entries().skip(8).take(8).all(|&v| v == 0.0));
+        assert!(net8.w1.iter().any(|&w| w != obs.net.w1[0]));
     }
 
     /// The quartic expansion of f̂, ĝ used by `rbf`'s forward model matches the Gaussians
@@ -892,8 +1138,8 @@ mod tests {
         let mut obs = Observer::new(&cfg.rbf, BasisKind::Normalised, VerticalState::default());
         let n = obs.n;
         for j in 0..n {
-            obs.state[3 + j] = 0.7 * j as f64 - 2.0;
-            obs.state[3 + n + j] = 1.5 - 0.3 * j as f64;
+            obs.net.w1[j] = 0.7 * j as f64 - 2.0;
+            obs.net.w2[j] = 1.5 - 0.3 * j as f64;
         }
         for a in [-7.0, -2.3, 0.0, 0.4, 3.9] {
             let (ef, eg) = obs.f_g_expansion(a).unwrap();
@@ -923,6 +1169,126 @@ mod tests {
         assert!(paper.f_g_expansion(0.0).is_none());
     }
 
+    /// A synthetic flight past a centre of the paper's basis: H descends through
+    /// 7400 → 6950 m at 30 m/s (the Gaussians underflow, then not), a_y a slow sine; command
+    /// u(t) = a_y(t + 0.3 s).
+    fn flight_past_a_centre(t: f64) -> (VerticalState, f64) {
+        let a = |t: f64| 0.5 * (0.8 * t).sin();
+        let x = VerticalState {
+            altitude_m: 7400.0 - 30.0 * t + 0.5 / 0.64 * (0.8 * t).sin() - 0.5 / 0.8 * t,
+            climb_m_s: -30.0 - 0.5 / 0.8 * (0.8 * t).cos() + 0.5 / 0.8,
+            accel_m_s2: a(t),
+        };
+        (x, a(t + 0.3) + 0.2)
+    }
+
+    fn assert_close(a: &VerticalState, b: &VerticalState, what: &str) {
+        for (p, q) in to_array(a).iter().zip(&to_array(b)) {
+            assert!(
+                (p - q).abs() <= 1e-12 * q.abs().max(1.0),
+                "{what}: {a:?} vs {b:?}"
+            );
+        }
+    }
+
+    /// `paper` with the x̂-only step of a dormant network equals it without (the full step
+    /// always) on a flight that wakes the network, with a 0.4 s gap in the truth stream.
+    #[test]
+    fn paper_dormant_path_equals_the_full_path_through_the_transition() {
+        let cfg = EstimatorConfig::default();
+        let (start, _) = flight_past_a_centre(0.0);
+        let mut fast = PaperPredictor::new(&cfg, start);
+        let mut general = PaperPredictor::new(&cfg, start);
+        general.observer.dormant_path = false;
+        let mut woke_at = None;
+        for k in 0..15_000 {
+            let t = k as f64 * 0.001;
+            let (x, u) = flight_past_a_centre(t);
+            let (sample, _) = flight_past_a_centre((t - 0.3).max(0.0));
+            for p in [&mut fast, &mut general] {
+                p.on_command(t, u);
+                p.on_sample((t - 0.3).max(0.0), sample);
+                if !(9000..9400).contains(&k) {
+                    p.on_truth(t, x);
+                }
+            }
+            assert_close(&fast.predict(t), &general.predict(t), &format!("t {t}"));
+            if woke_at.is_none() && !fast.observer.net_zero {
+                woke_at = Some(t);
+            }
+        }
+        // Dormant first (the fast path taken), awake before the end.
+        let woke_at = woke_at.expect("the network wakes");
+        assert!((1.0..14.0).contains(&woke_at), "{woke_at}");
+        assert_eq!(fast.observer.net, general.observer.net);
+    }
+
+    /// The old forecast loop (f̂, ĝ's quartic evaluated, then the kinematics with the jerk),
+    /// the reference for [`CausalRbf::forecast`].
+    fn forecast_reference(p: &CausalRbf, s: f64, sample: &VerticalState, now_s: f64) -> [f64; 3] {
+        let obs = &p.observer;
+        let sliding = obs.forward_sliding();
+        let span = now_s - s;
+        let n = (span / p.step_s).ceil().max(1.0);
+        let h = span / n;
+        let mut x = to_array(sample);
+        let mut walker = p.received.commands.walker(s);
+        let mut expansion: Option<(f64, [f64; 5], [f64; 5])> = None;
+        let (h2, h3) = (h * h / 2.0, h * h * h / 6.0);
+        let mut e: f64 = 0.0;
+        for _ in 0..n as usize {
+            let u = walker.mean_over(h);
+            let jerk = match expansion {
+                Some((_, ef, eg)) if e.abs() <= EXPANSION_RADIUS_M_S2 => {
+                    let c: [f64; 5] = std::array::from_fn(|m| ef[m] + eg[m] * u);
+                    (0..5).map(|m| c[m] * e.powi(m as i32)).sum::<f64>() + sliding
+                }
+                _ => {
+                    let (ef, eg) = obs.f_g_expansion(x[2]).unwrap();
+                    expansion = Some((x[2], ef, eg));
+                    e = 0.0;
+                    ef[0] + eg[0] * u + sliding
+                }
+            };
+            x[0] += x[1] * h + x[2] * h2 + jerk * h3;
+            x[1] += x[2] * h + jerk * h2;
+            e += jerk * h;
+            x[2] = expansion.map_or(x[2], |(a_ref, _, _)| a_ref + e);
+        }
+        x
+    }
+
+    /// `rbf`'s forecast equals the reference loop on a flight with a varying delay and an
+    /// outage long enough to restart the observer.
+    #[test]
+    fn rbf_forecast_equals_the_reference_loop() {
+        let cfg = EstimatorConfig::default();
+        let (start, _) = flight_past_a_centre(0.0);
+        let mut p = CausalRbf::new(&cfg, start, 0.6);
+        let mut forecasts = 0;
+        for k in 0..12_000 {
+            let t = k as f64 * 0.001;
+            let (_, u) = flight_past_a_centre(t);
+            p.on_command(t, u);
+            // 0.1–0.5 s of delay, changing every 0.5 s; nothing new in 4–6.5 s (restart).
+            let delay = 0.1 + 0.4 * ((k / 500) % 5) as f64 / 4.0;
+            let s = (t - delay).max(0.0);
+            if !(4.0..6.5).contains(&t) {
+                p.on_sample(s, flight_past_a_centre(s).0);
+            }
+            if let Some((s, sample)) = p.received.samples.newest() {
+                let now = p.received.horizon_end(s, t);
+                let fast = from_array(&p.forecast(s, &sample, now));
+                let reference = from_array(&forecast_reference(&p, s, &sample, now));
+                assert_close(&fast, &reference, &format!("t {t}"));
+                forecasts += 1;
+            }
+            p.predict(t);
+        }
+        assert!(forecasts > 10_000);
+        assert!(p.observer.net.w1.iter().any(|&w| w != 0.0));
+    }
+
     /// Observer fed an exact plant a_y' = f + g u: it tracks, and the learned f̂ + ĝ u follows.
     #[test]
     fn observer_tracks_a_known_plant() {
@@ -938,7 +1304,7 @@ mod tests {
             obs.step(dt, &x, &next, |h| u(t + h));
             x = next;
             if t > 10.0 {
-                worst = worst.max((obs.state[2] - x[2]).abs());
+                worst = worst.max((obs.x[2] - x[2]).abs());
             }
         }
         assert!(worst < 0.01, "{worst}");
