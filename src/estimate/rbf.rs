@@ -102,8 +102,19 @@ impl Basis {
             out.iter_mut().for_each(|o| *o = 0.0);
             return;
         }
-        for (o, &arg) in out.iter_mut().zip(&args) {
-            *o = gaussian(arg);
+        // Only the Gaussians that do not underflow (the paper's centres lie thousands of
+        // metres apart: one at most), listed first so no exp is computed for the others.
+        let mut live = [0; MAX_NEURONS];
+        let mut count = 0;
+        for (j, (o, &arg)) in out.iter_mut().zip(&args).enumerate() {
+            *o = 0.0;
+            if arg >= EXP_UNDERFLOW_ARG || arg.is_nan() {
+                live[count] = j;
+                count += 1;
+            }
+        }
+        for &j in &live[..count] {
+            out[j] = args[j].exp();
         }
     }
 
@@ -149,8 +160,11 @@ impl Basis {
             // (padded entries repeat the last centre: they never decide `small`)
             let z: [f64; N] =
                 std::array::from_fn(|j| (-2.0 * k * (from[2] - self.centre_a[j]) - k * eps) * eps);
-            let largest = z.iter().fold(0.0, |m: f64, z| m.max(z.abs()));
-            if eps.is_finite() && largest <= 1e-2 {
+            let mut small = true;
+            for z in &z {
+                small &= z.abs() <= 1e-2;
+            }
+            if small {
                 for j in 0..N {
                     out[j] = from_phi[j] * exp_series(z[j]);
                 }
@@ -234,8 +248,15 @@ impl<const N: usize> Network<N> {
         }
     }
 
-    fn entries(&self) -> impl Iterator<Item = &f64> {
-        self.w1.iter().chain(&self.w2).chain(&self.filtered)
+    /// (every entry finite, every entry 0), without branches.
+    fn finite_and_zero(&self) -> (bool, bool) {
+        let (mut finite, mut zero) = (true, true);
+        for j in 0..N {
+            let (a, b, c) = (self.w1[j], self.w2[j], self.filtered[j]);
+            finite &= a.is_finite() & b.is_finite() & c.is_finite();
+            zero &= (a == 0.0) & (b == 0.0) & (c == 0.0);
+        }
+        (finite, zero)
     }
 }
 
@@ -532,10 +553,11 @@ impl Observer {
         far: Option<f64>,
     ) -> [f64; 4] {
         let (x, net, m) = self.rk4_full::<N>(inp, u, far);
-        if x.iter().chain(net.entries()).all(|v| v.is_finite()) {
+        let (finite, zero) = net.finite_and_zero();
+        if finite && x.iter().all(|v| v.is_finite()) {
             self.x = x;
             net.store_into(&mut self.net);
-            self.net_zero = net.entries().all(|&v| v == 0.0);
+            self.net_zero = zero;
         }
         m
     }
@@ -608,6 +630,9 @@ impl Observer {
 
 /// How far a_y may move from the point f̂, ĝ were expanded about in the forward model.
 const EXPANSION_RADIUS_M_S2: f64 = 0.1;
+
+/// Forecast steps whose command means are read ahead at once.
+const FORECAST_CHUNK: usize = 64;
 
 /// One forward-model step inside the expansion radius of f̂, ĝ about `a_ref`, as the map
 /// e ↦ e + h (f̂ + ĝ u − v̄)(a_ref + e): a quartic in e whose coefficients are affine in the
@@ -713,31 +738,41 @@ impl CausalRbf {
         // is carried as a_ref + e.
         let mut quartic: Option<ForwardQuartic> = None;
         let mut e: f64 = 0.0;
-        for _ in 0..n as usize {
-            let u = walker.mean_over(h);
-            if quartic.is_none() || e.abs() > EXPANSION_RADIUS_M_S2 || e.is_nan() {
-                quartic = obs
-                    .f_g_expansion(x[2])
-                    .map(|(f, g)| ForwardQuartic::new(x[2], &f, &g, h, sliding));
-                e = 0.0;
+        // The step means first, a chunk at a time: the integration loop then makes no calls
+        // (a call would spill its state to memory every step).
+        let mut means = [0.0; FORECAST_CHUNK];
+        let mut left = n as usize;
+        while left > 0 {
+            let chunk = left.min(FORECAST_CHUNK);
+            left -= chunk;
+            for u in &mut means[..chunk] {
+                *u = walker.mean_over(h);
             }
-            // The step's a_y increment (jerk · h).
-            let (increment, accel) = match &quartic {
-                Some(q) => {
-                    let next = q.step(e, u);
-                    let increment = next - e;
-                    e = next;
-                    (increment, q.a_ref + e)
+            for &u in &means[..chunk] {
+                if quartic.is_none() || e.abs() > EXPANSION_RADIUS_M_S2 || e.is_nan() {
+                    quartic = obs
+                        .f_g_expansion(x[2])
+                        .map(|(f, g)| ForwardQuartic::new(x[2], &f, &g, h, sliding));
+                    e = 0.0;
                 }
-                None => {
-                    let (f, g) = obs.f_g(&x);
-                    let increment = (f + g * u + sliding) * h;
-                    (increment, x[2] + increment)
-                }
-            };
-            x[0] += x[1] * h + x[2] * h2_2 + increment * h2_6;
-            x[1] += x[2] * h + increment * h_2;
-            x[2] = accel;
+                // The step's a_y increment (jerk · h).
+                let (increment, accel) = match &quartic {
+                    Some(q) => {
+                        let next = q.step(e, u);
+                        let increment = next - e;
+                        e = next;
+                        (increment, q.a_ref + e)
+                    }
+                    None => {
+                        let (f, g) = obs.f_g(&x);
+                        let increment = (f + g * u + sliding) * h;
+                        (increment, x[2] + increment)
+                    }
+                };
+                x[0] += x[1] * h + x[2] * h2_2 + increment * h2_6;
+                x[1] += x[2] * h + increment * h_2;
+                x[2] = accel;
+            }
         }
         x
     }
@@ -1126,7 +1161,11 @@ mod tests {
         assert_eq!(x8, x16);
         assert_eq!(m8, m16);
         assert_eq!(Network::<8>::head(&net16), net8);
-        assert!(net16.entries().skip(8).take(8).all(|&v| v == 0.0));
+        assert!(
+            [&net16.w1, &net16.w2, &net16.filtered]
+                .iter()
+                .all(|a| a[8..].iter().all(|&v| v == 0.0))
+        );
         assert!(net8.w1.iter().any(|&w| w != obs.net.w1[0]));
     }
 
