@@ -460,20 +460,20 @@ impl Observer {
         Some(distance)
     }
 
-    /// The RK4 step of x̂ alone for a dormant network (every entry 0) whose Gaussians are all 0
-    /// at every stage (`far`: a lower bound of the nearest-centre distance at x̂): the network
-    /// stays exactly 0 and f̂ + ĝ u is 0, so this is the full step to the bit. None if a stage
-    /// may come near a centre. Returns x̂ after the step and each stage's −v1 − v2.
-    fn rk4_dormant(&self, inp: &StepInputs, far: f64) -> Option<([f64; 3], [f64; 4])> {
+    /// The RK4 step of x̂ alone while every Gaussian is 0 at every stage (`far`: a lower bound
+    /// of the nearest-centre distance at x̂): f̂ + ĝ u is then 0 whatever the weights, so this
+    /// is the full step's x̂ to the bit. None if a stage may come near a centre. Returns x̂
+    /// after the step, each stage's −v1 − v2 and ỹ.
+    fn rk4_dormant(&self, inp: &StepInputs, far: f64) -> Option<([f64; 3], [f64; 4], [f64; 4])> {
         if !self.basis.zero_within(far, 0.0) {
             return None;
         }
         let (c, h, x0) = (&self.cfg, inp.h, self.x);
-        let (mut stage, mut sum, mut m) = (x0, [0.0; 3], [0.0; 4]);
+        let (mut stage, mut sum, mut m, mut y_err) = (x0, [0.0; 3], [0.0; 4], [0.0; 4]);
         for i in 0..4 {
-            // (0 is what f̂ + ĝ u sums to with zero weights and Gaussians)
-            let (k, minus_v, _) = x_derivative(c, &stage, &inp.y[i], 0.0, inp.fixed);
-            m[i] = minus_v;
+            // (0 is what f̂ + ĝ u sums to with every Gaussian 0)
+            let (k, minus_v, err) = x_derivative(c, &stage, &inp.y[i], 0.0, inp.fixed);
+            (m[i], y_err[i]) = (minus_v, err);
             // k1 + 2 k2 + 2 k3 + k4, summed in that order, as the formula reads
             if i == 0 {
                 sum = k;
@@ -491,7 +491,59 @@ impl Observer {
                 }
             }
         }
-        Some((std::array::from_fn(|e| x0[e] + h / 6.0 * sum[e]), m))
+        Some((std::array::from_fn(|e| x0[e] + h / 6.0 * sum[e]), m, y_err))
+    }
+
+    /// The RK4 step of the network (Eq. 34) while every Gaussian is 0 at every stage, given
+    /// each stage's ỹ and command: linear in each neuron's (w, φ̄) with the same coefficients
+    /// for every neuron, so the step is w1 ↦ a1 w1 + b1 φ̄, w2 ↦ a2 w2 + b2 φ̄, φ̄ ↦ c φ̄ (the
+    /// coefficients by RK4 on the unit vectors). Returns the network after the step.
+    fn network_without_basis(
+        &self,
+        h: f64,
+        y_err: &[f64; 4],
+        u: &[f64; 4],
+    ) -> Network<MAX_NEURONS> {
+        let c = &self.cfg;
+        let pole = c.regressor_filter_pole;
+        // One neuron's RK4 step on (w, φ̄) with gain g_i φ̄ − leak_i w, as the coefficients of
+        // (w, φ̄) at the start: (a, b) of w after the step, c of φ̄.
+        let coefficients = |gain: [f64; 4], leak: [f64; 4]| {
+            let (w0, f0) = ([1.0, 0.0], [0.0, 1.0]);
+            let (mut w, mut f, mut sum_w, mut sum_f) = (w0, f0, [0.0; 2], [0.0; 2]);
+            for i in 0..4 {
+                let kw: [f64; 2] = std::array::from_fn(|e| gain[i] * f[e] - leak[i] * w[e]);
+                let kf: [f64; 2] = std::array::from_fn(|e| -pole * f[e]);
+                let factor = match i {
+                    0 | 3 => 1.0,
+                    _ => 2.0,
+                };
+                for e in 0..2 {
+                    sum_w[e] += factor * kw[e];
+                    sum_f[e] += factor * kf[e];
+                }
+                if i < 3 {
+                    let step = STAGE_OFFSET[i] * h;
+                    w = std::array::from_fn(|e| w0[e] + step * kw[e]);
+                    f = std::array::from_fn(|e| f0[e] + step * kf[e]);
+                }
+            }
+            (
+                w0[0] + h / 6.0 * sum_w[0],
+                h / 6.0 * sum_w[1],
+                f0[1] + h / 6.0 * sum_f[1],
+            )
+        };
+        let leak = |f: f64| y_err.map(|e| c.kappa * f * e.abs());
+        let (a1, b1, decay) = coefficients(y_err.map(|e| c.f1 * e), leak(c.f1));
+        let gain2 = std::array::from_fn(|i| c.f2 * y_err[i] * u[i]);
+        let (a2, b2, _) = coefficients(gain2, leak(c.f2));
+        let net = &self.net;
+        Network {
+            w1: std::array::from_fn(|j| a1 * net.w1[j] + b1 * net.filtered[j]),
+            w2: std::array::from_fn(|j| a2 * net.w2[j] + b2 * net.filtered[j]),
+            filtered: net.filtered.map(|f| decay * f),
+        }
     }
 
     /// The full RK4 step on x̂ and the first N neurons (N ≥ n; the rest stay 0), commands `u`
@@ -584,20 +636,31 @@ impl Observer {
             fixed,
         };
         let far = self.far_bound();
-        let dormant = match far {
-            Some(far) if self.net_zero && self.dormant_path => self.rk4_dormant(&inputs, far),
+        let basis_zero = match far {
+            Some(far) if self.dormant_path => self.rk4_dormant(&inputs, far),
             _ => None,
         };
-        let m = match dormant {
-            Some((x, m)) => {
-                if x.iter().all(|v| v.is_finite()) {
+        let mut commands = || {
+            let (u0, u_mid) = (u_at(0.0), u_at(h / 2.0));
+            [u0, u_mid, u_mid, u_at(h)]
+        };
+        let m = match basis_zero {
+            // A dormant network stays exactly 0; an awake one decays without the basis.
+            Some((x, m, y_err)) => {
+                let net =
+                    (!self.net_zero).then(|| self.network_without_basis(h, &y_err, &commands()));
+                let (finite, zero) = net.map_or((true, true), |n| n.finite_and_zero());
+                if finite && x.iter().all(|v| v.is_finite()) {
                     self.x = x;
+                    if let Some(net) = net {
+                        self.net = net;
+                        self.net_zero = zero;
+                    }
                 }
                 m
             }
             None => {
-                let (u0, u_mid) = (u_at(0.0), u_at(h / 2.0));
-                let u = [u0, u_mid, u_mid, u_at(h)];
+                let u = commands();
                 // Sized for the configured neurons (7 by default), the rest 0.
                 if self.n <= 8 {
                     self.full_step::<8>(&inputs, &u, far)
@@ -1121,7 +1184,7 @@ mod tests {
         };
         let mut obs = Observer::new(&cfg.rbf, BasisKind::Paper, far);
         let bound = obs.far_bound().expect("the paper basis underflows");
-        let (x_only, m_only) = obs
+        let (x_only, m_only, _) = obs
             .rk4_dormant(&inputs, bound)
             .expect("dormant far from the centres");
         let (x_full, net, m_full) = obs.rk4_full::<8>(&inputs, &u, Some(bound));
@@ -1209,13 +1272,13 @@ mod tests {
     }
 
     /// A synthetic flight past a centre of the paper's basis: H descends through
-    /// 7400 → 6950 m at 30 m/s (the Gaussians underflow, then not), a_y a slow sine; command
-    /// u(t) = a_y(t + 0.3 s).
+    /// 7400 → 5900 m at 60 m/s (the Gaussians underflow, then not, then again), a_y a slow
+    /// sine; command u(t) = a_y(t + 0.3 s).
     fn flight_past_a_centre(t: f64) -> (VerticalState, f64) {
         let a = |t: f64| 0.5 * (0.8 * t).sin();
         let x = VerticalState {
-            altitude_m: 7400.0 - 30.0 * t + 0.5 / 0.64 * (0.8 * t).sin() - 0.5 / 0.8 * t,
-            climb_m_s: -30.0 - 0.5 / 0.8 * (0.8 * t).cos() + 0.5 / 0.8,
+            altitude_m: 7400.0 - 60.0 * t + 0.5 / 0.64 * (0.8 * t).sin() - 0.5 / 0.8 * t,
+            climb_m_s: -60.0 - 0.5 / 0.8 * (0.8 * t).cos() + 0.5 / 0.8,
             accel_m_s2: a(t),
         };
         (x, a(t + 0.3) + 0.2)
@@ -1230,17 +1293,18 @@ mod tests {
         }
     }
 
-    /// `paper` with the x̂-only step of a dormant network equals it without (the full step
-    /// always) on a flight that wakes the network, with a 0.4 s gap in the truth stream.
+    /// `paper` with the steps for Gaussians that are all 0 (x̂ alone while the network is
+    /// dormant, then the network's linear decay once awake) equals the full step on a flight
+    /// that wakes the network and leaves the centres again, with a 0.4 s gap in the truth.
     #[test]
-    fn paper_dormant_path_equals_the_full_path_through_the_transition() {
+    fn paper_steps_without_the_basis_equal_the_full_step_through_the_transitions() {
         let cfg = EstimatorConfig::default();
         let (start, _) = flight_past_a_centre(0.0);
         let mut fast = PaperPredictor::new(&cfg, start);
         let mut general = PaperPredictor::new(&cfg, start);
         general.observer.dormant_path = false;
-        let mut woke_at = None;
-        for k in 0..15_000 {
+        let (mut woke_at, mut slept_at) = (None, None);
+        for k in 0..25_000 {
             let t = k as f64 * 0.001;
             let (x, u) = flight_past_a_centre(t);
             let (sample, _) = flight_past_a_centre((t - 0.3).max(0.0));
@@ -1252,14 +1316,24 @@ mod tests {
                 }
             }
             assert_close(&fast.predict(t), &general.predict(t), &format!("t {t}"));
-            if woke_at.is_none() && !fast.observer.net_zero {
+            let obs = &fast.observer;
+            let far = obs.basis.nearest_centre_distance(&obs.x);
+            if woke_at.is_none() && !obs.net_zero {
                 woke_at = Some(t);
             }
+            if woke_at.is_some() && slept_at.is_none() && obs.basis.zero_within(far, 1.0) {
+                slept_at = Some(t);
+            }
         }
-        // Dormant first (the fast path taken), awake before the end.
-        let woke_at = woke_at.expect("the network wakes");
-        assert!((1.0..14.0).contains(&woke_at), "{woke_at}");
-        assert_eq!(fast.observer.net, general.observer.net);
+        let (woke_at, slept_at) = (woke_at.expect("wakes"), slept_at.expect("sleeps"));
+        assert!(1.0 < woke_at && woke_at + 5.0 < slept_at && slept_at < 24.0);
+        let (a, b) = (&fast.observer.net, &general.observer.net);
+        assert!(a.w1.iter().any(|&w| w != 0.0));
+        for (p, q) in [(&a.w1, &b.w1), (&a.w2, &b.w2), (&a.filtered, &b.filtered)] {
+            for (p, q) in p.iter().zip(q) {
+                assert!((p - q).abs() <= 1e-12 * q.abs(), "{p} vs {q}");
+            }
+        }
     }
 
     /// The old forecast loop (f̂, ĝ's quartic evaluated, then the kinematics with the jerk),
