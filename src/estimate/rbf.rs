@@ -725,7 +725,7 @@ impl ForwardQuartic {
     fn step(&self, e: f64, u: f64) -> f64 {
         let d: [f64; 5] = std::array::from_fn(|m| self.base[m] + self.per_u[m] * u);
         let e2 = e * e;
-        (d[0] + d[1] * e) + e2 * ((d[2] + d[3] * e) + e2 * d[4])
+        ((d[0] + d[1] * e) + e2 * (d[2] + d[3] * e)) + (e2 * e2) * d[4]
     }
 }
 
