@@ -694,6 +694,13 @@ impl Observer {
 /// How far a_y may move from the point f̂, ĝ were expanded about in the forward model.
 const EXPANSION_RADIUS_M_S2: f64 = 0.1;
 
+/// The number of equal steps (at least 1) that cover `span_s` with steps of at most
+/// `max_step_s`, up to rounding: a span a few ulps longer than a whole number of steps (the
+/// difference of two sample times) takes no extra step.
+fn steps_of_at_most(span_s: f64, max_step_s: f64) -> f64 {
+    (span_s / max_step_s * (1.0 - 1e-9)).ceil().max(1.0)
+}
+
 /// Forecast steps whose command means are read ahead at once.
 const FORECAST_CHUNK: usize = 64;
 
@@ -791,7 +798,7 @@ impl CausalRbf {
         let obs = &self.observer;
         let sliding = obs.forward_sliding();
         let span = now_s - s;
-        let n = (span / self.step_s).ceil().max(1.0);
+        let n = steps_of_at_most(span, self.step_s);
         let h = span / n;
         let (h_2, h2_2, h2_6) = (h / 2.0, h * h / 2.0, h * h / 6.0);
         let mut x = to_array(start);
@@ -868,7 +875,7 @@ impl Predictor for CausalRbf {
         };
         // Observer in sample time: y linear between samples, u aligned with the sample times.
         let span = sample_time_s - t0;
-        let n = (span / self.obs_step_s).ceil().max(1.0) as usize;
+        let n = steps_of_at_most(span, self.obs_step_s) as usize;
         let h = span / n as f64;
         let (a0, a1) = (to_array(&y0), to_array(&sample));
         let lerp = |w: f64| {
@@ -1342,7 +1349,7 @@ mod tests {
         let obs = &p.observer;
         let sliding = obs.forward_sliding();
         let span = now_s - s;
-        let n = (span / p.step_s).ceil().max(1.0);
+        let n = steps_of_at_most(span, p.step_s);
         let h = span / n;
         let mut x = to_array(sample);
         let mut walker = p.received.commands.walker(s);
@@ -1400,6 +1407,19 @@ mod tests {
         }
         assert!(forecasts > 10_000);
         assert!(p.observer.net.w1.iter().any(|&w| w != 0.0));
+    }
+
+    /// A span a few ulps over a whole number of steps (a difference of sample times) takes
+    /// that number of steps; anything longer takes one more.
+    #[test]
+    fn step_count_ignores_rounding_of_the_span() {
+        let (t0, t1) = (0.299, 0.3);
+        assert!((t1 - t0) / 0.001 > 1.0, "the case this is about");
+        assert_eq!(steps_of_at_most(t1 - t0, 0.001), 1.0);
+        assert_eq!(steps_of_at_most(3.0 * 0.01 + 1e-17, 0.01), 3.0);
+        assert_eq!(steps_of_at_most(0.0011, 0.001), 2.0);
+        assert_eq!(steps_of_at_most(0.0, 0.001), 1.0);
+        assert_eq!(steps_of_at_most(0.35, 0.01), 35.0);
     }
 
     /// Observer fed an exact plant a_y' = f + g u: it tracks, and the learned f̂ + ĝ u follows.
