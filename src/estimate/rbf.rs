@@ -90,28 +90,21 @@ impl Basis {
             }
             return;
         }
-        let mut args = [0.0; MAX_NEURONS];
-        let mut peak = f64::NEG_INFINITY;
-        for ((a, c), _) in args.iter_mut().zip(&self.centres).zip(out.iter()) {
-            *a = -self.distance2(x, c) * self.inv_two_sigma2;
-            peak = peak.max(*a);
-        }
-        // The paper's basis far from its centres: every Gaussian is exactly 0, no exp at all
-        // (checked first: a per-neuron branch may be compiled into an unconditional exp).
-        if peak < EXP_UNDERFLOW_ARG {
-            out.iter_mut().for_each(|o| *o = 0.0);
-            return;
-        }
         // Only the Gaussians that do not underflow (the paper's centres lie thousands of
-        // metres apart: one at most), listed first so no exp is computed for the others.
-        let mut live = [0; MAX_NEURONS];
-        let mut count = 0;
-        for (j, (o, &arg)) in out.iter_mut().zip(&args).enumerate() {
+        // metres apart: one at most; far from them none), listed first so that no exp is
+        // computed for the others (a per-neuron branch may be compiled into an unconditional
+        // exp). A NaN point has none (as far from every centre).
+        let (mut args, mut live, mut count) = ([0.0; MAX_NEURONS], [0; MAX_NEURONS], 0);
+        for (j, ((a, c), o)) in args
+            .iter_mut()
+            .zip(&self.centres)
+            .zip(out.iter_mut())
+            .enumerate()
+        {
+            *a = -self.distance2(x, c) * self.inv_two_sigma2;
             *o = 0.0;
-            if arg >= EXP_UNDERFLOW_ARG || arg.is_nan() {
-                live[count] = j;
-                count += 1;
-            }
+            live[count] = j;
+            count += usize::from(*a >= EXP_UNDERFLOW_ARG);
         }
         for &j in &live[..count] {
             out[j] = args[j].exp();
@@ -123,7 +116,8 @@ impl Basis {
         self.centres
             .iter()
             .map(|c| self.distance2(x, c))
-            .fold(f64::INFINITY, f64::min)
+            // (NaN is passed over as by f64::min, without its extra instructions)
+            .fold(f64::INFINITY, |m, d| if d < m { d } else { m })
             .sqrt()
     }
 
