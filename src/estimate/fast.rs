@@ -120,6 +120,11 @@ impl UniformGaussians {
         })
     }
 
+    /// The distance between neighbouring centres.
+    pub(crate) fn spacing(&self) -> f64 {
+        self.spacing
+    }
+
     /// out[j] = exp(−k (x − c_j)²) for every j < out.len().
     pub(crate) fn eval(&self, x: f64, out: &mut [f64]) {
         let n = out.len();

@@ -138,7 +138,7 @@ impl Basis {
     }
 
     /// [`Basis::eval`] at `x` given the values `from_phi` at `from` (an RK4 stage near the
-    /// step start) into the first n of N entries (the rest 0): on a_y alone,
+    /// step start) into the first n of N entries (the rest 0 if `from_phi`'s are): on a_y alone,
     /// φ_j(a + ε) = φ_j(a) exp(p_j ε − k ε²), p_j = −2k (a − c_j), the exp by its series while
     /// every argument is below 1e-2 (truncation under 1e-18).
     fn eval_near<const N: usize>(
@@ -148,7 +148,32 @@ impl Basis {
         from_phi: &[f64; N],
         out: &mut [f64; N],
     ) {
-        if self.kind == BasisKind::Normalised {
+        if let Some(uniform) = &self.uniform {
+            // Equally spaced centres: p_j = p_0 + 2kΔ j, so exp(p_j ε − k ε²) = E · R^j with
+            // E = exp(p_0 ε − k ε²), R = exp(2kΔ ε): two series, the powers by doubling.
+            let k = self.inv_two_sigma2;
+            let eps = x[2] - from[2];
+            let z0 = (-2.0 * k * (from[2] - self.centre_a[0]) - k * eps) * eps;
+            let r = 2.0 * k * uniform.spacing() * eps;
+            let z_last = z0 + (self.len().min(N).max(1) - 1) as f64 * r;
+            // (the arguments are linear in j: the ends bound them)
+            if z0.abs() <= 1e-2 && z_last.abs() <= 1e-2 {
+                let mut factor = [0.0; N];
+                factor[0] = exp_series(z0);
+                let (mut filled, mut power) = (1, exp_series(r));
+                while filled < N {
+                    for j in 0..filled.min(N - filled) {
+                        factor[filled + j] = factor[j] * power;
+                    }
+                    filled *= 2;
+                    power *= power;
+                }
+                for j in 0..N {
+                    out[j] = from_phi[j] * factor[j];
+                }
+                return;
+            }
+        } else if self.kind == BasisKind::Normalised {
             let k = self.inv_two_sigma2;
             let eps = x[2] - from[2];
             // (padded entries repeat the last centre: they never decide `small`)
