@@ -1,7 +1,8 @@
-//! Fast paths of the predictors' hot loops (issue 2): a forward-walking cursor over the
-//! command history (instead of a binary search per RK4 stage of the observers) and the
-//! Gaussians of a uniform 1-D RBF grid by a product recurrence (two `exp` per evaluation
-//! instead of one per neuron).
+//! Fast paths of the predictors' hot loops (issue 2): forward-walking cursors over
+//! time-ordered histories, kept from one call to the next (the command history read per RK4
+//! stage, past outputs and states read at the newest sample time; instead of a search per
+//! read), and the Gaussians of a uniform 1-D RBF grid by a product recurrence (two `exp` per
+//! evaluation instead of one per neuron).
 //! Each computes what the general path computes, to floating-point rounding.
 
 use std::collections::VecDeque;
