@@ -344,6 +344,9 @@ struct StepInputs {
     fixed: Option<f64>,
 }
 
+/// A step's outcome: x̂ and the network after it, each stage's −v1 − v2 and ỹ.
+type NetworkStep<const N: usize> = ([f64; 3], Network<N>, [f64; 4], [f64; 4]);
+
 /// Smoothing time of the sliding term handed to the forward model.
 const SLIDING_SMOOTHING_S: f64 = 0.1;
 
@@ -565,32 +568,26 @@ impl Observer {
         }
     }
 
-    /// The full RK4 step on x̂ and the first N neurons (N ≥ n; the rest stay 0), commands `u`
-    /// per stage; `far` as for [`Observer::rk4_dormant`], if the basis can underflow. Returns
-    /// the state after the step and each stage's −v1 − v2.
-    fn rk4_full<const N: usize>(
+    /// The RK4 step of x̂ and a network `net0` of N neurons, commands `u` per stage, the basis
+    /// from `basis_at` (None: at x̂; else at a stage and the L1 distance it moved from x̂;
+    /// returning None aborts the step). Returns the state after the step, each stage's
+    /// −v1 − v2 and ỹ.
+    fn rk4_network<const N: usize>(
         &self,
         inp: &StepInputs,
         u: &[f64; 4],
-        far: Option<f64>,
-    ) -> ([f64; 3], Network<N>, [f64; 4]) {
+        net0: Network<N>,
+        mut basis_at: impl FnMut(Option<(&[f64; 3], f64)>) -> Option<[f64; N]>,
+    ) -> Option<NetworkStep<N>> {
         let (c, h, x0) = (&self.cfg, inp.h, self.x);
-        let n = self.n.min(N);
-        let net0 = Network::<N>::head(&self.net);
-        // Gaussians that are exactly 0 need no evaluation (a stage within `moved` of x̂).
-        let zero_at = |moved: f64| far.is_some_and(|d| self.basis.zero_within(d, moved));
-        // The basis at the step start, then at each stage from it (the stages are close).
-        let mut phi0 = [0.0; N];
-        if !zero_at(0.0) {
-            self.basis.eval(&x0, &mut phi0[..n]);
-        }
-        let (mut xs, mut ns, mut phi) = (x0, net0, phi0);
-        let (mut sum_x, mut sum_net, mut m) = ([0.0; 3], Network::ZERO, [0.0; 4]);
+        let (mut xs, mut ns, mut phi) = (x0, net0, basis_at(None)?);
+        let (mut sum_x, mut sum_net, mut m, mut errs) =
+            ([0.0; 3], Network::ZERO, [0.0; 4], [0.0; 4]);
         for i in 0..4 {
             let f_g_u = dot(&ns.w1, &phi) + dot(&ns.w2, &phi) * u[i];
             let (kx, minus_v, y_err) = x_derivative(c, &xs, &inp.y[i], f_g_u, inp.fixed);
             let k_net = network_derivative(c, &ns, &phi, y_err, u[i]);
-            m[i] = minus_v;
+            (m[i], errs[i]) = (minus_v, y_err);
             if i == 0 {
                 (sum_x, sum_net) = (kx, k_net);
             } else {
@@ -605,32 +602,118 @@ impl Observer {
                 xs = std::array::from_fn(|e| x0[e] + step * kx[e]);
                 ns = net0.plus(step, &k_net);
                 // (the L1 norm bounds the distance moved without a square root)
-                if zero_at(l1_distance(&xs, &x0)) {
-                    phi = [0.0; N];
-                } else {
-                    self.basis.eval_near(&xs, &x0, &phi0, &mut phi);
-                }
+                phi = basis_at(Some((&xs, l1_distance(&xs, &x0))))?;
             }
         }
         let x = std::array::from_fn(|e| x0[e] + h / 6.0 * sum_x[e]);
-        (x, net0.plus(h / 6.0, &sum_net), m)
+        Some((x, net0.plus(h / 6.0, &sum_net), m, errs))
     }
 
-    /// [`Observer::rk4_full`], stored if finite; returns each stage's −v1 − v2.
-    fn full_step<const N: usize>(
-        &mut self,
+    /// The full RK4 step on x̂ and the first N neurons (N ≥ n; the rest stay 0), commands `u`
+    /// per stage; `far` as for [`Observer::rk4_dormant`], if the basis can underflow. Returns
+    /// the state after the step and each stage's −v1 − v2.
+    fn rk4_full<const N: usize>(
+        &self,
         inp: &StepInputs,
         u: &[f64; 4],
         far: Option<f64>,
-    ) -> [f64; 4] {
-        let (x, net, m) = self.rk4_full::<N>(inp, u, far);
+    ) -> ([f64; 3], Network<N>, [f64; 4]) {
+        let (x0, n) = (self.x, self.n.min(N));
+        // Gaussians that are exactly 0 need no evaluation (a stage within `moved` of x̂).
+        let zero_at = |moved: f64| far.is_some_and(|d| self.basis.zero_within(d, moved));
+        // The basis at the step start, then at each stage from it (the stages are close).
+        let mut phi0 = [0.0; N];
+        let basis_at = |stage: Option<(&[f64; 3], f64)>| {
+            let mut phi = [0.0; N];
+            match stage {
+                None if !zero_at(0.0) => {
+                    self.basis.eval(&x0, &mut phi0[..n]);
+                    phi = phi0;
+                }
+                Some((xs, moved)) if !zero_at(moved) => {
+                    self.basis.eval_near(xs, &x0, &phi0, &mut phi);
+                }
+                _ => {}
+            }
+            Some(phi)
+        };
+        let net0 = Network::<N>::head(&self.net);
+        // (never None: every stage is evaluated; NaN would leave the state as it is)
+        let full = self.rk4_network(inp, u, net0, basis_at);
+        full.map_or(([f64::NAN; 3], net0, [0.0; 4]), |(x, net, m, _)| {
+            (x, net, m)
+        })
+    }
+
+    /// The full step for a basis of which few Gaussians are not 0 near x̂ (`LIVE` at most;
+    /// the paper's centres lie thousands of metres apart: one): RK4 on x̂ and those neurons,
+    /// the others by their step without the basis ([`Observer::network_without_basis`]).
+    /// None if more are near, or a stage may come near another. Returns the state after the
+    /// step and each stage's −v1 − v2.
+    fn sparse_step(
+        &self,
+        inp: &StepInputs,
+        u: &[f64; 4],
+    ) -> Option<([f64; 3], Network<MAX_NEURONS>, [f64; 4])> {
+        const LIVE: usize = 2;
+        let basis = &self.basis;
+        let (x0, k) = (self.x, basis.inv_two_sigma2);
+        // The neurons near x̂, and the nearest distance of the others.
+        let (mut live, mut count, mut others) = ([0; LIVE], 0, f64::INFINITY);
+        for (j, centre) in basis.centres.iter().enumerate().take(self.n) {
+            let distance = basis.distance2(&x0, centre).sqrt();
+            if basis.zero_within(distance, FAR_BALL_SLACK) {
+                others = if distance < others { distance } else { others };
+            } else if count == LIVE {
+                return None;
+            } else {
+                live[count] = j;
+                count += 1;
+            }
+        }
+        // (as Basis::eval computes them, for the live neurons)
+        let gaussians = |x: &[f64; 3]| -> [f64; LIVE] {
+            std::array::from_fn(|l| {
+                let arg = if l < count {
+                    -basis.distance2(x, &basis.centres[live[l]]) * k
+                } else {
+                    f64::NEG_INFINITY
+                };
+                if arg >= EXP_UNDERFLOW_ARG {
+                    arg.exp()
+                } else {
+                    0.0
+                }
+            })
+        };
+        let basis_at = |stage: Option<(&[f64; 3], f64)>| match stage {
+            None => Some(gaussians(&x0)),
+            Some((xs, moved)) => basis.zero_within(others, moved).then(|| gaussians(xs)),
+        };
+        let pick = |values: &[f64; MAX_NEURONS]| -> [f64; LIVE] {
+            std::array::from_fn(|l| if l < count { values[live[l]] } else { 0.0 })
+        };
+        let net0 = Network {
+            w1: pick(&self.net.w1),
+            w2: pick(&self.net.w2),
+            filtered: pick(&self.net.filtered),
+        };
+        let (x, near, m, y_err) = self.rk4_network(inp, u, net0, basis_at)?;
+        let mut net = self.network_without_basis(inp.h, &y_err, u);
+        for (l, &j) in live.iter().enumerate().take(count) {
+            (net.w1[j], net.w2[j], net.filtered[j]) = (near.w1[l], near.w2[l], near.filtered[l]);
+        }
+        Some((x, net, m))
+    }
+
+    /// Stores a step's state if it is finite.
+    fn commit<const N: usize>(&mut self, x: [f64; 3], net: &Network<N>) {
         let (finite, zero) = net.finite_and_zero();
         if finite && x.iter().all(|v| v.is_finite()) {
             self.x = x;
             net.store_into(&mut self.net);
             self.net_zero = zero;
         }
-        m
     }
 
     /// One RK4 step of length `h`; `y0`/`y1` the measurement at the step's ends (linear between),
@@ -680,11 +763,22 @@ impl Observer {
             }
             None => {
                 let u = commands();
-                // Sized for the configured neurons (7 by default), the rest 0.
-                if self.n <= 8 {
-                    self.full_step::<8>(&inputs, &u, far)
+                let sparse = match far {
+                    Some(_) if self.dormant_path => self.sparse_step(&inputs, &u),
+                    _ => None,
+                };
+                if let Some((x, net, m)) = sparse {
+                    self.commit(x, &net);
+                    m
+                } else if self.n <= 8 {
+                    // Sized for the configured neurons (7 by default), the rest 0.
+                    let (x, net, m) = self.rk4_full::<8>(&inputs, &u, far);
+                    self.commit(x, &net);
+                    m
                 } else {
-                    self.full_step::<MAX_NEURONS>(&inputs, &u, far)
+                    let (x, net, m) = self.rk4_full::<MAX_NEURONS>(&inputs, &u, far);
+                    self.commit(x, &net);
+                    m
                 }
             }
         };
@@ -1225,6 +1319,47 @@ mod tests {
         assert!(
             near.rk4_dormant(&step_inputs([[0.0; 3]; 4]), bound)
                 .is_none()
+        );
+    }
+
+    /// The step near one centre of the paper's basis on that neuron alone (the others by
+    /// their step without the basis) equals the full step: x̂ and that neuron to the bit.
+    #[test]
+    fn sparse_step_near_a_centre_equals_the_full_step() {
+        let cfg = EstimatorConfig::default();
+        let near = VerticalState {
+            altitude_m: 6666.67 + 150.0,
+            climb_m_s: 20.0,
+            accel_m_s2: 1.5,
+        };
+        let mut obs = Observer::new(&cfg.rbf, BasisKind::Paper, near);
+        for j in 0..obs.n {
+            obs.net.w1[j] = 0.3 * j as f64 - 1.0;
+            obs.net.w2[j] = 0.8 - 0.1 * j as f64;
+            obs.net.filtered[j] = 1e-3 * (j as f64 + 1.0);
+        }
+        let y = [near.altitude_m + 0.1, 20.1, 1.6];
+        let inputs = step_inputs([y, y, y, [y[0] + 0.02, 20.1, 1.7]]);
+        let u = [0.7, 0.8, 0.8, 0.9];
+        let (x, net, m) = obs.sparse_step(&inputs, &u).expect("one neuron near");
+        let (x_full, net_full, m_full) = obs.rk4_full::<8>(&inputs, &u, None);
+        assert_eq!((x, m), (x_full, m_full));
+        assert_ne!(net.w1[5], obs.net.w1[5], "the neuron near moved");
+        for j in 0..obs.n {
+            for (a, b) in [
+                (net.w1[j], net_full.w1[j]),
+                (net.w2[j], net_full.w2[j]),
+                (net.filtered[j], net_full.filtered[j]),
+            ] {
+                assert!((a - b).abs() <= 1e-12 * b.abs(), "j {j}: {a} vs {b}");
+            }
+        }
+        // Far from every centre no neuron is near: all take the step without the basis.
+        let mut far = obs.clone();
+        far.x = [8000.0, 0.0, 0.0];
+        assert!(
+            far.sparse_step(&inputs, &u)
+                .is_some_and(|(_, net, _)| net.w1[5] != obs.net.w1[5])
         );
     }
 
