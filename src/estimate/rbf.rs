@@ -215,6 +215,29 @@ fn exp_series(z: f64) -> f64 {
         + z4 * ((1.0 / 24.0 + z * (1.0 / 120.0)) + z2 * (1.0 / 720.0))
 }
 
+/// exp(z) by its Taylor series to z¹⁰ (|z| ≤ 0.1: truncation under 1e-18), in Estrin's form.
+fn exp_series_long(z: f64) -> f64 {
+    const C: [f64; 11] = [
+        1.0,
+        1.0,
+        1.0 / 2.0,
+        1.0 / 6.0,
+        1.0 / 24.0,
+        1.0 / 120.0,
+        1.0 / 720.0,
+        1.0 / 5040.0,
+        1.0 / 40320.0,
+        1.0 / 362880.0,
+        1.0 / 3628800.0,
+    ];
+    let (z2, z4) = (z * z, z * z * (z * z));
+    let z8 = z4 * z4;
+    let low = (C[0] + C[1] * z) + z2 * (C[2] + C[3] * z);
+    let mid = (C[4] + C[5] * z) + z2 * (C[6] + C[7] * z);
+    let high = (C[8] + C[9] * z) + z2 * C[10];
+    (low + z4 * mid) + z8 * high
+}
+
 /// Most neurons any configured basis may have (fixed-size state for RK4).
 const MAX_NEURONS: usize = 16;
 
@@ -267,10 +290,10 @@ impl<const N: usize> Network<N> {
         }
     }
 
-    /// (every entry finite, every entry 0), without branches.
-    fn finite_and_zero(&self) -> (bool, bool) {
+    /// (every entry finite, every entry 0) of the first `n` neurons, without branches.
+    fn finite_and_zero(&self, n: usize) -> (bool, bool) {
         let (mut finite, mut zero) = (true, true);
-        for j in 0..N {
+        for j in 0..n.min(N) {
             let (a, b, c) = (self.w1[j], self.w2[j], self.filtered[j]);
             finite &= a.is_finite() & b.is_finite() & c.is_finite();
             zero &= (a == 0.0) & (b == 0.0) & (c == 0.0);
@@ -560,12 +583,15 @@ impl Observer {
         let (a1, b1, decay) = coefficients(y_err.map(|e| c.f1 * e), leak(c.f1));
         let gain2 = std::array::from_fn(|i| c.f2 * y_err[i] * u[i]);
         let (a2, b2, _) = coefficients(gain2, leak(c.f2));
-        let net = &self.net;
-        Network {
-            w1: std::array::from_fn(|j| a1 * net.w1[j] + b1 * net.filtered[j]),
-            w2: std::array::from_fn(|j| a2 * net.w2[j] + b2 * net.filtered[j]),
-            filtered: net.filtered.map(|f| decay * f),
+        // (the entries past n are 0 and stay so)
+        let mut net = self.net;
+        for j in 0..self.n {
+            let filtered = net.filtered[j];
+            net.w1[j] = a1 * net.w1[j] + b1 * filtered;
+            net.w2[j] = a2 * net.w2[j] + b2 * filtered;
+            net.filtered[j] = decay * filtered;
         }
+        net
     }
 
     /// The RK4 step of x̂ and a network `net0` of N neurons, commands `u` per stage, the basis
@@ -671,24 +697,39 @@ impl Observer {
                 count += 1;
             }
         }
-        // (as Basis::eval computes them, for the live neurons)
-        let gaussians = |x: &[f64; 3]| -> [f64; LIVE] {
+        // (as Basis::eval computes it, for live neuron l)
+        let gaussian = |l: usize, x: &[f64; 3]| {
+            let arg = if l < count {
+                -basis.distance2(x, &basis.centres[live[l]]) * k
+            } else {
+                f64::NEG_INFINITY
+            };
+            if arg >= EXP_UNDERFLOW_ARG {
+                arg.exp()
+            } else {
+                0.0
+            }
+        };
+        // At a stage x̂ + δ: φ(x̂) exp(z), z = −k (2 δ·(x̂ − c) + δ·δ), by its series while
+        // |z| ≤ 0.1 (exact to rounding; the stages move centimetres).
+        let phi0: [f64; LIVE] = std::array::from_fn(|l| gaussian(l, &x0));
+        let at_stage = |xs: &[f64; 3]| -> [f64; LIVE] {
+            let d: [f64; 3] = std::array::from_fn(|e| xs[e] - x0[e]);
             std::array::from_fn(|l| {
-                let arg = if l < count {
-                    -basis.distance2(x, &basis.centres[live[l]]) * k
+                let c = &basis.centres[live[l]];
+                let (o0, o1, o2) = (x0[0] - c[0], x0[1] - c[1], x0[2] - c[2]);
+                let cross = d[0] * o0 + d[1] * o1 + d[2] * o2;
+                let z = -k * (2.0 * cross + (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]));
+                if l < count && phi0[l] >= f64::MIN_POSITIVE && z.abs() <= 0.1 {
+                    phi0[l] * exp_series_long(z)
                 } else {
-                    f64::NEG_INFINITY
-                };
-                if arg >= EXP_UNDERFLOW_ARG {
-                    arg.exp()
-                } else {
-                    0.0
+                    gaussian(l, xs)
                 }
             })
         };
         let basis_at = |stage: Option<(&[f64; 3], f64)>| match stage {
-            None => Some(gaussians(&x0)),
-            Some((xs, moved)) => basis.zero_within(others, moved).then(|| gaussians(xs)),
+            None => Some(phi0),
+            Some((xs, moved)) => basis.zero_within(others, moved).then(|| at_stage(xs)),
         };
         let pick = |values: &[f64; MAX_NEURONS]| -> [f64; LIVE] {
             std::array::from_fn(|l| if l < count { values[live[l]] } else { 0.0 })
@@ -708,7 +749,7 @@ impl Observer {
 
     /// Stores a step's state if it is finite.
     fn commit<const N: usize>(&mut self, x: [f64; 3], net: &Network<N>) {
-        let (finite, zero) = net.finite_and_zero();
+        let (finite, zero) = net.finite_and_zero(self.n);
         if finite && x.iter().all(|v| v.is_finite()) {
             self.x = x;
             net.store_into(&mut self.net);
@@ -751,7 +792,7 @@ impl Observer {
             Some((x, m, y_err)) => {
                 let net =
                     (!self.net_zero).then(|| self.network_without_basis(h, &y_err, &commands()));
-                let (finite, zero) = net.map_or((true, true), |n| n.finite_and_zero());
+                let (finite, zero) = net.map_or((true, true), |net| net.finite_and_zero(self.n));
                 if finite && x.iter().all(|v| v.is_finite()) {
                     self.x = x;
                     if let Some(net) = net {
@@ -1277,6 +1318,18 @@ mod tests {
         }
     }
 
+    #[test]
+    fn long_exp_series_matches_exp() {
+        for k in -100..=100 {
+            let z = k as f64 * 1e-3;
+            let (series, exact) = (exp_series_long(z), z.exp());
+            assert!(
+                (series - exact).abs() <= 1e-15 * exact,
+                "z {z}: {series} vs {exact}"
+            );
+        }
+    }
+
     fn step_inputs(y: [[f64; 3]; 4]) -> StepInputs {
         StepInputs {
             h: 0.001,
@@ -1323,7 +1376,7 @@ mod tests {
     }
 
     /// The step near one centre of the paper's basis on that neuron alone (the others by
-    /// their step without the basis) equals the full step: x̂ and that neuron to the bit.
+    /// their step without the basis) equals the full step to rounding.
     #[test]
     fn sparse_step_near_a_centre_equals_the_full_step() {
         let cfg = EstimatorConfig::default();
@@ -1343,7 +1396,9 @@ mod tests {
         let u = [0.7, 0.8, 0.8, 0.9];
         let (x, net, m) = obs.sparse_step(&inputs, &u).expect("one neuron near");
         let (x_full, net_full, m_full) = obs.rk4_full::<8>(&inputs, &u, None);
-        assert_eq!((x, m), (x_full, m_full));
+        for (a, b) in x.iter().chain(&m).zip(x_full.iter().chain(&m_full)) {
+            assert!((a - b).abs() <= 1e-12 * b.abs(), "{a} vs {b}");
+        }
         assert_ne!(net.w1[5], obs.net.w1[5], "the neuron near moved");
         for j in 0..obs.n {
             for (a, b) in [
