@@ -148,6 +148,21 @@ impl Basis {
         from_phi: &[f64; N],
         out: &mut [f64; N],
     ) {
+        if !self.series_near(x, from, from_phi, out) {
+            *out = [0.0; N];
+            let n = self.len().min(N);
+            self.eval(x, &mut out[..n]);
+        }
+    }
+
+    /// [`Basis::eval_near`] where its series holds (true), else nothing (false).
+    fn series_near<const N: usize>(
+        &self,
+        x: &[f64; 3],
+        from: &[f64; 3],
+        from_phi: &[f64; N],
+        out: &mut [f64; N],
+    ) -> bool {
         if let Some(uniform) = &self.uniform {
             // Equally spaced centres: p_j = p_0 + 2kΔ j, so exp(p_j ε − k ε²) = E · R^j with
             // E = exp(p_0 ε − k ε²), R = exp(2kΔ ε): two series, the powers by doubling.
@@ -171,7 +186,7 @@ impl Basis {
                 for j in 0..N {
                     out[j] = from_phi[j] * factor[j];
                 }
-                return;
+                return true;
             }
         } else if self.kind == BasisKind::Normalised {
             let k = self.inv_two_sigma2;
@@ -187,12 +202,10 @@ impl Basis {
                 for j in 0..N {
                     out[j] = from_phi[j] * exp_series(z[j]);
                 }
-                return;
+                return true;
             }
         }
-        *out = [0.0; N];
-        let n = self.len().min(N);
-        self.eval(x, &mut out[..n]);
+        false
     }
 
     /// True when the Gaussians can all underflow in flight (the paper's 3-D basis).
@@ -346,8 +359,12 @@ pub(crate) struct Observer {
     /// A point and its distance to the nearest centre, for a basis that underflows: less the
     /// distance moved since, a lower bound of the nearest-centre distance.
     far_ball: Option<([f64; 3], f64)>,
-    /// The x̂-only step of a dormant network (off: the full step always, for the tests).
-    dormant_path: bool,
+    /// The steps without the basis or on few neurons, and the basis at x̂ by the series (off:
+    /// the full step with exact Gaussians at x̂ always, for the tests).
+    fast_paths: bool,
+    /// A point where the normalised basis was evaluated exactly, and its values: the basis
+    /// at nearby step starts follows by the series (no exp).
+    anchor: Option<([f64; 3], [f64; MAX_NEURONS])>,
     /// Step-averaged −v1 − v2 of the last step, and its smoothed value for the forward model.
     sliding_step_avg: f64,
     sliding_smoothed: f64,
@@ -432,7 +449,8 @@ impl Observer {
             net: Network::ZERO,
             net_zero: true,
             far_ball: None,
-            dormant_path: true,
+            fast_paths: true,
+            anchor: None,
             sliding_step_avg: 0.0,
             sliding_smoothed: 0.0,
             sliding_sampled: 0.0,
@@ -594,6 +612,23 @@ impl Observer {
         net
     }
 
+    /// The normalised basis at x̂ (None for the paper's): by the series from the anchor while
+    /// it holds, else exactly, the new anchor.
+    fn basis_at_start(&mut self) -> Option<[f64; MAX_NEURONS]> {
+        if self.basis.kind != BasisKind::Normalised || !self.fast_paths {
+            return None;
+        }
+        let mut phi = [0.0; MAX_NEURONS];
+        if let Some((point, values)) = &self.anchor
+            && self.basis.series_near(&self.x, point, values, &mut phi)
+        {
+            return Some(phi);
+        }
+        self.basis.eval(&self.x, &mut phi[..self.n]);
+        self.anchor = Some((self.x, phi));
+        Some(phi)
+    }
+
     /// The RK4 step of x̂ and a network `net0` of N neurons, commands `u` per stage, the basis
     /// from `basis_at` (None: at x̂; else at a stage and the L1 distance it moved from x̂;
     /// returning None aborts the step). Returns the state after the step, each stage's
@@ -636,13 +671,14 @@ impl Observer {
     }
 
     /// The full RK4 step on x̂ and the first N neurons (N ≥ n; the rest stay 0), commands `u`
-    /// per stage; `far` as for [`Observer::rk4_dormant`], if the basis can underflow. Returns
-    /// the state after the step and each stage's −v1 − v2.
+    /// per stage; `far` as for [`Observer::rk4_dormant`], if the basis can underflow; `start`
+    /// the basis at x̂ if known. Returns the state after the step and each stage's −v1 − v2.
     fn rk4_full<const N: usize>(
         &self,
         inp: &StepInputs,
         u: &[f64; 4],
         far: Option<f64>,
+        start: Option<&[f64; MAX_NEURONS]>,
     ) -> ([f64; 3], Network<N>, [f64; 4]) {
         let (x0, n) = (self.x, self.n.min(N));
         // Gaussians that are exactly 0 need no evaluation (a stage within `moved` of x̂).
@@ -653,7 +689,10 @@ impl Observer {
             let mut phi = [0.0; N];
             match stage {
                 None if !zero_at(0.0) => {
-                    self.basis.eval(&x0, &mut phi0[..n]);
+                    match start {
+                        Some(start) => phi0 = std::array::from_fn(|j| start[j]),
+                        None => self.basis.eval(&x0, &mut phi0[..n]),
+                    }
                     phi = phi0;
                 }
                 Some((xs, moved)) if !zero_at(moved) => {
@@ -780,7 +819,7 @@ impl Observer {
         };
         let far = self.far_bound();
         let basis_zero = match far {
-            Some(far) if self.dormant_path => self.rk4_dormant(&inputs, far),
+            Some(far) if self.fast_paths => self.rk4_dormant(&inputs, far),
             _ => None,
         };
         let mut commands = || {
@@ -805,7 +844,7 @@ impl Observer {
             None => {
                 let u = commands();
                 let sparse = match far {
-                    Some(_) if self.dormant_path => self.sparse_step(&inputs, &u),
+                    Some(_) if self.fast_paths => self.sparse_step(&inputs, &u),
                     _ => None,
                 };
                 if let Some((x, net, m)) = sparse {
@@ -813,11 +852,14 @@ impl Observer {
                     m
                 } else if self.n <= 8 {
                     // Sized for the configured neurons (7 by default), the rest 0.
-                    let (x, net, m) = self.rk4_full::<8>(&inputs, &u, far);
+                    let start = self.basis_at_start();
+                    let (x, net, m) = self.rk4_full::<8>(&inputs, &u, far, start.as_ref());
                     self.commit(x, &net);
                     m
                 } else {
-                    let (x, net, m) = self.rk4_full::<MAX_NEURONS>(&inputs, &u, far);
+                    let start = self.basis_at_start();
+                    let full = self.rk4_full::<MAX_NEURONS>(&inputs, &u, far, start.as_ref());
+                    let (x, net, m) = full;
                     self.commit(x, &net);
                     m
                 }
@@ -1360,8 +1402,8 @@ mod tests {
         let (x_only, m_only, _) = obs
             .rk4_dormant(&inputs, bound)
             .expect("dormant far from the centres");
-        let (x_full, net, m_full) = obs.rk4_full::<8>(&inputs, &u, Some(bound));
-        let (x_general, _, m_general) = obs.rk4_full::<8>(&inputs, &u, None);
+        let (x_full, net, m_full) = obs.rk4_full::<8>(&inputs, &u, Some(bound), None);
+        let (x_general, _, m_general) = obs.rk4_full::<8>(&inputs, &u, None, None);
         assert_eq!(x_only, x_full);
         assert_eq!(x_only, x_general);
         assert_eq!(net, Network::ZERO);
@@ -1395,7 +1437,7 @@ mod tests {
         let inputs = step_inputs([y, y, y, [y[0] + 0.02, 20.1, 1.7]]);
         let u = [0.7, 0.8, 0.8, 0.9];
         let (x, net, m) = obs.sparse_step(&inputs, &u).expect("one neuron near");
-        let (x_full, net_full, m_full) = obs.rk4_full::<8>(&inputs, &u, None);
+        let (x_full, net_full, m_full) = obs.rk4_full::<8>(&inputs, &u, None, None);
         for (a, b) in x.iter().chain(&m).zip(x_full.iter().chain(&m_full)) {
             assert!((a - b).abs() <= 1e-12 * b.abs(), "{a} vs {b}");
         }
@@ -1435,8 +1477,8 @@ mod tests {
             [1.0, 0.2, 0.5],
         ]);
         let u = [0.7, 0.8, 0.8, 0.9];
-        let (x8, net8, m8) = obs.rk4_full::<8>(&inputs, &u, None);
-        let (x16, net16, m16) = obs.rk4_full::<MAX_NEURONS>(&inputs, &u, None);
+        let (x8, net8, m8) = obs.rk4_full::<8>(&inputs, &u, None, None);
+        let (x16, net16, m16) = obs.rk4_full::<MAX_NEURONS>(&inputs, &u, None, None);
         assert_eq!(x8, x16);
         assert_eq!(m8, m16);
         assert_eq!(Network::<8>::head(&net16), net8);
@@ -1518,7 +1560,7 @@ mod tests {
         let (start, _) = flight_past_a_centre(0.0);
         let mut fast = PaperPredictor::new(&cfg, start);
         let mut general = PaperPredictor::new(&cfg, start);
-        general.observer.dormant_path = false;
+        general.observer.fast_paths = false;
         let (mut woke_at, mut slept_at) = (None, None);
         for k in 0..25_000 {
             let t = k as f64 * 0.001;
@@ -1550,6 +1592,31 @@ mod tests {
                 assert!((p - q).abs() <= 1e-12 * q.abs(), "{p} vs {q}");
             }
         }
+    }
+
+    /// `rbf` with the basis at each step start by the series from an anchor equals it with
+    /// the exact Gaussians, on a flight with a varying delay and a restart.
+    #[test]
+    fn rbf_fast_paths_equal_the_general_step() {
+        let cfg = EstimatorConfig::default();
+        let (start, _) = flight_past_a_centre(0.0);
+        let mut fast = CausalRbf::new(&cfg, start, 0.6);
+        let mut general = CausalRbf::new(&cfg, start, 0.6);
+        general.observer.fast_paths = false;
+        for k in 0..12_000 {
+            let t = k as f64 * 0.001;
+            let (_, u) = flight_past_a_centre(t);
+            let delay = 0.1 + 0.4 * ((k / 500) % 5) as f64 / 4.0;
+            let s = (t - delay).max(0.0);
+            for p in [&mut fast, &mut general] {
+                p.on_command(t, u);
+                if !(4.0..6.5).contains(&t) {
+                    p.on_sample(s, flight_past_a_centre(s).0);
+                }
+            }
+            assert_close(&fast.predict(t), &general.predict(t), &format!("t {t}"));
+        }
+        assert!(fast.observer.anchor.is_some() && general.observer.anchor.is_none());
     }
 
     /// The old forecast loop (f̂, ĝ's quartic evaluated, then the kinematics with the jerk),
