@@ -561,12 +561,12 @@ impl Observer {
     /// each stage's ỹ and command: linear in each neuron's (w, φ̄) with the same coefficients
     /// for every neuron, so the step is w1 ↦ a1 w1 + b1 φ̄, w2 ↦ a2 w2 + b2 φ̄, φ̄ ↦ c φ̄ (the
     /// coefficients by RK4 on the unit vectors). Returns the network after the step.
-    fn network_without_basis(
+    fn network_without_basis<const N: usize>(
         &self,
         h: f64,
         y_err: &[f64; 4],
         u: &[f64; 4],
-    ) -> Network<MAX_NEURONS> {
+    ) -> Network<N> {
         let c = &self.cfg;
         let pole = c.regressor_filter_pole;
         // One neuron's RK4 step on (w, φ̄) with gain g_i φ̄ − leak_i w, as the coefficients of
@@ -602,14 +602,12 @@ impl Observer {
         let gain2 = std::array::from_fn(|i| c.f2 * y_err[i] * u[i]);
         let (a2, b2, _) = coefficients(gain2, leak(c.f2));
         // (the entries past n are 0 and stay so)
-        let mut net = self.net;
-        for j in 0..self.n {
-            let filtered = net.filtered[j];
-            net.w1[j] = a1 * net.w1[j] + b1 * filtered;
-            net.w2[j] = a2 * net.w2[j] + b2 * filtered;
-            net.filtered[j] = decay * filtered;
+        let net = Network::<N>::head(&self.net);
+        Network {
+            w1: std::array::from_fn(|j| a1 * net.w1[j] + b1 * net.filtered[j]),
+            w2: std::array::from_fn(|j| a2 * net.w2[j] + b2 * net.filtered[j]),
+            filtered: net.filtered.map(|f| decay * f),
         }
-        net
     }
 
     /// The normalised basis at x̂ (None for the paper's): by the series from the anchor while
@@ -715,11 +713,11 @@ impl Observer {
     /// the others by their step without the basis ([`Observer::network_without_basis`]).
     /// None if more are near, or a stage may come near another. Returns the state after the
     /// step and each stage's −v1 − v2.
-    fn sparse_step(
+    fn sparse_step<const N: usize>(
         &self,
         inp: &StepInputs,
         u: &[f64; 4],
-    ) -> Option<([f64; 3], Network<MAX_NEURONS>, [f64; 4])> {
+    ) -> Option<([f64; 3], Network<N>, [f64; 4])> {
         const LIVE: usize = 2;
         let basis = &self.basis;
         let (x0, k) = (self.x, basis.inv_two_sigma2);
@@ -796,6 +794,44 @@ impl Observer {
         }
     }
 
+    /// The step on x̂ and the first N neurons (N ≥ n): without the basis while every Gaussian
+    /// is 0 (a dormant network stays exactly 0: no command is read), on the few neurons near
+    /// x̂, else the full step. Returns each stage's −v1 − v2.
+    fn step_sized<const N: usize>(
+        &mut self,
+        inputs: &StepInputs,
+        far: Option<f64>,
+        commands: &mut impl FnMut() -> [f64; 4],
+    ) -> [f64; 4] {
+        let basis_zero = match far {
+            Some(far) if self.fast_paths => self.rk4_dormant(inputs, far),
+            _ => None,
+        };
+        if let Some((x, m, y_err)) = basis_zero {
+            if !self.net_zero {
+                let net = self.network_without_basis::<N>(inputs.h, &y_err, &commands());
+                self.commit(x, &net);
+            } else if x.iter().all(|v| v.is_finite()) {
+                self.x = x;
+            }
+            return m;
+        }
+        let u = commands();
+        let sparse = match far {
+            Some(_) if self.fast_paths => self.sparse_step::<N>(inputs, &u),
+            _ => None,
+        };
+        let (x, net, m) = match sparse {
+            Some(step) => step,
+            None => {
+                let start = self.basis_at_start();
+                self.rk4_full::<N>(inputs, &u, far, start.as_ref())
+            }
+        };
+        self.commit(x, &net);
+        m
+    }
+
     /// One RK4 step of length `h`; `y0`/`y1` the measurement at the step's ends (linear between),
     /// `u_at` the command at a time offset into the step (not read by a dormant network).
     pub(crate) fn step(
@@ -818,52 +854,15 @@ impl Observer {
             fixed,
         };
         let far = self.far_bound();
-        let basis_zero = match far {
-            Some(far) if self.fast_paths => self.rk4_dormant(&inputs, far),
-            _ => None,
-        };
         let mut commands = || {
             let (u0, u_mid) = (u_at(0.0), u_at(h / 2.0));
             [u0, u_mid, u_mid, u_at(h)]
         };
-        let m = match basis_zero {
-            // A dormant network stays exactly 0; an awake one decays without the basis.
-            Some((x, m, y_err)) => {
-                let net =
-                    (!self.net_zero).then(|| self.network_without_basis(h, &y_err, &commands()));
-                let (finite, zero) = net.map_or((true, true), |net| net.finite_and_zero(self.n));
-                if finite && x.iter().all(|v| v.is_finite()) {
-                    self.x = x;
-                    if let Some(net) = net {
-                        self.net = net;
-                        self.net_zero = zero;
-                    }
-                }
-                m
-            }
-            None => {
-                let u = commands();
-                let sparse = match far {
-                    Some(_) if self.fast_paths => self.sparse_step(&inputs, &u),
-                    _ => None,
-                };
-                if let Some((x, net, m)) = sparse {
-                    self.commit(x, &net);
-                    m
-                } else if self.n <= 8 {
-                    // Sized for the configured neurons (7 by default), the rest 0.
-                    let start = self.basis_at_start();
-                    let (x, net, m) = self.rk4_full::<8>(&inputs, &u, far, start.as_ref());
-                    self.commit(x, &net);
-                    m
-                } else {
-                    let start = self.basis_at_start();
-                    let full = self.rk4_full::<MAX_NEURONS>(&inputs, &u, far, start.as_ref());
-                    let (x, net, m) = full;
-                    self.commit(x, &net);
-                    m
-                }
-            }
+        // Sized for the configured neurons (7 by default), the rest 0.
+        let m = if self.n <= 8 {
+            self.step_sized::<8>(&inputs, far, &mut commands)
+        } else {
+            self.step_sized::<MAX_NEURONS>(&inputs, far, &mut commands)
         };
         let (m1, m2, m3, m4) = (m[0], m[1], m[2], m[3]);
         self.sliding_sampled = m1;
@@ -1436,7 +1435,7 @@ mod tests {
         let y = [near.altitude_m + 0.1, 20.1, 1.6];
         let inputs = step_inputs([y, y, y, [y[0] + 0.02, 20.1, 1.7]]);
         let u = [0.7, 0.8, 0.8, 0.9];
-        let (x, net, m) = obs.sparse_step(&inputs, &u).expect("one neuron near");
+        let (x, net, m) = obs.sparse_step::<8>(&inputs, &u).expect("one neuron near");
         let (x_full, net_full, m_full) = obs.rk4_full::<8>(&inputs, &u, None, None);
         for (a, b) in x.iter().chain(&m).zip(x_full.iter().chain(&m_full)) {
             assert!((a - b).abs() <= 1e-12 * b.abs(), "{a} vs {b}");
@@ -1455,7 +1454,7 @@ mod tests {
         let mut far = obs.clone();
         far.x = [8000.0, 0.0, 0.0];
         assert!(
-            far.sparse_step(&inputs, &u)
+            far.sparse_step::<8>(&inputs, &u)
                 .is_some_and(|(_, net, _)| net.w1[5] != obs.net.w1[5])
         );
     }
