@@ -390,6 +390,9 @@ type NetworkStep<const N: usize> = ([f64; 3], Network<N>, [f64; 4], [f64; 4]);
 /// Smoothing time of the sliding term handed to the forward model.
 const SLIDING_SMOOTHING_S: f64 = 0.1;
 
+/// RK4's 1/6 (a multiplication where a division would wait on the dependency chain).
+const SIXTH: f64 = 1.0 / 6.0;
+
 /// RK4 stages 2–4 start this many steps h from the step start along the previous derivative.
 const STAGE_OFFSET: [f64; 3] = [0.5, 0.5, 1.0];
 
@@ -554,7 +557,11 @@ impl Observer {
                 }
             }
         }
-        Some((std::array::from_fn(|e| x0[e] + h / 6.0 * sum[e]), m, y_err))
+        Some((
+            std::array::from_fn(|e| x0[e] + h * SIXTH * sum[e]),
+            m,
+            y_err,
+        ))
     }
 
     /// The RK4 step of the network (Eq. 34) while every Gaussian is 0 at every stage, given
@@ -592,9 +599,9 @@ impl Observer {
                 }
             }
             (
-                w0[0] + h / 6.0 * sum_w[0],
-                h / 6.0 * sum_w[1],
-                f0[1] + h / 6.0 * sum_f[1],
+                w0[0] + h * SIXTH * sum_w[0],
+                h * SIXTH * sum_w[1],
+                f0[1] + h * SIXTH * sum_f[1],
             )
         };
         let leak = |f: f64| y_err.map(|e| c.kappa * f * e.abs());
@@ -664,8 +671,8 @@ impl Observer {
                 phi = basis_at(Some((&xs, l1_distance(&xs, &x0))))?;
             }
         }
-        let x = std::array::from_fn(|e| x0[e] + h / 6.0 * sum_x[e]);
-        Some((x, net0.plus(h / 6.0, &sum_net), m, errs))
+        let x = std::array::from_fn(|e| x0[e] + h * SIXTH * sum_x[e]);
+        Some((x, net0.plus(h * SIXTH, &sum_net), m, errs))
     }
 
     /// The full RK4 step on x̂ and the first N neurons (N ≥ n; the rest stay 0), commands `u`
@@ -866,7 +873,7 @@ impl Observer {
         };
         let (m1, m2, m3, m4) = (m[0], m[1], m[2], m[3]);
         self.sliding_sampled = m1;
-        self.sliding_step_avg = (m1 + 2.0 * m2 + 2.0 * m3 + m4) / 6.0;
+        self.sliding_step_avg = (m1 + 2.0 * m2 + 2.0 * m3 + m4) * SIXTH;
         // (h repeats up to the rounding of the step's end times)
         if (self.smoothing.0 - h).abs() > 1e-9 * h || self.smoothing.0.is_nan() {
             self.smoothing = (h, 1.0 - (-h / SLIDING_SMOOTHING_S).exp());
@@ -1232,7 +1239,7 @@ impl PaperPredictor {
             ]
         };
         let mut commands = CommandCursor::resume(&self.commands, self.command_hint);
-        let (h2_2, h3_6) = (h * h / 2.0, h.powi(3) / 6.0);
+        let (h2_2, h3_6, inv_h) = (h * h / 2.0, h.powi(3) * SIXTH, 1.0 / h);
         let mut ys = lerp(0.0);
         for i in 0..n {
             let ts = t0 + i as f64 * h;
@@ -1254,7 +1261,7 @@ impl PaperPredictor {
             // as its step average.
             let before = self.observer.x[2];
             self.observer.step(h, &ys, &ye, |dt| commands.at(ts + dt));
-            let chi = (self.observer.x[2] - before) / h;
+            let chi = (self.observer.x[2] - before) * inv_h;
             // Exact over the step: a_y moves linearly with slope χ̂ + K3 (…).
             let x = self.state;
             let jerk = chi + k[2];
