@@ -208,6 +208,47 @@ impl Basis {
         false
     }
 
+    /// The basis on equally spaced a_y centres at `a` from its values `from_phi` at `from`:
+    /// with m the centre nearest `from`, φ_j(a) = φ_j(from) exp(z_m) exp(r)^(j−m),
+    /// z_m = p_m ε − k ε², r = 2kΔ ε, ε = a − from, each exp by its series while |z_m|, |r|
+    /// ≤ 0.1 (true; else nothing, false). Entries past the neuron count stay 0.
+    fn shift_along_a(
+        &self,
+        from: f64,
+        from_phi: &[f64; MAX_NEURONS],
+        a: f64,
+        out: &mut [f64; MAX_NEURONS],
+    ) -> bool {
+        let Some(uniform) = &self.uniform else {
+            return false;
+        };
+        let (k, n, spacing) = (
+            self.inv_two_sigma2,
+            self.len().min(MAX_NEURONS),
+            uniform.spacing(),
+        );
+        let eps = a - from;
+        let m =
+            ((from - self.centre_a[0]) / spacing + 0.5).clamp(0.0, (n.max(1) - 1) as f64) as usize;
+        let z_m = (-2.0 * k * (from - self.centre_a[m]) - k * eps) * eps;
+        let r = 2.0 * k * spacing * eps;
+        if !(z_m.abs() <= 0.1 && r.abs() <= 0.1) {
+            return false;
+        }
+        let (up, down) = (exp_series_long(r), exp_series_long(-r));
+        let mut factor = exp_series_long(z_m);
+        for j in m..n {
+            out[j] = from_phi[j] * factor;
+            factor *= up;
+        }
+        let mut factor = exp_series_long(z_m) * down;
+        for j in (0..m).rev() {
+            out[j] = from_phi[j] * factor;
+            factor *= down;
+        }
+        true
+    }
+
     /// True when the Gaussians can all underflow in flight (the paper's 3-D basis).
     fn can_underflow(&self) -> bool {
         self.kind == BasisKind::Paper
@@ -472,13 +513,29 @@ impl Observer {
     /// f̂ and ĝ near a_y = `a` as quartic polynomials in ε = a_y − a (coefficients of ε⁰…ε⁴),
     /// for the basis on a_y alone (None for the paper's 3-D basis). With p_j = −2k (a − c_j),
     /// exp(−k (a + ε − c_j)²) = e_j exp(p_j ε − k ε²), expanded to ε⁴.
+    #[cfg(test)]
     pub(crate) fn f_g_expansion(&self, a: f64) -> Option<([f64; 5], [f64; 5])> {
+        self.f_g_expansion_near(a, None).map(|(f, g, _)| (f, g))
+    }
+
+    /// [`Observer::f_g_expansion`] given the basis at a nearby a_y (`near`, an earlier
+    /// expansion's point and values: the Gaussians follow by the series); returns the basis
+    /// at `a` too.
+    fn f_g_expansion_near(
+        &self,
+        a: f64,
+        near: Option<(f64, &[f64; MAX_NEURONS])>,
+    ) -> Option<([f64; 5], [f64; 5], [f64; MAX_NEURONS])> {
         if self.basis.kind != BasisKind::Normalised {
             return None;
         }
         let n = self.n;
         let mut phi = [0.0; MAX_NEURONS];
-        self.basis.eval(&[0.0, 0.0, a], &mut phi[..n]);
+        let shifted = near
+            .is_some_and(|(from, from_phi)| self.basis.shift_along_a(from, from_phi, a, &mut phi));
+        if !shifted {
+            self.basis.eval(&[0.0, 0.0, a], &mut phi[..n]);
+        }
         let k = self.basis.inv_two_sigma2;
         let (mut f, mut g) = ([0.0; 5], [0.0; 5]);
         for j in 0..n {
@@ -497,7 +554,7 @@ impl Observer {
                 g[m] += wg * t;
             }
         }
-        Some((f, g))
+        Some((f, g, phi))
     }
 
     /// The slope the forward model adds for the sliding term (the trap: the sampled value).
@@ -1009,6 +1066,7 @@ impl CausalRbf {
         // its radius (error ~(|p| ε)⁵/120 relative: below 1e-6 at ε ≤ 0.1 m/s²); inside it a_y
         // is carried as a_ref + e.
         let mut quartic: Option<ForwardQuartic> = None;
+        let mut basis_at_ref = [0.0; MAX_NEURONS];
         let mut e: f64 = 0.0;
         // The step means first, a chunk at a time: the integration loop then makes no calls
         // (a call would spill its state to memory every step).
@@ -1022,9 +1080,12 @@ impl CausalRbf {
             }
             for &u in &means[..chunk] {
                 if quartic.is_none() || e.abs() > EXPANSION_RADIUS_M_S2 || e.is_nan() {
-                    quartic = obs
-                        .f_g_expansion(x[2])
-                        .map(|(f, g)| ForwardQuartic::new(x[2], &f, &g, h, sliding));
+                    // (the basis from the last expansion's, a radius away)
+                    let near = quartic.as_ref().map(|q| (q.a_ref, &basis_at_ref));
+                    quartic = obs.f_g_expansion_near(x[2], near).map(|(f, g, phi)| {
+                        basis_at_ref = phi;
+                        ForwardQuartic::new(x[2], &f, &g, h, sliding)
+                    });
                     e = 0.0;
                 }
                 // The step's a_y increment (jerk · h).
@@ -1376,6 +1437,40 @@ mod tests {
                 "z {z}: {series} vs {exact}"
             );
         }
+    }
+
+    /// The normalised basis moved along a_y from its values elsewhere (a forecast's next
+    /// expansion point) equals the direct Gaussians to rounding; too far, it is refused.
+    #[test]
+    fn basis_shifted_along_a_equals_the_direct_gaussians() {
+        let cfg = EstimatorConfig::default();
+        let basis = Basis::new(&cfg.rbf, BasisKind::Normalised);
+        let n = basis.len();
+        for (from, eps) in [
+            (0.3, 0.1),
+            (-5.9, -0.12),
+            (2.0, 0.13),
+            (7.5, -0.1),
+            (-0.99, 0.1),
+        ] {
+            let (mut phi0, mut shifted, mut direct) =
+                ([0.0; MAX_NEURONS], [0.0; MAX_NEURONS], [0.0; MAX_NEURONS]);
+            basis.eval(&[0.0, 0.0, from], &mut phi0[..n]);
+            assert!(basis.shift_along_a(from, &phi0, from + eps, &mut shifted));
+            basis.eval(&[0.0, 0.0, from + eps], &mut direct[..n]);
+            for j in 0..MAX_NEURONS {
+                assert!(
+                    (shifted[j] - direct[j]).abs() <= 1e-14 * direct[j] + 1e-300,
+                    "a {from} eps {eps} j {j}: {} vs {}",
+                    shifted[j],
+                    direct[j]
+                );
+            }
+        }
+        let mut out = [0.0; MAX_NEURONS];
+        let phi0 = [0.0; MAX_NEURONS];
+        assert!(!basis.shift_along_a(0.0, &phi0, 1.0, &mut out));
+        assert!(!Basis::new(&cfg.rbf, BasisKind::Paper).shift_along_a(0.0, &phi0, 0.1, &mut out));
     }
 
     fn step_inputs(y: [[f64; 3]; 4]) -> StepInputs {
