@@ -4,7 +4,7 @@
 
 use super::config::{AdaptiveSmithConfig, EstimatorConfig};
 use super::smith_form::{FirstOrderModel, SmithForecast, propagate_exact};
-use super::stream::{CommandHistory, Rls, SampleHistory};
+use super::stream::{CommandHistory, Rls, SampleHistory, steps_of_at_most};
 use super::{Predictor, PredictorDiagnostics, PredictorKind, VerticalState};
 
 /// What a causal predictor has received: samples and commands.
@@ -216,7 +216,7 @@ impl Model for AdaptiveFirstOrder {
             self.filtered_until_s = Some(t_new);
             return;
         };
-        let n = ((t_new - t) / self.step_s).ceil().max(1.0);
+        let n = steps_of_at_most(t_new - t, self.step_s);
         let h = (t_new - t) / n;
         // One step from the previous sample to this one (the usual case): both ends are samples.
         let adjacent = n == 1.0 && r.samples.previous_time_s() == Some(t);

@@ -7,7 +7,7 @@ use std::collections::VecDeque;
 use super::baseline::{MAX_FILTER_GAP_S, Received};
 use super::config::{BasisKind, EstimatorConfig, RbfConfig, SignMode};
 use super::fast::{CommandCursor, TimeCursor, UniformGaussians};
-use super::stream::{from_array, lerp_state, to_array};
+use super::stream::{from_array, lerp_state, steps_of_at_most, to_array};
 use super::{Predictor, PredictorDiagnostics, PredictorKind, VerticalState};
 
 /// Below this, a basis counts as inactive (every Gaussian has underflowed).
@@ -953,13 +953,6 @@ impl Observer {
 /// How far a_y may move from the point f̂, ĝ were expanded about in the forward model.
 const EXPANSION_RADIUS_M_S2: f64 = 0.1;
 
-/// The number of equal steps (at least 1) that cover `span_s` with steps of at most
-/// `max_step_s`, up to rounding: a span a few ulps longer than a whole number of steps (the
-/// difference of two sample times) takes no extra step.
-fn steps_of_at_most(span_s: f64, max_step_s: f64) -> f64 {
-    (span_s / max_step_s * (1.0 - 1e-9)).ceil().max(1.0)
-}
-
 /// Forecast steps whose command means are read ahead at once.
 const FORECAST_CHUNK: usize = 64;
 
@@ -1289,7 +1282,7 @@ impl PaperPredictor {
 
     fn advance(&mut self, t0: f64, y0: VerticalState, t1: f64, y1: VerticalState) {
         let span = t1 - t0;
-        let n = (span / self.cfg.observer_step_s).ceil().max(1.0) as usize;
+        let n = steps_of_at_most(span, self.cfg.observer_step_s) as usize;
         let h = span / n as f64;
         let (a0, a1) = (to_array(&y0), to_array(&y1));
         let lerp = |w: f64| {

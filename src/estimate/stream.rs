@@ -265,6 +265,13 @@ pub(crate) fn count_at_or_before<H: TimeOrdered + ?Sized>(history: &H, t_s: f64)
     lo
 }
 
+/// The number of equal steps (at least 1) that cover `span_s` with steps of at most
+/// `max_step_s`, up to rounding: a span a few ulps longer than a whole number of steps (the
+/// difference of two sample times) takes no extra step.
+pub(crate) fn steps_of_at_most(span_s: f64, max_step_s: f64) -> f64 {
+    (span_s / max_step_s * (1.0 - 1e-9)).ceil().max(1.0)
+}
+
 pub(crate) fn lerp_state(x0: &VerticalState, x1: &VerticalState, w: f64) -> VerticalState {
     VerticalState {
         altitude_m: x0.altitude_m + w * (x1.altitude_m - x0.altitude_m),
@@ -445,9 +452,18 @@ impl CommandWalker<'_> {
         if i >= n || !at_or_before(i) {
             return;
         }
+        // (the stride, or one more or less: intervals that are no whole number of command
+        // periods alternate between neighbouring strides)
+        let placed = |c: usize| c <= n && at_or_before(c - 1) && (c == n || !at_or_before(c));
         let guess = i + self.stride;
-        if guess <= n && at_or_before(guess - 1) && (guess == n || !at_or_before(guess)) {
+        if placed(guess) {
             self.count = guess;
+        } else if placed(guess + 1) {
+            self.count = guess + 1;
+            self.stride += 1;
+        } else if self.stride > 1 && placed(guess - 1) {
+            self.count = guess - 1;
+            self.stride -= 1;
         } else {
             self.gallop(t_s);
         }
