@@ -96,6 +96,57 @@ fn local(ready: &serde_json::Value, pointer: &str) -> SocketAddr {
         .unwrap()
 }
 
+/// A gateway between a test ground station (registered by one heartbeat) and a test vehicle,
+/// both on `udpin` ports, over `link`.
+struct ExternalVehicleRig {
+    gateway: Gateway,
+    gcs: SocketAddr,
+    vehicle_port: SocketAddr,
+    client: UdpSocket,
+    client_enc: Encoder,
+}
+
+fn start_with_external_vehicle(dir: &Path, link: &str, extra: &[&str]) -> ExternalVehicleRig {
+    let mut args = vec![
+        "--gcs",
+        "udpin:127.0.0.1:0",
+        "--vehicle",
+        "udpin:127.0.0.1:0",
+        "--link",
+        link,
+        "--duration",
+        "40",
+    ];
+    args.extend_from_slice(extra);
+    let (gateway, ready) = start_gateway(dir, &args, Stdio::inherit());
+    let client = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let mut rig = ExternalVehicleRig {
+        gateway,
+        gcs: local(&ready, "/gcs/0/local"),
+        vehicle_port: local(&ready, "/vehicle/local"),
+        client,
+        client_enc: Encoder::new(255, 190),
+    };
+    rig.ground_station_heartbeat();
+    rig
+}
+
+impl ExternalVehicleRig {
+    fn ground_station_heartbeat(&mut self) {
+        let frame = self.client_enc.encode(&gcs_heartbeat());
+        self.client.send_to(&frame, self.gcs).unwrap();
+    }
+
+    /// Sends the ground station's heartbeat once `next` has come, and schedules the next one a
+    /// second later.
+    fn heartbeat_when_due(&mut self, next: &mut Instant) {
+        if Instant::now() >= *next {
+            self.ground_station_heartbeat();
+            *next += Duration::from_secs(1);
+        }
+    }
+}
+
 fn stats(dir: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(dir.join("stats.json")).expect("stats.json written");
     serde_json::from_str(&text).unwrap()
@@ -391,29 +442,8 @@ fn truth_altitude_m(t_s: f64) -> f64 {
 #[test]
 fn silent_vehicle_goes_stale_holds_prediction_and_resumes_after_reboot_bad_samples_rejected() {
     let dir = scratch_dir("stale");
-    let (mut gateway, ready) = start_gateway(
-        &dir,
-        &[
-            "--gcs",
-            "udpin:127.0.0.1:0",
-            "--vehicle",
-            "udpin:127.0.0.1:0",
-            "--link",
-            "zero",
-            "--stale-horizon",
-            "1",
-            "--duration",
-            "40",
-        ],
-        Stdio::inherit(),
-    );
-    let gcs = local(&ready, "/gcs/0/local");
-    let vehicle_port = local(&ready, "/vehicle/local");
-    let client = UdpSocket::bind("127.0.0.1:0").unwrap();
-    let mut client_enc = Encoder::new(255, 190);
-    client
-        .send_to(&client_enc.encode(&gcs_heartbeat()), gcs)
-        .unwrap();
+    let mut rig = start_with_external_vehicle(&dir, "zero", &["--stale-horizon", "1"]);
+    let vehicle_port = rig.vehicle_port;
     std::thread::sleep(Duration::from_millis(200));
 
     let start = Instant::now();
@@ -454,14 +484,9 @@ fn silent_vehicle_goes_stale_holds_prediction_and_resumes_after_reboot_bad_sampl
     let mut predicted = Vec::new();
     let mut next_hb = Instant::now() + Duration::from_secs(1);
     while start.elapsed() < Duration::from_secs(9) {
-        if Instant::now() >= next_hb {
-            client
-                .send_to(&client_enc.encode(&gcs_heartbeat()), gcs)
-                .unwrap();
-            next_hb += Duration::from_secs(1);
-        }
+        rig.heartbeat_when_due(&mut next_hb);
         receive_until(
-            &client,
+            &rig.client,
             Instant::now() + Duration::from_millis(100),
             |_, _, msg| {
                 let t = start.elapsed().as_secs_f64();
@@ -477,7 +502,7 @@ fn silent_vehicle_goes_stale_holds_prediction_and_resumes_after_reboot_bad_sampl
         );
     }
     let injected = vehicle.join().unwrap();
-    let status = gateway.stop_with(libc::SIGTERM);
+    let status = rig.gateway.stop_with(libc::SIGTERM);
     assert!(status.success(), "{status:?}");
     let stale_in = |a: f64, b: f64| -> Vec<u8> {
         stale
@@ -743,27 +768,8 @@ fn flood_10x_downlink_from_an_external_vehicle_keeps_queues_bounded_and_heartbea
          [downlink]\ndelay = { kind = \"constant\", delay_s = 0.6 }\nqueue_limit = 1000\n",
     )
     .unwrap();
-    let (mut gateway, ready) = start_gateway(
-        &dir,
-        &[
-            "--gcs",
-            "udpin:127.0.0.1:0",
-            "--vehicle",
-            "udpin:127.0.0.1:0",
-            "--link",
-            link.to_str().unwrap(),
-            "--duration",
-            "40",
-        ],
-        Stdio::inherit(),
-    );
-    let gcs = local(&ready, "/gcs/0/local");
-    let vehicle_port = local(&ready, "/vehicle/local");
-    let client = UdpSocket::bind("127.0.0.1:0").unwrap();
-    let mut client_enc = Encoder::new(255, 190);
-    client
-        .send_to(&client_enc.encode(&gcs_heartbeat()), gcs)
-        .unwrap();
+    let mut rig = start_with_external_vehicle(&dir, link.to_str().unwrap(), &[]);
+    let vehicle_port = rig.vehicle_port;
     let start = Instant::now();
     let vehicle = std::thread::spawn(move || {
         let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
@@ -790,17 +796,12 @@ fn flood_10x_downlink_from_an_external_vehicle_keeps_queues_bounded_and_heartbea
     let mut beats = Vec::new();
     let mut next_hb = Instant::now();
     while start.elapsed() < Duration::from_secs(FLOOD_S + 1) {
-        if Instant::now() >= next_hb {
-            client
-                .send_to(&client_enc.encode(&gcs_heartbeat()), gcs)
-                .unwrap();
-            next_hb += Duration::from_secs(1);
-        }
-        record_heartbeats(&client, start, &mut beats);
+        rig.heartbeat_when_due(&mut next_hb);
+        record_heartbeats(&rig.client, start, &mut beats);
     }
     let sent = vehicle.join().unwrap();
-    let (peak_kb, _) = gateway.memory_kb();
-    let status = gateway.stop_with(libc::SIGTERM);
+    let (peak_kb, _) = rig.gateway.memory_kb();
+    let status = rig.gateway.stop_with(libc::SIGTERM);
     assert!(status.success(), "{status:?}");
     let s = stats(&dir);
     let queue_full = count(&s, "/downlink/dropped_queue_full");
