@@ -5,6 +5,7 @@
 use std::collections::VecDeque;
 
 use super::VerticalState;
+use super::fast::TimeCursor;
 
 /// A queue in one contiguous allocation: the front is dropped lazily and compacted in bulk,
 /// so the hot loops index it as a plain slice (no ring buffer's wrap-around per access).
@@ -303,12 +304,12 @@ pub(crate) struct CommandHistory {
     pub(super) commands: Fifo<(f64, f64)>,
     /// ∫ u dt from an arbitrary origin to each command's time.
     integral: Fifo<f64>,
-    /// The last answer of a search well behind the newest command: such queries (a sample's
+    /// Where the last search well behind the newest command ended: such queries (a sample's
     /// time, a delay behind the clock) creep forward by about one command per call.
-    search_hint: std::cell::Cell<usize>,
+    far_cursor: std::cell::Cell<TimeCursor>,
 }
 
-/// Searches ending this close to the newest command do not move the search hint.
+/// Queries within this many commands of the newest are searched from that end.
 const NEAR_NEWEST: usize = 8;
 
 /// The running integral is rebased past this magnitude (differences of it would lose digits).
@@ -319,7 +320,7 @@ impl CommandHistory {
         Self {
             commands: Fifo::new(),
             integral: Fifo::new(),
-            search_hint: std::cell::Cell::new(0),
+            far_cursor: std::cell::Cell::new(TimeCursor::new()),
         }
     }
 
@@ -345,8 +346,7 @@ impl CommandHistory {
         while self.commands.len() > 1 && self.commands.get(1).is_some_and(|&(t, _)| t <= t_s) {
             self.commands.pop_front();
             self.integral.pop_front();
-            let hint = self.search_hint.get_mut();
-            *hint = hint.saturating_sub(1);
+            self.far_cursor.get_mut().dropped_front(1);
         }
         if let Some(&base) = self.integral.front()
             && base.abs() > MAX_COMMAND_INTEGRAL
@@ -365,19 +365,12 @@ impl CommandHistory {
     pub(crate) fn count_at_or_before(&self, t_s: f64) -> usize {
         let pieces = self.commands.as_slice();
         let n = pieces.len();
-        let placed = |i: usize| {
-            i <= n && (i == 0 || pieces[i - 1].0 <= t_s) && (i == n || pieces[i].0 > t_s)
-        };
-        let hint = self.search_hint.get();
-        if let Some(i) = [hint, hint + 1].into_iter().find(|&i| placed(i)) {
-            self.search_hint.set(i);
-            return i;
+        if n <= NEAR_NEWEST || t_s.is_nan() || pieces[n - NEAR_NEWEST].0 <= t_s {
+            return count_at_or_before(pieces, t_s);
         }
-        let i = count_at_or_before(pieces, t_s);
-        // (a query near the newest end is found quickly without the hint: keep it)
-        if n - i > NEAR_NEWEST {
-            self.search_hint.set(i);
-        }
+        let mut cursor = self.far_cursor.get();
+        let i = cursor.count_at_or_before(pieces, t_s);
+        self.far_cursor.set(cursor);
         i
     }
 
