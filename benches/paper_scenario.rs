@@ -4,8 +4,8 @@
 //!
 //! `cargo bench --bench paper_scenario` (add `-- --quick` for one repetition). Prints a table
 //! and writes `target/bench/paper_scenario.json`. `-- --rms [DIR]` prints the RMS table instead
-//! (and its change against earlier `sim --out DIR/<airframe>` runs); `-- --profile NAME` runs
-//! truth plus one predictor (for a profiler); `-- --only NAME` times one predictor alone, fed a
+//! (and its change against earlier `sim --out DIR/<airframe>` runs); `-- --profile NAME[,NAME…]`
+//! runs truth plus those predictors (for a profiler); `-- --only NAME` times one predictor alone, fed a
 //! recorded flight.
 mod common;
 use common::thread_cpu_s;
@@ -139,13 +139,18 @@ fn main() {
         rms_table(compare.flatten().as_deref(), save.flatten().as_deref());
         return;
     }
-    // `--profile NAME`: truth plus one predictor, five times (for `perf record`).
-    if let Some(Some(name)) = value_of("--profile") {
-        let kind = PredictorKind::parse(&name).expect("a predictor name");
-        let s = spec("ucav-a", vec![kind]);
+    // `--profile NAME[,NAME…]`: truth plus those predictors, five times (for `perf record`,
+    // or to time a subset).
+    if let Some(Some(names)) = value_of("--profile") {
+        let kinds = names
+            .split(',')
+            .map(|n| PredictorKind::parse(n).expect("a predictor name"))
+            .collect();
+        let seconds = time_run(&spec("ucav-a", kinds), 5);
         println!(
-            "{name}: {:.1} ms (truth + {name}, best of 5)",
-            time_run(&s, 5) * 1e3
+            "{names}: {:.1} ms ({:.0}x real time; truth + {names}, best of 5)",
+            seconds * 1e3,
+            100.0 / seconds
         );
         return;
     }

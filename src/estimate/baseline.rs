@@ -3,8 +3,9 @@
 //! propagates a start state over the delay window; [`ModelPredictor`] wraps one as a predictor.
 
 use super::config::{AdaptiveSmithConfig, EstimatorConfig};
+use super::least_squares::Rls;
 use super::smith_form::{FirstOrderModel, SmithForecast, propagate_exact};
-use super::stream::{CommandHistory, Rls, SampleHistory, steps_of_at_most};
+use super::stream::{CommandHistory, SampleHistory, steps_of_at_most};
 use super::{Predictor, PredictorDiagnostics, PredictorKind, VerticalState};
 
 /// What a causal predictor has received: samples and commands.

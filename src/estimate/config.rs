@@ -122,7 +122,11 @@ pub struct LearnedConfig {
     pub accel_order: usize,
     pub command_order: usize,
     pub forgetting_time_s: f64,
+    /// Initial parameter covariance (the prior information 1/p0 is forgotten like data).
     pub p0: f64,
+    /// The least-squares ridge δ (a floor under the information matrix: directions the flight
+    /// does not excite stay at 0).
+    pub ridge: f64,
     /// Samples further apart than this many grid steps are not used for identification.
     pub max_sample_gap_steps: f64,
     /// Model updates before the learned model is trusted at all.
@@ -184,6 +188,7 @@ impl Default for EstimatorConfig {
                 command_order: 4,
                 forgetting_time_s: 3.0,
                 p0: 100.0,
+                ridge: 1e-6,
                 max_sample_gap_steps: 2.5,
                 warmup_updates: 200,
                 hindcast_interval_s: 0.05,
@@ -269,6 +274,7 @@ impl EstimatorConfig {
                 self.learned.forgetting_time_s,
             ),
             ("estimator.learned.p0", self.learned.p0),
+            ("estimator.learned.ridge", self.learned.ridge),
             (
                 "estimator.learned.max_sample_gap_steps",
                 self.learned.max_sample_gap_steps,

@@ -1,11 +1,12 @@
 //! `learned`, the default causal predictor: a discrete-time linear model of aircraft plus CAS
-//! (input u = a_yc, output a_y), identified online by RLS on the time-aligned delayed stream and
+//! (input u = a_yc, output a_y), identified online by ridge least squares on the time-aligned delayed stream and
 //! iterated over the delay window with the buffered commands; a hindcast (predicting each newly
 //! arrived sample from older data) compares it with the baselines and falls back per state.
 
 use super::baseline::{AdaptiveFirstOrder, ConstantAcceleration, Hold, Model, Received};
 use super::config::{EstimatorConfig, LearnedConfig};
-use super::stream::{CommandWalker, Rls, from_array, to_array};
+use super::least_squares::{MAX_PARAMETERS, RidgeLeastSquares};
+use super::stream::{CommandWalker, from_array, to_array};
 use super::{Predictor, PredictorDiagnostics, PredictorKind, VerticalState};
 
 /// a_y on a grid of step Δ: the slope d_k = (a_k − a_{k−1})/Δ follows
@@ -14,7 +15,7 @@ use super::{Predictor, PredictorDiagnostics, PredictorKind, VerticalState};
 /// limit); a change of rate restarts the identification.
 pub(crate) struct GridModel {
     cfg: LearnedConfig,
-    rls: Rls,
+    fit: RidgeLeastSquares,
     step_s: f64,
     /// Next grid index to learn from, and the number of updates since the last restart.
     next_k: Option<i64>,
@@ -31,6 +32,7 @@ const MAX_FORECAST_ACCEL_M_S2: f64 = 200.0;
 /// Largest orders (config validation) and regressor length.
 const MAX_ORDER: usize = 8;
 const MAX_REGRESSOR: usize = 2 * MAX_ORDER + 2;
+const _: () = assert!(MAX_REGRESSOR <= MAX_PARAMETERS);
 /// Coarsest grid the model is identified on; sparser telemetry is left to the baselines.
 const MAX_GRID_STEP_S: f64 = 0.05;
 /// Sample intervals per check of the telemetry rate (the median resists the bursts and
@@ -42,7 +44,7 @@ impl GridModel {
         let c = &cfg.learned;
         Self {
             cfg: c.clone(),
-            rls: Self::fresh_rls(c),
+            fit: Self::fresh_fit(c),
             step_s: c.grid_step_s,
             next_k: None,
             updates: 0,
@@ -52,9 +54,8 @@ impl GridModel {
         }
     }
 
-    fn fresh_rls(c: &LearnedConfig) -> Rls {
-        let n = c.accel_order + 1 + c.command_order + 1;
-        Rls::new(&vec![0.0; n], &vec![c.p0; n])
+    fn fresh_fit(c: &LearnedConfig) -> RidgeLeastSquares {
+        RidgeLeastSquares::new(c.accel_order + 1 + c.command_order + 1, 1.0 / c.p0, c.ridge)
     }
 
     /// [slopes…, a_{k−1}, commands…, 1] in a fixed buffer; returns it and its length.
@@ -94,7 +95,7 @@ impl GridModel {
         let wanted = base * (needed / base).ceil().max(1.0);
         if !(0.67..=1.5).contains(&(wanted / self.step_s)) {
             self.step_s = wanted;
-            self.rls = Self::fresh_rls(&self.cfg);
+            self.fit = Self::fresh_fit(&self.cfg);
             self.updates = 0;
             self.next_k = None;
         }
@@ -152,7 +153,7 @@ impl Model for GridModel {
                         .mean(t_k - (j + 1) as f64 * dt, t_k - j as f64 * dt);
                 }
                 let (phi, n) = self.regressor(&slopes[..na], accel[1], &commands[..nb]);
-                self.rls.update(&phi[..n], slope(0), lambda);
+                self.fit.update(&phi[..n], slope(0), lambda);
                 self.updates += 1;
             }
             k += 1;
@@ -175,7 +176,7 @@ impl Model for GridModel {
         } else {
             forecast::<MAX_ORDER, MAX_ORDER>
         };
-        let forecast = forecast(&self.rls.theta, na, nb, &z, walker, dt, start_s, now_s);
+        let forecast = forecast(&self.fit.theta, na, nb, &z, walker, dt, start_s, now_s);
         match forecast {
             Some(x) => from_array(&x),
             None => ConstantAcceleration { jerk_window_s: dt }.propagate(r, start_s, x, now_s),
@@ -512,6 +513,54 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// The identification depends on the data, not on its last bit: the paper flight fed with
+    /// a_y and with a_y × (1 + 1e-12) gives the same predictions to 1e-6 m/s². (The former
+    /// covariance-form RLS failed this: its forecasts parted by up to 0.1 m/s² after ~11 s.)
+    #[test]
+    fn predictions_do_not_depend_on_rounding_of_the_input() {
+        use crate::link::LinkProfile;
+        use crate::offline::run::{ExperimentSpec, run_experiment};
+        use crate::sim::{Airframe, Scenario};
+        let spec = ExperimentSpec {
+            airframe: Airframe::load("ucav-a").unwrap(),
+            scenario: Scenario::load("paper").unwrap(),
+            link: LinkProfile::load("paper").unwrap(),
+            estimator: EstimatorConfig::default(),
+            predictors: vec![],
+            seed: 0,
+            window_start_s: 3.0,
+            record_every: 1,
+            duration_s: Some(25.0),
+        };
+        let flight = run_experiment(&spec, &mut |_| {}).unwrap();
+        let tr = &flight.trace;
+        let keep_s = spec.link.max_round_trip_s();
+        let mut twins: Vec<Box<dyn Predictor>> = [1.0, 1.0 + 1e-12]
+            .iter()
+            .map(|_| build(PredictorKind::Learned, &spec.estimator, tr.truth[0], keep_s).unwrap())
+            .collect();
+        let (mut newest, mut largest_gap, mut trusted) = (f64::NEG_INFINITY, 0.0_f64, false);
+        for k in 0..tr.t_s.len() {
+            let t = tr.t_s[k];
+            newest = newest.max(t - tr.delay_s[k]);
+            let mut predicted = [0.0; 2];
+            for (i, (p, scale)) in twins.iter_mut().zip([1.0, 1.0 + 1e-12]).enumerate() {
+                let mut sample = tr.delayed[k];
+                sample.accel_m_s2 *= scale;
+                p.on_command(t, tr.command_m_s2[k]);
+                p.on_sample(newest, sample);
+                predicted[i] = p.predict(t).accel_m_s2;
+            }
+            largest_gap = largest_gap.max((predicted[0] - predicted[1]).abs());
+            trusted |= !twins[0].diagnostics().fallback;
+        }
+        assert!(trusted, "the learned model was in use");
+        assert!(
+            largest_gap < 1e-6,
+            "predictions parted by {largest_gap} m/s²"
+        );
     }
 
     /// Second-order plant a'' = ω² (u − a) − 2ζω a', exact enough at 0.1 ms sub-steps.

@@ -19,6 +19,7 @@ mod baseline;
 mod config;
 mod fast;
 mod learned;
+mod least_squares;
 mod rbf;
 #[cfg(test)]
 mod reference_tests;

@@ -1068,10 +1068,9 @@ impl CausalRbf {
         while left > 0 {
             let chunk = left.min(FORECAST_CHUNK);
             left -= chunk;
-            for u in &mut means[..chunk] {
-                *u = walker.mean_over(h);
-            }
-            for &u in &means[..chunk] {
+            walker.fill_means(h, &mut means[..chunk]);
+            let mut j = 0;
+            while j < chunk {
                 if quartic.is_none() || e.abs() > EXPANSION_RADIUS_M_S2 || e.is_nan() {
                     // (the basis from the last expansion's, a radius away)
                     let near = quartic.as_ref().map(|q| (q.a_ref, &basis_at_ref));
@@ -1081,23 +1080,30 @@ impl CausalRbf {
                     });
                     e = 0.0;
                 }
-                // The step's a_y increment (jerk · h).
-                let (increment, accel) = match &quartic {
-                    Some(q) => {
-                        let next = q.step(e, u);
-                        let increment = next - e;
-                        e = next;
-                        (increment, q.a_ref + e)
-                    }
-                    None => {
-                        let (f, g) = obs.f_g(&x);
-                        let increment = (f + g * u + sliding) * h;
-                        (increment, x[2] + increment)
-                    }
+                let Some(q) = &quartic else {
+                    // A basis without the expansion: f̂, ĝ evaluated at every step.
+                    let (f, g) = obs.f_g(&x);
+                    let increment = (f + g * means[j] + sliding) * h;
+                    x[0] += x[1] * h + x[2] * h2_2 + increment * h2_6;
+                    x[1] += x[2] * h + increment * h_2;
+                    x[2] += increment;
+                    j += 1;
+                    continue;
                 };
-                x[0] += x[1] * h + x[2] * h2_2 + increment * h2_6;
-                x[1] += x[2] * h + increment * h_2;
-                x[2] = accel;
+                // Steps inside the radius, with no call: the state stays in registers.
+                while j < chunk {
+                    let next = q.step(e, means[j]);
+                    // The step's a_y increment (jerk · h).
+                    let increment = next - e;
+                    e = next;
+                    x[0] += x[1] * h + x[2] * h2_2 + increment * h2_6;
+                    x[1] += x[2] * h + increment * h_2;
+                    x[2] = q.a_ref + e;
+                    j += 1;
+                    if e.abs() > EXPANSION_RADIUS_M_S2 || e.is_nan() {
+                        break;
+                    }
+                }
             }
         }
         x
@@ -1727,7 +1733,9 @@ mod tests {
         let (h2, h3) = (h * h / 2.0, h * h * h / 6.0);
         let mut e: f64 = 0.0;
         for _ in 0..n as usize {
-            let u = walker.mean_over(h);
+            let mut u = [0.0];
+            walker.fill_means(h, &mut u);
+            let u = u[0];
             let jerk = match expansion {
                 Some((_, ef, eg)) if e.abs() <= EXPANSION_RADIUS_M_S2 => {
                     let c: [f64; 5] = std::array::from_fn(|m| ef[m] + eg[m] * u);

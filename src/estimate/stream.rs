@@ -428,12 +428,6 @@ pub(crate) struct CommandWalker<'a> {
 }
 
 impl CommandWalker<'_> {
-    /// Mean over the next `h_s` seconds, then moves there.
-    #[inline]
-    pub(crate) fn mean_over(&mut self, h_s: f64) -> f64 {
-        self.mean_until(self.t_s + h_s)
-    }
-
     /// Moves `count` to the number of commands at or before `t_s` (≥ the current one): the last
     /// stride first (regular command times), else galloping forward.
     #[inline]
@@ -504,6 +498,15 @@ impl CommandWalker<'_> {
         self.integral = integral;
         self.t_s = t1_s;
         delta
+    }
+
+    /// Fills `means` with the means over consecutive intervals of `h_s` from the previous end,
+    /// in one loop that keeps the walker in registers.
+    #[inline(never)]
+    pub(crate) fn fill_means(&mut self, h_s: f64, means: &mut [f64]) {
+        for u in means {
+            *u = self.mean_until(self.t_s + h_s);
+        }
     }
 
     /// Mean over [previous end, `t1_s`], then moves there.
@@ -579,78 +582,6 @@ pub(crate) fn add<const N: usize>(x: &[f64; N], k: &[f64; N], h: f64) -> [f64; N
         out[i] += h * k[i];
     }
     out
-}
-
-/// Recursive least squares with exponential forgetting and a bounded covariance.
-#[derive(Debug, Clone)]
-pub(crate) struct Rls {
-    pub(crate) theta: Vec<f64>,
-    p: Vec<f64>,
-    n: usize,
-    p_max: f64,
-}
-
-impl Rls {
-    pub(crate) fn new(theta0: &[f64], p0_diag: &[f64]) -> Self {
-        let n = theta0.len();
-        let mut p = vec![0.0; n * n];
-        for i in 0..n {
-            p[i * n + i] = p0_diag[i];
-        }
-        Self {
-            theta: theta0.to_vec(),
-            p,
-            n,
-            p_max: p0_diag.iter().cloned().fold(0.0, f64::max) * 10.0,
-        }
-    }
-
-    /// One update with regressor `phi`, target `y` and forgetting factor `lambda` (0 < λ ≤ 1).
-    pub(crate) fn update(&mut self, phi: &[f64], y: f64, lambda: f64) {
-        let n = self.n;
-        // P φ on the stack for the usual sizes (this runs once per sample).
-        let mut stack = [0.0; 32];
-        let mut heap = Vec::new();
-        let p_phi: &mut [f64] = if n <= stack.len() {
-            &mut stack[..n]
-        } else {
-            heap.resize(n, 0.0);
-            &mut heap
-        };
-        for (i, out) in p_phi.iter_mut().enumerate() {
-            *out = (0..n).map(|j| self.p[i * n + j] * phi[j]).sum();
-        }
-        let p_phi = &*p_phi;
-        let denom = lambda
-            + phi
-                .iter()
-                .zip(p_phi.iter())
-                .map(|(a, b)| a * b)
-                .sum::<f64>();
-        let err = y - phi.iter().zip(&self.theta).map(|(a, b)| a * b).sum::<f64>();
-        if !(denom.is_finite() && denom > 0.0 && err.is_finite()) {
-            return;
-        }
-        for (theta, k) in self.theta.iter_mut().zip(p_phi.iter()) {
-            *theta += k / denom * err;
-        }
-        for i in 0..n {
-            for j in 0..n {
-                self.p[i * n + j] = (self.p[i * n + j] - p_phi[i] * p_phi[j] / denom) / lambda;
-            }
-        }
-        // Forgetting without excitation must not blow the covariance up.
-        for i in 0..n {
-            let pii = self.p[i * n + i];
-            if pii > self.p_max {
-                let s = (self.p_max / pii).sqrt();
-                for j in 0..n {
-                    self.p[i * n + j] *= s;
-                    self.p[j * n + i] *= s;
-                }
-            }
-        }
-    }
 }
 
 #[cfg(test)]
@@ -814,9 +745,11 @@ mod tests {
             (4999.0, 0.5),
         ] {
             let mut w = long.walker(t0);
+            let mut means = [0.0; 20];
+            w.fill_means(h, &mut means);
             let mut t = t0;
-            for _ in 0..20 {
-                let (fast, exact) = (w.mean_over(h), long.mean(t, t + h));
+            for fast in means {
+                let exact = long.mean(t, t + h);
                 assert!(
                     (fast - exact).abs() < 1e-9,
                     "[{t}, +{h}]: {fast} vs {exact}"
@@ -840,16 +773,5 @@ mod tests {
         let h = 100.0 + 2.0 * t + 0.5 * t * t + 0.5 * t.powi(3) / 6.0;
         assert!((x.altitude_m - h).abs() < 1e-10);
         assert!((x.accel_m_s2 - (1.0 + 0.5 * t)).abs() < 1e-12);
-    }
-
-    #[test]
-    fn rls_identifies_a_linear_map() {
-        let mut rls = Rls::new(&[0.0, 0.0], &[100.0, 100.0]);
-        for k in 0..200 {
-            let x = (k as f64 * 0.37).sin();
-            rls.update(&[x, 1.0], 2.5 * x - 0.7, 1.0);
-        }
-        assert!((rls.theta[0] - 2.5).abs() < 1e-3);
-        assert!((rls.theta[1] + 0.7).abs() < 1e-3);
     }
 }
