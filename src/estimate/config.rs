@@ -186,7 +186,7 @@ impl Default for EstimatorConfig {
                 grid_step_s: 0.01,
                 accel_order: 4,
                 command_order: 4,
-                forgetting_time_s: 3.0,
+                forgetting_time_s: 1.5,
                 p0: 100.0,
                 ridge: 1e-6,
                 max_sample_gap_steps: 2.5,
