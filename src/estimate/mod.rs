@@ -7,9 +7,10 @@
 //! - `build(kind, &EstimatorConfig, initial: VerticalState, max_round_trip_delay_s)
 //!    -> Result<Box<dyn Predictor>, EstimateError>`, and `Predictor` (below).
 //!
-//! Files: `config` (the TOML parameters), `stream` (sample/command histories, RLS),
-//! `baseline` (none, cv, ca, smith, adaptive-smith), `smith_form` (the first-order models'
-//! exact solution and Smith-form forecast), `rbf` (the RBF observer, `rbf`, `paper`),
+//! Files: `config` (the TOML parameters), `stream` (sample/command histories),
+//! `least_squares` (RLS, and the ridge least squares `learned` identifies with), `baseline`
+//! (none, cv, ca, smith, adaptive-smith), `smith_form` (the first-order models' exact solution
+//! and Smith-form forecast), `rbf` (the RBF observer, `rbf`, `paper`),
 //! `learned` (the default causal predictor), `fast` (hot-loop helpers).
 
 // Numerical code indexes state vectors by component on purpose.
