@@ -1,7 +1,8 @@
 //! `learned`, the default causal predictor: a discrete-time linear model of aircraft plus CAS
-//! (input u = a_yc, output a_y), identified online by ridge least squares on the time-aligned delayed stream and
-//! iterated over the delay window with the buffered commands; a hindcast (predicting each newly
-//! arrived sample from older data) compares it with the baselines and falls back per state.
+//! (input u = a_yc, output a_y), identified online by ridge least squares on the time-aligned
+//! delayed stream and iterated over the delay window with the buffered commands; a hindcast
+//! (predicting each newly arrived sample from older data) compares it with the baselines and
+//! falls back per state.
 
 use super::baseline::{AdaptiveFirstOrder, ConstantAcceleration, Hold, Model, Received};
 use super::config::{EstimatorConfig, LearnedConfig};
@@ -537,7 +538,8 @@ mod tests {
         let flight = run_experiment(&spec, &mut |_| {}).unwrap();
         let tr = &flight.trace;
         let keep_s = spec.link.max_round_trip_s();
-        let mut twins: Vec<Box<dyn Predictor>> = [1.0, 1.0 + 1e-12]
+        let scales = [1.0, 1.0 + 1e-12];
+        let mut twins: Vec<Box<dyn Predictor>> = scales
             .iter()
             .map(|_| build(PredictorKind::Learned, &spec.estimator, tr.truth[0], keep_s).unwrap())
             .collect();
@@ -546,7 +548,7 @@ mod tests {
             let t = tr.t_s[k];
             newest = newest.max(t - tr.delay_s[k]);
             let mut predicted = [0.0; 2];
-            for (i, (p, scale)) in twins.iter_mut().zip([1.0, 1.0 + 1e-12]).enumerate() {
+            for (i, (p, scale)) in twins.iter_mut().zip(scales).enumerate() {
                 let mut sample = tr.delayed[k];
                 sample.accel_m_s2 *= scale;
                 p.on_command(t, tr.command_m_s2[k]);

@@ -99,6 +99,10 @@ impl RidgeLeastSquares {
     /// `n` parameters, starting at 0 with prior information `prior` (R₀ = prior·I, forgotten
     /// like data: RLS's P₀ = I/prior), and ridge `ridge` (> 0, never forgotten).
     pub(crate) fn new(n: usize, prior: f64, ridge: f64) -> Self {
+        assert!(
+            n <= MAX_PARAMETERS,
+            "{n} parameters, at most {MAX_PARAMETERS}"
+        );
         let mut information = vec![0.0; n * n];
         for i in 0..n {
             information[i * n + i] = prior;

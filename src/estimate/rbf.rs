@@ -1080,12 +1080,16 @@ impl CausalRbf {
                     });
                     e = 0.0;
                 }
+                // H and V_y over a step with a_y's increment (jerk · h) known.
+                let kinematics = |x: &mut [f64; 3], increment: f64| {
+                    x[0] += x[1] * h + x[2] * h2_2 + increment * h2_6;
+                    x[1] += x[2] * h + increment * h_2;
+                };
                 let Some(q) = &quartic else {
                     // A basis without the expansion: f̂, ĝ evaluated at every step.
                     let (f, g) = obs.f_g(&x);
                     let increment = (f + g * means[j] + sliding) * h;
-                    x[0] += x[1] * h + x[2] * h2_2 + increment * h2_6;
-                    x[1] += x[2] * h + increment * h_2;
+                    kinematics(&mut x, increment);
                     x[2] += increment;
                     j += 1;
                     continue;
@@ -1093,11 +1097,9 @@ impl CausalRbf {
                 // Steps inside the radius, with no call: the state stays in registers.
                 while j < chunk {
                     let next = q.step(e, means[j]);
-                    // The step's a_y increment (jerk · h).
                     let increment = next - e;
                     e = next;
-                    x[0] += x[1] * h + x[2] * h2_2 + increment * h2_6;
-                    x[1] += x[2] * h + increment * h_2;
+                    kinematics(&mut x, increment);
                     x[2] = q.a_ref + e;
                     j += 1;
                     if e.abs() > EXPANSION_RADIUS_M_S2 || e.is_nan() {
@@ -1732,10 +1734,9 @@ mod tests {
         let mut expansion: Option<(f64, [f64; 5], [f64; 5])> = None;
         let (h2, h3) = (h * h / 2.0, h * h * h / 6.0);
         let mut e: f64 = 0.0;
-        for _ in 0..n as usize {
-            let mut u = [0.0];
-            walker.fill_means(h, &mut u);
-            let u = u[0];
+        let mut means = vec![0.0; n as usize];
+        walker.fill_means(h, &mut means);
+        for u in means {
             let jerk = match expansion {
                 Some((_, ef, eg)) if e.abs() <= EXPANSION_RADIUS_M_S2 => {
                     let c: [f64; 5] = std::array::from_fn(|m| ef[m] + eg[m] * u);
