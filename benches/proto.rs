@@ -3,7 +3,7 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use ucavlink::proto::rewrite::{VerticalTarget, rewrite_vertical};
+use ucavlink::proto::rewrite::{FieldConventions, VerticalTarget, rewrite_vertical};
 use ucavlink::proto::signing::{Signer, SigningKey, SigningVerifier};
 use ucavlink::proto::{Chunk, Encoder, FrameView, check_crc, decode, split, ucav};
 use ucavlink::replay::tlog::TlogReader;
@@ -65,7 +65,11 @@ fn bench_wire(c: &mut Criterion) {
     let target = VerticalTarget {
         altitude_m: 8012.5,
         climb_m_s: 3.25,
-        local_origin_altitude_m: Some(7900.0),
+        conventions: FieldConventions {
+            local_origin_altitude_m: Some(7900.0),
+            vfr_hud_alt_offset_m: Some(0.0),
+            ..FieldConventions::default()
+        },
     };
     g.bench_function("rewrite_vertical", |b| {
         b.iter(|| rewrite_vertical(&FrameView::new(black_box(one)).unwrap(), &target, None))

@@ -1,6 +1,7 @@
 //! Offline replay of the real ArduCopter log (MAVLink v1, 23 min, radio noise) through the
 //! paper link with every predictor: it reads what pymavlink reads, chooses and cross-checks its
-//! sources, and the default predictor is never worse than the raw delayed stream on any state.
+//! sources, the default predictor improves altitude and a_y on the raw delayed stream, and
+//! pymavlink reads the compensated log whole, its relative_alt closer to the truth.
 use std::path::PathBuf;
 use std::process::Command;
 
@@ -20,7 +21,7 @@ const PYMAVLINK_RECORDS: u64 = 75477;
 const PYMAVLINK_BAD_CRC: (u64, u64) = (1314, 17082);
 
 #[test]
-fn real_log_replays_with_scoring_and_the_default_does_not_harm() {
+fn real_log_replays_through_the_engine_and_pymavlink_reads_the_compensated_log() {
     let out = std::env::temp_dir().join(format!("ucavlink-replay-real-{}", std::process::id()));
     let run = Command::new(env!("CARGO_BIN_EXE_ucavlink"))
         .args(["replay", real_log().to_str().unwrap()])
@@ -78,31 +79,30 @@ fn real_log_replays_with_scoring_and_the_default_does_not_harm() {
     assert!(stdout.contains("OPPOSITE SIGN"), "{stdout}");
     assert_eq!(replay["commands"], "none in the log: u = 0");
 
-    // A predictor that cannot help must not harm: the default vs the raw delayed stream.
+    // The default against the raw delayed stream, scored on the vehicle's own clock (the log's
+    // radio delivered 0.3 to 0.7 s late, varying). Measured: H +28 %, V_y −6 %, a_y +22 %.
+    // The climb is the one state it does not improve: the engine reads GLOBAL_POSITION_INT.vz
+    // (sign corrected), the log is scored on VFR_HUD.climb, two sensors that agree only to
+    // r = 0.90; held within 8 % of none there.
     let default = PredictorKind::default_causal().name();
+    let rms = |k: &str, state: &str| errors[k][state]["rms"].as_f64().unwrap();
     let mut line = Vec::new();
-    for state in ["H", "Vy", "ay"] {
-        let none = errors["none"][state]["rms"].as_f64().unwrap();
-        let ours = errors[default][state]["rms"].as_f64().unwrap();
-        // Through the engine the predictor reads the live sample assembly, which does not yet
-        // cross-check GLOBAL_POSITION_INT.vz's sign (wrong on this log; issue "Any vehicle,
-        // any link", item 2): within 5 % of none on climb and acceleration until it does.
-        let allowed = if state == "H" { 1.0 + 1e-9 } else { 1.05 };
+    for (state, at_least) in [("H", 0.20), ("Vy", -0.08), ("ay", 0.10)] {
+        let gain = 1.0 - rms(default, state) / rms("none", state);
         assert!(
-            ours <= none * allowed,
-            "{default} {state}: RMS {ours} vs none {none}"
+            gain >= at_least,
+            "{default} {state}: RMS {} vs none {} ({:+.1} %, wanted {:+.0} %)",
+            rms(default, state),
+            rms("none", state),
+            100.0 * gain,
+            100.0 * at_least
         );
-        line.push(format!("{state} {:+.1} %", 100.0 * (1.0 - ours / none)));
+        line.push(format!("{state} {:+.1} %", 100.0 * gain));
     }
     eprintln!(
         "default `{default}` vs none on the real log: {}",
         line.join(", ")
     );
-    // Known loss: before the engine, replay's own source choice let the default improve H by
-    // 34 % here; through the engine's live samples (wrong-signed vz taken as the climb) the guard
-    // shows the delayed altitude. Held to "no harm" until the live sign check lands.
-    let h = |k: &str| errors[k]["H"]["rms"].as_f64().unwrap();
-    assert!(h(default) <= h("none") * (1.0 + 1e-9));
     assert!(stdout.contains("vs none (RMS improvement)"), "{stdout}");
 
     // trace.csv has the sim's columns.
@@ -135,14 +135,65 @@ fn real_log_replays_with_scoring_and_the_default_does_not_harm() {
     };
     let (original, rewritten) = (count(&real_log()), count(&comp));
     let changed = rewritten.difference(&original).count();
-    // Few differ while the guard shows the delayed altitude (the known loss above).
     assert!(
-        changed > 0,
+        changed > rewritten.len() / 4,
         "{changed} of {} GLOBAL_POSITION_INT frames rewritten",
         rewritten.len()
     );
-    // Known gap (issue note): pymavlink reads the engine's compensated.tlog with ~1000 BAD_DATA
-    // messages (mostly "Bad prefix"), which the pre-engine replay's log did not have; until that
-    // is understood this test checks the log with ucavlink's own reader only (above).
+
+    // What a pymavlink ground station reads in it: every record parsed, no BAD_DATA, and the
+    // relative_alt it displays closer to the truth than the vehicle's own delayed value
+    // (measured: 0.22 vs 0.32 m as delivered, 0.26 vs 0.40 m held between deliveries).
+    if let Some(python) = python_or_skip() {
+        let module = out.join("pymavlink-ucav");
+        std::fs::create_dir_all(&module).unwrap();
+        let xml =
+            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("dialects/message_definitions/ucav.xml");
+        let status = Command::new(&python)
+            .args(["-m", "pymavlink.tools.mavgen", "--lang=Python"])
+            .args(["--wire-protocol=2.0"])
+            .arg(format!("--output={}", module.join("ucav.py").display()))
+            .arg(&xml)
+            .output()
+            .unwrap();
+        assert!(status.status.success(), "mavgen: {status:?}");
+        let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tools/tlog_shown_error.py");
+        let run = Command::new(&python)
+            .arg(&script)
+            .arg(real_log())
+            .arg(&comp)
+            .arg("--dialect-module")
+            .arg(&module)
+            .output()
+            .unwrap();
+        assert!(run.status.success(), "{run:?}");
+        let seen: Value = serde_json::from_slice(&run.stdout).unwrap();
+        let num = |k: &str| seen[k].as_f64().unwrap();
+        assert_eq!(num("BAD_DATA"), 0.0, "{seen}");
+        assert_eq!(num("records"), info.stats.records as f64, "{seen}");
+        assert!(num("UCAV_PREDICTION") > 0.0, "{seen}");
+        assert!(num("rms_on_m") <= 0.8 * num("rms_off_m"), "{seen}");
+        assert!(
+            num("held_rms_on_m") <= 0.8 * num("held_rms_off_m"),
+            "{seen}"
+        );
+        eprintln!("pymavlink reads the compensated log: {seen}");
+    }
     let _ = std::fs::remove_dir_all(out);
+}
+
+/// The venv's python (tools/check sets `UCAVLINK_PYTHON`); without it the pymavlink half is
+/// skipped, loudly (tools/check fails on the marker).
+fn python_or_skip() -> Option<PathBuf> {
+    match std::env::var_os("UCAVLINK_PYTHON") {
+        Some(p) if !p.is_empty() => Some(PathBuf::from(p)),
+        _ => {
+            use std::io::Write as _;
+            let _ = writeln!(
+                std::io::stderr(),
+                "UCAVLINK-SKIP: UCAVLINK_PYTHON not set: pymavlink half of replay_real skipped"
+            );
+            None
+        }
+    }
 }

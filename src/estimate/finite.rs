@@ -1,12 +1,31 @@
-//! The wrapper `build` puts around every predictor: no non-finite value reaches the ground
-//! station. A non-finite input sample is refused (and counted); a non-finite prediction
-//! rebuilds the predictor from the newest finite sample and the commands kept since (a
-//! reset, counted), and the delayed value is shown for that query.
+//! The wrapper `build` puts around every predictor: no non-finite or absurd value reaches the
+//! ground station. A non-finite input sample is refused (and counted); a non-finite
+//! prediction, or one further from the newest sample than a 3 g manoeuvre could take the
+//! aircraft (a diverged model: `rbf` on a real log's 2 Hz telemetry), rebuilds the predictor
+//! from the newest finite sample and the commands kept since (a reset, counted), and the
+//! delayed value is shown for that query.
 
 use std::collections::VecDeque;
 
 use super::stream::is_finite_state;
 use super::{Predictor, PredictorDiagnostics, PredictorKind, VerticalState};
+
+/// The vertical acceleration a prediction may add to the newest sample's own, and the slack
+/// above it, before it counts as diverged (a 3 g pull-up is inside it).
+const PLAUSIBLE_ACCEL_M_S2: f64 = 30.0;
+const PLAUSIBLE_SLACK_M: f64 = 10.0;
+const PLAUSIBLE_SLACK_M_S: f64 = 10.0;
+
+/// Could the aircraft be at `predicted` `dt_s` after it was at `from`?
+fn plausible(from: &VerticalState, dt_s: f64, predicted: &VerticalState) -> bool {
+    let dt = dt_s.abs();
+    // Beyond the acceleration the sample itself reports.
+    let accel_m_s2 = from.accel_m_s2.abs() + PLAUSIBLE_ACCEL_M_S2;
+    let reach_m = from.climb_m_s.abs() * dt + 0.5 * accel_m_s2 * dt * dt + PLAUSIBLE_SLACK_M;
+    let reach_m_s = accel_m_s2 * dt + PLAUSIBLE_SLACK_M_S;
+    (predicted.altitude_m - from.altitude_m).abs() <= reach_m
+        && (predicted.climb_m_s - from.climb_m_s).abs() <= reach_m_s
+}
 
 /// Builds a fresh predictor with the given initial state.
 pub(crate) type Rebuild = Box<dyn Fn(VerticalState) -> Box<dyn Predictor> + Send>;
@@ -111,7 +130,11 @@ impl Predictor for Finite {
 
     fn predict(&mut self, now_s: f64) -> VerticalState {
         let predicted = self.inner.predict(now_s);
-        if is_finite_state(&predicted) {
+        let believable = match self.newest {
+            Some((t, x)) => plausible(&x, now_s - t, &predicted),
+            None => true,
+        };
+        if is_finite_state(&predicted) && believable {
             return predicted;
         }
         self.reset();
@@ -196,6 +219,59 @@ mod tests {
         assert!(bare_non_finite > 0, "the stream no longer breaks rbf");
         let resets = wrapped.diagnostics().resets;
         assert!(resets > 0, "{resets} resets");
+    }
+
+    #[test]
+    fn a_prediction_no_aircraft_could_reach_is_a_divergence() {
+        let from = VerticalState {
+            altitude_m: 1000.0,
+            climb_m_s: 20.0,
+            accel_m_s2: 0.0,
+        };
+        // 0.5 s on at 20 m/s with a 3 g pull: within reach.
+        let pull_up = VerticalState {
+            altitude_m: 1000.0 + 20.0 * 0.5 + 0.5 * 29.0 * 0.25,
+            climb_m_s: 20.0 + 29.0 * 0.5,
+            accel_m_s2: 29.0,
+        };
+        assert!(plausible(&from, 0.5, &pull_up));
+        for diverged in [
+            VerticalState {
+                altitude_m: 1000.0 + 35.0,
+                ..from
+            },
+            VerticalState {
+                climb_m_s: 20.0 - 26.0,
+                ..from
+            },
+        ] {
+            assert!(!plausible(&from, 0.5, &diverged), "{diverged:?}");
+        }
+        // Through the wrapper: a model that runs away 1 km is reset, the delayed value shown.
+        struct RunsAway;
+        impl Predictor for RunsAway {
+            fn kind(&self) -> PredictorKind {
+                PredictorKind::Rbf
+            }
+            fn on_command(&mut self, _: f64, _: f64) {}
+            fn on_sample(&mut self, _: f64, _: VerticalState) {}
+            fn predict(&mut self, _: f64) -> VerticalState {
+                VerticalState {
+                    altitude_m: 2000.0,
+                    climb_m_s: 0.0,
+                    accel_m_s2: 0.0,
+                }
+            }
+        }
+        let mut p = Finite::new(
+            Box::new(RunsAway),
+            Box::new(|_| Box::new(RunsAway)),
+            from,
+            1.0,
+        );
+        p.on_sample(10.0, from);
+        assert_eq!(p.predict(10.3), from);
+        assert_eq!(p.diagnostics().resets, 1);
     }
 
     /// A predictor that answers NaN once: the wrapper shows the delayed value, rebuilds it

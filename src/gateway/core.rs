@@ -30,7 +30,7 @@ use super::clients::{ClientEvent, ClientTable};
 use super::compensate::{Compensator, command_of};
 use super::endpoint::UdpEndpoint;
 use super::pilot::{Pilot, PilotPlan, next_tick};
-use super::samples::{Sample, SampleAssembler, SampleSourceReport};
+use super::samples::{Sample, SampleAssembler, SampleSourceReport, is_altitude_step};
 use super::stats::{DirectionCounters, DirectionReport, GatewayReport, GroundCounters};
 use super::truth::{SCORE_FROM_S, ShownErrorAcc, TruthSample};
 use super::vehicle_time::VehicleClock;
@@ -660,10 +660,22 @@ impl GatewayCore {
 
     /// What a released downlink message tells the predictor.
     fn observe(&mut self, msg: &MavMessage) {
-        if let Some(sample) = self.samples.sample(msg)
-            && self.admit_sample(&sample)
-            && let Err(e) = self.compensator.on_sample(sample)
-        {
+        let Some(sample) = self.samples.sample(msg) else {
+            return;
+        };
+        if !self.admit_sample(&sample) {
+            return;
+        }
+        if sample.altitude_step {
+            // A new altitude reference (a GPS fix, an origin reset): a model of the old one
+            // would predict a climb that never happened.
+            info!(
+                time_s = sample.time_s,
+                "altitude reference stepped: prediction restarts"
+            );
+            self.compensator.restart();
+        }
+        if let Err(e) = self.compensator.on_sample(sample) {
             warn!(error = %e, "predictor failed");
         }
     }
@@ -701,10 +713,24 @@ impl GatewayCore {
         if !self.compensate {
             return None;
         }
+        // A field in another frame than the prediction's (its vehicle has just moved its
+        // reference) would be moved by the frames' difference: it goes as it is.
+        if let (Some(own_m), Some(newest)) = (
+            self.samples.altitude_in_sample_frame_m(msg),
+            self.compensator.newest(),
+        ) && is_altitude_step(
+            own_m,
+            newest.state.climb_m_s,
+            vehicle_now - newest.time_s,
+            predicted.altitude_m,
+        ) {
+            self.samples.count_off_frame();
+            return None;
+        }
         let target = VerticalTarget {
             altitude_m: predicted.altitude_m,
             climb_m_s: predicted.climb_m_s,
-            local_origin_altitude_m: self.samples.local_origin_m(),
+            conventions: self.samples.conventions(),
         };
         let unix = self.unix_s(now_s);
         let out = rewrite::rewrite_vertical(view, &target, self.signer.as_mut().map(|s| (s, unix)));
@@ -987,6 +1013,11 @@ impl GatewayCore {
     /// Which telemetry the samples came from.
     pub fn sample_sources(&self) -> SampleSourceReport {
         self.samples.report()
+    }
+
+    /// The telemetry sample assembly: which source the predictor reads, and its frames.
+    pub fn samples(&self) -> &SampleAssembler {
+        &self.samples
     }
 
     /// Predictor restarts after a non-finite answer.

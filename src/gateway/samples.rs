@@ -15,6 +15,7 @@ use ucavlink_dialect::ucav::MavMessage;
 use super::vehicle_time::{MAX_CLOCK_LEAD_S, REBOOT_BACK_S};
 use crate::estimate::VerticalState;
 use crate::proto::imu::{ClimbDifferentiator, ImuVerticalAccel};
+use crate::proto::rewrite::FieldConventions;
 
 /// A source not heard for this long (vehicle time) gives way to the next one, s.
 pub const SOURCE_FRESH_S: f64 = 1.0;
@@ -22,6 +23,19 @@ pub const SOURCE_FRESH_S: f64 = 1.0;
 const IMU_FRESH_S: f64 = 0.25;
 /// Origin estimates further than this from their mean mean the vehicle moved its origin, m.
 const ORIGIN_RESET_M: f64 = 1.0;
+/// An altitude that moves this much further than its climb explains (plus what a 3 g
+/// acceleration adds over the gap) is a new reference (a GPS fix, an origin reset), not
+/// motion, m.
+const ALTITUDE_STEP_M: f64 = 5.0;
+const ALTITUDE_STEP_ACCEL_M_S2: f64 = 30.0;
+
+/// Is `to_m`, `dt_s` after `from_m` at `climb_m_s`, further away than the climb and a 3 g
+/// manoeuvre explain ([`ALTITUDE_STEP_M`])?
+pub fn is_altitude_step(from_m: f64, climb_m_s: f64, dt_s: f64, to_m: f64) -> bool {
+    let dt = dt_s.abs();
+    let unexplained_m = (to_m - from_m - climb_m_s * dt_s).abs();
+    unexplained_m > ALTITUDE_STEP_M + 0.5 * ALTITUDE_STEP_ACCEL_M_S2 * dt * dt
+}
 
 /// A vertical-state measurement the vehicle made at `time_s` (vehicle clock).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -30,6 +44,9 @@ pub struct Sample {
     pub state: VerticalState,
     /// a_y was derived from the climb signal (no IMU heard), not measured.
     pub accel_estimated: bool,
+    /// The altitude stepped to a new reference since the previous sample (see
+    /// [`ALTITUDE_STEP_M`]): what was learned about the old one no longer applies.
+    pub altitude_step: bool,
 }
 
 /// Where a sample's altitude and climb came from.
@@ -64,6 +81,11 @@ pub struct SampleSourceReport {
     pub source_switches: u64,
     /// Times the learned local origin moved by more than a metre (restarted).
     pub origin_resets: u64,
+    /// Times the chosen altitude stepped to a new reference (the predictors restarted).
+    pub altitude_steps: u64,
+    /// Vertical messages left as sent because their altitude was not in the frame of the
+    /// prediction (the first frames after a GPS fix moves GLOBAL_POSITION_INT.alt).
+    pub off_frame_messages: u64,
     /// Per source: its climb field runs against its own altitude's derivative and is taken
     /// with the opposite sign (seen on real logs: GLOBAL_POSITION_INT.vz).
     pub climb_sign_flipped: [bool; 3],
@@ -128,26 +150,28 @@ impl ClimbSignCheck {
     }
 }
 
-/// The running mean of the MSL altitude of LOCAL_POSITION_NED's origin: every GLOBAL_POSITION_INT
-/// / LOCAL_POSITION_NED pair with the same time_boot_ms, and every ALTITUDE message, gives one
-/// estimate; their rounding errors (mm, f32) average out.
+/// The running mean of a constant offset between two altitudes, restarted when it moves: the
+/// MSL altitude of LOCAL_POSITION_NED's origin (every GLOBAL_POSITION_INT / LOCAL_POSITION_NED
+/// pair with the same time_boot_ms, and every ALTITUDE message, gives one estimate), or VFR_HUD's
+/// offset from GLOBAL_POSITION_INT.alt. Rounding errors (mm, f32) and noise average out.
 #[derive(Debug, Clone, Default)]
-struct OriginEstimate {
+struct OffsetEstimate {
     sum_m: f64,
     count: u64,
     resets: u64,
 }
 
-impl OriginEstimate {
+impl OffsetEstimate {
     /// Estimates kept before the mean turns into an exponential average (follows a slow drift).
     const MAX_COUNT: u64 = 10_000;
 
-    fn add(&mut self, estimate_m: f64) {
+    /// One more estimate; one further than `reset_m` from the mean starts the mean over.
+    fn add(&mut self, estimate_m: f64, reset_m: f64) {
         if !estimate_m.is_finite() {
             return;
         }
         if let Some(mean) = self.mean_m()
-            && (estimate_m - mean).abs() > ORIGIN_RESET_M
+            && (estimate_m - mean).abs() > reset_m
         {
             self.sum_m = 0.0;
             self.count = 0;
@@ -169,7 +193,8 @@ impl OriginEstimate {
 /// Turns decoded downlink messages into samples (see the module doc).
 #[derive(Debug, Clone, Default)]
 pub struct SampleAssembler {
-    origin: OriginEstimate,
+    /// LOCAL_POSITION_NED's origin, MSL.
+    origin: OffsetEstimate,
     /// The newest GLOBAL_POSITION_INT and LOCAL_POSITION_NED: (time_boot_ms, value).
     last_global_alt_mm: Option<(u32, i32)>,
     last_local_z_m: Option<(u32, f32)>,
@@ -185,7 +210,12 @@ pub struct SampleAssembler {
     climb_derivative: ClimbDifferentiator,
     last_climb_derivative_m_s2: Option<f64>,
     chosen: Option<AltitudeSource>,
+    /// The previous sample: (time, altitude, climb), for the step check.
+    previous: Option<(f64, f64, f64)>,
     climb_sign: [ClimbSignCheck; 3],
+    /// VFR_HUD.alt minus GLOBAL_POSITION_INT.alt: 0 where VFR_HUD is MSL as MAVLink says,
+    /// minus the home altitude on vehicles that send it relative.
+    vfr_hud_offset: OffsetEstimate,
     report: SampleSourceReport,
 }
 
@@ -210,8 +240,10 @@ impl SampleAssembler {
             MavMessage::ALTITUDE(d) => {
                 let t = d.time_usec as f64 * 1e-6;
                 self.saw_time(t);
-                self.origin
-                    .add(f64::from(d.altitude_amsl) - f64::from(d.altitude_local));
+                self.origin.add(
+                    f64::from(d.altitude_amsl) - f64::from(d.altitude_local),
+                    ORIGIN_RESET_M,
+                );
                 return None;
             }
             MavMessage::ATTITUDE(d) => {
@@ -239,12 +271,20 @@ impl SampleAssembler {
                     -f64::from(d.vz),
                 )
             }
-            MavMessage::VFR_HUD(d) => (
-                AltitudeSource::VfrHud,
-                self.newest_time_s?,
-                f64::from(d.alt),
-                f64::from(d.climb),
-            ),
+            MavMessage::VFR_HUD(d) => {
+                if let Some((_, alt_mm)) = self.last_global_alt_mm {
+                    // Noisy sensors make single estimates scatter by a metre; a frame change
+                    // moves them by far more.
+                    self.vfr_hud_offset
+                        .add(f64::from(d.alt) - f64::from(alt_mm) * 1e-3, ALTITUDE_STEP_M);
+                }
+                (
+                    AltitudeSource::VfrHud,
+                    self.newest_time_s?,
+                    f64::from(d.alt),
+                    f64::from(d.climb),
+                )
+            }
             _ => return None,
         };
         // A non-finite altitude or climb is still a sample: the sanity gate in front of the
@@ -266,6 +306,8 @@ impl SampleAssembler {
         let (accel_m_s2, accel_estimated) = self.accel_at(time_s, climb_m_s);
         self.report.samples[source.index()] += 1;
         self.report.accel_estimated += u64::from(accel_estimated);
+        let altitude_step = self.altitude_stepped(time_s, altitude_m, climb_m_s);
+        self.report.altitude_steps += u64::from(altitude_step);
         Some(Sample {
             time_s,
             state: VerticalState {
@@ -274,7 +316,37 @@ impl SampleAssembler {
                 accel_m_s2,
             },
             accel_estimated,
+            altitude_step,
         })
+    }
+
+    /// Did the altitude move further since the previous sample than its climb explains?
+    fn altitude_stepped(&mut self, t_s: f64, altitude_m: f64, climb_m_s: f64) -> bool {
+        if !(altitude_m.is_finite() && climb_m_s.is_finite()) {
+            return false;
+        }
+        let previous = self.previous.replace((t_s, altitude_m, climb_m_s));
+        let Some((t0, h0, v0)) = previous.filter(|(t0, _, _)| t_s > *t0) else {
+            return false;
+        };
+        is_altitude_step(h0, 0.5 * (v0 + climb_m_s), t_s - t0, altitude_m)
+    }
+
+    /// A downlink message's own altitude, in the samples' frame (MSL), where its frame is known.
+    pub fn altitude_in_sample_frame_m(&self, msg: &MavMessage) -> Option<f64> {
+        match msg {
+            MavMessage::GLOBAL_POSITION_INT(d) => Some(f64::from(d.alt) * 1e-3),
+            MavMessage::VFR_HUD(d) => Some(f64::from(d.alt) - self.vfr_hud_offset.mean_m()?),
+            MavMessage::LOCAL_POSITION_NED(d) => Some(self.origin.mean_m()? - f64::from(d.z)),
+            MavMessage::ALTITUDE(d) => Some(f64::from(d.altitude_amsl)),
+            _ => None,
+        }
+        .filter(|h| h.is_finite())
+    }
+
+    /// Counts a message whose altitude was not in the samples' frame, so was left as sent.
+    pub fn count_off_frame(&mut self) {
+        self.report.off_frame_messages += 1;
     }
 
     /// The vehicle's newest time, for the sources' freshness: a stamp that leaps ahead is not
@@ -297,7 +369,8 @@ impl SampleAssembler {
             (self.last_global_alt_mm, self.last_local_z_m)
             && tg == tl
         {
-            self.origin.add(f64::from(alt_mm) * 1e-3 + f64::from(z_m));
+            self.origin
+                .add(f64::from(alt_mm) * 1e-3 + f64::from(z_m), ORIGIN_RESET_M);
             // One estimate per pair.
             self.last_local_z_m = None;
         }
@@ -326,6 +399,7 @@ impl SampleAssembler {
     /// The vehicle's clock restarted: forget what was keyed on the old one.
     pub fn restart(&mut self) {
         self.newest_time_s = None;
+        self.previous = None;
         self.heard_s = [None; 3];
         self.imu = None;
         self.imu_accel.restart();
@@ -341,6 +415,19 @@ impl SampleAssembler {
     /// The learned MSL altitude of LOCAL_POSITION_NED's origin.
     pub fn local_origin_m(&self) -> Option<f64> {
         self.origin.mean_m()
+    }
+
+    /// How this vehicle's fields relate to the samples' altitude and climb, for rewriting each
+    /// field in its own meaning (docs/design.md, "MAVLink").
+    pub fn conventions(&self) -> FieldConventions {
+        let flipped = |s: AltitudeSource| self.climb_sign[s.index()].flipped;
+        FieldConventions {
+            local_origin_altitude_m: self.origin.mean_m(),
+            vfr_hud_alt_offset_m: self.vfr_hud_offset.mean_m(),
+            global_vz_flipped: flipped(AltitudeSource::GlobalPositionInt),
+            local_vz_flipped: flipped(AltitudeSource::LocalPositionNed),
+            vfr_hud_climb_flipped: flipped(AltitudeSource::VfrHud),
+        }
     }
 
     pub fn report(&self) -> SampleSourceReport {
@@ -517,6 +604,64 @@ mod tests {
             b.sample(&gpi(1000 + 50 * k, (h * 1e3) as i32, -400));
         }
         assert!(!b.report().climb_sign_flipped.iter().any(|f| *f));
+    }
+
+    #[test]
+    fn a_new_altitude_reference_is_a_step_and_a_fast_climb_is_not() {
+        let mut a = SampleAssembler::default();
+        let mut steps = Vec::new();
+        // 100 m/s climb at 5 Hz, then a GPS fix moves alt by 590 m.
+        for k in 0..50u32 {
+            let t = f64::from(k) * 0.2;
+            let h = 10.0 + 100.0 * t + if k >= 30 { 590.0 } else { 0.0 };
+            let s = a
+                .sample(&gpi(1000 + 200 * k, (h * 1e3) as i32, -10_000))
+                .unwrap();
+            if s.altitude_step {
+                steps.push(k);
+            }
+        }
+        assert_eq!(steps, vec![30]);
+        assert_eq!(a.report().altitude_steps, 1);
+        assert!(is_altitude_step(0.0, 0.0, 1.0, 21.0));
+        assert!(!is_altitude_step(0.0, 0.0, 1.0, 19.0), "3 g for 1 s");
+    }
+
+    #[test]
+    fn field_conventions_are_learned_from_the_vehicles_own_frames() {
+        let mut a = SampleAssembler::default();
+        // VFR_HUD relative to a home at 584 m, and a climb field of the wrong sign.
+        let mut h_true = 600.0;
+        for k in 0..600u32 {
+            let t = f64::from(k) * 0.05;
+            let climb = if ((t / 5.0) as u32).is_multiple_of(2) {
+                2.0
+            } else {
+                -1.5
+            };
+            h_true += climb * 0.05;
+            let h = h_true + 0.2 * (f64::from(k) * 1.3).sin();
+            a.sample(&gpi(
+                1000 + 50 * k,
+                (h * 1e3) as i32,
+                -(climb * 100.0) as i16,
+            ));
+            a.sample(&MavMessage::VFR_HUD(VFR_HUD_DATA {
+                alt: (h - 584.0) as f32,
+                climb: -climb as f32,
+                ..Default::default()
+            }));
+        }
+        let c = a.conventions();
+        let offset = c.vfr_hud_alt_offset_m.unwrap();
+        assert!((offset + 584.0).abs() < 0.01, "{offset}");
+        assert!(c.vfr_hud_climb_flipped && !c.global_vz_flipped);
+        let hud = MavMessage::VFR_HUD(VFR_HUD_DATA {
+            alt: 16.0,
+            ..Default::default()
+        });
+        let in_frame = a.altitude_in_sample_frame_m(&hud).unwrap();
+        assert!((in_frame - 600.0).abs() < 0.01, "{in_frame}");
     }
 
     #[test]

@@ -24,16 +24,32 @@ pub fn is_vertical_message(msgid: u32) -> bool {
 /// The state written into the frames.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct VerticalTarget {
-    /// Altitude above mean sea level, m (GLOBAL_POSITION_INT.alt, VFR_HUD.alt,
-    /// ALTITUDE.altitude_amsl).
+    /// Altitude above mean sea level, m (GLOBAL_POSITION_INT.alt, ALTITUDE.altitude_amsl).
     pub altitude_m: f64,
     /// Climb rate, m/s, positive up (written positive down where the message says so).
     pub climb_m_s: f64,
-    /// MSL altitude of LOCAL_POSITION_NED's origin: z = −(altitude_m − origin). The gateway
-    /// learns it from one pair of the vehicle's own frames (GLOBAL_POSITION_INT.alt/1000 +
-    /// LOCAL_POSITION_NED.z; see [`local_origin_altitude_m`]). `None`: z is left as sent and
-    /// only vz is rewritten.
+    /// How this vehicle's other fields relate to those two.
+    pub conventions: FieldConventions,
+}
+
+/// What each rewritten field means on this vehicle, learned from its own frames, so that a
+/// field keeps its meaning (docs/design.md, "MAVLink"): a vehicle that sends VFR_HUD.alt
+/// relative to home gets a relative altitude back, one whose climb field has the wrong sign
+/// gets the wrong sign back.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct FieldConventions {
+    /// MSL altitude of LOCAL_POSITION_NED's origin: z = −(altitude_m − origin), learned from
+    /// pairs of the vehicle's frames (see [`local_origin_altitude_m`]). `None`: z is left as
+    /// sent and only vz is rewritten.
     pub local_origin_altitude_m: Option<f64>,
+    /// VFR_HUD.alt − GLOBAL_POSITION_INT.alt on this vehicle (0 where VFR_HUD is MSL, as
+    /// MAVLink says). `None`: VFR_HUD.alt is left as sent and only its climb is rewritten.
+    pub vfr_hud_alt_offset_m: Option<f64>,
+    /// The vehicle's GLOBAL_POSITION_INT.vz, LOCAL_POSITION_NED.vz or VFR_HUD.climb runs
+    /// with the opposite sign to its own altitude.
+    pub global_vz_flipped: bool,
+    pub local_vz_flipped: bool,
+    pub vfr_hud_climb_flipped: bool,
 }
 
 /// The MSL altitude of the local NED origin from simultaneous GLOBAL_POSITION_INT.alt (mm) and
@@ -75,6 +91,14 @@ fn put_f32(p: &mut [u8], at: usize, v: f64) {
 /// sorted by type size, as the round-trip tests against the crate's decoder confirm).
 fn patch_payload(msgid: u32, p: &mut [u8], target: &VerticalTarget) {
     let h = target.altitude_m;
+    let conv = &target.conventions;
+    let signed = |flipped: bool| {
+        if flipped {
+            -target.climb_m_s
+        } else {
+            target.climb_m_s
+        }
+    };
     match msgid {
         GLOBAL_POSITION_INT_DATA::ID => {
             // alt mm @12, relative_alt mm @16 (keeps its offset from alt), vz cm/s down @24.
@@ -87,19 +111,21 @@ fn patch_payload(msgid: u32, p: &mut [u8], target: &VerticalTarget) {
                 .clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i64;
             put_i32(p, 12, new_alt);
             put_i32(p, 16, old_rel + (new_alt - old_alt));
-            put_i16(p, 24, -target.climb_m_s * 100.0);
+            put_i16(p, 24, -signed(conv.global_vz_flipped) * 100.0);
         }
         VFR_HUD_DATA::ID => {
             // alt m @8, climb m/s up @12.
-            put_f32(p, 8, h);
-            put_f32(p, 12, target.climb_m_s);
+            if let Some(offset) = conv.vfr_hud_alt_offset_m {
+                put_f32(p, 8, h + offset);
+            }
+            put_f32(p, 12, signed(conv.vfr_hud_climb_flipped));
         }
         LOCAL_POSITION_NED_DATA::ID => {
             // z m down @12, vz m/s down @24.
-            if let Some(origin) = target.local_origin_altitude_m {
+            if let Some(origin) = conv.local_origin_altitude_m {
                 put_f32(p, 12, -(h - origin));
             }
-            put_f32(p, 24, -target.climb_m_s);
+            put_f32(p, 24, -signed(conv.local_vz_flipped));
         }
         ALTITUDE_DATA::ID => {
             // monotonic @8, amsl @12, local @16, relative @20, terrain @24, bottom_clearance @28:
@@ -143,9 +169,13 @@ pub fn rewrite_vertical(
     let base_len = base_payload_len(msgid)?;
     if !target.altitude_m.is_finite()
         || !target.climb_m_s.is_finite()
-        || target
-            .local_origin_altitude_m
-            .is_some_and(|o| !o.is_finite())
+        || [
+            target.conventions.local_origin_altitude_m,
+            target.conventions.vfr_hud_alt_offset_m,
+        ]
+        .iter()
+        .flatten()
+        .any(|o| !o.is_finite())
         || check_crc(frame) != CrcCheck::Valid
     {
         return None;

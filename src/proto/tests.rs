@@ -1,4 +1,4 @@
-use super::rewrite::{VerticalTarget, rewrite_vertical};
+use super::rewrite::{FieldConventions, VerticalTarget, rewrite_vertical};
 use super::signing::{Rejection, Signer, SigningKey, SigningVerifier};
 use super::*;
 use proptest::prelude::*;
@@ -293,7 +293,11 @@ fn target(altitude_m: f64, climb_m_s: f64) -> VerticalTarget {
     VerticalTarget {
         altitude_m,
         climb_m_s,
-        local_origin_altitude_m: Some(7_900.0),
+        conventions: FieldConventions {
+            local_origin_altitude_m: Some(7_900.0),
+            vfr_hud_alt_offset_m: Some(0.0),
+            ..FieldConventions::default()
+        },
     }
 }
 
@@ -320,6 +324,51 @@ fn rewrite_global_position_int_round_trip() {
         (d.time_boot_ms, d.lat, d.lon, d.vx, d.vy, d.hdg),
         (o.time_boot_ms, o.lat, o.lon, o.vx, o.vy, o.hdg)
     );
+}
+
+/// Each field keeps the meaning it has on this vehicle: VFR_HUD.alt relative to home stays
+/// relative, a climb field sent with the wrong sign comes back with the wrong sign, and
+/// without a learned offset VFR_HUD.alt is left as sent.
+#[test]
+fn rewrite_keeps_each_fields_own_frame_and_sign() {
+    let mut enc = Encoder::new(1, 1);
+    let hud = enc.encode(&ucav::MavMessage::VFR_HUD(ucav::VFR_HUD_DATA {
+        alt: 15.0,
+        climb: -1.0,
+        ..Default::default()
+    }));
+    let gpi = enc.encode(&global_position(600_000, 15_000, 100));
+    let conventions = FieldConventions {
+        vfr_hud_alt_offset_m: Some(-584.0),
+        vfr_hud_climb_flipped: true,
+        global_vz_flipped: true,
+        ..FieldConventions::default()
+    };
+    let t = VerticalTarget {
+        altitude_m: 601.5,
+        climb_m_s: 2.5,
+        conventions,
+    };
+    let out = rewrite_vertical(&FrameView::new(&hud).unwrap(), &t, None).unwrap();
+    let Some(ucav::MavMessage::VFR_HUD(n)) = decode(&FrameView::new(&out).unwrap()) else {
+        panic!("not decoded")
+    };
+    assert_eq!((n.alt, n.climb), (17.5, -2.5));
+    let out = rewrite_vertical(&FrameView::new(&gpi).unwrap(), &t, None).unwrap();
+    let Some(ucav::MavMessage::GLOBAL_POSITION_INT(d)) = decode(&FrameView::new(&out).unwrap())
+    else {
+        panic!("not decoded")
+    };
+    assert_eq!((d.alt, d.relative_alt, d.vz), (601_500, 16_500, 250));
+    let unknown = VerticalTarget {
+        conventions: FieldConventions::default(),
+        ..t
+    };
+    let out = rewrite_vertical(&FrameView::new(&hud).unwrap(), &unknown, None).unwrap();
+    let Some(ucav::MavMessage::VFR_HUD(n)) = decode(&FrameView::new(&out).unwrap()) else {
+        panic!("not decoded")
+    };
+    assert_eq!((n.alt, n.climb), (15.0, 2.5));
 }
 
 #[test]

@@ -14,6 +14,7 @@ use ucavlink_dialect::MessageData as _;
 
 use crate::estimate::{self, EstimatorConfig, PredictorKind, VerticalState};
 use crate::gateway::compensate::command_of;
+use crate::gateway::samples::AltitudeSource;
 use crate::gateway::stats::DirectionReport;
 use crate::gateway::{CoreOptions, GatewayCore, Peer, UdpEndpoint, VehicleSetup};
 use crate::link::LinkProfile;
@@ -56,6 +57,129 @@ pub struct LogRecord {
     pub frame: Vec<u8>,
     pub sysid: u8,
     pub msgid: u32,
+}
+
+/// When the vehicle measured what a record carries, on the log's clock: the truth a replay
+/// scores is the vehicle's state at an instant, and a real radio delivers it late by an amount
+/// that varies (0.3 to 0.7 s typical on the shared ArduCopter log's 2.7 Hz telemetry), so
+/// the arrival time is not it. A message with a timestamp of its own (GLOBAL_POSITION_INT,
+/// LOCAL_POSITION_NED: time_boot_ms; ALTITUDE, UCAV_STATE: time_usec) is placed at its vehicle
+/// time plus the smallest lateness of that message over its clock segment (the fastest
+/// delivery is taken as immediate; a vehicle clock that jumps starts a new segment); a message
+/// without one (VFR_HUD, AHRS2) travels in the same bursts as the newest timestamped message
+/// before it and takes its lateness.
+struct MeasurementClock {
+    /// Per record: the vehicle time its message carries, s, or NaN.
+    vehicle_s: Vec<f64>,
+    /// Per record: the smallest arrival − vehicle time of its message type over its segment.
+    min_lateness_s: Vec<f64>,
+    /// The lateness of the newest timestamped record seen (arrival time, lateness).
+    last_lateness: Option<(f64, f64)>,
+}
+
+impl MeasurementClock {
+    /// A clock segment ends where arrival − vehicle time moves by more than this, s.
+    const SEGMENT_JUMP_S: f64 = 5.0;
+    /// An untimestamped message further than this after the newest timestamped one keeps
+    /// its arrival time, s.
+    const BURST_S: f64 = 0.5;
+
+    fn new(records: &[LogRecord], vehicle_sysid: u8) -> Self {
+        let vehicle_s: Vec<f64> = records
+            .iter()
+            .map(|r| {
+                if r.sysid != vehicle_sysid {
+                    return f64::NAN;
+                }
+                FrameView::new(&r.frame)
+                    .ok()
+                    .and_then(|v| proto::decode(&v))
+                    .and_then(|m| match m {
+                        ucav::MavMessage::GLOBAL_POSITION_INT(d) => {
+                            Some(f64::from(d.time_boot_ms) * 1e-3)
+                        }
+                        ucav::MavMessage::LOCAL_POSITION_NED(d) => {
+                            Some(f64::from(d.time_boot_ms) * 1e-3)
+                        }
+                        ucav::MavMessage::ALTITUDE(d) => Some(d.time_usec as f64 * 1e-6),
+                        ucav::MavMessage::UCAV_STATE(d) => Some(d.time_usec as f64 * 1e-6),
+                        _ => None,
+                    })
+                    .unwrap_or(f64::NAN)
+            })
+            .collect();
+        // Per message type, segments of similar lateness; the minimum of each.
+        let mut min_lateness_s = vec![f64::NAN; records.len()];
+        let mut by_type: std::collections::BTreeMap<u32, Vec<usize>> = Default::default();
+        for (i, r) in records.iter().enumerate() {
+            if vehicle_s[i].is_finite() {
+                by_type.entry(r.msgid).or_default().push(i);
+            }
+        }
+        for indices in by_type.values() {
+            let mut segment: Vec<usize> = Vec::new();
+            let mut close = |segment: &mut Vec<usize>| {
+                if Self::is_a_clock(records, &vehicle_s, segment) {
+                    let min = segment
+                        .iter()
+                        .map(|&i| records[i].t_s - vehicle_s[i])
+                        .fold(f64::INFINITY, f64::min);
+                    for &i in segment.iter() {
+                        min_lateness_s[i] = min;
+                    }
+                }
+                segment.clear();
+            };
+            for &i in indices {
+                let lateness = records[i].t_s - vehicle_s[i];
+                if let Some(&first) = segment.first()
+                    && (lateness - (records[first].t_s - vehicle_s[first])).abs()
+                        > Self::SEGMENT_JUMP_S
+                {
+                    close(&mut segment);
+                }
+                segment.push(i);
+            }
+            close(&mut segment);
+        }
+        Self {
+            vehicle_s,
+            min_lateness_s,
+            last_lateness: None,
+        }
+    }
+
+    /// Does the vehicle time of these records (one message type, in arrival order) run like a
+    /// clock: rising from record to record and over at least half the span of the arrivals?
+    /// (A sender that leaves the field 0, or stamps at random, gives the arrival times.)
+    fn is_a_clock(records: &[LogRecord], vehicle_s: &[f64], segment: &[usize]) -> bool {
+        let (Some(&first), Some(&last)) = (segment.first(), segment.last()) else {
+            return false;
+        };
+        let rising = segment
+            .windows(2)
+            .filter(|w| vehicle_s[w[1]] > vehicle_s[w[0]])
+            .count();
+        let arrival_span_s = records[last].t_s - records[first].t_s;
+        segment.len() >= 2
+            && rising * 10 >= (segment.len() - 1) * 9
+            && vehicle_s[last] - vehicle_s[first] >= 0.5 * arrival_span_s
+    }
+
+    /// The measurement time of record `index`, which arrived at `arrival_s` (called in
+    /// record order).
+    fn time_s(&mut self, index: usize, arrival_s: f64) -> f64 {
+        let (vehicle_s, min) = (self.vehicle_s[index], self.min_lateness_s[index]);
+        if vehicle_s.is_finite() && min.is_finite() {
+            let measured = vehicle_s + min;
+            self.last_lateness = Some((arrival_s, arrival_s - measured));
+            return measured;
+        }
+        match self.last_lateness {
+            Some((at_s, lateness)) if arrival_s - at_s <= Self::BURST_S => arrival_s - lateness,
+            _ => arrival_s,
+        }
+    }
 }
 
 /// A whole log in memory, with what the replay needs already pulled out of it.
@@ -175,7 +299,8 @@ pub fn load_log(path: &Path) -> Result<LoadedLog, ReplayError> {
 
     // MANUAL_CONTROL x = ±1000 is ± the built-in vehicle's a_max (docs/design.md "MAVLink").
     let manual_accel_max_m_s2 = crate::autopilot::AutopilotConfig::default().manual_accel_max_m_s2;
-    let mut series: Vec<Series> = Field::ALL.iter().map(|&f| Series::new(f)).collect();
+    let mut measured_at = MeasurementClock::new(&records, vehicle_sysid);
+    let mut points: Vec<(Field, f64, f64, usize)> = Vec::new();
     let mut own_altitude_m = vec![f64::NAN; records.len()];
     let mut commands = Vec::new();
     let mut command_messages: Vec<String> = Vec::new();
@@ -206,16 +331,23 @@ pub fn load_log(path: &Path) -> Result<LoadedLog, ReplayError> {
             }
             continue;
         }
+        let measured_s = measured_at.time_s(i, r.t_s);
         for (field, value) in sources::extract(&view) {
-            if let Some(s) = series.iter_mut().find(|s| s.field == field) {
-                s.push(r.t_s, value, i);
-            }
+            points.push((field, measured_s, value, i));
             if matches!(
                 field,
                 Field::GlobalAlt | Field::VfrAlt | Field::LocalZ | Field::AltitudeAmsl
             ) {
                 own_altitude_m[i] = value;
             }
+        }
+    }
+    // In measurement order (the radio's lateness varies, so arrival order is not it).
+    points.sort_by(|a, b| a.1.total_cmp(&b.1));
+    let mut series: Vec<Series> = Field::ALL.iter().map(|&f| Series::new(f)).collect();
+    for (field, t_s, value, record) in points {
+        if let Some(s) = series.iter_mut().find(|s| s.field == field) {
+            s.push(t_s, value, record);
         }
     }
     series.retain(|s| !s.is_empty());
@@ -376,6 +508,14 @@ pub fn run_replay(
         scored_queries: 0,
         row: None,
         truth: None,
+        engine_series: log
+            .series
+            .iter()
+            .filter(|s| matches!(s.field, Field::GlobalAlt | Field::VfrAlt | Field::LocalZ))
+            .cloned()
+            .collect(),
+        scored_altitude: chosen.altitude.clone(),
+        frame_shift: None,
         delayed_score: ErrorAccumulator::default(),
         scores: vec![ErrorAccumulator::default(); predictors.len()],
         trace: Trace {
@@ -522,13 +662,43 @@ struct ReplayGround {
     /// The prediction instant being recorded, and whether it is kept in the trace.
     row: Option<(f64, bool)>,
     truth: Option<VerticalState>,
+    /// The log's series of the fields the engine may read its altitude from, and the one
+    /// scored.
+    engine_series: Vec<Series>,
+    scored_altitude: Series,
+    /// The scored field's offset from the engine's altitude field (see
+    /// [`ReplayGround::start_row`]).
+    frame_shift: Option<VerticalState>,
     delayed_score: ErrorAccumulator,
     scores: Vec<ErrorAccumulator>,
     trace: Trace,
     last_command: Option<f64>,
 }
 
+/// Offsets between two altitude fields that differ by less than this are one frame, m (their
+/// own rounding and filtering differ).
+const FRAME_OFFSET_TOLERANCE_M: f64 = 1.0;
+
+/// Which of the log's fields the engine's samples come from, when the ground side looks.
+#[derive(Debug, Clone, Copy)]
+struct EngineFrame {
+    source: Option<AltitudeSource>,
+    local_origin_m: Option<f64>,
+}
+
 impl ReplayGround {
+    /// The engine's altitude at log time `t_s`: its source field in the log, in its frame.
+    fn engine_altitude_m(&self, engine: EngineFrame, t_s: f64) -> Option<f64> {
+        let series = |field: Field| self.engine_series.iter().find(|s| s.field == field);
+        let at = |field: Field| series(field)?.latest_at(t_s);
+        match engine.source? {
+            AltitudeSource::GlobalPositionInt => at(Field::GlobalAlt),
+            AltitudeSource::VfrHud => at(Field::VfrAlt),
+            // The log's LocalZ is −z (positive up); the engine adds the origin's MSL altitude.
+            AltitudeSource::LocalPositionNed => Some(engine.local_origin_m? + at(Field::LocalZ)?),
+        }
+    }
+
     fn drain(
         &mut self,
         core: &mut GatewayCore,
@@ -537,6 +707,10 @@ impl ReplayGround {
         first_timestamp_us: u64,
         mut writer: Option<&mut TlogWriter<std::fs::File>>,
     ) -> Result<(), ReplayError> {
+        let engine = EngineFrame {
+            source: core.samples().chosen_source(),
+            local_origin_m: core.samples().local_origin_m(),
+        };
         while let Some(tx) = core.poll_transmit() {
             if !matches!(tx.dest, Peer::Gcs { .. }) {
                 continue;
@@ -553,7 +727,7 @@ impl ReplayGround {
                     continue;
                 }
                 if let Some(ucav::MavMessage::UCAV_PREDICTION(p)) = proto::decode(&frame) {
-                    self.prediction(now_s, &p, truth_at);
+                    self.prediction(now_s, &p, truth_at, engine);
                 }
             }
         }
@@ -565,17 +739,21 @@ impl ReplayGround {
         now_s: f64,
         p: &ucav::UCAV_PREDICTION_DATA,
         truth_at: &dyn Fn(f64) -> Option<VerticalState>,
+        engine: EngineFrame,
     ) {
         if self.row.is_none_or(|(t, _)| t != now_s) {
-            self.start_row(now_s, p, truth_at);
+            self.start_row(now_s, p, truth_at, engine);
         }
         let Some(index) = self.index_of[usize::from(p.predictor as u8)] else {
             return;
         };
+        let Some(shift) = self.frame_shift else {
+            return;
+        };
         let predicted = VerticalState {
-            altitude_m: f64::from(p.predicted_altitude_m),
-            climb_m_s: f64::from(p.predicted_climb_m_s),
-            accel_m_s2: f64::from(p.predicted_accel_m_s2),
+            altitude_m: f64::from(p.predicted_altitude_m) + shift.altitude_m,
+            climb_m_s: f64::from(p.predicted_climb_m_s) + shift.climb_m_s,
+            accel_m_s2: f64::from(p.predicted_accel_m_s2) + shift.accel_m_s2,
         };
         if now_s >= self.window_start_s
             && let Some(truth) = self.truth
@@ -588,23 +766,44 @@ impl ReplayGround {
         }
     }
 
+    /// A new prediction instant. The engine predicts altitude in the frame of the field it
+    /// reads (GLOBAL_POSITION_INT.alt, MSL), the log is scored on the field its sources analysis
+    /// chose (often relative_alt, whose frame holds where alt steps at a GPS fix): the two
+    /// differ by an offset that is constant between such steps, and the engine's altitudes
+    /// are moved by it (measured from the log at the shown sample's time; climb and a_y are
+    /// the same quantity in both, and compared as they are).
     fn start_row(
         &mut self,
         now_s: f64,
         p: &ucav::UCAV_PREDICTION_DATA,
         truth_at: &dyn Fn(f64) -> Option<VerticalState>,
+        engine: EngineFrame,
     ) {
         if self.window_start_s.is_infinite() {
             self.window_start_s = now_s + self.window_s;
         }
         self.truth = truth_at(now_s);
-        let delayed = VerticalState {
-            altitude_m: f64::from(p.delayed_altitude_m),
+        let sample_s = now_s - f64::from(p.sample_age_s);
+        let offset_at =
+            |t: f64| Some(self.scored_altitude.latest_at(t)? - self.engine_altitude_m(engine, t)?);
+        // Across a step of either field's reference the offset is ambiguous (which side the
+        // shown sample is on): such instants are not scored.
+        self.frame_shift = match (offset_at(sample_s), offset_at(now_s)) {
+            (Some(then), Some(now)) if (then - now).abs() <= FRAME_OFFSET_TOLERANCE_M => {
+                Some(VerticalState {
+                    altitude_m: now,
+                    ..VerticalState::default()
+                })
+            }
+            _ => None,
+        };
+        let delayed = self.frame_shift.map(|shift| VerticalState {
+            altitude_m: f64::from(p.delayed_altitude_m) + shift.altitude_m,
             climb_m_s: f64::from(p.delayed_climb_m_s),
             accel_m_s2: f64::from(p.delayed_accel_m_s2),
-        };
+        });
         if now_s >= self.window_start_s
-            && let Some(truth) = self.truth
+            && let (Some(truth), Some(delayed)) = (self.truth, delayed)
         {
             self.delayed_score.add(&truth, &delayed);
             self.scored_queries += 1;
@@ -621,7 +820,7 @@ impl ReplayGround {
         tr.command_m_s2.push(self.last_command.unwrap_or(0.0));
         tr.delay_s.push(f64::from(p.sample_age_s));
         tr.truth.push(self.truth.unwrap_or(VerticalState::UNKNOWN));
-        tr.delayed.push(delayed);
+        tr.delayed.push(delayed.unwrap_or(VerticalState::UNKNOWN));
     }
 }
 

@@ -259,6 +259,13 @@ impl Series {
         Some(v0 + (v1 - v0) * (t_s - t0) / (t1 - t0))
     }
 
+    /// The newest sample at or before `t_s` (no interpolation: across a step of the field's
+    /// reference, interpolation would invent values on neither side).
+    pub fn latest_at(&self, t_s: f64) -> Option<f64> {
+        let upper = self.t_s.partition_point(|&t| t <= t_s);
+        self.values.get(upper.checked_sub(1)?).copied()
+    }
+
     /// Central-difference derivative at the inner samples (pairs over gaps left out).
     pub fn derivative(&self, max_gap_s: f64) -> Series {
         let mut d = Series::new(self.field);
@@ -272,18 +279,23 @@ impl Series {
         d
     }
 
-    /// The causal smoothed derivative: at each sample, the least-squares slope of the samples
-    /// in the trailing `window_s` (what a vehicle could send as its vertical acceleration).
-    pub fn trailing_slope(&self, window_s: f64) -> Series {
+    /// The smoothed derivative a log's truth uses: at each sample, the least-squares slope of
+    /// the samples within `window_s / 2` either side. Centred, so it does not lag (a trailing
+    /// window would lag by half its width, and a predictor of the present would be scored
+    /// against the past); offline, the samples after an instant are known.
+    pub fn centred_slope(&self, window_s: f64) -> Series {
         let mut out = Series::new(self.field);
-        let mut first = 0;
+        let (mut first, mut last) = (0, 0);
         for i in 0..self.len() {
             let t = self.t_s[i];
-            while self.t_s[first] < t - window_s {
+            while self.t_s[first] < t - 0.5 * window_s {
                 first += 1;
             }
-            let slope = if i - first >= 1 {
-                least_squares_slope(&self.t_s[first..=i], &self.values[first..=i])
+            while last + 1 < self.len() && self.t_s[last + 1] <= t + 0.5 * window_s {
+                last += 1;
+            }
+            let slope = if last > first {
+                least_squares_slope(&self.t_s[first..=last], &self.values[first..=last])
             } else {
                 0.0
             };
@@ -603,7 +615,7 @@ pub fn choose(series: Vec<Series>) -> Result<ChosenSources, SourceError> {
                 ));
             }
             (
-                altitude.trailing_slope(2.0 * altitude.median_interval_s().max(0.05)),
+                altitude.centred_slope(2.0 * altitude.median_interval_s().max(0.05)),
                 format!("derivative of {}", altitude.field.name()),
             )
         }
@@ -616,8 +628,8 @@ pub fn choose(series: Vec<Series>) -> Result<ChosenSources, SourceError> {
     let (accel, accel_name) = match ucav_accel {
         Some(a) => (a, Field::UcavAccel.name().to_string()),
         None => (
-            climb.trailing_slope(accel_window_s),
-            format!("trailing least-squares slope of {climb_name} over {accel_window_s:.2} s"),
+            climb.centred_slope(accel_window_s),
+            format!("centred least-squares slope of {climb_name} over {accel_window_s:.2} s"),
         ),
     };
     Ok(ChosenSources {
@@ -705,12 +717,11 @@ mod tests {
             "{:?}",
             chosen.report.disagreements
         );
-        // The acceleration is the derivative of the climb: −0.9 sin(0.3 t), lagging by about
-        // half the window.
-        let w = chosen.report.accel_window_s;
+        // The acceleration is the derivative of the climb, −0.9 sin(0.3 t), with no lag (a
+        // centred window).
         let t = 50.0;
         let a = chosen.accel.at(t, 1.0).unwrap();
-        let expected = -0.9 * (0.3 * (t - w / 2.0)).sin();
+        let expected = -0.9 * (0.3 * t).sin();
         assert!((a - expected).abs() < 0.02, "{a} vs {expected}");
     }
 
