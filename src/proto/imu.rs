@@ -6,7 +6,12 @@
 
 use std::collections::VecDeque;
 
-use ucavlink_dialect::ucav::{MavMessage, SYSTEM_TIME_DATA};
+use ucavlink_dialect::MessageData;
+use ucavlink_dialect::ucav::{
+    ALTITUDE_DATA, ATTITUDE_DATA, ATTITUDE_QUATERNION_DATA, GLOBAL_POSITION_INT_DATA,
+    HIGHRES_IMU_DATA, LOCAL_POSITION_NED_DATA, MavMessage, RAW_IMU_DATA, SCALED_IMU_DATA,
+    SCALED_IMU2_DATA, SCALED_IMU3_DATA, SYSTEM_TIME_DATA,
+};
 
 use crate::G0_M_S2;
 use crate::gateway::vehicle_time::REBOOT_BACK_S;
@@ -42,6 +47,55 @@ pub fn usec_to_boot_s(time_usec: u64, unix_minus_boot_s: Option<f64>) -> (f64, S
     match unix_minus_boot_s {
         Some(offset_s) => (t_s - offset_s, SampleClock::Boot),
         None => (t_s, SampleClock::Unix),
+    }
+}
+
+/// Whether [`ImuVerticalAccel::on_message`] reads messages of this id (every IMU, both attitude
+/// forms, SYSTEM_TIME): a caller that decodes only some messages must hand it all of these, or a
+/// vehicle that sends ATTITUDE_QUATERNION instead of ATTITUDE (PX4) gets no measured a_y.
+pub fn is_imu_input(msgid: u32) -> bool {
+    msgid == HIGHRES_IMU_DATA::ID
+        || msgid == SCALED_IMU_DATA::ID
+        || msgid == SCALED_IMU2_DATA::ID
+        || msgid == SCALED_IMU3_DATA::ID
+        || msgid == RAW_IMU_DATA::ID
+        || msgid == ATTITUDE_DATA::ID
+        || msgid == ATTITUDE_QUATERNION_DATA::ID
+        || msgid == SYSTEM_TIME_DATA::ID
+}
+
+/// Whether messages of this id carry a vehicle timestamp [`boot_stamp_s`] reads: what any
+/// telemetry style sends at its full rate (ArduPilot: GLOBAL_POSITION_INT, ATTITUDE; PX4:
+/// LOCAL_POSITION_NED, ATTITUDE_QUATERNION, HIGHRES_IMU, ALTITUDE).
+pub fn is_boot_stamped(msgid: u32) -> bool {
+    (is_imu_input(msgid) && msgid != SYSTEM_TIME_DATA::ID)
+        || msgid == GLOBAL_POSITION_INT_DATA::ID
+        || msgid == LOCAL_POSITION_NED_DATA::ID
+        || msgid == ALTITUDE_DATA::ID
+}
+
+/// The vehicle's time since boot a message is stamped with, s: its time_boot_ms, or its
+/// time_usec when that is a boot stamp. A Unix epoch `time_usec` gives `None`: without the
+/// SYSTEM_TIME offset it is on another clock than time_boot_ms, and mixing the two would read
+/// as a clock leap (docs/design.md, "Vehicle time").
+pub fn boot_stamp_s(msg: &MavMessage) -> Option<f64> {
+    let ms = |t: u32| Some(f64::from(t) * 1e-3);
+    let usec = |t: u64| match usec_to_boot_s(t, None) {
+        (t_s, SampleClock::Boot) => Some(t_s),
+        (_, SampleClock::Unix) => None,
+    };
+    match msg {
+        MavMessage::GLOBAL_POSITION_INT(d) => ms(d.time_boot_ms),
+        MavMessage::LOCAL_POSITION_NED(d) => ms(d.time_boot_ms),
+        MavMessage::ATTITUDE(d) => ms(d.time_boot_ms),
+        MavMessage::ATTITUDE_QUATERNION(d) => ms(d.time_boot_ms),
+        MavMessage::SCALED_IMU(d) => ms(d.time_boot_ms),
+        MavMessage::SCALED_IMU2(d) => ms(d.time_boot_ms),
+        MavMessage::SCALED_IMU3(d) => ms(d.time_boot_ms),
+        MavMessage::HIGHRES_IMU(d) => usec(d.time_usec),
+        MavMessage::RAW_IMU(d) => usec(d.time_usec),
+        MavMessage::ALTITUDE(d) => usec(d.time_usec),
+        _ => None,
     }
 }
 
@@ -582,6 +636,66 @@ mod tests {
         imu.restart();
         assert_eq!(imu.on_message(&highres(1_000_000, level)), None);
         assert_eq!(imu.rejects().no_attitude, 2, "the counts go on");
+    }
+
+    #[test]
+    fn every_telemetry_style_is_stamped_on_the_boot_clock() {
+        use ucavlink_dialect::Message;
+        use ucavlink_dialect::ucav::{
+            ALTITUDE_DATA, GLOBAL_POSITION_INT_DATA, LOCAL_POSITION_NED_DATA, VFR_HUD_DATA,
+        };
+        let q = MavMessage::ATTITUDE_QUATERNION(ATTITUDE_QUATERNION_DATA {
+            time_boot_ms: 12_340,
+            q1: 1.0,
+            ..Default::default()
+        });
+        let lpn = MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+            time_boot_ms: 12_360,
+            ..Default::default()
+        });
+        let altitude = MavMessage::ALTITUDE(ALTITUDE_DATA {
+            time_usec: 12_380_000,
+            ..Default::default()
+        });
+        let gpi = MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA {
+            time_boot_ms: 12_400,
+            ..Default::default()
+        });
+        // PX4 style (no GLOBAL_POSITION_INT, no ATTITUDE) and ArduPilot style alike.
+        for (msg, t_s) in [
+            (q.clone(), 12.34),
+            (lpn, 12.36),
+            (highres(12_370_000, [0.0; 3]), 12.37),
+            (altitude, 12.38),
+            (gpi, 12.4),
+            (attitude(12_410, 0.0, 0.0, 0.0), 12.41),
+        ] {
+            let got = boot_stamp_s(&msg).expect("a boot stamp");
+            assert!((got - t_s).abs() < 1e-9, "{msg:?}: {got}");
+            assert!(is_boot_stamped(msg.message_id()), "{msg:?}");
+        }
+        // A Unix epoch time_usec is another clock: not a boot stamp.
+        let epoch = highres(1_766_000_012_370_000, [0.0; 3]);
+        assert_eq!(boot_stamp_s(&epoch), None);
+        let hud = MavMessage::VFR_HUD(VFR_HUD_DATA::default());
+        assert_eq!(boot_stamp_s(&hud), None);
+        assert!(!is_boot_stamped(hud.message_id()));
+        // What the reader needs is what `is_imu_input` lets through: the quaternion alone
+        // gives the attitude a PX4-style HIGHRES_IMU is rotated with.
+        let mut imu = ImuVerticalAccel::default();
+        assert!(is_imu_input(q.message_id()));
+        imu.on_message(&q);
+        let s = imu.on_message(&highres(12_350_000, [0.0, 0.0, -G - 1.0]));
+        assert!((s.expect("a sample").accel_m_s2 - 1.0).abs() < 1e-6);
+        for id in [
+            SCALED_IMU2_DATA::ID,
+            SCALED_IMU3_DATA::ID,
+            RAW_IMU_DATA::ID,
+            SYSTEM_TIME_DATA::ID,
+        ] {
+            assert!(is_imu_input(id), "{id}");
+        }
+        assert!(!is_imu_input(GLOBAL_POSITION_INT_DATA::ID));
     }
 
     #[test]
