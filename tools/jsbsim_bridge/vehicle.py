@@ -268,10 +268,13 @@ class Vehicle:
             "r_rad_s": f["velocities/r-rad_sec"],
             "alpha_rad": f["aero/alpha-rad"], "beta_rad": f["aero/beta-rad"],
             "qbar_psf": f["aero/qbar-psf"],
-            # Specific force at the pilot's eye point, body axes (FRD), m/s².
-            "specific_force_m_s2": (f["accelerations/a-pilot-x-ft_sec2"] * FT_M,
-                                    f["accelerations/a-pilot-y-ft_sec2"] * FT_M,
-                                    f["accelerations/a-pilot-z-ft_sec2"] * FT_M),
+            # Specific force at the centre of gravity, body axes (FRD), m/s²: where an
+            # autopilot's IMU sits (or what its estimator refers it to). Not the pilot's eye
+            # point: 11 m ahead of the 737's CG it adds l·q̇, an 85 ms lead on the
+            # vertical acceleration in a pitch manoeuvre. N_z is the load factor (up, g).
+            "specific_force_m_s2": (f["accelerations/Nx"] * G0_M_S2,
+                                    f["accelerations/Ny"] * G0_M_S2,
+                                    -f["accelerations/Nz"] * G0_M_S2),
             "elevator_rad": f["fcs/elevator-pos-rad"],
             "throttle": f["fcs/throttle-cmd-norm"],
         }
