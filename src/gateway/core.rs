@@ -20,6 +20,7 @@ use crate::autopilot::{AutopilotConfig, SimAutopilot};
 use crate::estimate::{EstimatorConfig, PredictorKind, VerticalState};
 use crate::link::stats::DelayHistogram;
 use crate::link::{Direction, LinkProfile, PushOutcome, Released};
+use crate::proto::imu;
 use crate::proto::rewrite::{self, VerticalTarget};
 use crate::proto::signing::{Signer, SigningKey, SigningVerifier};
 use crate::proto::{self, Chunk, CrcCheck, Encoder, FrameView};
@@ -449,21 +450,22 @@ impl GatewayCore {
             return;
         };
         let id = frame.msgid();
-        if !(id == ucav::GLOBAL_POSITION_INT_DATA::ID
-            || id == ucav::ATTITUDE_DATA::ID
-            || id == ucav::UCAV_STATE_DATA::ID)
-        {
+        // Every stamped stream, not one style's: a PX4-style vehicle sends neither
+        // GLOBAL_POSITION_INT nor ATTITUDE.
+        if !(imu::is_boot_stamped(id) || id == ucav::UCAV_STATE_DATA::ID) {
             return;
         }
         let time_s = match proto::decode(frame) {
-            Some(MavMessage::GLOBAL_POSITION_INT(d)) => f64::from(d.time_boot_ms) * 1e-3,
-            Some(MavMessage::ATTITUDE(d)) => f64::from(d.time_boot_ms) * 1e-3,
             Some(msg @ MavMessage::UCAV_STATE(_)) => {
                 // The truth channel of an instrumented vehicle: scoring only.
                 self.external_truth = TruthSample::from_message(&msg);
                 return;
             }
-            _ => return,
+            Some(msg) => match imu::boot_stamp_s(&msg) {
+                Some(t_s) => t_s,
+                None => return,
+            },
+            None => return,
         };
         clock.observe(now_s, time_s);
         if frame.compid() == 1 {
@@ -639,10 +641,7 @@ impl GatewayCore {
             CrcCheck::Valid => {}
         }
         let msgid = view.msgid();
-        if msgid == ucav::HIGHRES_IMU_DATA::ID
-            || msgid == ucav::SCALED_IMU_DATA::ID
-            || msgid == ucav::ATTITUDE_DATA::ID
-        {
+        if imu::is_imu_input(msgid) {
             // Sent as it is: the predictor learns from it after the send, before it is next
             // asked (the release of the frames behind it is not held up by its update).
             self.deferred_samples.push(frame.clone());
