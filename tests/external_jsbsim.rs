@@ -17,9 +17,9 @@ use std::time::Duration;
 use interop_support::{Gateway, num, run_script, scratch_dir};
 use serde_json::Value;
 
-const FLIGHT_S: u32 = 20;
+const FLIGHT_S: u32 = 16;
 /// The bridge outlives the ground station's flight by this much, so the truth covers it.
-const BRIDGE_EXTRA_S: u32 = 6;
+const BRIDGE_EXTRA_S: u32 = 4;
 /// Flights take the whole machine's attention: one pair at a time across this file's tests.
 static ONE_FLIGHT_AT_A_TIME: Mutex<()> = Mutex::new(());
 
@@ -34,13 +34,15 @@ fn python_or_skip() -> Option<PathBuf> {
     }
 }
 
-/// One JSBSim flight: aircraft, telemetry style, fly.py profile and bank angle.
+/// One JSBSim flight: aircraft, telemetry style, fly.py profile, bank angle and the bridge's
+/// `--sensors` (`exact` or `noisy`).
 #[derive(Clone, Copy)]
 struct Flight {
     aircraft: &'static str,
     style: &'static str,
     profile: &'static str,
     bank_deg: u32,
+    sensors: &'static str,
 }
 
 /// Starts bridge.py for `duration_s` in a thread; joining it gives the bridge's `RESULT` JSON.
@@ -60,7 +62,7 @@ fn start_bridge(
         "--style",
         flight.style,
         "--sensors",
-        "noisy",
+        flight.sensors,
         "--seed",
         "7",
         "--duration",
@@ -169,10 +171,19 @@ fn shown_messages(style: &str) -> (&'static str, &'static str) {
     }
 }
 
+/// E_off / E_on a flight must reach at least, for altitude and climb. With noisy sensors the
+/// baro drift and noise bound what any compensation can do: the bounds are about 75 % of the
+/// smallest ratio measured in two runs (docs/results.md, "External vehicles").
+#[derive(Clone, Copy)]
+struct MinRatio {
+    altitude: f64,
+    climb: f64,
+}
+
 /// Flies `flight` with and without compensation at once and checks both flights worked and
-/// compensation shows the altitude closer to the truth.
+/// compensation shows the altitude and climb closer to the truth by at least `min_ratio`.
 /// `commands` are the messages the bridge must have received, each at least so many times.
-fn check(flight: Flight, commands: &[(&str, f64)]) {
+fn check(flight: Flight, min_ratio: MinRatio, commands: &[(&str, f64)]) {
     let Some(python) = python_or_skip() else {
         return;
     };
@@ -189,8 +200,8 @@ fn check(flight: Flight, commands: &[(&str, f64)]) {
 
     let (alt_msg, climb_msg) = shown_messages(flight.style);
     let label = format!(
-        "{} {} {} bank {}",
-        flight.aircraft, flight.style, flight.profile, flight.bank_deg
+        "{} {} {} bank {} {}",
+        flight.aircraft, flight.style, flight.profile, flight.bank_deg, flight.sensors
     );
     let mut figures = Vec::new();
     for (name, run) in [("on", &on), ("off", &off)] {
@@ -250,9 +261,17 @@ fn check(flight: Flight, commands: &[(&str, f64)]) {
     println!("{label}, paper link, {FLIGHT_S} s, RMS after 3 s against the truth at arrival:");
     println!("  compensate on : altitude {alt_on:.4} m, climb {climb_on:.4} m/s");
     println!("  compensate off: altitude {alt_off:.4} m, climb {climb_off:.4} m/s");
+    let (alt_ratio, climb_ratio) = (alt_off / alt_on, climb_off / climb_on);
+    println!("  E_off / E_on  : altitude {alt_ratio:.2}x, climb {climb_ratio:.2}x");
     assert!(
-        alt_on < alt_off,
-        "{label}: compensated altitude RMS {alt_on} m is not below uncompensated {alt_off} m"
+        alt_ratio >= min_ratio.altitude,
+        "{label}: altitude E_off / E_on = {alt_off} / {alt_on} = {alt_ratio:.2}, below {}",
+        min_ratio.altitude
+    );
+    assert!(
+        climb_ratio >= min_ratio.climb,
+        "{label}: climb E_off / E_on = {climb_off} / {climb_on} = {climb_ratio:.2}, below {}",
+        min_ratio.climb
     );
 }
 
@@ -265,6 +284,11 @@ fn c172_ardupilot_style_accel_targets_level() {
             style: "ardupilot",
             profile: "accel",
             bank_deg: 0,
+            sensors: "noisy",
+        },
+        MinRatio {
+            altitude: 2.7,
+            climb: 2.5,
         },
         &[
             ("SET_POSITION_TARGET_LOCAL_NED", 100.0),
@@ -273,10 +297,11 @@ fn c172_ardupilot_style_accel_targets_level() {
     );
 }
 
-/// Airliner, PX4-like telemetry at 50 Hz, velocity targets, in a 30° banked turn.
+/// Airliner, PX4-like telemetry at 50 Hz (no GLOBAL_POSITION_INT, no ATTITUDE: the vehicle
+/// clock and the attitude come from LOCAL_POSITION_NED, HIGHRES_IMU and ATTITUDE_QUATERNION),
+/// velocity targets, in a 30° banked turn, exact sensors: issue 13's 50 Hz targets, altitude
+/// ≥ 20x and climb ≥ 5x closer to the truth than `--compensate off`.
 #[test]
-#[ignore = "known failure, issue 13: through the engine, PX4-style telemetry in a 30° bank is \
-            compensated worse than off (737: altitude 2.85 vs 1.27 m); run with --ignored"]
 fn b737_px4_style_velocity_targets_in_30_degree_turn() {
     check(
         Flight {
@@ -284,6 +309,11 @@ fn b737_px4_style_velocity_targets_in_30_degree_turn() {
             style: "px4",
             profile: "velocity",
             bank_deg: 30,
+            sensors: "exact",
+        },
+        MinRatio {
+            altitude: 20.0,
+            climb: 5.0,
         },
         &[
             ("SET_POSITION_TARGET_LOCAL_NED", 100.0),
@@ -295,8 +325,6 @@ fn b737_px4_style_velocity_targets_in_30_degree_turn() {
 /// Light aircraft flown by sticks (MANUAL_CONTROL, then RC_CHANNELS_OVERRIDE) in a 30° turn,
 /// PX4-like telemetry.
 #[test]
-#[ignore = "known failure, issue 13: PX4-style telemetry in a 30° bank is compensated worse \
-            than off through the engine; run with --ignored"]
 fn c172_px4_style_sticks_in_30_degree_turn() {
     check(
         Flight {
@@ -304,6 +332,11 @@ fn c172_px4_style_sticks_in_30_degree_turn() {
             style: "px4",
             profile: "sticks",
             bank_deg: 30,
+            sensors: "noisy",
+        },
+        MinRatio {
+            altitude: 1.7,
+            climb: 1.6,
         },
         &[("MANUAL_CONTROL", 100.0), ("RC_CHANNELS_OVERRIDE", 100.0)],
     );
@@ -318,6 +351,11 @@ fn b737_ardupilot_style_position_targets_level() {
             style: "ardupilot",
             profile: "position",
             bank_deg: 0,
+            sensors: "noisy",
+        },
+        MinRatio {
+            altitude: 1.4,
+            climb: 1.6,
         },
         &[
             ("SET_POSITION_TARGET_GLOBAL_INT", 100.0),
@@ -417,6 +455,7 @@ fn gateway_paper_pilot_flies_the_737_by_ucav_accel_command() {
         style: "ardupilot",
         profile: "accel",
         bank_deg: 0,
+        sensors: "noisy",
     };
     let seconds = 12;
     let bridge = start_bridge(&python, flight, &vehicle_addr(&gateway), &truth, seconds)

@@ -1,0 +1,181 @@
+#!/usr/bin/env python3
+"""The external-vehicle figures: E_off / E_on per aircraft × telemetry style × manoeuvre.
+
+    campaign.py --gateway target/release/ucavlink [--aircraft c172x,737] [--style ardupilot,px4]
+                [--bank 0,30] [--sensors exact,noisy] [--profile velocity] [--duration 20]
+                [--out-json docs/external-vehicles.json] [--out-csv docs/external-vehicles.csv]
+
+Each case flies the bridge through gateways on the paper link with `--compensate on` and
+`--compensate off` at the same time (and, with noisy sensors, one more on `--link zero
+--compensate off`: E0, what the same telemetry shows through a perfect link), each pair with
+its own bridge, same aircraft, seed and ground-station profile. Scores are fly.py's: RMS of the
+shown altitude and climb against the bridge's truth at arrival, after 3 s; ArduPilot style:
+GLOBAL_POSITION_INT, PX4 style: ALTITUDE (altitude) and LOCAL_POSITION_NED (climb).
+"""
+import argparse
+import csv
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.join(HERE, "..", "interop"))
+import ucav_common as uc  # noqa: E402
+
+SHOWN = {"ardupilot": ("GLOBAL_POSITION_INT", "GLOBAL_POSITION_INT"),
+         "px4": ("ALTITUDE", "LOCAL_POSITION_NED")}
+# The bridge outlives the ground station's flight so the truth covers every arrival.
+BRIDGE_EXTRA_S = 6
+
+
+def result_of(stdout):
+    for line in reversed(stdout.splitlines()):
+        if line.startswith("RESULT "):
+            return json.loads(line[len("RESULT "):])
+    return None
+
+
+def one_flight(args, case, link, compensate, workdir):
+    """One gateway + bridge + fly.py; returns (altitude RMS m, climb RMS m/s) as shown."""
+    aircraft, style, bank, sensors = case
+    tag = f"{aircraft}-{style}-{bank}-{sensors}-{link}-{compensate}"
+    d = os.path.join(workdir, tag)
+    os.makedirs(d, exist_ok=True)
+    ready = os.path.join(d, "ready.json")
+    gateway_s = args.duration + BRIDGE_EXTRA_S + 20
+    gw = subprocess.Popen(
+        [args.gateway, "gateway", "--vehicle", "udpin:127.0.0.1:0", "--gcs", "udpin:127.0.0.1:0",
+         "--link", link, "--compensate", compensate, "--duration", str(gateway_s),
+         "--ready-file", ready], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 30
+        info = None
+        while time.monotonic() < deadline and info is None:
+            try:
+                with open(ready) as f:
+                    info = json.load(f)
+            except (OSError, ValueError):
+                time.sleep(0.05)
+        if info is None:
+            raise RuntimeError(f"{tag}: the gateway wrote no ready file")
+        truth = os.path.join(d, "truth.csv")
+        py = sys.executable
+        bridge = subprocess.Popen(
+            [py, os.path.join(HERE, "bridge.py"), "--connect",
+             f"udpout:{info['vehicle']['local']}", "--aircraft", aircraft, "--style", style,
+             "--sensors", sensors, "--seed", str(args.seed),
+             "--duration", str(args.duration + BRIDGE_EXTRA_S), "--truth", truth],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        fly = subprocess.run(
+            [py, os.path.join(HERE, "fly.py"), "--connect", f"udpout:{info['gcs'][0]['local']}",
+             "--truth", truth, "--profile", args.profile, "--bank", str(bank),
+             "--duration", str(args.duration)],
+            capture_output=True, text=True, timeout=args.duration + 90)
+        bridge.wait(timeout=60)
+    finally:
+        gw.terminate()
+        gw.wait(timeout=30)
+    r = result_of(fly.stdout)
+    if not r or not r.get("ok"):
+        raise RuntimeError(f"{tag}: fly.py failed: {fly.stderr[-500:]}")
+    alt_msg, climb_msg = SHOWN[style]
+    s = r["scores"]
+    return s[alt_msg]["altitude_rms_m"], s[climb_msg]["climb_rms_m_s"]
+
+
+def run_case(args, case, workdir):
+    runs = {"on": ("paper", "on"), "off": ("paper", "off")}
+    if case[3] == "noisy":
+        runs["zero"] = ("zero", "off")
+    out, errors = {}, []
+
+    def go(name, link, compensate):
+        try:
+            out[name] = one_flight(args, case, link, compensate, workdir)
+        except Exception as e:  # noqa: BLE001 - reported per case, the campaign goes on
+            errors.append(str(e))
+
+    threads = [threading.Thread(target=go, args=(n, *lc)) for n, lc in runs.items()]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    aircraft, style, bank, sensors = case
+    row = {"aircraft": aircraft, "style": style, "bank_deg": bank, "sensors": sensors,
+           "profile": args.profile, "error": "; ".join(errors) or None}
+    for name in runs:
+        alt, climb = out.get(name, (None, None))
+        row[f"altitude_rms_{name}_m"] = alt
+        row[f"climb_rms_{name}_m_s"] = climb
+    for q in ("altitude", "climb"):
+        unit = "m" if q == "altitude" else "m_s"
+        on, off = row[f"{q}_rms_on_{unit}"], row[f"{q}_rms_off_{unit}"]
+        row[f"{q}_ratio_off_on"] = off / on if on and off else None
+        zero = row.get(f"{q}_rms_zero_{unit}")
+        # Share of what the delay adds that compensation removes: (E_off − E_on) / (E_off − E0).
+        row[f"{q}_delay_error_removed"] = (off - on) / (off - zero) \
+            if zero is not None and on is not None and off is not None and off > zero else None
+    return row
+
+
+def command_line(args):
+    """The command that regenerates the figures, with the binary as the repository builds it
+    (not this machine's path)."""
+    parts = ["tools/jsbsim_bridge/campaign.py", "--gateway", "target/release/ucavlink"]
+    for key in ("aircraft", "style", "bank", "sensors", "profile", "duration", "seed",
+                "out_json", "out_csv"):
+        value = getattr(args, key)
+        if value is not None:
+            parts += ["--" + key.replace("_", "-"), str(value)]
+    return " ".join(parts)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--gateway", required=True, help="the ucavlink binary")
+    ap.add_argument("--aircraft", default="c172x,737")
+    ap.add_argument("--style", default="ardupilot,px4")
+    ap.add_argument("--bank", default="0,30")
+    ap.add_argument("--sensors", default="exact,noisy")
+    ap.add_argument("--profile", default="velocity",
+                    choices=["accel", "velocity", "position", "sticks"])
+    ap.add_argument("--duration", type=int, default=20)
+    ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--out-json")
+    ap.add_argument("--out-csv")
+    args = ap.parse_args()
+    uc.load_dialect()  # fails early, with the reason, when the dialect is missing
+
+    cases = [(a, s, int(b), n) for a in args.aircraft.split(",") for s in args.style.split(",")
+             for b in args.bank.split(",") for n in args.sensors.split(",")]
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="ucavlink-campaign-") as workdir:
+        for case in cases:
+            row = run_case(args, case, workdir)
+            rows.append(row)
+            uc.log(f"{case}: altitude {row['altitude_ratio_off_on']}x, "
+                   f"climb {row['climb_ratio_off_on']}x {row['error'] or ''}")
+    meta = {"link": "paper", "profile": args.profile, "duration_s": args.duration,
+            "seed": args.seed, "scored_after_s": 3.0,
+            "command": command_line(args)}
+    if args.out_json:
+        with open(args.out_json, "w") as f:
+            json.dump({"meta": meta, "rows": rows}, f, indent=1)
+            f.write("\n")
+    if args.out_csv:
+        keys = sorted({k for r in rows for k in r}, key=lambda k: list(rows[0]).index(k)
+                      if k in rows[0] else len(rows[0]))
+        with open(args.out_csv, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=keys)
+            w.writeheader()
+            for r in rows:
+                w.writerow({k: (f"{v:.4g}" if isinstance(v, float) else v) for k, v in r.items()})
+    uc.result({"meta": meta, "rows": rows})
+
+
+if __name__ == "__main__":
+    main()
