@@ -270,7 +270,7 @@ class Vehicle:
             "qbar_psf": f["aero/qbar-psf"],
             # Specific force at the centre of gravity, body axes (FRD), m/s²: where an
             # autopilot's IMU sits (or what its estimator refers it to). Not the pilot's eye
-            # point: 11 m ahead of the 737's CG it adds l·q̇, an 85 ms lead on the
+            # point: 14 m ahead of the 737's CG it adds l·q̇, a 90 ms lead on the
             # vertical acceleration in a pitch manoeuvre. N_z is the load factor (up, g).
             "specific_force_m_s2": (f["accelerations/Nx"] * G0_M_S2,
                                     f["accelerations/Ny"] * G0_M_S2,
