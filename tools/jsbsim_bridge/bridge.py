@@ -27,7 +27,9 @@ import ucav_common as uc  # noqa: E402
 from vehicle import AIRCRAFT, G0_M_S2, STICK_BANK_MAX_DEG, Sensors, Vehicle  # noqa: E402
 
 MAV_TYPE_FIXED_WING = 1
-MAV_AUTOPILOT_GENERIC = 0
+# Each style announces the autopilot it imitates, in the mode a ground station's targets are
+# flown in: ArduPlane GUIDED (custom mode 15), PX4 OFFBOARD (main mode 6 in byte 2).
+AUTOPILOT_AND_MODE = {"ardupilot": (3, 15), "px4": (12, 6 << 16)}  # MAV_AUTOPILOT_ARDUPILOTMEGA, _PX4
 MAV_MODE_FLAG_CUSTOM_GUIDED_STABILIZE_SAFETY = 0x01 | 0x08 | 0x10 | 0x80  # armed, guided, stab.
 MAV_STATE_ACTIVE = 4
 MAV_CMD_DO_CHANGE_SPEED = 178
@@ -158,8 +160,10 @@ class Bridge:
 
     # --- telemetry --------------------------------------------------------------------------
     def send_heartbeat(self, t_s):
-        self.mav.heartbeat_send(MAV_TYPE_FIXED_WING, MAV_AUTOPILOT_GENERIC,
-                                MAV_MODE_FLAG_CUSTOM_GUIDED_STABILIZE_SAFETY, 0, MAV_STATE_ACTIVE)
+        autopilot, custom_mode = AUTOPILOT_AND_MODE[self.args.style]
+        self.mav.heartbeat_send(MAV_TYPE_FIXED_WING, autopilot,
+                                MAV_MODE_FLAG_CUSTOM_GUIDED_STABILIZE_SAFETY, custom_mode,
+                                MAV_STATE_ACTIVE)
         self.mav.system_time_send(int(time.time() * 1e6), self.boot_ms(t_s))
 
     def send_truth(self, s):
