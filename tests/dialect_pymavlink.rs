@@ -61,6 +61,10 @@ fn messages() -> Vec<ucav::MavMessage> {
             uplink_queue: 5,
             downlink_queue: 600,
             stale: 1,
+            delay_source: ucav::UcavDelaySource::UCAV_DELAY_SOURCE_TIMESYNC,
+            est_downlink_delay_s: 0.3125,
+            est_uplink_delay_s: 0.0625,
+            delay_error_s: 0.015625,
         }),
         ucav::MavMessage::UCAV_ACCEL_COMMAND(ucav::UCAV_ACCEL_COMMAND_DATA {
             time_usec: 99,
@@ -133,6 +137,10 @@ fn fields(msg: &ucav::MavMessage) -> (&'static str, Fields) {
                 ("uplink_queue", d.uplink_queue as f64),
                 ("downlink_queue", d.downlink_queue as f64),
                 ("stale", d.stale as f64),
+                ("delay_source", d.delay_source as u8 as f64),
+                ("est_downlink_delay_s", d.est_downlink_delay_s as f64),
+                ("est_uplink_delay_s", d.est_uplink_delay_s as f64),
+                ("delay_error_s", d.delay_error_s as f64),
             ]),
         ),
         M::UCAV_ACCEL_COMMAND(d) => (

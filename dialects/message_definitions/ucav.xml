@@ -22,6 +22,14 @@
       <entry value="1" name="UCAV_PREDICTION_FLAGS_STALE"><description>No fresh telemetry within the horizon: the prediction is held, not extrapolated.</description></entry>
       <entry value="2" name="UCAV_PREDICTION_FLAGS_FALLBACK"><description>The learned model is not trusted yet; a baseline is shown.</description></entry>
     </enum>
+    <enum name="UCAV_DELAY_SOURCE">
+      <description>How the gateway knows the age of the vehicle's samples (docs/design.md, "Vehicle time").</description>
+      <entry value="0" name="UCAV_DELAY_SOURCE_UNKNOWN"><description>No estimate yet (or a sender without these fields).</description></entry>
+      <entry value="1" name="UCAV_DELAY_SOURCE_INJECTED"><description>The gateway injects the delay itself: each sample's age is known exactly.</description></entry>
+      <entry value="2" name="UCAV_DELAY_SOURCE_SYSTEM_TIME"><description>The vehicle's Unix time (SYSTEM_TIME) against the gateway's synchronised Unix clock.</description></entry>
+      <entry value="3" name="UCAV_DELAY_SOURCE_TIMESYNC"><description>Clock offset from TIMESYNC exchanges; the unknown asymmetry of the round trip bounded by RTT/2.</description></entry>
+      <entry value="4" name="UCAV_DELAY_SOURCE_MIN_FILTER"><description>Minimum of arrival minus vehicle time: delays read low by the link's minimum delay.</description></entry>
+    </enum>
   </enums>
   <messages>
     <message id="43000" name="UCAV_STATE">
@@ -65,6 +73,11 @@
       <field type="uint16_t" name="uplink_queue">Frames waiting in the uplink delay queue.</field>
       <field type="uint16_t" name="downlink_queue">Frames waiting in the downlink delay queue.</field>
       <field type="uint8_t" name="stale">1 when the vehicle has been silent longer than the prediction horizon.</field>
+      <extensions/>
+      <field type="uint8_t" name="delay_source" enum="UCAV_DELAY_SOURCE">How the sample ages the compensation uses are known.</field>
+      <field type="float" name="est_downlink_delay_s" units="s">Age of the newest vehicle sample on arrival at the gateway, by that source (NaN: unknown).</field>
+      <field type="float" name="est_uplink_delay_s" units="s">Ground-to-vehicle delay of the newest TIMESYNC request (NaN: unknown).</field>
+      <field type="float" name="delay_error_s" units="s">Bound on the error of the two estimates (MIN_FILTER: they may also read low by the link's unseen minimum delay).</field>
     </message>
     <message id="43003" name="UCAV_ACCEL_COMMAND">
       <description>Pilot's vertical acceleration command a_yc, sent by a ground station.</description>

@@ -31,10 +31,13 @@ use super::compensate::{Compensator, command_of};
 use super::endpoint::UdpEndpoint;
 use super::pilot::{Pilot, PilotPlan, next_tick};
 use super::samples::{Sample, SampleAssembler, SampleSourceReport};
-use super::stats::{DirectionCounters, DirectionReport, GatewayReport, GroundCounters};
+use super::stats::{
+    DirectionCounters, DirectionReport, GatewayReport, GroundCounters, SampleAgeReport,
+};
 use super::truth::{SCORE_FROM_S, ShownErrorAcc, TruthSample};
-use super::vehicle_time::VehicleClock;
+use super::vehicle_time::{DelaySource, ExternalClock};
 pub use super::vehicles::{builtin_member, builtin_vehicle, formation_boot_offset_s};
+use crate::proto::timesync::{ClockMethod, LinkClockConfig};
 
 /// The gateway's own MAVLink component (MAV_COMP_ID_UDP_BRIDGE).
 pub const GATEWAY_COMPID: u8 = 240;
@@ -100,6 +103,10 @@ pub struct CoreOptions {
     /// Log ground stations joining, moving and expiring (a formation logs them once, from
     /// its first vehicle).
     pub log_ground_stations: bool,
+    /// How far the gateway's Unix clock may be from true time, s, when it is synchronised (NTP,
+    /// GPS): then an external vehicle's SYSTEM_TIME measures sample ages directly. `None`: not
+    /// trusted, TIMESYNC is used (docs/design.md, "Vehicle time").
+    pub ground_unix_error_s: Option<f64>,
 }
 
 impl CoreOptions {
@@ -125,6 +132,7 @@ impl CoreOptions {
             client_rate_fps: None,
             stale_horizon_s: None,
             log_ground_stations: true,
+            ground_unix_error_s: None,
         }
     }
 }
@@ -140,14 +148,17 @@ enum Origin {
     Vehicle,
     /// The built-in vehicle (signed with the gateway's key, when it has one).
     Builtin,
+    /// The gateway itself (its TIMESYNC requests).
+    Gateway,
 }
 
 enum Vehicle {
     Builtin(Box<SimAutopilot>),
     External {
         addr: Option<SocketAddr>,
-        /// Vehicle clock − gateway clock, estimated from timestamps at ingress.
-        clock: VehicleClock,
+        /// Vehicle clock − gateway clock: fitted at ingress, or estimated from the vehicle's
+        /// clocks when the gateway injects no delay.
+        clock: Box<ExternalClock>,
     },
 }
 
@@ -240,13 +251,20 @@ impl GatewayCore {
                 let sysid = ap.config().sysid;
                 (Vehicle::Builtin(ap), sysid)
             }
-            VehicleSetup::External { fixed } => (
-                Vehicle::External {
-                    addr: fixed,
-                    clock: VehicleClock::default(),
-                },
-                1,
-            ),
+            VehicleSetup::External { fixed } => {
+                // No emulated delay: whatever delay there is lies in front of the gateway.
+                let estimate = options.link.max_round_trip_s() <= 0.0;
+                let config = LinkClockConfig {
+                    unix_clock_error_s: options.ground_unix_error_s,
+                    // A minute of exchanges and stamps: on a link whose delay varies, the
+                    // fastest of them bound the offset narrowly; drift is allowed for.
+                    timesync_window: 60,
+                    min_filter_window_s: 60.0,
+                    ..LinkClockConfig::default()
+                };
+                let clock = Box::new(ExternalClock::new(estimate, config));
+                (Vehicle::External { addr: fixed, clock }, 1)
+            }
         };
         let period = |hz: f64| if hz > 0.0 { 1.0 / hz } else { f64::INFINITY };
         let stats_period_s = if options.stats_log_interval_s > 0.0 {
@@ -449,24 +467,23 @@ impl GatewayCore {
             return;
         };
         let id = frame.msgid();
-        if !(id == ucav::GLOBAL_POSITION_INT_DATA::ID
-            || id == ucav::ATTITUDE_DATA::ID
-            || id == ucav::UCAV_STATE_DATA::ID)
-        {
+        if !(clock.reads(id) || id == ucav::UCAV_STATE_DATA::ID) {
             return;
         }
-        let time_s = match proto::decode(frame) {
-            Some(MavMessage::GLOBAL_POSITION_INT(d)) => f64::from(d.time_boot_ms) * 1e-3,
-            Some(MavMessage::ATTITUDE(d)) => f64::from(d.time_boot_ms) * 1e-3,
-            Some(msg @ MavMessage::UCAV_STATE(_)) => {
-                // The truth channel of an instrumented vehicle: scoring only.
-                self.external_truth = TruthSample::from_message(&msg);
-                return;
-            }
-            _ => return,
+        let Some(msg) = proto::decode(frame) else {
+            return;
         };
-        clock.observe(now_s, time_s);
-        if frame.compid() == 1 {
+        if let MavMessage::UCAV_STATE(_) = msg {
+            // The truth channel of an instrumented vehicle: scoring only.
+            self.external_truth = TruthSample::from_message(&msg);
+            return;
+        }
+        clock.observe(now_s, self.unix_time_at_zero_s + now_s, &msg);
+        let position = matches!(
+            msg,
+            MavMessage::GLOBAL_POSITION_INT(_) | MavMessage::ATTITUDE(_)
+        );
+        if position && frame.compid() == 1 {
             self.vehicle_sysid = frame.sysid();
             self.gateway_encoder.sysid = frame.sysid();
         }
@@ -481,6 +498,7 @@ impl GatewayCore {
         self.release_due(now_s);
         self.run_builtin_vehicle(now_s);
         self.run_pilot(now_s);
+        self.send_timesync(now_s);
         self.release_due(now_s);
         self.apply_deferred_samples();
         if now_s >= self.next_prediction_s {
@@ -572,6 +590,35 @@ impl GatewayCore {
         }
     }
 
+    /// A TIMESYNC request up the link when one is due, answered as ArduPilot and PX4 do
+    /// (tc1 = their clock, ts1 echoed), once the vehicle's address is known.
+    fn send_timesync(&mut self, now_s: f64) {
+        let Vehicle::External {
+            addr: Some(_),
+            clock,
+        } = &mut self.vehicle
+        else {
+            return;
+        };
+        let Some(mut request) = clock.poll_request(now_s) else {
+            return;
+        };
+        if let MavMessage::TIMESYNC(d) = &mut request {
+            d.target_system = self.vehicle_sysid;
+        }
+        let frame = self.encode_gateway_message(now_s, &request);
+        self.push_uplink(now_s, frame, Origin::Gateway);
+    }
+
+    /// How long an uplink frame takes beyond the gateway's own link (0 when it injects the
+    /// delay), s.
+    fn uplink_beyond_s(&self) -> f64 {
+        match &self.vehicle {
+            Vehicle::External { clock, .. } => clock.uplink_beyond_s(),
+            Vehicle::Builtin(_) => 0.0,
+        }
+    }
+
     fn release_uplink(&mut self, now_s: f64) {
         let Some(released) = self.uplink.pop_due(now_s) else {
             return;
@@ -586,8 +633,9 @@ impl GatewayCore {
             && let Some(u) = proto::decode(&view)
                 .and_then(|m| command_of(&m, self.vehicle_sysid, self.manual_accel_max_m_s2))
         {
-            // The vehicle starts using the command now: the gateway knows the uplink delay.
-            let t = self.vehicle_time_s(requested_release_s);
+            // The vehicle starts using the command when it arrives: now, or after the radio's
+            // uplink delay the TIMESYNC exchange measured.
+            let t = self.vehicle_time_s(requested_release_s) + self.uplink_beyond_s();
             self.apply_deferred_samples();
             self.compensator.on_command(t, u);
         }
@@ -815,6 +863,7 @@ impl GatewayCore {
             .compensator
             .newest()
             .is_none_or(|n| self.vehicle_time_s(now_s) - n.time_s > horizon_s);
+        let age = self.sample_age_report(now_s);
         let msg = MavMessage::UCAV_LINK_STATUS(ucav::UCAV_LINK_STATUS_DATA {
             time_usec: (now_s.max(0.0) * 1e6) as u64,
             uplink_delay_s: self.uplink.current_delay_s(now_s) as f32,
@@ -829,6 +878,10 @@ impl GatewayCore {
             uplink_queue: self.uplink.queue_len().min(u16::MAX as usize) as u16,
             downlink_queue: self.downlink.queue_len().min(u16::MAX as usize) as u16,
             stale: u8::from(stale),
+            delay_source: age.source.to_dialect(),
+            est_downlink_delay_s: age.downlink_delay_s.unwrap_or(f64::NAN) as f32,
+            est_uplink_delay_s: age.uplink_delay_s.unwrap_or(f64::NAN) as f32,
+            delay_error_s: age.error_bound_s.unwrap_or(f64::NAN) as f32,
         });
         let bytes = self.encode_gateway_message(now_s, &msg);
         self.link_status_emitted += 1;
@@ -901,6 +954,7 @@ impl GatewayCore {
             self.uplink.next_release_s(),
             self.downlink.next_release_s(),
             self.pilot.as_ref().map(Pilot::next_s),
+            self.timesync_due_s(),
             Some(self.next_prediction_s),
             Some(self.next_link_status_s),
             Some(self.next_stats_log_s),
@@ -910,6 +964,17 @@ impl GatewayCore {
         .flatten()
         .filter(|t| t.is_finite())
         .min_by(f64::total_cmp)
+    }
+
+    /// When the next TIMESYNC request is due, once there is a vehicle to send it to.
+    fn timesync_due_s(&self) -> Option<f64> {
+        match &self.vehicle {
+            Vehicle::External {
+                addr: Some(_),
+                clock,
+            } => clock.poll_timeout().map(|t| t.max(self.now_s)),
+            _ => None,
+        }
     }
 
     /// When the next frame is due out of either link direction (gateway clock).
@@ -994,6 +1059,38 @@ impl GatewayCore {
         self.compensator.restarts()
     }
 
+    /// How sample ages are known, and the delays (injected or estimated) now.
+    pub fn sample_age_report(&self, now_s: f64) -> SampleAgeReport {
+        let (source, estimate, requests) = match &self.vehicle {
+            Vehicle::Builtin(_) => (DelaySource::Injected, None, 0),
+            Vehicle::External { clock, .. } => {
+                (clock.source(), clock.estimate(), clock.requests_sent())
+            }
+        };
+        let (downlink_delay_s, uplink_delay_s, error_bound_s) = match (source, estimate) {
+            (DelaySource::Injected, _) => (
+                Some(self.downlink.current_delay_s(now_s)),
+                Some(self.uplink.current_delay_s(now_s)),
+                Some(0.0),
+            ),
+            (_, Some(e)) => (
+                Some(e.downlink_delay_s),
+                e.uplink_delay_s,
+                Some(e.error_bound_s),
+            ),
+            (_, None) => (None, None, None),
+        };
+        SampleAgeReport {
+            source,
+            downlink_delay_s,
+            uplink_delay_s,
+            error_bound_s,
+            reads_low_by_minimum_delay: estimate
+                .is_some_and(|e| e.method == ClockMethod::MinFilter),
+            timesync_requests_sent: requests,
+        }
+    }
+
     /// The statistics so far; `release_error` is the shell's to fill.
     pub fn report(&self) -> GatewayReport {
         let direction = |c: &DirectionCounters, d: &Direction<Origin>| {
@@ -1034,6 +1131,7 @@ impl GatewayCore {
             link_status_emitted: self.link_status_emitted,
             pilot_commands_sent: self.pilot.as_ref().map_or(0, Pilot::commands_sent),
             shown_error: self.shown.report(),
+            sample_age: self.sample_age_report(self.now_s),
             ground: GroundCounters {
                 vehicle_tap_overflowed: self.vehicle_tap.as_ref().map_or(0, |t| t.overflowed),
                 ..self.ground

@@ -3,6 +3,7 @@
 
 use serde::Serialize;
 
+use super::vehicle_time::DelaySource;
 use crate::link::stats::{DelayHistogram, DelaySummary};
 
 /// What the gateway counted on one direction (uplink GCS → vehicle, downlink vehicle → GCS).
@@ -83,6 +84,8 @@ pub struct GatewayReport {
     /// RMS of (shown − true) altitude and climb over the run, when the truth is known (the
     /// built-in vehicle): the figure compensation is judged by.
     pub shown_error: Option<ShownError>,
+    /// How the compensation knows each sample's age, and the delays it estimates.
+    pub sample_age: SampleAgeReport,
     /// Frames that crossed the ground-station side: what the ground tlog holds.
     pub ground: GroundCounters,
     /// Ground-station frames addressed to a system no vehicle here has (dropped).
@@ -90,6 +93,22 @@ pub struct GatewayReport {
     /// With several vehicles (`--count`), each one's own figures; the fields above are totals.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub vehicles: Vec<VehicleReport>,
+}
+
+/// How sample ages are known (docs/design.md, "Vehicle time"): injected by the gateway
+/// (exact), or estimated from the vehicle's clocks in front of a link the gateway does not
+/// emulate. The delays are the newest: the newest sample's age on arrival, the newest TIMESYNC
+/// request's trip to the vehicle.
+#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
+pub struct SampleAgeReport {
+    pub source: DelaySource,
+    pub downlink_delay_s: Option<f64>,
+    pub uplink_delay_s: Option<f64>,
+    /// Bound on the error of both delays, s.
+    pub error_bound_s: Option<f64>,
+    /// `min-filter`: the delays read low by the link's minimum delay, which it cannot see.
+    pub reads_low_by_minimum_delay: bool,
+    pub timesync_requests_sent: u64,
 }
 
 /// One vehicle of a formation.

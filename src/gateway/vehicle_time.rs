@@ -7,6 +7,15 @@
 //! consecutive stamps agree on the new base. The clock estimate, the sample gate and the
 //! compensator all ask it, each with its own instance at its own point of the path.
 
+use serde::Serialize;
+use ucavlink_dialect::MessageData as _;
+use ucavlink_dialect::ucav::{
+    ATTITUDE_DATA, GLOBAL_POSITION_INT_DATA, MavMessage, SYSTEM_TIME_DATA, TIMESYNC_DATA,
+    UcavDelaySource,
+};
+
+use crate::proto::timesync::{ClockEstimate, ClockMethod, LinkClock, LinkClockConfig};
+
 /// A vehicle clock going back by more than this is a reboot, s.
 pub const REBOOT_BACK_S: f64 = 1.0;
 /// How far the vehicle's clock may run ahead of the gateway's between two stamps, s.
@@ -123,6 +132,135 @@ impl VehicleClock {
 
     pub fn offset_s(&self) -> Option<f64> {
         self.offset_s
+    }
+}
+
+/// How the compensation knows each sample's age (docs/design.md, "Vehicle time").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DelaySource {
+    /// An external vehicle not heard from yet.
+    Unknown,
+    /// The gateway injects the delay itself: it knows each sample's age exactly.
+    Injected,
+    /// Estimated from the vehicle's clocks by [`LinkClock`].
+    SystemTime,
+    Timesync,
+    MinFilter,
+}
+
+impl From<ClockMethod> for DelaySource {
+    fn from(method: ClockMethod) -> Self {
+        match method {
+            ClockMethod::SystemTime => DelaySource::SystemTime,
+            ClockMethod::Timesync => DelaySource::Timesync,
+            ClockMethod::MinFilter => DelaySource::MinFilter,
+        }
+    }
+}
+
+impl DelaySource {
+    /// Its UCAV_DELAY_SOURCE value in UCAV_LINK_STATUS.
+    pub fn to_dialect(self) -> UcavDelaySource {
+        match self {
+            DelaySource::Unknown => UcavDelaySource::UCAV_DELAY_SOURCE_UNKNOWN,
+            DelaySource::Injected => UcavDelaySource::UCAV_DELAY_SOURCE_INJECTED,
+            DelaySource::SystemTime => UcavDelaySource::UCAV_DELAY_SOURCE_SYSTEM_TIME,
+            DelaySource::Timesync => UcavDelaySource::UCAV_DELAY_SOURCE_TIMESYNC,
+            DelaySource::MinFilter => UcavDelaySource::UCAV_DELAY_SOURCE_MIN_FILTER,
+        }
+    }
+}
+
+/// An external vehicle's clock as the compensation uses it. When the gateway injects the
+/// delay, the offset fitted at ingress ([`VehicleClock`]) is exact up to the (unseen) delay in
+/// front of the gateway, which is taken as none. When it does not (`--link zero` in front of a
+/// real radio), the delay is all in front of it, so a [`LinkClock`] estimates it from the
+/// vehicle's own clocks: SYSTEM_TIME, TIMESYNC exchanges, or a minimum filter.
+#[derive(Debug, Clone)]
+pub struct ExternalClock {
+    fitted: VehicleClock,
+    link: Option<LinkClock>,
+    requests_sent: u64,
+}
+
+impl ExternalClock {
+    /// `estimate`: the gateway injects no delay, so the link's delay must be estimated.
+    pub fn new(estimate: bool, config: LinkClockConfig) -> Self {
+        Self {
+            fitted: VehicleClock::default(),
+            link: estimate.then(|| LinkClock::new(config)),
+            requests_sent: 0,
+        }
+    }
+
+    /// Whether `msgid` carries something the clock reads (decode only these).
+    pub fn reads(&self, msgid: u32) -> bool {
+        msgid == GLOBAL_POSITION_INT_DATA::ID
+            || msgid == ATTITUDE_DATA::ID
+            || (self.link.is_some()
+                && (msgid == SYSTEM_TIME_DATA::ID || msgid == TIMESYNC_DATA::ID))
+    }
+
+    /// A vehicle message as it reached the gateway, at `now_s` (monotonic) and `unix_s` (the
+    /// gateway's Unix clock then).
+    pub fn observe(&mut self, now_s: f64, unix_s: f64, msg: &MavMessage) {
+        match msg {
+            MavMessage::GLOBAL_POSITION_INT(d) => {
+                self.fitted.observe(now_s, f64::from(d.time_boot_ms) * 1e-3)
+            }
+            MavMessage::ATTITUDE(d) => self.fitted.observe(now_s, f64::from(d.time_boot_ms) * 1e-3),
+            _ => {}
+        }
+        if let Some(link) = self.link.as_mut() {
+            link.on_message(now_s, unix_s, msg);
+        }
+    }
+
+    /// A TIMESYNC request to send up the link, when one is due.
+    pub fn poll_request(&mut self, now_s: f64) -> Option<MavMessage> {
+        let request = self.link.as_mut()?.poll_request(now_s);
+        self.requests_sent += u64::from(request.is_some());
+        request
+    }
+
+    /// When the next TIMESYNC request is due (the first at once); None: none is ever sent.
+    pub fn poll_timeout(&self) -> Option<f64> {
+        let link = self.link.as_ref()?;
+        Some(link.poll_timeout().unwrap_or(f64::NEG_INFINITY))
+    }
+
+    /// The clock estimate in use, when delays are estimated and one is known.
+    pub fn estimate(&self) -> Option<ClockEstimate> {
+        self.link.as_ref()?.estimate()
+    }
+
+    /// Vehicle clock − gateway clock, s.
+    pub fn offset_s(&self) -> Option<f64> {
+        self.estimate()
+            .map(|e| e.vehicle_minus_ground_s)
+            .or(self.fitted.offset_s())
+    }
+
+    /// How long a command takes to reach the vehicle beyond the gateway's own link, s: the
+    /// newest TIMESYNC request's, when delays are estimated (0 when injected or unknown).
+    pub fn uplink_beyond_s(&self) -> f64 {
+        self.estimate()
+            .and_then(|e| e.uplink_delay_s)
+            .unwrap_or(0.0)
+            .max(0.0)
+    }
+
+    pub fn source(&self) -> DelaySource {
+        match (&self.link, self.estimate()) {
+            (None, _) => DelaySource::Injected,
+            (Some(_), Some(e)) => e.method.into(),
+            (Some(_), None) => DelaySource::Unknown,
+        }
+    }
+
+    pub fn requests_sent(&self) -> u64 {
+        self.requests_sent
     }
 }
 

@@ -113,7 +113,8 @@ pub struct LinkClock {
     next_request_s: Option<f64>,
     outstanding: VecDeque<i64>,
     exchanges: VecDeque<Exchange>,
-    /// (arrival, arrival − vehicle time), increasing values: the front is the window minimum.
+    /// (arrival, arrival − vehicle time − max_drift · arrival), increasing values: the front
+    /// is the stamp that bounds the offset from below most tightly (see `stamps_lower_s`).
     min_window: VecDeque<(f64, f64)>,
     unix_minus_boot_s: Option<f64>,
     /// Ground Unix − ground monotonic at the last message, s.
@@ -202,7 +203,9 @@ impl LinkClock {
         if self.newest.is_none_or(|n| vehicle_s >= n.vehicle_s) {
             self.newest = Some(stamp);
         }
-        self.push_min(ground_now_s, ground_now_s - vehicle_s);
+        // Keyed so that the drift allowance since arrival ages every stamp alike.
+        let key_s = ground_now_s - vehicle_s - self.config.max_drift * ground_now_s;
+        self.push_min(ground_now_s, key_s);
         if let MavMessage::TIMESYNC(d) = msg {
             self.on_reply(ground_now_s, d);
         }
@@ -294,19 +297,54 @@ impl LinkClock {
             let bound_s = err_s + 1e-3 + drift * (self.last_now_s - at_s);
             return Some((ClockMethod::SystemTime, gumn - umb, bound_s));
         }
-        if let Some(best) = self
-            .exchanges
-            .iter()
-            .min_by(|a, b| a.round_trip_s().total_cmp(&b.round_trip_s()))
-        {
-            // The vehicle stamped tc1 somewhere between sending and receiving.
+        let lower_from_stamps_s = self.stamps_lower_s();
+        if let Some((lower_s, upper_s)) = self.exchange_bounds_s() {
+            // Every downlink stamp bounds the offset from below too (nothing arrives before it
+            // is sent): the fastest one in the window narrows a link whose two legs differ
+            // (docs/design.md, "Vehicle time").
+            let lower_s = lower_from_stamps_s.map_or(lower_s, |l| l.max(lower_s));
+            if lower_s <= upper_s {
+                let bound_s = 0.5 * (upper_s - lower_s);
+                return Some((ClockMethod::Timesync, 0.5 * (lower_s + upper_s), bound_s));
+            }
+            // Bounds that cross: a clock drifting faster than allowed. The fastest exchange
+            // alone, with its own ±RTT/2.
+            let best = self
+                .exchanges
+                .iter()
+                .min_by(|a, b| a.round_trip_s().total_cmp(&b.round_trip_s()))?;
             let offset_s = best.vehicle_s - 0.5 * (best.sent_s + best.received_s);
             let bound_s = 0.5 * best.round_trip_s() + drift * (self.last_now_s - best.sent_s);
             return Some((ClockMethod::Timesync, offset_s, bound_s));
         }
-        let &(_, min_s) = self.min_window.front()?;
-        let bound_s = drift * self.config.min_filter_window_s;
-        Some((ClockMethod::MinFilter, -min_s, bound_s))
+        // Stamps from up to a window ago, each aged by up to the drift allowance, and the
+        // clock's own drift since: the one-sided bias (the unseen minimum delay) comes on top.
+        let bound_s = 2.0 * drift * self.config.min_filter_window_s;
+        Some((ClockMethod::MinFilter, lower_from_stamps_s?, bound_s))
+    }
+
+    /// The tightest lower bound on the offset now that the window's downlink stamps give: each
+    /// says offset ≥ vehicle − arrival, less the drift allowance since it arrived.
+    fn stamps_lower_s(&self) -> Option<f64> {
+        let &(_, key_s) = self.min_window.front()?;
+        Some(-key_s - self.config.max_drift * self.last_now_s)
+    }
+
+    /// The offset lies in [tc1 − received, tc1 − sent] of every exchange, widened by the
+    /// drift allowance since: the intersection over the window, (lower, upper).
+    fn exchange_bounds_s(&self) -> Option<(f64, f64)> {
+        let drift = self.config.max_drift;
+        let now_s = self.last_now_s;
+        let mut bounds: Option<(f64, f64)> = None;
+        for e in &self.exchanges {
+            let lower_s = e.vehicle_s - e.received_s - drift * (now_s - e.received_s).max(0.0);
+            let upper_s = e.vehicle_s - e.sent_s + drift * (now_s - e.sent_s).max(0.0);
+            bounds = Some(match bounds {
+                None => (lower_s, upper_s),
+                Some((l, u)) => (l.max(lower_s), u.min(upper_s)),
+            });
+        }
+        bounds
     }
 
     /// The current estimate, once some method has data.
@@ -628,14 +666,15 @@ mod tests {
         clock.on_message(1.2, f64::NAN, &ours);
         let e = clock.estimate().unwrap();
         assert_eq!(e.method, ClockMethod::Timesync);
-        assert!((e.vehicle_minus_ground_s - (5.0 - 1.1)).abs() < 1e-9);
+        // The middle of [5 − 1.2, 5 − 1.0], widened by 0.2 s of drift allowance.
+        assert!((e.vehicle_minus_ground_s - (5.0 - 1.1)).abs() < 1e-4);
         assert!(
             (e.error_bound_s - 0.1).abs() < 1e-4,
             "RTT / 2 and a little drift"
         );
         // The same reply twice is one exchange.
         clock.on_message(1.3, f64::NAN, &ours);
-        assert!((clock.estimate().unwrap().vehicle_minus_ground_s - 3.9).abs() < 1e-9);
+        assert!((clock.estimate().unwrap().vehicle_minus_ground_s - 3.9).abs() < 1e-4);
     }
 
     #[test]
@@ -653,8 +692,11 @@ mod tests {
         // A corrupted or foreign stamp a day ahead changes nothing.
         clock.on_message(1.04, f64::NAN, &state(86_500.0));
         let after = clock.estimate().unwrap();
-        assert_eq!(after.vehicle_minus_ground_s, before.vehicle_minus_ground_s);
-        assert!((after.vehicle_minus_ground_s - 99.0).abs() < 1e-6);
+        // Only the drift allowance of 20 ms moves it.
+        let moved_s = after.vehicle_minus_ground_s - before.vehicle_minus_ground_s;
+        assert!(moved_s.abs() < 1e-5, "{moved_s}");
+        // 99 s, less the drift allowance since that stamp.
+        assert!((after.vehicle_minus_ground_s - 99.0).abs() < 1e-5);
     }
 
     #[test]
