@@ -545,17 +545,22 @@ fn mission_list_is_empty() {
     assert_eq!(ack.mavtype, MavMissionResult::MAV_MISSION_INVALID_SEQUENCE);
 }
 
+/// A broadcast TIMESYNC request stamped `ts1`.
+fn timesync_request(gcs: &mut Gcs, ts1: i64) -> Vec<u8> {
+    gcs.frame(MavMessage::TIMESYNC(TIMESYNC_DATA {
+        tc1: 0,
+        ts1,
+        target_system: 0,
+        target_component: 0,
+    }))
+}
+
 #[test]
 fn timesync_request_is_answered_with_vehicle_time() {
     let mut ap = vehicle(1);
     let mut gcs = Gcs::new();
     let mut out = Vec::new();
-    let request = gcs.frame(MavMessage::TIMESYNC(TIMESYNC_DATA {
-        tc1: 0,
-        ts1: 123_456_789,
-        target_system: 0,
-        target_component: 0,
-    }));
+    let request = timesync_request(&mut gcs, 123_456_789);
     deliver(&mut ap, 2.5, &request, &mut out);
     let replies: Vec<&TIMESYNC_DATA> = out
         .iter()
@@ -579,6 +584,56 @@ fn timesync_request_is_answered_with_vehicle_time() {
     ap.handle_frame(2.5, &reply);
     decode_all(&mut ap, 2.5, &mut out);
     assert!(out.is_empty());
+}
+
+/// As the far end of a radio: SYSTEM_TIME gives Unix time on the same boot clock as the
+/// telemetry's stamps and TIMESYNC's tc1, so a gateway can tie the three together.
+#[test]
+fn system_time_and_timesync_share_the_telemetry_clock() {
+    let airframe = Airframe::load("ucav-a").expect("built-in airframe");
+    let unix_at_boot_us = 1_700_000_000_250_000u64;
+    let cfg = AutopilotConfig {
+        boot_time_s: 0.5,
+        unix_time_at_boot_us: unix_at_boot_us,
+        initial_altitude_m: Some(8000.0),
+        ..AutopilotConfig::default()
+    };
+    let mut ap = SimAutopilot::new(airframe, cfg).expect("trims");
+    let mut out = Vec::new();
+    run_until(&mut ap, 3.0, &mut out);
+    let mut gcs = Gcs::new();
+    let request = timesync_request(&mut gcs, 42);
+    deliver(&mut ap, 3.25, &request, &mut out);
+    let mut system_times = 0;
+    for d in out.iter().filter_map(|r| match &r.message {
+        MavMessage::SYSTEM_TIME(d) => Some(d),
+        _ => None,
+    }) {
+        system_times += 1;
+        let boot_us = u64::from(d.time_boot_ms) * 1000;
+        // Unix − boot is the boot instant, to the millisecond time_boot_ms keeps.
+        let at_boot_us = d.time_unix_usec - boot_us;
+        assert!(at_boot_us.abs_diff(unix_at_boot_us) < 1000, "{d:?}");
+    }
+    assert!(system_times >= 2, "SYSTEM_TIME streams: {system_times}");
+    let reply = out
+        .iter()
+        .find_map(|r| match &r.message {
+            MavMessage::TIMESYNC(d) if d.ts1 == 42 => Some((r.now_s, d.tc1)),
+            _ => None,
+        })
+        .expect("answered");
+    // tc1 is the boot clock (gateway time − boot time) when the request arrived.
+    assert_eq!(reply.1, 2_750_000_000);
+    let newest_gpi_ms = out
+        .iter()
+        .filter_map(|r| match &r.message {
+            MavMessage::GLOBAL_POSITION_INT(d) => Some(d.time_boot_ms),
+            _ => None,
+        })
+        .max()
+        .unwrap();
+    assert!((2700..=2750).contains(&newest_gpi_ms), "{newest_gpi_ms}");
 }
 
 /// Sends one pilot command at t = 1 s, then checks the applied command and the response.

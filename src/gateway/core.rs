@@ -1395,6 +1395,77 @@ mod tests {
         assert!((r.downlink.delay.p50_s - delay_s).abs() < 0.02 * delay_s);
     }
 
+    /// TIMESYNC requests from component 240 to the vehicle, with their ground times (ts1).
+    fn timesync_requests(out: &[Transmit]) -> Vec<i64> {
+        frames_to(out, Peer::Vehicle(addr(VEHICLE)), GATEWAY_COMPID)
+            .iter()
+            .filter_map(|f| match proto::decode(&FrameView::new(f).unwrap()) {
+                Some(MavMessage::TIMESYNC(d)) if d.tc1 == 0 => Some(d.ts1),
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// Behind a link it does not emulate the gateway asks the vehicle's clock (1 Hz TIMESYNC)
+    /// and ages samples by the answer; injecting the delay, it asks nothing.
+    #[test]
+    fn timesync_sets_the_vehicle_clock_when_no_delay_is_injected() {
+        let mut injecting = external_core(constant_link(0.0, 0.05), None);
+        let mut out = Vec::new();
+        run_until(&mut injecting, 3.5, &mut out);
+        assert!(timesync_requests(&out).is_empty());
+        assert_eq!(injecting.report().sample_age.source, DelaySource::Injected);
+
+        let mut core = external_core(constant_link(0.0, 0.0), None);
+        let mut out = Vec::new();
+        run_until(&mut core, 3.5, &mut out);
+        let requests = timesync_requests(&out);
+        assert_eq!(
+            requests,
+            vec![0, 1_000_000_000, 2_000_000_000, 3_000_000_000]
+        );
+        assert_eq!(core.report().sample_age.source, DelaySource::Unknown);
+        // A radio in front: 40 ms up, 200 ms down; the vehicle's clock is ground + 100 s.
+        let (up_s, down_s, offset_s) = (0.04, 0.2, 100.0);
+        let mut veh = Encoder::new(1, 1);
+        for &ts1 in &requests {
+            let sent_s = ts1 as f64 * 1e-9;
+            let reply = veh.encode(&MavMessage::TIMESYNC(ucav::TIMESYNC_DATA {
+                tc1: ((sent_s + up_s + offset_s) * 1e9) as i64,
+                ts1,
+                target_system: 1,
+                target_component: GATEWAY_COMPID,
+            }));
+            core.handle_datagram(sent_s + up_s + down_s, Peer::Vehicle(addr(VEHICLE)), &reply);
+        }
+        let age = core.report().sample_age;
+        assert_eq!(age.source, DelaySource::Timesync);
+        let bound_s = age.error_bound_s.unwrap();
+        // Half the round trip, and the offset within it: the 40/200 split is not observable.
+        assert!((bound_s - 0.12).abs() < 1e-3, "{age:?}");
+        let error_s = core.vehicle_now_s(4.0) - (4.0 + offset_s);
+        assert!((error_s + 0.08).abs() < 1e-3, "{error_s}");
+        assert!((age.uplink_delay_s.unwrap() - (up_s + 0.08)).abs() < 1e-3);
+        // The vehicle's telemetry, 200 ms old on arrival, tightens nothing (no faster stamp),
+        // and UCAV_LINK_STATUS says what is in use.
+        let mut out = Vec::new();
+        run_until(&mut core, 4.6, &mut out);
+        let status = frames_to(&out, gcs_out(), GATEWAY_COMPID)
+            .iter()
+            .filter_map(|f| match proto::decode(&FrameView::new(f).unwrap()) {
+                Some(MavMessage::UCAV_LINK_STATUS(d)) => Some(d),
+                _ => None,
+            })
+            .next_back()
+            .expect("UCAV_LINK_STATUS at 2 Hz");
+        assert_eq!(
+            status.delay_source,
+            ucav::UcavDelaySource::UCAV_DELAY_SOURCE_TIMESYNC
+        );
+        assert!((f64::from(status.delay_error_s) - 0.12).abs() < 1e-3);
+        assert!((f64::from(status.est_uplink_delay_s) - 0.12).abs() < 1e-3);
+    }
+
     #[test]
     fn zero_delay_forwards_at_once() {
         let mut core = external_core(constant_link(0.0, 0.0), None);
