@@ -87,6 +87,11 @@ pub struct GatewayArgs {
     /// Telemetry older than this is stale: prediction holds (default: round trip + 1 s), s.
     #[arg(long, value_name = "S")]
     pub stale_horizon: Option<f64>,
+    /// This host's Unix clock is synchronised (NTP, GPS) to within S seconds: behind a link
+    /// the gateway does not emulate, an external vehicle's SYSTEM_TIME then measures each
+    /// sample's age (default: not trusted, TIMESYNC is used).
+    #[arg(long, value_name = "S")]
+    pub unix_clock_error: Option<f64>,
     /// Sensors of the built-in vehicles: `ideal` (exact values at every 1 ms step) or
     /// `realistic` (the default noise); without it each airframe's `[sensors]` table.
     #[arg(long, value_name = "MODE", value_parser = ["ideal", "realistic"])]
@@ -160,6 +165,9 @@ impl GatewayArgs {
         }
         if self.stale_horizon.is_some() {
             c.stale_horizon_s = self.stale_horizon;
+        }
+        if self.unix_clock_error.is_some() {
+            c.unix_clock_error_s = self.unix_clock_error;
         }
         if self.sensors.is_some() {
             c.sensors.clone_from(&self.sensors);

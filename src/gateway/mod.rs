@@ -160,6 +160,9 @@ pub struct GatewayConfig {
     pub client_rate_fps: Option<f64>,
     /// Telemetry older than this is stale and prediction holds; `None`: round trip + 1 s.
     pub stale_horizon_s: Option<f64>,
+    /// How far this host's Unix clock may be from true time when it is synchronised, s;
+    /// `None`: not trusted (docs/design.md, "Vehicle time").
+    pub unix_clock_error_s: Option<f64>,
     /// Sensors of the built-in vehicles, `ideal` or `realistic`; `None`: each airframe's own
     /// `[sensors]` table (docs/design.md, "Sensors").
     pub sensors: Option<String>,
@@ -192,6 +195,7 @@ impl Default for GatewayConfig {
             allow: Vec::new(),
             client_rate_fps: None,
             stale_horizon_s: None,
+            unix_clock_error_s: None,
             sensors: None,
         }
     }
@@ -378,6 +382,7 @@ impl GatewayConfig {
             core.allow = allow.clone();
             core.client_rate_fps = self.client_rate_fps;
             core.stale_horizon_s = self.stale_horizon_s;
+            core.ground_unix_error_s = self.unix_clock_error_s;
             if index > 0 {
                 // One log line per event, not one per vehicle: the first vehicle logs the
                 // ground stations and its link; every vehicle's figures are in `--stats`.

@@ -54,6 +54,9 @@ pub fn check_numbers(config: &GatewayConfig) -> Result<(), GatewayError> {
     if let Some(h) = config.stale_horizon_s {
         time("stale_horizon_s", h, false)?;
     }
+    if let Some(e) = config.unix_clock_error_s {
+        time("unix_clock_error_s", e, true)?;
+    }
     // A factor on the log's pace: the same bounds as a rate.
     rate("speed", config.speed, false)?;
     Ok(())
@@ -68,7 +71,7 @@ mod tests {
     #[test]
     fn defaults_pass_and_each_bad_number_is_named() {
         assert!(check_numbers(&GatewayConfig::default()).is_ok());
-        let cases: [(&str, Spoil); 8] = [
+        let cases: [(&str, Spoil); 9] = [
             ("speed", |c| c.speed = 0.0),
             ("duration_s", |c| c.duration_s = Some(f64::NAN)),
             ("duration_s", |c| c.duration_s = Some(1e300)),
@@ -79,6 +82,9 @@ mod tests {
                 c.client_rate_fps = Some(f64::INFINITY)
             }),
             ("stale_horizon_s", |c| c.stale_horizon_s = Some(-0.5)),
+            ("unix_clock_error_s", |c| {
+                c.unix_clock_error_s = Some(f64::NAN)
+            }),
         ];
         for (option, spoil) in cases {
             let mut c = GatewayConfig::default();
