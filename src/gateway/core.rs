@@ -911,6 +911,17 @@ impl GatewayCore {
                 "link statistics"
             );
         }
+        let age = self.sample_age_report(now_s);
+        if age.source != DelaySource::Injected {
+            let ms = |s: Option<f64>| s.map(|s| format!("{:.1}", s * 1e3));
+            info!(
+                source = ?age.source,
+                downlink_delay_ms = ?ms(age.downlink_delay_s),
+                uplink_delay_ms = ?ms(age.uplink_delay_s),
+                error_bound_ms = ?ms(age.error_bound_s),
+                "delays estimated from the vehicle's clocks"
+            );
+        }
         if let Some(e) = self.shown.report() {
             info!(
                 compensate = self.compensate,
