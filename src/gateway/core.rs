@@ -32,10 +32,13 @@ use super::compensate::{Compensator, command_of};
 use super::endpoint::UdpEndpoint;
 use super::pilot::{Pilot, PilotPlan, next_tick};
 use super::samples::{Sample, SampleAssembler, SampleSourceReport, is_altitude_step};
-use super::stats::{DirectionCounters, DirectionReport, GatewayReport, GroundCounters};
+use super::stats::{
+    DirectionCounters, DirectionReport, GatewayReport, GroundCounters, SampleAgeReport,
+};
 use super::truth::{SCORE_FROM_S, ShownErrorAcc, TruthSample};
-use super::vehicle_time::VehicleClock;
+use super::vehicle_time::{DelaySource, ExternalClock};
 pub use super::vehicles::{builtin_member, builtin_vehicle, formation_boot_offset_s};
+use crate::proto::timesync::{ClockMethod, LinkClockConfig};
 
 /// The gateway's own MAVLink component (MAV_COMP_ID_UDP_BRIDGE).
 pub const GATEWAY_COMPID: u8 = 240;
@@ -101,6 +104,10 @@ pub struct CoreOptions {
     /// Log ground stations joining, moving and expiring (a formation logs them once, from
     /// its first vehicle).
     pub log_ground_stations: bool,
+    /// How far the gateway's Unix clock may be from true time, s, when it is synchronised (NTP,
+    /// GPS): then an external vehicle's SYSTEM_TIME measures sample ages directly. `None`: not
+    /// trusted, TIMESYNC is used (docs/design.md, "Vehicle time").
+    pub ground_unix_error_s: Option<f64>,
 }
 
 impl CoreOptions {
@@ -126,6 +133,7 @@ impl CoreOptions {
             client_rate_fps: None,
             stale_horizon_s: None,
             log_ground_stations: true,
+            ground_unix_error_s: None,
         }
     }
 }
@@ -141,14 +149,17 @@ enum Origin {
     Vehicle,
     /// The built-in vehicle (signed with the gateway's key, when it has one).
     Builtin,
+    /// The gateway itself (its TIMESYNC requests).
+    Gateway,
 }
 
 enum Vehicle {
     Builtin(Box<SimAutopilot>),
     External {
         addr: Option<SocketAddr>,
-        /// Vehicle clock − gateway clock, estimated from timestamps at ingress.
-        clock: VehicleClock,
+        /// Vehicle clock − gateway clock: fitted at ingress, or estimated from the vehicle's
+        /// clocks when the gateway injects no delay.
+        clock: Box<ExternalClock>,
     },
 }
 
@@ -241,13 +252,20 @@ impl GatewayCore {
                 let sysid = ap.config().sysid;
                 (Vehicle::Builtin(ap), sysid)
             }
-            VehicleSetup::External { fixed } => (
-                Vehicle::External {
-                    addr: fixed,
-                    clock: VehicleClock::default(),
-                },
-                1,
-            ),
+            VehicleSetup::External { fixed } => {
+                // No emulated delay: whatever delay there is lies in front of the gateway.
+                let estimate = options.link.max_round_trip_s() <= 0.0;
+                let config = LinkClockConfig {
+                    unix_clock_error_s: options.ground_unix_error_s,
+                    // A minute of exchanges and stamps: on a link whose delay varies, the
+                    // fastest of them bound the offset narrowly; drift is allowed for.
+                    timesync_window: 60,
+                    min_filter_window_s: 60.0,
+                    ..LinkClockConfig::default()
+                };
+                let clock = Box::new(ExternalClock::new(estimate, config));
+                (Vehicle::External { addr: fixed, clock }, 1)
+            }
         };
         let period = |hz: f64| if hz > 0.0 { 1.0 / hz } else { f64::INFINITY };
         let stats_period_s = if options.stats_log_interval_s > 0.0 {
@@ -452,23 +470,23 @@ impl GatewayCore {
         let id = frame.msgid();
         // Every stamped stream, not one style's: a PX4-style vehicle sends neither
         // GLOBAL_POSITION_INT nor ATTITUDE.
-        if !(imu::is_boot_stamped(id) || id == ucav::UCAV_STATE_DATA::ID) {
+        if !(clock.reads(id) || id == ucav::UCAV_STATE_DATA::ID) {
             return;
         }
-        let time_s = match proto::decode(frame) {
-            Some(msg @ MavMessage::UCAV_STATE(_)) => {
-                // The truth channel of an instrumented vehicle: scoring only.
-                self.external_truth = TruthSample::from_message(&msg);
-                return;
-            }
-            Some(msg) => match imu::boot_stamp_s(&msg) {
-                Some(t_s) => t_s,
-                None => return,
-            },
-            None => return,
+        let Some(msg) = proto::decode(frame) else {
+            return;
         };
-        clock.observe(now_s, time_s);
-        if frame.compid() == 1 {
+        if let MavMessage::UCAV_STATE(_) = msg {
+            // The truth channel of an instrumented vehicle: scoring only.
+            self.external_truth = TruthSample::from_message(&msg);
+            return;
+        }
+        clock.observe(now_s, self.unix_time_at_zero_s + now_s, &msg);
+        let position = matches!(
+            msg,
+            MavMessage::GLOBAL_POSITION_INT(_) | MavMessage::ATTITUDE(_)
+        );
+        if position && frame.compid() == 1 {
             self.vehicle_sysid = frame.sysid();
             self.gateway_encoder.sysid = frame.sysid();
         }
@@ -483,6 +501,7 @@ impl GatewayCore {
         self.release_due(now_s);
         self.run_builtin_vehicle(now_s);
         self.run_pilot(now_s);
+        self.send_timesync(now_s);
         self.release_due(now_s);
         self.apply_deferred_samples();
         if now_s >= self.next_prediction_s {
@@ -574,6 +593,35 @@ impl GatewayCore {
         }
     }
 
+    /// A TIMESYNC request up the link when one is due, answered as ArduPilot and PX4 do
+    /// (tc1 = their clock, ts1 echoed), once the vehicle's address is known.
+    fn send_timesync(&mut self, now_s: f64) {
+        let Vehicle::External {
+            addr: Some(_),
+            clock,
+        } = &mut self.vehicle
+        else {
+            return;
+        };
+        let Some(mut request) = clock.poll_request(now_s) else {
+            return;
+        };
+        if let MavMessage::TIMESYNC(d) = &mut request {
+            d.target_system = self.vehicle_sysid;
+        }
+        let frame = self.encode_gateway_message(now_s, &request);
+        self.push_uplink(now_s, frame, Origin::Gateway);
+    }
+
+    /// How long an uplink frame takes beyond the gateway's own link (0 when it injects the
+    /// delay), s.
+    fn uplink_beyond_s(&self) -> f64 {
+        match &self.vehicle {
+            Vehicle::External { clock, .. } => clock.uplink_beyond_s(),
+            Vehicle::Builtin(_) => 0.0,
+        }
+    }
+
     fn release_uplink(&mut self, now_s: f64) {
         let Some(released) = self.uplink.pop_due(now_s) else {
             return;
@@ -588,8 +636,9 @@ impl GatewayCore {
             && let Some(u) = proto::decode(&view)
                 .and_then(|m| command_of(&m, self.vehicle_sysid, self.manual_accel_max_m_s2))
         {
-            // The vehicle starts using the command now: the gateway knows the uplink delay.
-            let t = self.vehicle_time_s(requested_release_s);
+            // The vehicle starts using the command when it arrives: now, or after the radio's
+            // uplink delay the TIMESYNC exchange measured.
+            let t = self.vehicle_time_s(requested_release_s) + self.uplink_beyond_s();
             self.apply_deferred_samples();
             self.compensator.on_command(t, u);
         }
@@ -840,6 +889,7 @@ impl GatewayCore {
             .compensator
             .newest()
             .is_none_or(|n| self.vehicle_time_s(now_s) - n.time_s > horizon_s);
+        let age = self.sample_age_report(now_s);
         let msg = MavMessage::UCAV_LINK_STATUS(ucav::UCAV_LINK_STATUS_DATA {
             time_usec: (now_s.max(0.0) * 1e6) as u64,
             uplink_delay_s: self.uplink.current_delay_s(now_s) as f32,
@@ -854,6 +904,10 @@ impl GatewayCore {
             uplink_queue: self.uplink.queue_len().min(u16::MAX as usize) as u16,
             downlink_queue: self.downlink.queue_len().min(u16::MAX as usize) as u16,
             stale: u8::from(stale),
+            delay_source: age.source.to_dialect(),
+            est_downlink_delay_s: age.downlink_delay_s.unwrap_or(f64::NAN) as f32,
+            est_uplink_delay_s: age.uplink_delay_s.unwrap_or(f64::NAN) as f32,
+            delay_error_s: age.error_bound_s.unwrap_or(f64::NAN) as f32,
         });
         let bytes = self.encode_gateway_message(now_s, &msg);
         self.link_status_emitted += 1;
@@ -881,6 +935,17 @@ impl GatewayCore {
                 delay_p50_ms = format_args!("{:.1}", delay.p50_s * 1e3),
                 delay_p99_ms = format_args!("{:.1}", delay.p99_s * 1e3),
                 "link statistics"
+            );
+        }
+        let age = self.sample_age_report(now_s);
+        if age.source != DelaySource::Injected {
+            let ms = |s: Option<f64>| s.map(|s| format!("{:.1}", s * 1e3));
+            info!(
+                source = ?age.source,
+                downlink_delay_ms = ?ms(age.downlink_delay_s),
+                uplink_delay_ms = ?ms(age.uplink_delay_s),
+                error_bound_ms = ?ms(age.error_bound_s),
+                "delays estimated from the vehicle's clocks"
             );
         }
         if let Some(e) = self.shown.report() {
@@ -926,6 +991,7 @@ impl GatewayCore {
             self.uplink.next_release_s(),
             self.downlink.next_release_s(),
             self.pilot.as_ref().map(Pilot::next_s),
+            self.timesync_due_s(),
             Some(self.next_prediction_s),
             Some(self.next_link_status_s),
             Some(self.next_stats_log_s),
@@ -935,6 +1001,17 @@ impl GatewayCore {
         .flatten()
         .filter(|t| t.is_finite())
         .min_by(f64::total_cmp)
+    }
+
+    /// When the next TIMESYNC request is due, once there is a vehicle to send it to.
+    fn timesync_due_s(&self) -> Option<f64> {
+        match &self.vehicle {
+            Vehicle::External {
+                addr: Some(_),
+                clock,
+            } => clock.poll_timeout().map(|t| t.max(self.now_s)),
+            _ => None,
+        }
     }
 
     /// When the next frame is due out of either link direction (gateway clock).
@@ -1024,6 +1101,38 @@ impl GatewayCore {
         self.compensator.restarts()
     }
 
+    /// How sample ages are known, and the delays (injected or estimated) now.
+    pub fn sample_age_report(&self, now_s: f64) -> SampleAgeReport {
+        let (source, estimate, requests) = match &self.vehicle {
+            Vehicle::Builtin(_) => (DelaySource::Injected, None, 0),
+            Vehicle::External { clock, .. } => {
+                (clock.source(), clock.estimate(), clock.requests_sent())
+            }
+        };
+        let (downlink_delay_s, uplink_delay_s, error_bound_s) = match (source, estimate) {
+            (DelaySource::Injected, _) => (
+                Some(self.downlink.current_delay_s(now_s)),
+                Some(self.uplink.current_delay_s(now_s)),
+                Some(0.0),
+            ),
+            (_, Some(e)) => (
+                Some(e.downlink_delay_s),
+                e.uplink_delay_s,
+                Some(e.error_bound_s),
+            ),
+            (_, None) => (None, None, None),
+        };
+        SampleAgeReport {
+            source,
+            downlink_delay_s,
+            uplink_delay_s,
+            error_bound_s,
+            reads_low_by_minimum_delay: estimate
+                .is_some_and(|e| e.method == ClockMethod::MinFilter),
+            timesync_requests_sent: requests,
+        }
+    }
+
     /// The statistics so far; `release_error` is the shell's to fill.
     pub fn report(&self) -> GatewayReport {
         let direction = |c: &DirectionCounters, d: &Direction<Origin>| {
@@ -1064,6 +1173,7 @@ impl GatewayCore {
             link_status_emitted: self.link_status_emitted,
             pilot_commands_sent: self.pilot.as_ref().map_or(0, Pilot::commands_sent),
             shown_error: self.shown.report(),
+            sample_age: self.sample_age_report(self.now_s),
             ground: GroundCounters {
                 vehicle_tap_overflowed: self.vehicle_tap.as_ref().map_or(0, |t| t.overflowed),
                 ..self.ground
@@ -1325,6 +1435,77 @@ mod tests {
         assert_eq!(r.downlink.frames_in, 100);
         assert_eq!(r.downlink.frames_out, 100);
         assert!((r.downlink.delay.p50_s - delay_s).abs() < 0.02 * delay_s);
+    }
+
+    /// TIMESYNC requests from component 240 to the vehicle, with their ground times (ts1).
+    fn timesync_requests(out: &[Transmit]) -> Vec<i64> {
+        frames_to(out, Peer::Vehicle(addr(VEHICLE)), GATEWAY_COMPID)
+            .iter()
+            .filter_map(|f| match proto::decode(&FrameView::new(f).unwrap()) {
+                Some(MavMessage::TIMESYNC(d)) if d.tc1 == 0 => Some(d.ts1),
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// Behind a link it does not emulate the gateway asks the vehicle's clock (1 Hz TIMESYNC)
+    /// and ages samples by the answer; injecting the delay, it asks nothing.
+    #[test]
+    fn timesync_sets_the_vehicle_clock_when_no_delay_is_injected() {
+        let mut injecting = external_core(constant_link(0.0, 0.05), None);
+        let mut out = Vec::new();
+        run_until(&mut injecting, 3.5, &mut out);
+        assert!(timesync_requests(&out).is_empty());
+        assert_eq!(injecting.report().sample_age.source, DelaySource::Injected);
+
+        let mut core = external_core(constant_link(0.0, 0.0), None);
+        let mut out = Vec::new();
+        run_until(&mut core, 3.5, &mut out);
+        let requests = timesync_requests(&out);
+        assert_eq!(
+            requests,
+            vec![0, 1_000_000_000, 2_000_000_000, 3_000_000_000]
+        );
+        assert_eq!(core.report().sample_age.source, DelaySource::Unknown);
+        // A radio in front: 40 ms up, 200 ms down; the vehicle's clock is ground + 100 s.
+        let (up_s, down_s, offset_s) = (0.04, 0.2, 100.0);
+        let mut veh = Encoder::new(1, 1);
+        for &ts1 in &requests {
+            let sent_s = ts1 as f64 * 1e-9;
+            let reply = veh.encode(&MavMessage::TIMESYNC(ucav::TIMESYNC_DATA {
+                tc1: ((sent_s + up_s + offset_s) * 1e9) as i64,
+                ts1,
+                target_system: 1,
+                target_component: GATEWAY_COMPID,
+            }));
+            core.handle_datagram(sent_s + up_s + down_s, Peer::Vehicle(addr(VEHICLE)), &reply);
+        }
+        let age = core.report().sample_age;
+        assert_eq!(age.source, DelaySource::Timesync);
+        let bound_s = age.error_bound_s.unwrap();
+        // Half the round trip, and the offset within it: the 40/200 split is not observable.
+        assert!((bound_s - 0.12).abs() < 1e-3, "{age:?}");
+        let error_s = core.vehicle_now_s(4.0) - (4.0 + offset_s);
+        assert!((error_s + 0.08).abs() < 1e-3, "{error_s}");
+        assert!((age.uplink_delay_s.unwrap() - (up_s + 0.08)).abs() < 1e-3);
+        // The vehicle's telemetry, 200 ms old on arrival, tightens nothing (no faster stamp),
+        // and UCAV_LINK_STATUS says what is in use.
+        let mut out = Vec::new();
+        run_until(&mut core, 4.6, &mut out);
+        let status = frames_to(&out, gcs_out(), GATEWAY_COMPID)
+            .iter()
+            .filter_map(|f| match proto::decode(&FrameView::new(f).unwrap()) {
+                Some(MavMessage::UCAV_LINK_STATUS(d)) => Some(d),
+                _ => None,
+            })
+            .next_back()
+            .expect("UCAV_LINK_STATUS at 2 Hz");
+        assert_eq!(
+            status.delay_source,
+            ucav::UcavDelaySource::UCAV_DELAY_SOURCE_TIMESYNC
+        );
+        assert!((f64::from(status.delay_error_s) - 0.12).abs() < 1e-3);
+        assert!((f64::from(status.est_uplink_delay_s) - 0.12).abs() < 1e-3);
     }
 
     #[test]

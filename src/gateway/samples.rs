@@ -14,7 +14,7 @@ use ucavlink_dialect::ucav::MavMessage;
 
 use super::vehicle_time::{MAX_CLOCK_LEAD_S, REBOOT_BACK_S};
 use crate::estimate::VerticalState;
-use crate::proto::imu::{ClimbDifferentiator, ImuVerticalAccel};
+use crate::proto::imu::{self, ClimbDifferentiator, ImuVerticalAccel, SampleClock};
 use crate::proto::rewrite::FieldConventions;
 
 /// A source not heard for this long (vehicle time) gives way to the next one, s.
@@ -226,7 +226,10 @@ impl SampleAssembler {
             if a.accel_m_s2.is_finite() {
                 self.imu = Some((a.time_s, a.accel_m_s2));
             }
-            self.saw_time(a.time_s);
+            // An unconverted Unix stamp is not on the boot clock the sources are timed on.
+            if a.clock == SampleClock::Boot {
+                self.saw_time(a.time_s);
+            }
             return None;
         }
         let (source, time_s, altitude_m, climb_m_s) = match msg {
@@ -238,8 +241,10 @@ impl SampleAssembler {
             | MavMessage::ATTITUDE_QUATERNION(_)
             | MavMessage::SYSTEM_TIME(_) => return None,
             MavMessage::ALTITUDE(d) => {
-                let t = d.time_usec as f64 * 1e-6;
-                self.saw_time(t);
+                // time_usec may be a Unix stamp: only a boot stamp times the sources.
+                if let Some(t) = imu::boot_stamp_s(msg) {
+                    self.saw_time(t);
+                }
                 self.origin.add(
                     f64::from(d.altitude_amsl) - f64::from(d.altitude_local),
                     ORIGIN_RESET_M,
