@@ -12,10 +12,15 @@ use crate::offline::score::StateErrors;
 pub struct RunRow {
     /// The combination index (airframe-major, then link, then seed).
     pub run: usize,
+    /// Airframe name.
     pub airframe: String,
+    /// Link profile name.
     pub link: String,
+    /// Random seed of the flight.
     pub seed: u64,
+    /// The predictor scored.
     pub predictor: PredictorKind,
+    /// Its RMS and max errors per state.
     pub errors: StateErrors,
 }
 
@@ -24,25 +29,35 @@ pub struct RunRow {
 /// and in the quantiles once it is that common, so a broken predictor cannot look good.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Distribution {
+    /// Median over the flights (type-7 quantile).
     pub median: f64,
+    /// 95th percentile over the flights (type-7 quantile).
     pub p95: f64,
+    /// Largest value; NaN (JSON null) if any is non-finite.
     pub max: f64,
+    /// How many flights gave a non-finite value.
     pub non_finite: usize,
 }
 
 /// The distributions of a state's RMS and max error.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct StatDistribution {
+    /// Distribution of the per-flight RMS error.
     pub rms: Distribution,
+    /// Distribution of the per-flight max error.
     pub max: Distribution,
 }
 
+/// The error distributions of the three predicted states.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct StateDistributions {
+    /// Altitude error distributions, in metres.
     #[serde(rename = "H")]
     pub altitude_m: StatDistribution,
+    /// Climb-rate error distributions, in m/s.
     #[serde(rename = "Vy")]
     pub climb_m_s: StatDistribution,
+    /// Vertical-acceleration error distributions, in m/s².
     #[serde(rename = "ay")]
     pub accel_m_s2: StatDistribution,
 }
@@ -50,22 +65,30 @@ pub struct StateDistributions {
 /// One group: an airframe × link × predictor, or a predictor over everything (`"all"`).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Group {
+    /// Airframe name, or `"all"`.
     pub airframe: String,
+    /// Link profile name, or `"all"`.
     pub link: String,
+    /// Predictor name.
     pub predictor: String,
+    /// Whether the predictor uses only past data (so could run live).
     pub causal: bool,
     /// Flights in the group.
     pub count: usize,
+    /// The group's error distributions per state.
     pub errors: StateDistributions,
 }
 
 /// `aggregate.json`.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Aggregate {
+    /// The campaign's fingerprint (SHA-256 of the manifest).
     pub fingerprint: String,
+    /// The campaign's manifest.
     pub manifest: super::Manifest,
     /// Flights scored.
     pub flights: usize,
+    /// Per airframe × link × predictor.
     pub groups: Vec<Group>,
     /// Per predictor over every airframe and link.
     pub overall: Vec<Group>,
@@ -101,6 +124,7 @@ fn quantile(values: &[f64], q: f64) -> f64 {
 }
 
 impl Distribution {
+    /// The distribution of `values` (in any order; non-finite ones counted).
     pub fn of(mut values: Vec<f64>) -> Distribution {
         sorted(&mut values);
         let non_finite = values.iter().filter(|v| !v.is_finite()).count();

@@ -14,8 +14,11 @@ use crate::estimate::PredictorKind;
 use crate::offline::output::write_json;
 use crate::offline::score::{ErrorStat, StateErrors};
 
+/// Name of the manifest file in a campaign directory.
 pub const CAMPAIGN_FILE: &str = "campaign.json";
+/// Name of the per-flight rows file in a campaign directory.
 pub const RUNS_FILE: &str = "runs.csv";
+/// Name of the statistics file in a campaign directory.
 pub const AGGREGATE_FILE: &str = "aggregate.json";
 
 const RUNS_HEADER: &str =
@@ -24,15 +27,20 @@ const RUNS_HEADER: &str =
 /// `campaign.json`: which campaign and which slice of it a directory holds.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CampaignFile {
+    /// The campaign's fingerprint (SHA-256 of the manifest).
     pub fingerprint: String,
+    /// The campaign's manifest.
     pub manifest: Manifest,
+    /// Which slice of the campaign the directory holds.
     pub shard: ShardSpec,
     /// Flights in this shard, and rows in its runs.csv: a truncated shard is caught at merge.
     pub flights: usize,
+    /// Rows in the shard's runs.csv (flights × predictors).
     pub rows: usize,
 }
 
 impl CampaignFile {
+    /// The file for `shard` of the campaign `manifest`.
     pub fn new(manifest: Manifest, shard: ShardSpec) -> CampaignFile {
         let flights = shard.size_of(manifest.combinations);
         CampaignFile {

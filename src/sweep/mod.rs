@@ -2,6 +2,7 @@
 //! all requested predictors on one flight, in parallel on a bounded rayon pool, sliced into shards
 //! for batch engines (Slurm arrays, Kubernetes Indexed Jobs) and merged back into one result.
 //! Deterministic: rows come out in combination order whatever the thread scheduling.
+#![warn(missing_docs)]
 pub mod aggregate;
 pub mod files;
 pub mod plot;
@@ -21,61 +22,123 @@ pub use aggregate::{Aggregate, RunRow};
 /// The most seeds one campaign takes: a typo like `1..10000000000` must not allocate forever.
 pub const MAX_SEEDS: usize = 10_000_000;
 
+/// Why a campaign could not be set up, run, written or merged.
 #[derive(Debug, thiserror::Error)]
 pub enum SweepError {
+    /// A `--shard` argument that is not I/N with 0 <= I < N.
     #[error("bad shard '{spec}': {reason} (expected I/N with 0 <= I < N, e.g. 3/8)")]
-    BadShard { spec: String, reason: String },
+    BadShard {
+        /// The argument as given.
+        spec: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// A `--seeds` list that does not parse.
     #[error("bad seed list '{spec}': {reason} (expected e.g. 1..1000, 7, or 1..10,20..30)")]
-    BadSeeds { spec: String, reason: String },
+    BadSeeds {
+        /// The list as given.
+        spec: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// A name that would break a runs.csv row.
     #[error("{what} name '{name}' cannot go into runs.csv: it contains a comma, quote or newline")]
-    BadName { what: &'static str, name: String },
+    BadName {
+        /// What kind of name it is (airframe, link, ...).
+        what: &'static str,
+        /// The offending name.
+        name: String,
+    },
+    /// No combination to fly; says which list is empty.
     #[error("the campaign is empty: {0}")]
     Empty(String),
+    /// One flight failed.
     #[error("run {index} ({airframe}, link {link}, seed {seed}): {source}")]
     Run {
+        /// The combination index of the flight.
         index: usize,
+        /// Its airframe's name.
         airframe: String,
+        /// Its link profile's name.
         link: String,
+        /// Its random seed.
         seed: u64,
+        /// Why the flight failed.
         source: Box<OfflineError>,
     },
+    /// The rayon thread pool could not be built.
     #[error("cannot build a pool of {threads} threads: {message}")]
-    Pool { threads: usize, message: String },
+    Pool {
+        /// Threads asked for.
+        threads: usize,
+        /// rayon's reason.
+        message: String,
+    },
     /// The io error is the source (anyhow prints the chain), not part of the message.
     #[error("cannot read or write {path}")]
     Io {
+        /// The file or directory.
         path: String,
+        /// The underlying io error.
         source: std::io::Error,
     },
+    /// A campaign file whose contents do not parse.
     #[error("{path}: {message}")]
-    Format { path: String, message: String },
+    Format {
+        /// The file.
+        path: String,
+        /// What does not parse, and where.
+        message: String,
+    },
+    /// A shard of another campaign (its fingerprint differs).
     #[error(
         "{path} belongs to another campaign (fingerprint {found}, expected {expected}): \
          shards merge only when run with the same arguments"
     )]
     MismatchedCampaign {
+        /// The shard's `campaign.json`.
         path: String,
+        /// The fingerprint of the first shard.
         expected: String,
+        /// The fingerprint of this one.
         found: String,
     },
+    /// Shards cut into different numbers of slices.
     #[error("{path} is shard {index}/{count} but the others are shards of {expected}")]
     MismatchedShardCount {
+        /// The shard's `campaign.json`.
         path: String,
+        /// Its shard index.
         index: usize,
+        /// Its shard count.
         count: usize,
+        /// The shard count of the first shard.
         expected: usize,
     },
+    /// Two directories hold the same shard.
     #[error("shard {index}/{count} appears twice: {first} and {second}")]
     DuplicateShard {
+        /// The shard index.
         index: usize,
+        /// The shard count.
         count: usize,
+        /// The first directory holding it.
         first: String,
+        /// The second directory holding it.
         second: String,
     },
+    /// Some shards are absent from the merge.
     #[error("missing shard(s) {missing:?} of {count}: every shard 0..{count} is needed to merge")]
-    MissingShards { missing: Vec<usize>, count: usize },
+    MissingShards {
+        /// The absent shard indices.
+        missing: Vec<usize>,
+        /// The shard count.
+        count: usize,
+    },
+    /// Writing a JSON or CSV output failed.
     #[error(transparent)]
     Output(#[from] crate::offline::output::OutputError),
+    /// Drawing a figure failed.
     #[error(transparent)]
     Plot(#[from] crate::offline::plot::PlotError),
 }
@@ -83,7 +146,9 @@ pub enum SweepError {
 /// Which slice of the combinations this process runs: those with `index % count == self.index`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct ShardSpec {
+    /// This shard's index, 0 <= index < count.
     pub index: usize,
+    /// How many shards the campaign is cut into.
     pub count: usize,
 }
 
@@ -173,6 +238,7 @@ impl ShardSpec {
         Ok(ShardSpec::WHOLE)
     }
 
+    /// Whether this shard flies the combination at `combination_index`.
     pub fn contains(&self, combination_index: usize) -> bool {
         combination_index % self.count == self.index
     }
@@ -259,13 +325,19 @@ pub fn load_airframe(name: &str) -> Result<Airframe, crate::sim::SimError> {
 /// Everything that defines a campaign; the combinations are airframe × link × seed.
 #[derive(Debug, Clone)]
 pub struct Campaign {
+    /// The airframes flown.
     pub airframes: Vec<Airframe>,
+    /// The link profiles flown over.
     pub links: Vec<LinkProfile>,
+    /// The manoeuvre every flight flies.
     pub scenario: Scenario,
+    /// The predictors' parameters.
     pub estimator: EstimatorConfig,
     /// Flown together on every flight, so they share the data.
     pub predictors: Vec<PredictorKind>,
+    /// The random seeds (link impairments and sensor noise).
     pub seeds: Vec<u64>,
+    /// Flight length in seconds; `None` is the scenario's own length.
     pub duration_s: Option<f64>,
     /// Errors are scored for t ≥ this (3 s; docs/design.md, "Files and commands").
     pub window_start_s: f64,
@@ -276,8 +348,11 @@ pub struct Campaign {
 pub struct Combination {
     /// Position in the campaign: airframe-major, then link, then seed.
     pub index: usize,
+    /// Index into the campaign's airframes.
     pub airframe: usize,
+    /// Index into the campaign's links.
     pub link: usize,
+    /// The random seed.
     pub seed: u64,
 }
 
@@ -285,17 +360,26 @@ pub struct Combination {
 /// their fingerprints (the SHA-256 of this, as JSON) agree.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Manifest {
+    /// Airframe names, in campaign order.
     pub airframes: Vec<String>,
+    /// Link profile names, in campaign order.
     pub links: Vec<String>,
+    /// Scenario name.
     pub scenario: String,
+    /// Predictor names, in row order.
     pub predictors: Vec<String>,
+    /// The seed list as given (e.g. `1..1000`).
     pub seeds: String,
+    /// Flight length in seconds; `None` is the scenario's own length.
     pub duration_s: Option<f64>,
+    /// Start of the scoring window, in seconds.
     pub window_start_s: f64,
+    /// Number of combinations (flights) in the whole campaign.
     pub combinations: usize,
     /// SHA-256 of the loaded airframe, link, scenario and estimator parameters, so two files
     /// with the same name but different contents do not pass for one campaign.
     pub parameters_sha256: String,
+    /// Version of ucavlink that ran the campaign.
     pub ucavlink_version: String,
 }
 
@@ -347,6 +431,7 @@ impl Campaign {
         self.airframes.len() * self.links.len() * self.seeds.len()
     }
 
+    /// Whether the campaign has no flight.
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
@@ -376,6 +461,7 @@ impl Campaign {
         kinds
     }
 
+    /// The campaign's manifest, as stored in `campaign.json`.
     pub fn manifest(&self) -> Manifest {
         let parameters = format!(
             "{:?}\n{:?}\n{:?}\n{:?}",
