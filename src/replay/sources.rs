@@ -3,6 +3,7 @@
 //! ALTITUDE, UCAV_STATE), its rate, and a cross-check of each climb field against the numerical
 //! derivative of each altitude field (correlation and regression), so no contradicting field is
 //! used silently.
+#![warn(missing_docs)]
 
 use serde::Serialize;
 
@@ -27,26 +28,42 @@ const RATE_TIE_FACTOR: f64 = 1.25;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Quantity {
+    /// Altitude, m.
     Altitude,
+    /// Climb rate, m/s.
     Climb,
+    /// Vertical acceleration, m/s².
     Accel,
 }
 
 /// One field of one message, converted to SI, positive up.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Field {
+    /// `UCAV_STATE.altitude_m`, m.
     UcavAltitude,
+    /// `UCAV_STATE.climb_m_s`, m/s.
     UcavClimb,
+    /// `UCAV_STATE.accel_m_s2`, m/s².
     UcavAccel,
+    /// `GLOBAL_POSITION_INT.alt` (mm AMSL), as m.
     GlobalAlt,
+    /// `GLOBAL_POSITION_INT.relative_alt` (mm above home), as m.
     GlobalRelativeAlt,
+    /// `GLOBAL_POSITION_INT.vz` (cm/s down), as m/s up.
     GlobalVz,
+    /// `LOCAL_POSITION_NED.z` (m down), as m up.
     LocalZ,
+    /// `LOCAL_POSITION_NED.vz` (m/s down), as m/s up.
     LocalVz,
+    /// `VFR_HUD.alt`, m.
     VfrAlt,
+    /// `VFR_HUD.climb`, m/s.
     VfrClimb,
+    /// `AHRS2.altitude`, m.
     Ahrs2Altitude,
+    /// `ALTITUDE.altitude_amsl`, m.
     AltitudeAmsl,
+    /// `ALTITUDE.altitude_local`, m.
     AltitudeLocal,
 }
 
@@ -69,6 +86,7 @@ impl Field {
         Field::AltitudeLocal,
     ];
 
+    /// The field as `MESSAGE.field`, for reports.
     pub fn name(self) -> &'static str {
         match self {
             Field::UcavAltitude => "UCAV_STATE.altitude_m",
@@ -87,6 +105,7 @@ impl Field {
         }
     }
 
+    /// What the field measures.
     pub fn quantity(self) -> Quantity {
         match self {
             Field::UcavClimb | Field::GlobalVz | Field::LocalVz | Field::VfrClimb => {
@@ -178,13 +197,18 @@ pub fn extract(frame: &FrameView) -> Vec<(Field, f64)> {
 /// the record that carried it.
 #[derive(Debug, Clone)]
 pub struct Series {
+    /// The field sampled.
     pub field: Field,
+    /// Sample times, s from the log's first record, increasing.
     pub t_s: Vec<f64>,
+    /// Sample values in SI units, positive up.
     pub values: Vec<f64>,
+    /// Index of the record that carried each sample.
     pub records: Vec<usize>,
 }
 
 impl Series {
+    /// An empty series of `field`.
     pub fn new(field: Field) -> Self {
         Self {
             field,
@@ -209,10 +233,12 @@ impl Series {
         self.records.push(record);
     }
 
+    /// Number of samples.
     pub fn len(&self) -> usize {
         self.t_s.len()
     }
 
+    /// Whether the series has no sample.
     pub fn is_empty(&self) -> bool {
         self.t_s.is_empty()
     }
@@ -319,7 +345,9 @@ fn least_squares_slope(t: &[f64], v: &[f64]) -> f64 {
 /// How one series compares with a reference: `other ≈ slope · reference + intercept`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Comparison {
+    /// Number of paired samples compared.
     pub samples: usize,
+    /// Pearson correlation of the two series.
     pub correlation: f64,
     /// Least-squares slope of the other series on the reference.
     pub slope: f64,
@@ -328,6 +356,7 @@ pub struct Comparison {
 }
 
 impl Comparison {
+    /// Whether the series agree: enough samples, high correlation, slope near 1.
     pub fn agrees(&self) -> bool {
         self.samples >= MIN_SAMPLES
             && self.correlation >= MIN_AGREEMENT_CORRELATION
@@ -398,9 +427,13 @@ pub fn compare(reference: &Series, other: &Series, max_gap_s: f64) -> Comparison
 /// One candidate field as the report shows it.
 #[derive(Debug, Clone, Serialize)]
 pub struct CandidateReport {
+    /// The field as `MESSAGE.field`.
     pub field: &'static str,
+    /// What it measures.
     pub quantity: Quantity,
+    /// Number of samples in the log.
     pub samples: usize,
+    /// Mean sample rate over its span, Hz.
     pub rate_hz: f64,
     /// Why it cannot be used at all (too few samples, constant), if so.
     pub unusable: Option<String>,
@@ -412,16 +445,21 @@ pub struct CandidateReport {
 pub struct CheckReport {
     /// The altitude field whose central-difference derivative is the reference.
     pub derivative_of: &'static str,
+    /// The field checked (or the derivative of a second altitude).
     pub field: String,
+    /// How it compares with the reference derivative.
     #[serde(flatten)]
     pub comparison: Comparison,
+    /// Whether it agrees with the reference.
     pub agrees: bool,
+    /// The outcome in words.
     pub verdict: String,
 }
 
 /// What was chosen, and why.
 #[derive(Debug, Clone, Serialize)]
 pub struct SourceReport {
+    /// The altitude field chosen.
     pub altitude: &'static str,
     /// A field name, or `derivative of <altitude field>` when no climb field agrees.
     pub climb: String,
@@ -431,7 +469,9 @@ pub struct SourceReport {
     pub accel_window_s: f64,
     /// Interpolation is not done across gaps longer than this, s.
     pub max_gap_s: f64,
+    /// Every candidate field seen in the log.
     pub candidates: Vec<CandidateReport>,
+    /// The cross-checks made.
     pub checks: Vec<CheckReport>,
     /// The disagreements in words (fields not used because of them).
     pub disagreements: Vec<String>,
@@ -440,14 +480,20 @@ pub struct SourceReport {
 /// The chosen series.
 #[derive(Debug, Clone)]
 pub struct ChosenSources {
+    /// The altitude series, m.
     pub altitude: Series,
+    /// The climb-rate series, m/s.
     pub climb: Series,
+    /// The vertical-acceleration series, m/s².
     pub accel: Series,
+    /// What was chosen, and why.
     pub report: SourceReport,
 }
 
+/// Why no usable sources were found in a log.
 #[derive(Debug, thiserror::Error)]
 pub enum SourceError {
+    /// No altitude field with enough varying samples; lists what was seen.
     #[error(
         "no usable altitude field: the vehicle sent none of GLOBAL_POSITION_INT, VFR_HUD, \
          LOCAL_POSITION_NED, AHRS2, ALTITUDE, UCAV_STATE with at least {MIN_SAMPLES} varying \

@@ -3,6 +3,7 @@
 //! real logs hold (noise between records, bad CRCs, unknown ids, a cut-off last record, jumping
 //! clocks) and counts what it skipped; the writer is buffered and reports its errors; `summarize`
 //! is `tlog info`.
+#![warn(missing_docs)]
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
@@ -32,28 +33,59 @@ const READ_CHUNK: usize = 64 * 1024;
 /// Errors of tlog files, naming the file.
 #[derive(Debug, thiserror::Error)]
 pub enum TlogError {
+    /// The file cannot be opened.
     #[error("cannot open tlog {path}")]
-    Open { path: String, source: io::Error },
-    #[error("reading tlog {path} at byte {offset}")]
-    Read {
+    Open {
+        /// The file.
         path: String,
-        offset: u64,
+        /// The underlying io error.
         source: io::Error,
     },
+    /// Reading the file failed.
+    #[error("reading tlog {path} at byte {offset}")]
+    Read {
+        /// The file.
+        path: String,
+        /// Byte offset where the read failed.
+        offset: u64,
+        /// The underlying io error.
+        source: io::Error,
+    },
+    /// The file cannot be created.
     #[error("cannot create tlog {path}")]
-    Create { path: String, source: io::Error },
+    Create {
+        /// The file.
+        path: String,
+        /// The underlying io error.
+        source: io::Error,
+    },
+    /// Writing the file failed.
     #[error("writing tlog {path}")]
-    Write { path: String, source: io::Error },
+    Write {
+        /// The file.
+        path: String,
+        /// The underlying io error.
+        source: io::Error,
+    },
+    /// The file has no record.
     #[error("{path} is empty: no tlog records")]
-    Empty { path: String },
+    Empty {
+        /// The file.
+        path: String,
+    },
+    /// The file holds bytes but no MAVLink record.
     #[error(
         "{path} is not a tlog: no MAVLink record in {bytes} bytes \
          ({bad_bytes} unparseable, {truncated_bytes} in a truncated record)"
     )]
     NotATlog {
+        /// The file.
         path: String,
+        /// File size, bytes.
         bytes: u64,
+        /// Bytes that did not parse as a record.
         bad_bytes: u64,
+        /// Bytes in a record cut short by the end of the file.
         truncated_bytes: u64,
     },
 }
@@ -94,6 +126,7 @@ impl TlogStats {
 /// One record, owned.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct TlogRecord {
+    /// The record's timestamp, µs since the Unix epoch.
     pub timestamp_us: u64,
     /// The frame exactly as logged.
     pub frame: Vec<u8>,
@@ -111,8 +144,11 @@ impl TlogRecord {
 /// One record, borrowed from the reader's buffer.
 #[derive(Clone, Copy, Debug)]
 pub struct RecordRef<'a> {
+    /// The record's timestamp, µs since the Unix epoch.
     pub timestamp_us: u64,
+    /// The frame, borrowed from the reader's buffer.
     pub frame: FrameView<'a>,
+    /// `Valid` or `UnknownId` (bad-CRC frames are skipped and counted).
     pub crc: CrcCheck,
 }
 
@@ -222,6 +258,7 @@ impl<R: Read> TlogReader<R> {
         }
     }
 
+    /// What the reader has seen so far.
     pub fn stats(&self) -> TlogStats {
         self.stats
     }
@@ -439,6 +476,7 @@ impl TlogWriter<File> {
 }
 
 impl<W: Write> TlogWriter<W> {
+    /// A writer into `sink`; `name` names it in errors.
     pub fn new(sink: W, name: impl Into<String>) -> Self {
         TlogWriter {
             out: Some(BufWriter::with_capacity(64 * 1024, sink)),
@@ -472,6 +510,7 @@ impl<W: Write> TlogWriter<W> {
         self.records
     }
 
+    /// Writes out the buffered records.
     pub fn flush(&mut self) -> Result<(), TlogError> {
         match self.out.as_mut() {
             Some(out) => out.flush().map_err(|e| self.error(e)),
@@ -511,26 +550,38 @@ pub fn message_name(msgid: u32) -> String {
 /// One (sysid, compid) seen in a log.
 #[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
 pub struct Source {
+    /// MAVLink system id.
     pub sysid: u8,
+    /// MAVLink component id.
     pub compid: u8,
+    /// Records it sent.
     pub records: u64,
 }
 
 /// What `ucavlink tlog info` shows.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct TlogSummary {
+    /// The file.
     pub path: String,
+    /// File size, bytes.
     pub file_bytes: u64,
     /// Records by message name (CRC-valid ones, and `UNKNOWN_<id>` for unknown ids).
     pub messages: BTreeMap<String, u64>,
+    /// MAVLink 1 records.
     pub v1_records: u64,
+    /// MAVLink 2 records.
     pub v2_records: u64,
+    /// Signed MAVLink 2 records.
     pub signed_records: u64,
+    /// Timestamp of the first record, µs since the Unix epoch.
     pub first_timestamp_us: Option<u64>,
+    /// Timestamp of the last record, µs since the Unix epoch.
     pub last_timestamp_us: Option<u64>,
     /// Last minus first timestamp, s.
     pub duration_s: f64,
+    /// Every (sysid, compid) seen, with its record count.
     pub sources: Vec<Source>,
+    /// The reader's byte and record counts.
     pub stats: TlogStats,
 }
 
