@@ -1,5 +1,6 @@
 //! The files an offline run leaves in its output directory (docs/design.md "Files and commands"): `trace.csv`,
 //! `summary.json`, and PNG plots laid out like the paper's Figures 3–7.
+#![warn(missing_docs)]
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -13,18 +14,26 @@ use crate::offline::result::ExperimentResult;
 use crate::offline::score::StateErrors;
 use crate::sim::StepResponse;
 
+/// Why an output file could not be written.
 #[derive(Debug, thiserror::Error)]
 pub enum OutputError {
+    /// Writing the file failed.
     #[error("cannot write {path}: {source}")]
     Io {
+        /// The file.
         path: String,
+        /// The underlying io error.
         source: std::io::Error,
     },
+    /// Encoding the JSON failed.
     #[error("cannot encode {path}: {source}")]
     Json {
+        /// The file.
         path: String,
+        /// serde_json's reason.
         source: serde_json::Error,
     },
+    /// Drawing a figure failed.
     #[error(transparent)]
     Plot(#[from] plot::PlotError),
 }
@@ -78,9 +87,13 @@ pub fn write_trace_csv(path: &Path, result: &ExperimentResult) -> Result<(), Out
 /// The step-response figures stored in summary.json.
 #[derive(Debug, Clone, Serialize)]
 pub struct StepSummary {
+    /// Time from 10 % to 90 % of the commanded step, s.
     pub rise_time_s: f64,
+    /// Overshoot past the commanded step, percent of the step.
     pub overshoot_pct: f64,
+    /// max − min of the acceleration over the last part of the run, m/s².
     pub chatter_p2p_m_s2: f64,
+    /// The commanded acceleration step, m/s².
     pub step_m_s2: f64,
 }
 
@@ -106,17 +119,28 @@ struct PredictorInfo {
 /// `best_causal`, `warnings`) that readers of the schema may ignore.
 #[derive(Debug, Serialize)]
 pub struct Summary {
+    /// Airframe name.
     pub airframe: String,
+    /// Scenario name.
     pub scenario: String,
+    /// Link profile name.
     pub link: String,
+    /// Random seed of the flight.
     pub seed: u64,
+    /// Flight length, s.
     pub duration_s: f64,
+    /// Integration step, s.
     pub dt_s: f64,
+    /// Start of the scoring window, s.
     pub window_start_s: f64,
+    /// The step-response figures, when the scenario is a step.
     pub step_response: Option<StepSummary>,
+    /// Error statistics per predictor name (`none` always present).
     pub errors: BTreeMap<String, StateErrors>,
     predictors: BTreeMap<String, PredictorInfo>,
+    /// The causal predictor with the lowest acceleration RMS error, if any.
     pub best_causal: Option<String>,
+    /// Estimator traps found at load, for the user to read.
     pub warnings: Vec<String>,
 }
 
@@ -131,6 +155,7 @@ fn improvement_pct(base: &StateErrors, other: &StateErrors) -> BTreeMap<&'static
 }
 
 impl Summary {
+    /// The summary of `result`, flown with `seed`, with its step response if any.
     pub fn new(result: &ExperimentResult, seed: u64, step: Option<&StepResponse>) -> Self {
         let mut errors = BTreeMap::new();
         errors.insert(

@@ -1,6 +1,7 @@
 //! PNG line charts for the offline tools (sim, replay, sweep): stacked panels sharing a time
 //! axis, one legend per panel. Text uses the DejaVu Sans font compiled into the binary, so plots
 //! render the same on a machine without fonts installed.
+#![warn(missing_docs)]
 use std::path::Path;
 use std::sync::Once;
 
@@ -9,20 +10,30 @@ use plotters::prelude::*;
 /// A plot that could not be drawn or written.
 #[derive(Debug, thiserror::Error)]
 pub enum PlotError {
+    /// Drawing or writing the figure failed.
     #[error("plot {path}: {message}")]
-    Draw { path: String, message: String },
+    Draw {
+        /// The figure's file.
+        path: String,
+        /// The plotting backend's reason.
+        message: String,
+    },
 }
 
 /// One line of a panel.
 pub struct Series {
+    /// Legend label.
     pub label: String,
+    /// The (x, y) points, in drawing order.
     pub points: Vec<(f64, f64)>,
+    /// Line colour.
     pub color: RGBColor,
     /// Thicker lines for the reference (truth) so overlaid predictions stay visible.
     pub width: u32,
 }
 
 impl Series {
+    /// A thin line of `points`, labelled `label`.
     pub fn new(label: impl Into<String>, points: Vec<(f64, f64)>, color: RGBColor) -> Self {
         Series {
             label: label.into(),
@@ -32,6 +43,7 @@ impl Series {
         }
     }
 
+    /// The same line drawn thick (for the reference).
     pub fn thick(mut self) -> Self {
         self.width = 3;
         self
@@ -40,8 +52,11 @@ impl Series {
 
 /// One chart in a stacked figure.
 pub struct Panel {
+    /// Panel title.
     pub title: String,
+    /// Y axis label.
     pub y_label: String,
+    /// The lines drawn in the panel.
     pub series: Vec<Series>,
     /// Plot log10 of the values (non-positive values are left out), ticks labelled 1e-3 etc.:
     /// errors that differ by orders of magnitude stay readable side by side.
@@ -49,6 +64,7 @@ pub struct Panel {
 }
 
 impl Panel {
+    /// A linear-scale panel of `series`.
     pub fn new(title: impl Into<String>, y_label: impl Into<String>, series: Vec<Series>) -> Self {
         Panel {
             title: title.into(),
@@ -58,6 +74,7 @@ impl Panel {
         }
     }
 
+    /// The same panel on a log10 scale.
     pub fn log10(mut self) -> Self {
         self.log10 = true;
         self

@@ -1,5 +1,6 @@
 //! Error statistics of an estimate against the truth: RMS and maximum absolute error per state
 //! over a scoring window (docs/design.md "Files and commands": `errors.<predictor>.{H,Vy,ay}.{rms,max}`).
+#![warn(missing_docs)]
 use serde::Serialize;
 
 use crate::estimate::VerticalState;
@@ -8,17 +9,22 @@ use crate::estimate::VerticalState;
 /// broken predictor cannot look good.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct ErrorStat {
+    /// Root-mean-square error over the window.
     pub rms: f64,
+    /// Largest absolute error over the window.
     pub max: f64,
 }
 
 /// Errors of the three states of the paper's universal model (Eq. 2).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct StateErrors {
+    /// Altitude error, m.
     #[serde(rename = "H")]
     pub altitude_m: ErrorStat,
+    /// Climb-rate error, m/s.
     #[serde(rename = "Vy")]
     pub climb_m_s: ErrorStat,
+    /// Vertical-acceleration error, m/s².
     #[serde(rename = "ay")]
     pub accel_m_s2: ErrorStat,
 }
@@ -44,6 +50,7 @@ fn components(s: &VerticalState) -> [f64; 3] {
 }
 
 impl ErrorAccumulator {
+    /// Adds one sample's error of `estimate` against `truth`.
     pub fn add(&mut self, truth: &VerticalState, estimate: &VerticalState) {
         let (t, e) = (components(truth), components(estimate));
         for i in 0..3 {
@@ -58,10 +65,12 @@ impl ErrorAccumulator {
         self.samples += 1;
     }
 
+    /// Samples added so far.
     pub fn samples(&self) -> usize {
         self.samples
     }
 
+    /// The RMS and max errors of the samples added (NaN if any was non-finite or none added).
     pub fn finish(&self) -> StateErrors {
         let stat = |i: usize| {
             if self.non_finite || self.samples == 0 {
