@@ -41,6 +41,7 @@
 //! the vehicle then stays frozen at its last valid state, sends one STATUSTEXT (EMERGENCY),
 //! keeps HEARTBEAT (MAV_STATE_FLIGHT_TERMINATION) and SYS_STATUS going, stops the other
 //! streams, and still answers commands and parameters.
+#![warn(missing_docs)]
 
 mod params;
 mod services;
@@ -96,6 +97,7 @@ const MAVLINK_VERSION: u8 = 3;
 pub struct AutopilotConfig {
     /// MAVLink system id (1..=255).
     pub sysid: u8,
+    /// MAVLink component id.
     pub compid: u8,
     /// A pilot command older than this falls back to a_yc = 0 (3 s; docs/design.md, "MAVLink").
     pub command_timeout_s: f64,
@@ -111,6 +113,7 @@ pub struct AutopilotConfig {
     pub sim_dt_s: f64,
     /// Where the flight starts; the aircraft flies a straight track from here.
     pub origin_lat_deg: f64,
+    /// Longitude of the start, degrees east.
     pub origin_lon_deg: f64,
     /// Track heading, degrees clockwise from north.
     pub heading_deg: f64,
@@ -163,16 +166,24 @@ impl Default for AutopilotConfig {
 /// What can go wrong starting or flying the vehicle.
 #[derive(Debug, thiserror::Error)]
 pub enum AutopilotError {
+    /// A configuration value out of range.
     #[error("vehicle {sysid}: config `{key}` = {value}: {reason}")]
     Config {
+        /// The vehicle's MAVLink system id.
         sysid: u8,
+        /// The configuration key.
         key: &'static str,
+        /// The value given.
         value: f64,
+        /// Why it is refused.
         reason: &'static str,
     },
+    /// The simulation could not be trimmed or started.
     #[error("vehicle {sysid}: cannot start: {source}")]
     Start {
+        /// The vehicle's MAVLink system id.
         sysid: u8,
+        /// The simulation's reason.
         #[source]
         source: SimError,
     },
@@ -181,7 +192,9 @@ pub enum AutopilotError {
         "vehicle {sysid} left the flight envelope (frozen, HEARTBEAT now FLIGHT_TERMINATION): {source}"
     )]
     Envelope {
+        /// The vehicle's MAVLink system id.
         sysid: u8,
+        /// The simulation's reason.
         #[source]
         source: SimError,
     },
@@ -190,14 +203,18 @@ pub enum AutopilotError {
 /// Which message set the pilot command.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum CommandSource {
+    /// SET_POSITION_TARGET_LOCAL_NED (acceleration setpoint).
     SetPositionTarget,
+    /// MANUAL_CONTROL (stick x scaled to the full-scale acceleration).
     ManualControl,
+    /// UCAV_ACCEL_COMMAND.
     UcavAccelCommand,
 }
 
 /// Counters of everything the autopilot saw and did.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct AutopilotStats {
+    /// Frames received.
     pub frames_in: u64,
     /// Frames addressed to another system or component.
     pub frames_for_others: u64,
@@ -209,24 +226,31 @@ pub struct AutopilotStats {
     pub frames_unhandled: u64,
     /// COMMAND_LONG/COMMAND_INT answered ACCEPTED, and answered otherwise.
     pub commands_accepted: u64,
+    /// COMMAND_LONG/COMMAND_INT answered other than ACCEPTED.
     pub commands_rejected: u64,
     /// Pilot commands applied, and refused (bad type mask, non-finite value, invalid axis).
     pub pilot_commands_accepted: u64,
+    /// Pilot commands refused.
     pub pilot_commands_rejected: u64,
     /// Times a pilot command expired and a_yc fell back to 0.
     pub command_timeouts: u64,
+    /// PARAM_SET applied.
     pub params_set: u64,
     /// PARAM_SET with a value outside the parameter's range (answered with the old value).
     pub params_refused: u64,
     /// PARAM_SET / PARAM_REQUEST_READ naming no parameter (not answered, as the protocol says).
     pub params_unknown: u64,
+    /// Frames sent.
     pub frames_out: u64,
+    /// Bytes sent.
     pub bytes_out: u64,
+    /// Frames sent per message id.
     pub frames_out_by_id: BTreeMap<u32, u64>,
     /// Downlink frames dropped because nobody polled.
     pub outbox_dropped: u64,
     /// Stream samples skipped because `advance` was called too late to emit them.
     pub stream_samples_skipped: u64,
+    /// Integration steps of the simulation.
     pub sim_steps: u64,
 }
 
@@ -268,6 +292,7 @@ pub struct SimAutopilot {
 }
 
 impl SimAutopilot {
+    /// A vehicle of `airframe` trimmed at the configured altitude, or why `cfg` is refused.
     pub fn new(airframe: Airframe, cfg: AutopilotConfig) -> Result<Self, AutopilotError> {
         validate_config(&cfg)?;
         let altitude_m = cfg.initial_altitude_m.unwrap_or_else(|| airframe.h0_m());
@@ -297,6 +322,7 @@ impl SimAutopilot {
         })
     }
 
+    /// The configuration the vehicle runs with.
     pub fn config(&self) -> &AutopilotConfig {
         &self.cfg
     }
@@ -334,6 +360,7 @@ impl SimAutopilot {
         self.command_at(self.vehicle.time_s())
     }
 
+    /// The counters so far.
     pub fn stats(&self) -> &AutopilotStats {
         &self.stats
     }

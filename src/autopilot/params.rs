@@ -4,16 +4,24 @@
 /// One parameter; its index in the list is its position in [`Param::ALL`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Param {
+    /// CAS pitch-rate feedback gain (`CAS_KQ`).
     CasKq,
+    /// CAS angle-of-attack feedback gain (`CAS_KA`).
     CasKa,
+    /// CAS integral gain on the acceleration error (`CAS_KI`).
     CasKi,
+    /// CAS proportional gain on the acceleration error (`CAS_KP`).
     CasKp,
+    /// CAS feed-forward gain on the command (`CAS_KFF`).
     CasKff,
+    /// Pilot command timeout, s (`CMD_TIMEOUT_S`).
     CommandTimeout,
+    /// MANUAL_CONTROL full-scale acceleration, m/s² (`MAN_ACC_MAX`).
     ManualAccelMax,
 }
 
 impl Param {
+    /// Every parameter, in index order.
     pub const ALL: [Param; 7] = [
         Param::CasKq,
         Param::CasKa,
@@ -37,16 +45,19 @@ impl Param {
         }
     }
 
+    /// The MAVLink parameter index.
     pub fn index(self) -> u16 {
         Param::ALL.iter().position(|p| *p == self).unwrap_or(0) as u16
     }
 
+    /// The parameter at MAVLink index `index`, if any.
     pub fn from_index(index: i64) -> Option<Param> {
         usize::try_from(index)
             .ok()
             .and_then(|i| Param::ALL.get(i).copied())
     }
 
+    /// The parameter with MAVLink id `name`, if any.
     pub fn from_name(name: &str) -> Option<Param> {
         Param::ALL.into_iter().find(|p| p.name() == name)
     }

@@ -11,18 +11,28 @@ use ucavlink_dialect::ucav::{
 /// A message the vehicle can stream.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum StreamKind {
+    /// HEARTBEAT.
     Heartbeat,
+    /// SYS_STATUS.
     SysStatus,
+    /// SYSTEM_TIME.
     SystemTime,
     // Within one instant the streams go out in this order: the IMU and attitude before the
     // position messages, so a receiver that builds a sample on GLOBAL_POSITION_INT already
     // has that instant's IMU.
+    /// ATTITUDE.
     Attitude,
+    /// HIGHRES_IMU.
     HighresImu,
+    /// GLOBAL_POSITION_INT.
     GlobalPositionInt,
+    /// LOCAL_POSITION_NED.
     LocalPositionNed,
+    /// VFR_HUD.
     VfrHud,
+    /// ALTITUDE.
     Altitude,
+    /// UCAV_STATE.
     UcavState,
     /// Not in the list of docs/design.md, "MAVLink"; MAVSDK and QGC read the landed state (in
     /// air) from it.
@@ -32,6 +42,7 @@ pub enum StreamKind {
 }
 
 impl StreamKind {
+    /// Every stream, in emission order within one instant.
     pub const ALL: [StreamKind; 12] = [
         StreamKind::Heartbeat,
         StreamKind::SysStatus,
@@ -47,6 +58,7 @@ impl StreamKind {
         StreamKind::HomePosition,
     ];
 
+    /// The MAVLink message id.
     pub fn msgid(self) -> u32 {
         match self {
             StreamKind::Heartbeat => HEARTBEAT_DATA::ID,
@@ -64,6 +76,7 @@ impl StreamKind {
         }
     }
 
+    /// The stream of message id `msgid`, if any.
     pub fn from_msgid(msgid: u32) -> Option<StreamKind> {
         StreamKind::ALL
             .into_iter()
