@@ -1,6 +1,7 @@
 //! Who may talk to the vehicle: the allow-list of ground-station addresses for `udpin:`
 //! endpoints (`--allow CIDR`), a per-client token-bucket rate limit (`--client-rate`), a bound
 //! on the client table, and the sanity gate that keeps absurd telemetry out of the predictor.
+#![warn(missing_docs)]
 
 use std::collections::HashMap;
 use std::net::{IpAddr, SocketAddr};
@@ -27,6 +28,7 @@ pub struct Cidr {
 }
 
 impl Cidr {
+    /// Parses `ADDR/BITS` (or a bare address, one host), IPv4 or IPv6.
     pub fn parse(spec: &str) -> Result<Self, GatewayError> {
         let fail = |why: &str| GatewayError::Config {
             file: "allow-list".to_string(),
@@ -54,6 +56,7 @@ impl Cidr {
         })
     }
 
+    /// Whether `ip` lies in this network.
     pub fn contains(&self, ip: IpAddr) -> bool {
         // An IPv4 peer on a dual-stack socket arrives as ::ffff:a.b.c.d.
         let ip = match ip {
@@ -109,6 +112,7 @@ pub struct AccessControl {
     rate_fps: Option<f64>,
     burst: f64,
     buckets: HashMap<SocketAddr, Bucket>,
+    /// What was refused so far, for `--stats`.
     pub report: AccessReport,
 }
 
@@ -212,6 +216,7 @@ impl SampleGate {
     /// (GPS altitude steps, a barometer re-zero).
     const JUMP_SLACK_M: f64 = 100.0;
 
+    /// A gate that has seen no sample yet.
     pub fn new() -> Self {
         Self {
             last: None,

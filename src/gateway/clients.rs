@@ -1,5 +1,6 @@
 //! The ground-station client table: fixed `udpout:` peers, and the peers of each `udpin:`
 //! endpoint, learned from what they send, expired when idle, followed when they change port.
+#![warn(missing_docs)]
 
 use std::net::SocketAddr;
 
@@ -8,10 +9,13 @@ use std::net::SocketAddr;
 pub struct Client {
     /// Index of the gateway endpoint (socket) this peer talks to.
     pub endpoint: usize,
+    /// The peer's address.
     pub addr: SocketAddr,
     /// Fixed `udpout:` peers never expire.
     pub fixed: bool,
+    /// Gateway time the peer was last heard, s.
     pub last_heard_s: f64,
+    /// Frames received from the peer.
     pub frames_heard: u64,
     /// MAVLink (sysid, compid) of the newest frame from this peer.
     pub mav_id: Option<(u8, u8)>,
@@ -20,15 +24,20 @@ pub struct Client {
 /// A change to the table, reported so the shell can log it.
 #[derive(Debug, Clone, PartialEq)]
 pub enum ClientEvent {
+    /// A new peer was heard.
     Joined(SocketAddr),
     /// The same ground station (same host and MAVLink id) reappeared on a new port.
     Moved {
+        /// The old address.
         from: SocketAddr,
+        /// The new address.
         to: SocketAddr,
     },
+    /// A learned peer was not heard for the idle timeout and was dropped.
     Expired(SocketAddr),
 }
 
+/// The ground-station peers the downlink goes to: fixed ones and those learned from traffic.
 #[derive(Debug, Clone)]
 pub struct ClientTable {
     clients: Vec<Client>,
@@ -38,6 +47,7 @@ pub struct ClientTable {
 }
 
 impl ClientTable {
+    /// An empty table whose learned peers expire after `idle_timeout_s` of silence.
     pub fn new(idle_timeout_s: f64) -> Self {
         Self {
             clients: Vec::new(),
@@ -130,10 +140,12 @@ impl ClientTable {
             .min_by(f64::total_cmp)
     }
 
+    /// Every peer, fixed and learned.
     pub fn clients(&self) -> &[Client] {
         &self.clients
     }
 
+    /// Number of learned (not fixed) peers.
     pub fn learned_count(&self) -> usize {
         self.clients.iter().filter(|c| !c.fixed).count()
     }

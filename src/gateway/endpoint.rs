@@ -1,6 +1,7 @@
 //! Endpoint specifications in mavlink-router / MAVProxy style (`udpout:HOST:PORT`,
 //! `udpin:ADDR:PORT`) and the vehicle side (`sim:NAME`, an external vehicle endpoint, or
 //! `tlog:FILE`, a captured log played as the vehicle).
+#![warn(missing_docs)]
 
 use std::fmt;
 use std::net::{SocketAddr, ToSocketAddrs};
@@ -75,6 +76,7 @@ pub enum VehicleSpec {
 }
 
 impl VehicleSpec {
+    /// Parses a `--vehicle` specification, or says why it is refused.
     pub fn parse(spec: &str) -> Result<Self, GatewayError> {
         if let Some(path) = spec.strip_prefix("tlog:") {
             if path.is_empty() {

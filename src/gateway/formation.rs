@@ -2,6 +2,7 @@
 //! same ground-station endpoints. Each vehicle keeps its own link state, predictor and pilot;
 //! the formation routes what ground stations send as mavlink-router does (by target_system,
 //! broadcasts to all) and merges what the cores release. Sans-IO like the core it wraps.
+#![warn(missing_docs)]
 
 use std::collections::HashMap;
 
@@ -27,6 +28,7 @@ enum Route {
     Nowhere,
 }
 
+/// Several gateway cores, one per built-in vehicle, behind the same ground-station endpoints.
 pub struct Formation {
     cores: Vec<GatewayCore>,
     /// sysid → index in `cores`.
@@ -54,6 +56,7 @@ impl Formation {
         Self::from_cores(cores)
     }
 
+    /// A formation of `cores`, or why they cannot share endpoints.
     pub fn from_cores(cores: Vec<GatewayCore>) -> Result<Self, GatewayError> {
         let config_error = |why: String| GatewayError::Config {
             file: "options".to_string(),
@@ -94,6 +97,7 @@ impl Formation {
         self.transmit_from = self.transmit_from.min(index);
     }
 
+    /// The cores, one per vehicle.
     pub fn cores(&self) -> &[GatewayCore] {
         &self.cores
     }
@@ -200,6 +204,7 @@ impl Formation {
         released
     }
 
+    /// The next datagram to send, from the cores in order.
     pub fn poll_transmit(&mut self) -> Option<Transmit> {
         while let Some(core) = self.cores.get_mut(self.transmit_from) {
             if let Some(t) = core.poll_transmit() {
@@ -210,18 +215,21 @@ impl Formation {
         None
     }
 
+    /// Keeps up to `capacity` vehicle-side frames of every core for the tlog recorder.
     pub fn enable_vehicle_tap(&mut self, capacity: usize) {
         for core in &mut self.cores {
             core.enable_vehicle_tap(capacity);
         }
     }
 
+    /// The next vehicle-side frame (gateway time s, frame) of any core.
     pub fn poll_vehicle_frame(&mut self) -> Option<(f64, Vec<u8>)> {
         self.cores
             .iter_mut()
             .find_map(GatewayCore::poll_vehicle_frame)
     }
 
+    /// The earliest time any core needs to be driven again, s.
     pub fn next_deadline_s(&self) -> Option<f64> {
         self.deadline_s
             .iter()

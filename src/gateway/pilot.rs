@@ -4,6 +4,7 @@
 //! Two plans: `Live` (`gateway --pilot paper`) adds a weak altitude hold on the telemetry the
 //! pilot sees, so it can fly for hours; `Scenario` (what `ucavlink sim` drives) flies the
 //! scenario open loop, as the paper does.
+#![warn(missing_docs)]
 
 use ucavlink_dialect::ucav::{self, MavMessage};
 
@@ -13,6 +14,7 @@ use crate::sim::Scenario;
 
 /// The virtual pilot speaks as a ground station (sysid 255, MAV_COMP_ID_MISSIONPLANNER).
 pub const PILOT_SYSID: u8 = 255;
+/// The virtual pilot's MAVLink component id (MAV_COMP_ID_MISSIONPLANNER).
 pub const PILOT_COMPID: u8 = 190;
 /// The live pilot's command rate.
 pub const PILOT_RATE_HZ: f64 = 50.0;
@@ -24,6 +26,7 @@ const HOLD_ALTITUDE_GAIN_PER_S2: f64 = 0.002;
 /// Who flies the vehicle from the ground side.
 #[derive(Debug, Clone, Default)]
 pub enum PilotPlan {
+    /// No virtual pilot: the ground stations fly the vehicle.
     #[default]
     None,
     /// The scenario's u(t) minus a weak altitude hold on the telemetry the pilot sees:
@@ -33,7 +36,12 @@ pub enum PilotPlan {
     /// 3 sin(0.01 t) excursion to ≈ ±1.5 km and leaves the 0.25 rad/s part nearly untouched.
     Live(Scenario),
     /// The scenario's u(t), open loop, at `rate_hz`.
-    Scenario { scenario: Scenario, rate_hz: f64 },
+    Scenario {
+        /// The scenario flown.
+        scenario: Scenario,
+        /// Command rate, Hz.
+        rate_hz: f64,
+    },
 }
 
 /// The pilot's state: the next command time and what it has sent.
@@ -49,6 +57,7 @@ pub struct Pilot {
 }
 
 impl Pilot {
+    /// The pilot of `plan`; `None` when the plan has no pilot.
     pub fn new(plan: PilotPlan) -> Option<Self> {
         let (scenario, hold, rate_hz) = match plan {
             PilotPlan::None => return None,
@@ -71,6 +80,7 @@ impl Pilot {
         self.next_s
     }
 
+    /// Commands sent so far.
     pub fn commands_sent(&self) -> u64 {
         self.sent
     }

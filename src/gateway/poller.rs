@@ -1,6 +1,7 @@
 //! The event loop's waiting: one `epoll` over the sockets, a `timerfd` armed at the next
 //! deadline (an hrtimer: it fires on time without the slack `epoll_wait`'s own timeout has),
 //! and an `eventfd` that SIGINT/SIGTERM write, so a signal wakes the loop like any event.
+#![warn(missing_docs)]
 
 use std::os::fd::{AsRawFd, FromRawFd, OwnedFd, RawFd};
 use std::sync::atomic::{AtomicI32, Ordering};
@@ -10,6 +11,7 @@ use std::sync::atomic::{AtomicI32, Ordering};
 pub struct Ready {
     /// Bit i: socket i is readable (at most 64 sockets are watched).
     pub sockets: u64,
+    /// The deadline timer fired.
     pub timer: bool,
     /// SIGINT (2) or SIGTERM (15) arrived.
     pub signal: Option<i32>,
@@ -34,6 +36,7 @@ extern "C" fn on_signal(signal: libc::c_int) {
     }
 }
 
+/// The event loop's wait: epoll over the sockets, a timerfd and a signal eventfd.
 pub struct Poller {
     epoll: OwnedFd,
     timer: OwnedFd,

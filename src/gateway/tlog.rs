@@ -2,6 +2,7 @@
 //! big-endian u64 of µs since the Unix epoch followed by the raw frame
 //! (docs/design.md, "Files and commands"): the ground side (`ucavlink-<unix>-ground.tlog`) and the
 //! vehicle side (`ucavlink-<unix>-vehicle.tlog`).
+#![warn(missing_docs)]
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -29,6 +30,7 @@ impl TlogSide {
     }
 }
 
+/// Records a session as a ground-side and a vehicle-side tlog.
 pub struct TlogRecorder {
     path: PathBuf,
     out: BufWriter<File>,
@@ -54,6 +56,7 @@ impl TlogRecorder {
         })
     }
 
+    /// The directory the tlogs are written to.
     pub fn path(&self) -> &Path {
         &self.path
     }

@@ -3,6 +3,7 @@
 //! datagrams at the log's own pace × `--speed`; what the ground stations send the vehicle has
 //! nowhere to go and is dropped and counted. Sans-IO: the shell asks when the next frame is due
 //! and takes what is due (docs/design.md, "Files and commands").
+#![warn(missing_docs)]
 
 use std::net::SocketAddr;
 use std::path::Path;
@@ -36,10 +37,15 @@ pub struct TlogVehicle {
 /// What `--stats` says of the log source.
 #[derive(Debug, Clone, Serialize)]
 pub struct TlogVehicleReport {
+    /// The log file replayed.
     pub file: String,
+    /// Replay speed, times the log's own pace.
     pub speed: f64,
+    /// Vehicle frames in the log.
     pub vehicle_frames: usize,
+    /// Vehicle frames fed to the gateway so far.
     pub frames_fed: usize,
+    /// Frames the ground stations sent the vehicle, dropped (a log cannot answer).
     pub uplink_frames_dropped: u64,
 }
 
@@ -97,6 +103,7 @@ impl TlogVehicle {
         Some(&self.frames[self.next - 1].1)
     }
 
+    /// The report for `--stats`, naming `file`.
     pub fn report(&self, file: &Path) -> TlogVehicleReport {
         TlogVehicleReport {
             file: file.display().to_string(),

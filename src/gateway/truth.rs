@@ -1,6 +1,7 @@
 //! The truth tap: what the ground stations are shown, scored against the vehicle's true state.
 //! The truth comes from the vehicle side — the built-in vehicle's simulator, or the UCAV_STATE
 //! an instrumented external vehicle sends — and is never an input of the predictor.
+#![warn(missing_docs)]
 
 use ucavlink_dialect::ucav::MavMessage;
 
@@ -15,7 +16,9 @@ pub const SCORE_FROM_S: f64 = 3.0;
 /// The true vertical state at `time_s` (vehicle clock).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TruthSample {
+    /// Vehicle time of the sample, s.
     pub time_s: f64,
+    /// The true vertical state.
     pub state: VerticalState,
 }
 
@@ -73,6 +76,7 @@ impl ShownErrorAcc {
         self.raw_v2 += (raw.1 - truth.climb_m_s).powi(2);
     }
 
+    /// The RMS errors so far; `None` before the first sample.
     pub fn report(&self) -> Option<ShownError> {
         (self.n > 0).then(|| {
             let rms = |s: f64| (s / self.n as f64).sqrt();

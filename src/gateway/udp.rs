@@ -1,6 +1,7 @@
 //! Batched UDP for the gateway's event loop: `recvmmsg` into reused buffers (with the kernel's
 //! count of datagrams it dropped for a full receive buffer, `SO_RXQ_OVFL`) and `sendmmsg` of
 //! queued datagrams. Plain non-blocking syscalls; the loop decides when to call them.
+#![warn(missing_docs)]
 
 use std::net::{Ipv4Addr, Ipv6Addr, SocketAddr, SocketAddrV4, SocketAddrV6, UdpSocket};
 use std::os::fd::AsRawFd;
@@ -36,7 +37,9 @@ pub fn enable_drop_counter(socket: &UdpSocket) {
 
 /// One received datagram, borrowed from a [`RecvBatch`].
 pub struct Received<'a> {
+    /// The sender's address.
     pub from: SocketAddr,
+    /// The datagram's payload.
     pub bytes: &'a [u8],
 }
 
@@ -58,6 +61,7 @@ impl Default for RecvBatch {
 }
 
 impl RecvBatch {
+    /// An empty batch with its buffers allocated.
     pub fn new() -> Self {
         // SAFETY: sockaddr_storage, iovec and mmsghdr are plain C structs; all-zero is valid.
         let zero_name: libc::sockaddr_storage = unsafe { std::mem::zeroed() };
@@ -226,6 +230,7 @@ impl<T> Default for SendQueue<T> {
 /// One datagram's fate in [`SendQueue::send`].
 #[derive(Debug)]
 pub enum Sent<'a> {
+    /// Sent.
     Ok,
     /// Refused by the kernel (full buffer, unreachable peer): skipped, the rest still go.
     Refused(&'a std::io::Error),
@@ -239,10 +244,12 @@ impl<T> SendQueue<T> {
         self.spans.push((start, datagram.len(), to, tag));
     }
 
+    /// Whether nothing is queued.
     pub fn is_empty(&self) -> bool {
         self.spans.is_empty()
     }
 
+    /// Number of datagrams queued.
     pub fn len(&self) -> usize {
         self.spans.len()
     }

@@ -6,6 +6,7 @@
 //! clock by more than [`MAX_CLOCK_LEAD_S`] is a leap, refused until [`LEAP_CONFIRM_STAMPS`]
 //! consecutive stamps agree on the new base. The clock estimate, the sample gate and the
 //! compensator all ask it, each with its own instance at its own point of the path.
+#![warn(missing_docs)]
 
 use serde::Serialize;
 use ucavlink_dialect::MessageData as _;
@@ -55,6 +56,7 @@ pub struct VehicleTimeline {
 }
 
 impl VehicleTimeline {
+    /// Classifies the vehicle stamp `vehicle_s` received at gateway time `now_s`.
     pub fn observe(&mut self, now_s: f64, vehicle_s: f64) -> TimeJump {
         let Some((last_v, last_g)) = self.last else {
             self.last = Some((vehicle_s, now_s));
@@ -111,6 +113,7 @@ impl VehicleClock {
     /// Follows drift of up to 100 ppm.
     const DRIFT_PER_S: f64 = 1e-4;
 
+    /// Feeds a vehicle timestamp `vehicle_time_s` received at gateway time `now_s`.
     pub fn observe(&mut self, now_s: f64, vehicle_time_s: f64) {
         let jump = self.timeline.observe(now_s, vehicle_time_s);
         if !jump.accepted() {
@@ -127,6 +130,7 @@ impl VehicleClock {
         self.updated_s = now_s;
     }
 
+    /// The estimate of vehicle time − gateway time, s; `None` before the first stamp.
     pub fn offset_s(&self) -> Option<f64> {
         self.offset_s
     }
@@ -142,7 +146,9 @@ pub enum DelaySource {
     Injected,
     /// Estimated from the vehicle's clocks by [`LinkClock`].
     SystemTime,
+    /// Estimated from TIMESYNC round trips.
     Timesync,
+    /// Estimated from the least-delayed vehicle timestamps (minimum filter).
     MinFilter,
 }
 
@@ -243,6 +249,7 @@ impl ExternalClock {
             .max(0.0)
     }
 
+    /// How each sample's age is known now.
     pub fn source(&self) -> DelaySource {
         match (&self.link, self.estimate()) {
             (None, _) => DelaySource::Injected,
@@ -251,6 +258,7 @@ impl ExternalClock {
         }
     }
 
+    /// TIMESYNC requests sent so far.
     pub fn requests_sent(&self) -> u64 {
         self.requests_sent
     }
