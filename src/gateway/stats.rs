@@ -1,5 +1,6 @@
 //! Gateway statistics: what the core counts per direction beyond the link's own statistics,
 //! and the report written as JSON on exit (`--stats FILE`).
+#![warn(missing_docs)]
 
 use serde::Serialize;
 
@@ -30,27 +31,44 @@ pub struct DirectionCounters {
     /// Frames the link corrupted that the gateway sent on as they are (the receiver sees a
     /// CRC failure, as on a real link).
     pub corrupted_released: u64,
+    /// Largest number of frames the direction's queue held.
     pub max_queue_len: usize,
 }
 
+/// One direction's figures in the `--stats` report: the gateway's counters and the link's.
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct DirectionReport {
+    /// Datagrams received at the ingress of this direction.
     pub datagrams_in: u64,
+    /// Valid frames (or unknown-id frames) entering the link model.
     pub frames_in: u64,
+    /// Frames sent out of the direction.
     pub frames_out: u64,
+    /// Frames the link model lost.
     pub dropped_by_loss: u64,
+    /// Frames dropped for any other reason.
     pub dropped_other: u64,
     /// Of `dropped_other`: refused because the direction's queue held `queue_limit` frames.
     pub dropped_queue_full: u64,
+    /// Frames the link model corrupted.
     pub corrupted: u64,
+    /// Frames the link model duplicated.
     pub duplicated: u64,
+    /// Frames that failed the CRC check at ingress.
     pub crc_failures: u64,
+    /// Frames with an id the gateway does not know, forwarded byte-exact.
     pub unknown_ids_forwarded: u64,
+    /// Bytes between frames that are not a frame.
     pub garbage_bytes: u64,
+    /// Frames cut short at the end of a datagram.
     pub truncated_frames: u64,
+    /// Uplink frames refused by MAVLink 2 signing.
     pub signing_rejections: u64,
+    /// Frames whose altitude/climb fields were rewritten by compensation.
     pub frames_rewritten: u64,
+    /// Frames in the direction's queue at exit.
     pub queue_len: usize,
+    /// Largest number of frames the direction's queue held.
     pub max_queue_len: usize,
     /// Injected delay (requested release − entry) of the released frames.
     pub delay: DelaySummary,
@@ -59,8 +77,11 @@ pub struct DirectionReport {
 /// Everything written to `--stats FILE` on exit.
 #[derive(Debug, Clone, Serialize)]
 pub struct GatewayReport {
+    /// Gateway time the run lasted, s.
     pub elapsed_s: f64,
+    /// Ground station → vehicle figures.
     pub uplink: DirectionReport,
+    /// Vehicle → ground station figures.
     pub downlink: DirectionReport,
     /// Actual − requested send time of released frames, measured by the shell.
     pub release_error: Option<DelaySummary>,
@@ -75,11 +96,17 @@ pub struct GatewayReport {
     /// What the allow-list, the client rate limit, the client-table bound and the telemetry
     /// sanity gate refused.
     pub access: super::access::AccessReport,
+    /// Ground-station peers in the table at exit.
     pub clients: usize,
+    /// Predictor name.
     pub predictor: String,
+    /// Whether compensation rewrote the telemetry.
     pub compensate: bool,
+    /// Prediction messages sent to the ground stations.
     pub predictions_emitted: u64,
+    /// UCAV_LINK_STATUS messages sent to the ground stations.
     pub link_status_emitted: u64,
+    /// Commands the virtual pilot sent.
     pub pilot_commands_sent: u64,
     /// RMS of (shown − true) altitude and climb over the run, when the truth is known (the
     /// built-in vehicle): the figure compensation is judged by.
@@ -101,20 +128,26 @@ pub struct GatewayReport {
 /// request's trip to the vehicle.
 #[derive(Debug, Clone, Copy, Serialize, PartialEq)]
 pub struct SampleAgeReport {
+    /// How the compensation knows each sample's age.
     pub source: DelaySource,
+    /// The newest sample's age on arrival, s; `None` when not known.
     pub downlink_delay_s: Option<f64>,
+    /// The newest TIMESYNC request's trip to the vehicle, s; `None` when not known.
     pub uplink_delay_s: Option<f64>,
     /// Bound on the error of both delays, s.
     pub error_bound_s: Option<f64>,
     /// `min-filter`: the delays read low by the link's minimum delay, which it cannot see.
     pub reads_low_by_minimum_delay: bool,
+    /// TIMESYNC requests sent.
     pub timesync_requests_sent: u64,
 }
 
 /// One vehicle of a formation.
 #[derive(Debug, Clone, Serialize)]
 pub struct VehicleReport {
+    /// The vehicle's MAVLink system id.
     pub sysid: u8,
+    /// Its own figures.
     #[serde(flatten)]
     pub report: GatewayReport,
 }
@@ -130,12 +163,18 @@ pub struct GroundCounters {
     pub vehicle_tap_overflowed: u64,
 }
 
+/// RMS of (shown − true) and of (delayed − true) altitude and climb over the run.
 #[derive(Debug, Clone, Copy, Serialize, PartialEq)]
 pub struct ShownError {
+    /// Samples scored.
     pub samples: u64,
+    /// RMS altitude error of what the ground stations were shown, m.
     pub compensated_altitude_rms_m: f64,
+    /// RMS climb error of what the ground stations were shown, m/s.
     pub compensated_climb_rms_m_s: f64,
+    /// RMS altitude error of what the vehicle sent, as delayed, m.
     pub delayed_altitude_rms_m: f64,
+    /// RMS climb error of what the vehicle sent, as delayed, m/s.
     pub delayed_climb_rms_m_s: f64,
 }
 
