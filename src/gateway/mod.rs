@@ -68,39 +68,63 @@ pub const DEFAULT_GCS: [&str; 2] = ["udpout:127.0.0.1:14550", "udpin:0.0.0.0:145
 /// SO_RCVBUF asked for on every socket (the default holds ~256 small datagrams).
 pub const DEFAULT_RCVBUF_BYTES: usize = 8 << 20;
 
+/// Why the gateway could not be configured, started or run.
 #[derive(Debug, thiserror::Error)]
 pub enum GatewayError {
+    /// An endpoint specification that does not parse.
     #[error("endpoint {spec:?}: {why}")]
-    Endpoint { spec: String, why: String },
+    Endpoint {
+        /// The specification as given.
+        spec: String,
+        /// What is wrong with it.
+        why: String,
+    },
+    /// A predictor that needs future data, named.
     #[error(
         "predictor {0:?} is not causal (it needs the undelayed state, which a ground station \
          never has): the gateway refuses it; use it in `ucavlink sim` only"
     )]
     NonCausalPredictor(String),
+    /// A predictor name no predictor has.
     #[error("unknown predictor {0:?}")]
     UnknownPredictor(String),
+    /// An invalid option or configuration file.
     #[error("gateway config {file}: {why}")]
-    Config { file: String, why: String },
+    Config {
+        /// The file, or where the option came from.
+        file: String,
+        /// What is wrong.
+        why: String,
+    },
+    /// The link profile is invalid.
     #[error("link")]
     Link(#[from] crate::link::LinkError),
+    /// The estimator could not be set up.
     #[error("estimator")]
     Estimate(#[from] crate::estimate::EstimateError),
+    /// The built-in vehicle's simulation failed.
     #[error("built-in vehicle")]
     Sim(#[from] crate::sim::SimError),
+    /// The built-in vehicle's autopilot failed.
     #[error("built-in vehicle")]
     Autopilot(#[from] crate::autopilot::AutopilotError),
+    /// The signing key could not be read.
     #[error("signing key")]
     SigningKey(#[from] crate::proto::signing::SigningKeyError),
     // The sources stay out of the messages: anyhow prints the chain.
+    /// A socket or file operation failed.
     #[error("{what}")]
     Io {
+        /// What was being done.
         what: String,
+        /// The underlying io error.
         #[source]
         source: std::io::Error,
     },
 }
 
 impl GatewayError {
+    /// An io error while doing `what`.
     pub fn io(what: impl Into<String>, source: std::io::Error) -> Self {
         Self::Io {
             what: what.into(),
@@ -113,6 +137,7 @@ impl GatewayError {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum PilotKind {
+    /// No virtual pilot.
     #[default]
     None,
     /// The paper's command u(t) = 3 sin(0.25 t) + 3 sin(0.01 t) as UCAV_ACCEL_COMMAND at 50 Hz,
@@ -125,6 +150,7 @@ pub enum PilotKind {
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct GatewayConfig {
+    /// Ground-station endpoints (`--gcs`).
     pub gcs: Vec<String>,
     /// `sim:NAME` or an external endpoint; several (a TOML list, or `--vehicle` repeated) for
     /// a formation of built-in vehicles.
@@ -134,24 +160,39 @@ pub struct GatewayConfig {
     pub count: usize,
     /// `--speed X`: a `tlog:` vehicle plays at the log's pace × X.
     pub speed: f64,
+    /// Link profile (built-in name or TOML file).
     pub link: String,
     /// Predictor name; `None` is the default causal predictor.
     pub predictor: Option<String>,
     /// Estimator parameters (built-in name or TOML file); `None` is the built-in default.
     pub estimator: Option<String>,
+    /// Whether to rewrite the telemetry the ground stations see with the predictor's present state.
     pub compensate: bool,
+    /// Who flies the built-in vehicle when no ground station does.
     pub pilot: PilotKind,
+    /// File holding the MAVLink 2 signing key.
     pub signing_key: Option<PathBuf>,
+    /// Passphrase the MAVLink 2 signing key is derived from.
     pub signing_passphrase: Option<String>,
+    /// Where to write the statistics report as JSON on exit.
     pub stats: Option<PathBuf>,
+    /// After binding, the bound addresses of every endpoint are written here (JSON).
     pub ready_file: Option<PathBuf>,
+    /// Stop after this long, s; `None` runs until a signal.
     pub duration_s: Option<f64>,
+    /// Seed of the link impairments and sensor noise.
     pub seed: u64,
+    /// Directory to record the session's tlogs in.
     pub tlog: Option<PathBuf>,
+    /// A learned ground station silent this long is dropped, s.
     pub client_timeout_s: f64,
+    /// Rate of the prediction messages sent to the ground stations, Hz.
     pub prediction_rate_hz: f64,
+    /// Rate of UCAV_LINK_STATUS sent to the ground stations, Hz.
     pub link_status_rate_hz: f64,
+    /// Interval between statistics lines in the log, s.
     pub stats_log_interval_s: f64,
+    /// Socket receive buffer size asked of the kernel, bytes.
     pub rcvbuf_bytes: usize,
     /// Address blocks (`10.0.0.0/8`, `127.0.0.1`) a `udpin:` ground station must be in;
     /// empty admits any.
@@ -232,6 +273,7 @@ impl GatewayConfig {
         Self::from_toml_str(&text, &path.display().to_string())
     }
 
+    /// Reads a `[gateway]` table from `text`; `origin` names it in errors.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, GatewayError> {
         toml::from_str::<ConfigFile>(text)
             .map(|f| f.gateway)
@@ -263,6 +305,7 @@ impl GatewayConfig {
             .map_err(GatewayError::from)
     }
 
+    /// The signing key given by file or passphrase, if any.
     pub fn signing_key(&self) -> Result<Option<SigningKey>, GatewayError> {
         match (&self.signing_key, &self.signing_passphrase) {
             (Some(_), Some(_)) => Err(GatewayError::Config {
