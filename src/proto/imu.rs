@@ -3,6 +3,7 @@
 //! the vehicle-time rules for `time_usec` stamps (boot or Unix epoch). Without an IMU stream,
 //! [`ClimbDifferentiator`] estimates a_y from climb samples, flagged as estimated
 //! (docs/design.md, "MAVLink").
+#![warn(missing_docs)]
 
 use std::collections::VecDeque;
 
@@ -102,10 +103,15 @@ pub fn boot_stamp_s(msg: &MavMessage) -> Option<f64> {
 /// The message an acceleration came from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum AccelSource {
+    /// HIGHRES_IMU.
     HighresImu,
+    /// SCALED_IMU.
     ScaledImu,
+    /// SCALED_IMU2.
     ScaledImu2,
+    /// SCALED_IMU3.
     ScaledImu3,
+    /// RAW_IMU.
     RawImu,
     /// Differentiated climb rate ([`ClimbDifferentiator`]): no IMU at all.
     ClimbDerivative,
@@ -114,9 +120,13 @@ pub enum AccelSource {
 /// Vertical acceleration a_y (up, m/s²) the vehicle had at `time_s`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct VerticalAccelSample {
+    /// Time of the sample on `clock`, s.
     pub time_s: f64,
+    /// Which clock `time_s` is on.
     pub clock: SampleClock,
+    /// Vertical acceleration, up, m/s².
     pub accel_m_s2: f64,
+    /// The message it was computed from.
     pub source: AccelSource,
     /// Not measured: derived from another state (never a fabricated 0 presented as measured).
     pub estimated: bool,
@@ -216,6 +226,7 @@ pub struct ImuVerticalAccel {
 }
 
 impl ImuVerticalAccel {
+    /// An estimator with `config` that has seen no message yet.
     pub fn new(config: ImuConfig) -> Self {
         Self {
             config,
@@ -318,6 +329,7 @@ impl ImuVerticalAccel {
         self.unix_minus_boot_s
     }
 
+    /// Messages refused so far, by reason.
     pub fn rejects(&self) -> ImuRejects {
         self.rejects
     }
@@ -356,6 +368,7 @@ impl Default for ClimbDifferentiator {
 }
 
 impl ClimbDifferentiator {
+    /// A differentiator over a trailing window of `window_s` seconds.
     pub fn new(window_s: f64) -> Self {
         Self {
             window_s,

@@ -53,11 +53,14 @@ pub const MAX_FRAME_LEN: usize = V2_HEADER_LEN + 255 + CRC_LEN + SIGNATURE_LEN;
 /// MAVLink protocol version of a frame.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Version {
+    /// MAVLink 1 (start byte 0xFE).
     V1,
+    /// MAVLink 2 (start byte 0xFD).
     V2,
 }
 
 impl Version {
+    /// Header length in bytes, start byte included.
     pub fn header_len(self) -> usize {
         match self {
             Version::V1 => V1_HEADER_LEN,
@@ -76,18 +79,31 @@ impl Version {
 /// Why some bytes are not exactly one frame.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
 pub enum FrameError {
+    /// The first byte is not a MAVLink start byte.
     #[error("no MAVLink start byte (0xFE/0xFD) at offset 0")]
     NoStartByte,
+    /// The buffer ends before the frame does.
     #[error("frame truncated: {have} bytes of {needed}")]
-    Truncated { needed: usize, have: usize },
+    Truncated {
+        /// Bytes the frame needs.
+        needed: usize,
+        /// Bytes the buffer holds.
+        have: usize,
+    },
+    /// The buffer holds more than one whole frame.
     #[error("{extra} bytes after the end of the frame")]
-    TrailingBytes { extra: usize },
+    TrailingBytes {
+        /// Bytes after the end of the frame.
+        extra: usize,
+    },
 }
 
 /// The result of checking a frame's checksum against the known dialects.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum CrcCheck {
+    /// The CRC matches.
     Valid,
+    /// The CRC does not match: a corrupted frame.
     Invalid,
     /// The message id is in neither the ucav nor the ardupilotmega dialect: no CRC extra.
     UnknownId,
@@ -161,6 +177,7 @@ impl<'a> FrameView<'a> {
         ))
     }
 
+    /// MAVLink version of the frame.
     pub fn version(&self) -> Version {
         self.version
     }
@@ -168,45 +185,53 @@ impl<'a> FrameView<'a> {
     pub fn payload_len(&self) -> usize {
         self.bytes[1] as usize
     }
+    /// MAVLink 2 incompatibility flags (0 for MAVLink 1).
     pub fn incompat_flags(&self) -> u8 {
         match self.version {
             Version::V1 => 0,
             Version::V2 => self.bytes[2],
         }
     }
+    /// MAVLink 2 compatibility flags (0 for MAVLink 1).
     pub fn compat_flags(&self) -> u8 {
         match self.version {
             Version::V1 => 0,
             Version::V2 => self.bytes[3],
         }
     }
+    /// Sequence number.
     pub fn seq(&self) -> u8 {
         match self.version {
             Version::V1 => self.bytes[2],
             Version::V2 => self.bytes[4],
         }
     }
+    /// Sender's MAVLink system id.
     pub fn sysid(&self) -> u8 {
         match self.version {
             Version::V1 => self.bytes[3],
             Version::V2 => self.bytes[5],
         }
     }
+    /// Sender's MAVLink component id.
     pub fn compid(&self) -> u8 {
         match self.version {
             Version::V1 => self.bytes[4],
             Version::V2 => self.bytes[6],
         }
     }
+    /// Message id.
     pub fn msgid(&self) -> u32 {
         match self.version {
             Version::V1 => self.bytes[5] as u32,
             Version::V2 => u32::from_le_bytes([self.bytes[7], self.bytes[8], self.bytes[9], 0]),
         }
     }
+    /// Header length in bytes, start byte included.
     pub fn header_len(&self) -> usize {
         self.version.header_len()
     }
+    /// The payload bytes, as sent (MAVLink 2 may trim trailing zeros).
     pub fn payload(&self) -> &'a [u8] {
         let start = self.header_len();
         &self.bytes[start..start + self.payload_len()]
@@ -216,6 +241,7 @@ impl<'a> FrameView<'a> {
         let at = self.header_len() + self.payload_len();
         u16::from_le_bytes([self.bytes[at], self.bytes[at + 1]])
     }
+    /// Whether the frame carries a MAVLink 2 signature.
     pub fn is_signed(&self) -> bool {
         self.incompat_flags() & IFLAG_SIGNED != 0
     }
@@ -472,7 +498,9 @@ impl<'a> Iterator for Split<'a> {
 /// Encodes messages as frames from one (sysid, compid), numbering them with its own sequence.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Encoder {
+    /// System id the frames are sent as.
     pub sysid: u8,
+    /// Component id the frames are sent as.
     pub compid: u8,
     /// Sequence number of the next frame.
     pub seq: u8,
@@ -481,13 +509,22 @@ pub struct Encoder {
 /// Why a message could not be encoded.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
 pub enum EncodeError {
+    /// A message id above 255 asked for as MAVLink 1.
     #[error("message id {msgid} does not fit a MAVLink 1 frame (ids above 255 need MAVLink 2)")]
-    IdTooLargeForV1 { msgid: u32 },
+    IdTooLargeForV1 {
+        /// The message id.
+        msgid: u32,
+    },
+    /// A message id no known dialect defines.
     #[error("message id {msgid} is in no dialect we know: no CRC extra")]
-    UnknownId { msgid: u32 },
+    UnknownId {
+        /// The message id.
+        msgid: u32,
+    },
 }
 
 impl Encoder {
+    /// An encoder sending as (`sysid`, `compid`), sequence starting at 0.
     pub fn new(sysid: u8, compid: u8) -> Self {
         Encoder {
             sysid,

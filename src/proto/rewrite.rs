@@ -1,6 +1,7 @@
 //! Rewriting the altitude and climb fields of the telemetry a ground station shows
 //! (GLOBAL_POSITION_INT, VFR_HUD, LOCAL_POSITION_NED, ALTITUDE) with the predicted present
 //! state: fields patched in the payload, every other byte kept, a new CRC, re-signed on request.
+#![warn(missing_docs)]
 
 use ucavlink_dialect::MessageData;
 
@@ -48,7 +49,9 @@ pub struct FieldConventions {
     /// The vehicle's GLOBAL_POSITION_INT.vz, LOCAL_POSITION_NED.vz or VFR_HUD.climb runs
     /// with the opposite sign to its own altitude.
     pub global_vz_flipped: bool,
+    /// The same for LOCAL_POSITION_NED.vz.
     pub local_vz_flipped: bool,
+    /// The same for VFR_HUD.climb.
     pub vfr_hud_climb_flipped: bool,
 }
 

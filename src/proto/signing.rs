@@ -1,6 +1,7 @@
 //! MAVLink 2 message signing: the shared key, a signer for what the gateway emits or rewrites,
 //! and a verifier for uplink frames (per-stream timestamps, replay window, counted rejections).
 //! Time comes in as an argument (Unix seconds); nothing here reads a clock.
+#![warn(missing_docs)]
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -29,13 +30,23 @@ pub fn signing_timestamp(unix_time_s: f64) -> u64 {
 /// Errors loading a key.
 #[derive(Debug, thiserror::Error)]
 pub enum SigningKeyError {
+    /// The key file cannot be read.
     #[error("cannot read signing key file {path}")]
     Read {
+        /// The key file.
         path: String,
+        /// The underlying io error.
         source: std::io::Error,
     },
+    /// The key file is neither 32 raw bytes nor 64 hex digits.
     #[error("signing key file {path} holds {len} bytes: expected 32 raw bytes or 64 hex digits")]
-    Format { path: String, len: usize },
+    Format {
+        /// The key file.
+        path: String,
+        /// Its length, bytes.
+        len: usize,
+    },
+    /// A hex key that is not 64 hex digits.
     #[error("signing key is not 64 hex digits")]
     Hex,
 }
@@ -51,6 +62,7 @@ impl std::fmt::Debug for SigningKey {
 }
 
 impl SigningKey {
+    /// The key of these 32 bytes.
     pub fn from_bytes(bytes: [u8; 32]) -> Self {
         SigningKey(bytes)
     }
@@ -93,6 +105,7 @@ impl SigningKey {
             })
     }
 
+    /// The key's 32 bytes.
     pub fn as_bytes(&self) -> &[u8; 32] {
         &self.0
     }
@@ -113,10 +126,15 @@ impl SigningKey {
 /// Why a frame could not be signed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
 pub enum SignError {
+    /// The frame is MAVLink 1.
     #[error("MAVLink 1 frames cannot be signed")]
     V1,
+    /// The frame's message id is in no known dialect.
     #[error("message id {msgid} is unknown: its CRC cannot be recomputed for the signed flag")]
-    UnknownId { msgid: u32 },
+    UnknownId {
+        /// The message id.
+        msgid: u32,
+    },
 }
 
 /// Signs frames for one link id with strictly increasing timestamps.
@@ -128,6 +146,7 @@ pub struct Signer {
 }
 
 impl Signer {
+    /// A signer with `key` on link `link_id`.
     pub fn new(key: SigningKey, link_id: u8) -> Self {
         Signer {
             key,
@@ -136,6 +155,7 @@ impl Signer {
         }
     }
 
+    /// The link id put in every signature.
     pub fn link_id(&self) -> u8 {
         self.link_id
     }
@@ -182,12 +202,16 @@ impl Signer {
 /// Why an uplink frame was refused.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, thiserror::Error)]
 pub enum Rejection {
+    /// The frame carries no signature.
     #[error("unsigned frame (or MAVLink 1)")]
     Unsigned,
+    /// The signature does not match the key.
     #[error("signature does not match the key")]
     BadSignature,
+    /// The timestamp is not newer than the stream's last one.
     #[error("timestamp not newer than the stream's last one (replayed)")]
     Replayed,
+    /// A new stream's timestamp is older than the replay window.
     #[error("new stream's timestamp is older than the replay window")]
     Stale,
 }
@@ -195,10 +219,15 @@ pub enum Rejection {
 /// What a verifier has seen, per outcome.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct VerifyCounts {
+    /// Frames accepted.
     pub accepted: u64,
+    /// Frames refused as unsigned.
     pub unsigned: u64,
+    /// Frames refused for a bad signature.
     pub bad_signature: u64,
+    /// Frames refused as replayed.
     pub replayed: u64,
+    /// Frames refused as stale.
     pub stale: u64,
 }
 
@@ -214,10 +243,13 @@ pub struct SigningVerifier {
 }
 
 impl SigningVerifier {
+    /// A verifier of `key` with the default replay window.
     pub fn new(key: SigningKey) -> Self {
         Self::with_window(key, DEFAULT_REPLAY_WINDOW_S)
     }
 
+    /// A verifier of `key` accepting a new stream whose timestamp lags the newest by at most
+    /// `replay_window_s` seconds.
     pub fn with_window(key: SigningKey, replay_window_s: f64) -> Self {
         SigningVerifier {
             key,
@@ -228,6 +260,7 @@ impl SigningVerifier {
         }
     }
 
+    /// The counts so far.
     pub fn counts(&self) -> VerifyCounts {
         self.counts
     }

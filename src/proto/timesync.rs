@@ -2,6 +2,7 @@
 //! TIMESYNC requests, reads the replies, SYSTEM_TIME and every vehicle timestamp on the
 //! downlink, and estimates the clock offset and one-way delays with an error bound
 //! (docs/design.md, "Vehicle time").
+#![warn(missing_docs)]
 
 use std::collections::VecDeque;
 
@@ -27,6 +28,7 @@ pub enum ClockMethod {
 /// The vehicle clock and the link's delays as last estimated.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ClockEstimate {
+    /// How the estimate was made.
     pub method: ClockMethod,
     /// Vehicle boot clock − ground clock, s (for MinFilter: the true value − the minimum delay).
     pub vehicle_minus_ground_s: f64,
@@ -56,9 +58,11 @@ impl ClockEstimate {
 pub struct LinkClockConfig {
     /// The vehicle TIMESYNC requests are addressed to (0: broadcast).
     pub vehicle_sysid: u8,
+    /// Interval between TIMESYNC requests, s.
     pub request_period_s: f64,
     /// Exchanges the fastest one is chosen from.
     pub timesync_window: usize,
+    /// Span of the minimum filter over vehicle timestamps, s.
     pub min_filter_window_s: f64,
     /// How far ground and vehicle Unix clocks may disagree, s; None: the ground's Unix clock is
     /// not trusted and SYSTEM_TIME gives no delays.
@@ -127,6 +131,7 @@ pub struct LinkClock {
 }
 
 impl LinkClock {
+    /// A clock estimator with `config` that has seen nothing yet.
     pub fn new(config: LinkClockConfig) -> Self {
         Self {
             config,
