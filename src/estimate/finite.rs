@@ -3,9 +3,7 @@
 //! rebuilds the predictor from the newest finite sample and the commands kept since (a
 //! reset, counted), and the delayed value is shown for that query.
 
-use std::collections::VecDeque;
-
-use super::stream::is_finite_state;
+use super::stream::{CommandHistory, is_finite_state};
 use super::{Predictor, PredictorDiagnostics, PredictorKind, VerticalState};
 
 /// Builds a fresh predictor with the given initial state.
@@ -17,7 +15,7 @@ pub(crate) struct Finite {
     /// The newest finite sample passed on, and the commands since it, less `keep_s` (what a
     /// rebuilt predictor is fed).
     newest: Option<(f64, VerticalState)>,
-    commands: VecDeque<(f64, f64)>,
+    commands: CommandHistory,
     keep_s: f64,
     initial: VerticalState,
     resets: u64,
@@ -35,7 +33,7 @@ impl Finite {
             inner,
             rebuild,
             newest: None,
-            commands: VecDeque::new(),
+            commands: CommandHistory::new(),
             keep_s,
             initial: if is_finite_state(&initial) {
                 initial
@@ -52,18 +50,11 @@ impl Finite {
         self.newest.map_or(self.initial, |(_, x)| x)
     }
 
-    /// Drops commands before `t_s`, keeping the one in effect there.
-    fn forget_commands_before(&mut self, t_s: f64) {
-        while self.commands.get(1).is_some_and(|&(t, _)| t <= t_s) {
-            self.commands.pop_front();
-        }
-    }
-
     fn reset(&mut self) {
         self.resets += 1;
         let start = self.delayed();
         let mut fresh = (self.rebuild)(start);
-        for &(t, u) in &self.commands {
+        for &(t, u) in self.commands.pieces() {
             fresh.on_command(t, u);
         }
         if let Some((s, x)) = self.newest {
@@ -80,13 +71,9 @@ impl Predictor for Finite {
 
     fn on_command(&mut self, t_s: f64, accel_cmd_m_s2: f64) {
         if t_s.is_finite() && accel_cmd_m_s2.is_finite() {
-            // (a command for an earlier time rewrites what follows it, as in the histories)
-            while self.commands.back().is_some_and(|&(t, _)| t >= t_s) {
-                self.commands.pop_back();
-            }
-            self.commands.push_back((t_s, accel_cmd_m_s2));
+            self.commands.push(t_s, accel_cmd_m_s2);
             let horizon = self.newest.map_or(t_s, |(s, _)| s) - self.keep_s;
-            self.forget_commands_before(horizon);
+            self.commands.forget_before(horizon);
         }
         self.inner.on_command(t_s, accel_cmd_m_s2);
     }
@@ -98,7 +85,7 @@ impl Predictor for Finite {
         }
         if self.newest.is_none_or(|(t, _)| sample_time_s > t) {
             self.newest = Some((sample_time_s, sample));
-            self.forget_commands_before(sample_time_s - self.keep_s);
+            self.commands.forget_before(sample_time_s - self.keep_s);
         }
         self.inner.on_sample(sample_time_s, sample);
     }

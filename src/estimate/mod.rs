@@ -7,7 +7,8 @@
 //! - `build(kind, &EstimatorConfig, initial: VerticalState, max_round_trip_delay_s)
 //!    -> Result<Box<dyn Predictor>, EstimateError>`, and `Predictor` (below).
 //!
-//! Files: `config` (the TOML parameters), `stream` (sample/command histories),
+//! Files: `config` (the TOML parameters), `history` (the one search over time-ordered
+//! histories, `TimeCursor`), `stream` (sample/command histories),
 //! `least_squares` (RLS, and the ridge least squares `learned` identifies with), `baseline`
 //! (none, cv, ca, smith, adaptive-smith), `smith_form` (the first-order models' exact solution
 //! and Smith-form forecast), `rbf` (the RBF observer, `rbf`, `paper`),
@@ -21,6 +22,7 @@ mod baseline;
 mod config;
 mod finite;
 pub mod guard;
+pub(crate) mod history;
 mod learned;
 mod least_squares;
 mod rbf;

@@ -6,9 +6,8 @@ use std::collections::VecDeque;
 
 use super::baseline::{MAX_FILTER_GAP_S, Received};
 use super::config::{BasisKind, EstimatorConfig, RbfConfig, SignMode};
-use super::stream::{
-    CommandCursor, TimeCursor, from_array, lerp_state, steps_of_at_most, to_array,
-};
+use super::history::TimeCursor;
+use super::stream::{CommandCursor, from_array, lerp_state, steps_of_at_most, to_array};
 use super::{Predictor, PredictorDiagnostics, PredictorKind, VerticalState};
 
 /// Below this, a basis counts as inactive (every Gaussian has underflowed).

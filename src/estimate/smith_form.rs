@@ -9,7 +9,8 @@
 use std::collections::VecDeque;
 
 use super::VerticalState;
-use super::stream::{CommandHistory, count_at_or_before, from_array, to_array};
+use super::history::count_at_or_before;
+use super::stream::{CommandHistory, from_array, to_array};
 
 /// The exact step coefficients of the model over `h`: e = exp(−c h), p1 = (1 − e)/c,
 /// p2 = (h − p1)/c (the a_y → V_y and a_y → H weights of Φ(h)).

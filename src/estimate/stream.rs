@@ -2,9 +2,8 @@
 //! timestamps) and the pilot commands sent, both as short time-ordered histories, plus the
 //! forward integration of a model over the delay window with the buffered commands.
 
-use std::collections::VecDeque;
-
 use super::VerticalState;
+use super::history::{TimeCursor, count_at_or_before};
 
 /// A queue in one contiguous allocation: the front is dropped lazily and compacted in bulk,
 /// so the hot loops index it as a plain slice (no ring buffer's wrap-around per access).
@@ -77,30 +76,6 @@ impl<T> std::ops::Index<usize> for Fifo<T> {
     #[inline]
     fn index(&self, i: usize) -> &T {
         &self.items[self.start + i]
-    }
-}
-
-/// A time-ordered history: entry times by index (`count_at_or_before` searches any of them).
-pub(crate) trait TimeOrdered {
-    fn len(&self) -> usize;
-    fn time_s(&self, i: usize) -> f64;
-}
-
-impl<T> TimeOrdered for VecDeque<(f64, T)> {
-    fn len(&self) -> usize {
-        VecDeque::len(self)
-    }
-    fn time_s(&self, i: usize) -> f64 {
-        self[i].0
-    }
-}
-
-impl<T> TimeOrdered for [(f64, T)] {
-    fn len(&self) -> usize {
-        <[(f64, T)]>::len(self)
-    }
-    fn time_s(&self, i: usize) -> f64 {
-        self[i].0
     }
 }
 
@@ -194,37 +169,21 @@ impl SampleHistory {
     /// from the newest sample (the learned forecast's start); `missing` if there are none.
     pub(crate) fn accel_back_from(&self, t_s: f64, step_s: f64, out: &mut [f64], missing: f64) {
         let samples = self.samples.as_slice();
-        let n = samples.len();
-        // i: the number of samples at or before the current query time (as `at` finds it);
-        // regular samples move it by the same stride each time.
-        let (mut i, mut stride) = (n, 0);
+        // Regular samples move the cursor by the same stride each time.
+        let mut cursor = TimeCursor::newest();
         for (j, o) in out.iter_mut().enumerate() {
             let t = t_s - (j + 1) as f64 * step_s;
-            let placed =
-                |i: usize| (i == 0 || samples[i - 1].0 <= t) && (i == n || samples[i].0 > t);
-            if stride > 0 && i >= stride && placed(i - stride) {
-                i -= stride;
-            } else {
-                let before = i;
-                let mut walked = 0;
-                while i > 0 && samples[i - 1].0 > t && walked < 64 {
-                    i -= 1;
-                    walked += 1;
-                }
-                if i > 0 && samples[i - 1].0 > t {
-                    i = self.count_at_or_before(t);
-                }
-                stride = before - i;
-            }
-            *o = match (i, self.samples.front(), self.samples.back()) {
-                (_, None, _) | (_, _, None) => missing,
-                (_, Some(&(t_first, first)), _) if t <= t_first => first.accel_m_s2,
-                (_, _, Some(&(t_last, last))) if t >= t_last => last.accel_m_s2,
-                (i, _, _) => {
-                    let (t0, x0) = self.samples[i - 1];
-                    let (t1, x1) = self.samples[i];
+            let i = cursor.count_at_or_before(samples, t);
+            *o = match (samples.first(), samples.last()) {
+                (Some(&(t_first, first)), _) if t <= t_first => first.accel_m_s2,
+                (_, Some(&(t_last, last))) if t >= t_last => last.accel_m_s2,
+                _ if i > 0 && i < samples.len() => {
+                    let (t0, x0) = samples[i - 1];
+                    let (t1, x1) = samples[i];
                     lerp_state(&x0, &x1, (t - t0) / (t1 - t0)).accel_m_s2
                 }
+                // (no samples, or a NaN time: as `at` answers None)
+                _ => missing,
             };
         }
     }
@@ -237,32 +196,6 @@ impl SampleHistory {
         }
         self.samples[i].0 - self.samples[i - 1].0
     }
-}
-
-/// The number of entries of a time-ordered history at or before `t_s` (`partition_point`).
-/// Queries are mostly for recent times: gallop back from the newest entry, then search the
-/// bracket found.
-pub(crate) fn count_at_or_before<H: TimeOrdered + ?Sized>(history: &H, t_s: f64) -> usize {
-    if t_s.is_nan() {
-        return 0;
-    }
-    let n = history.len();
-    // history[n − lo_back..] are newer than t_s; grow `back` until history[n − back] is not.
-    let (mut lo_back, mut back) = (0, 1);
-    while back <= n && history.time_s(n - back) > t_s {
-        lo_back = back;
-        back *= 2;
-    }
-    let (mut lo, mut hi) = (n.saturating_sub(back), n - lo_back);
-    while lo < hi {
-        let mid = lo + (hi - lo) / 2;
-        if history.time_s(mid) <= t_s {
-            lo = mid + 1;
-        } else {
-            hi = mid;
-        }
-    }
-    lo
 }
 
 /// The number of equal steps (at least 1) that cover `span_s` with steps of at most
@@ -294,61 +227,6 @@ pub(crate) fn from_array(x: &[f64; 3]) -> VerticalState {
 
 pub(crate) fn is_finite_state(x: &VerticalState) -> bool {
     x.altitude_m.is_finite() && x.climb_m_s.is_finite() && x.accel_m_s2.is_finite()
-}
-
-/// Cursors: searches over time-ordered histories kept from one call to the next (the command
-/// history read per RK4 stage, past outputs and states read at the newest sample time).
-/// The number of entries of a time-ordered history at or before a query time
-/// (`partition_point`), for queries that mostly move forward: O(1) per query once placed. It
-/// is only a starting guess: any history, changed or not since the last query, is read right.
-#[derive(Debug, Clone, Copy, Default)]
-pub(crate) struct TimeCursor {
-    count: usize,
-}
-
-/// A backward (or forward) walk longer than this re-places a cursor by binary search.
-const MAX_CURSOR_WALK: usize = 8;
-
-impl TimeCursor {
-    pub(crate) fn new() -> Self {
-        Self::default()
-    }
-
-    /// The number of entries of `history` at or before `t_s` (0 for NaN), and places the
-    /// cursor there.
-    pub(crate) fn count_at_or_before<H: TimeOrdered + ?Sized>(
-        &mut self,
-        history: &H,
-        t_s: f64,
-    ) -> usize {
-        let n = history.len();
-        let mut i = self.count.min(n);
-        let mut walked = 0;
-        while i > 0 && history.time_s(i - 1) > t_s && walked < MAX_CURSOR_WALK {
-            i -= 1;
-            walked += 1;
-        }
-        if t_s.is_nan() {
-            i = 0;
-        } else if i > 0 && history.time_s(i - 1) > t_s {
-            i = count_at_or_before(history, t_s);
-        } else {
-            while i < n && history.time_s(i) <= t_s && walked < MAX_CURSOR_WALK {
-                i += 1;
-                walked += 1;
-            }
-            if i < n && history.time_s(i) <= t_s {
-                i = count_at_or_before(history, t_s);
-            }
-        }
-        self.count = i;
-        i
-    }
-
-    /// The history dropped `dropped` entries from its front since the last query.
-    pub(crate) fn dropped_front(&mut self, dropped: usize) {
-        self.count = self.count.saturating_sub(dropped);
-    }
 }
 
 /// Reads a [`CommandHistory`] at times that mostly increase: O(1) per query once placed.
@@ -468,7 +346,7 @@ impl CommandHistory {
             pieces,
             integrals,
             count: i,
-            stride: 1,
+            cursor: TimeCursor::at(i),
             t_s: t0_s,
             integral: integral_at(pieces, integrals, i, t0_s),
         }
@@ -501,68 +379,14 @@ pub(crate) struct CommandWalker<'a> {
     /// The history's commands and running integrals, as slices (kept in registers).
     pieces: &'a [(f64, f64)],
     integrals: &'a [f64],
-    /// The number of commands at or before `t_s`, and how far it moved last time.
+    /// The number of commands at or before `t_s`.
     count: usize,
-    stride: usize,
+    cursor: TimeCursor,
     t_s: f64,
     integral: f64,
 }
 
 impl CommandWalker<'_> {
-    /// Moves `count` to the number of commands at or before `t_s` (≥ the current one): the last
-    /// stride first (regular command times), else galloping forward.
-    #[inline]
-    fn advance_count(&mut self, t_s: f64) {
-        let list = self.pieces;
-        let n = list.len();
-        let at_or_before = |i: usize| list[i].0 <= t_s;
-        let i = self.count;
-        if i >= n || !at_or_before(i) {
-            return;
-        }
-        // (the stride, or one more or less: intervals that are no whole number of command
-        // periods alternate between neighbouring strides)
-        let placed = |c: usize| c <= n && at_or_before(c - 1) && (c == n || !at_or_before(c));
-        let guess = i + self.stride;
-        if placed(guess) {
-            self.count = guess;
-        } else if placed(guess + 1) {
-            self.count = guess + 1;
-            self.stride += 1;
-        } else if self.stride > 1 && placed(guess - 1) {
-            self.count = guess - 1;
-            self.stride -= 1;
-        } else {
-            self.gallop(t_s);
-        }
-    }
-
-    /// [`CommandWalker::advance_count`] when the last stride does not land: galloping.
-    #[inline(never)]
-    fn gallop(&mut self, t_s: f64) {
-        let list = self.pieces;
-        let n = list.len();
-        let at_or_before = |i: usize| list[i].0 <= t_s;
-        let i = self.count;
-        // list[lo − 1] ≤ t_s; gallop until list[lo + step − 1] > t_s or the end.
-        let (mut lo, mut step) = (i + 1, 1);
-        while lo + step <= n && at_or_before(lo + step - 1) {
-            lo += step;
-            step *= 2;
-        }
-        let mut hi = (lo + step - 1).min(n);
-        while lo < hi {
-            let mid = lo + (hi - lo) / 2;
-            if at_or_before(mid) {
-                lo = mid + 1;
-            } else {
-                hi = mid;
-            }
-        }
-        self.stride = (lo - i).max(1);
-        self.count = lo;
-    }
-
     /// The running integral at `t_s` (`count` placed for it).
     #[inline]
     fn integral_at(&self, t_s: f64) -> f64 {
@@ -573,7 +397,7 @@ impl CommandWalker<'_> {
     /// there: a mean for a caller that knows the interval's length.
     #[inline]
     pub(crate) fn integral_until(&mut self, t1_s: f64) -> f64 {
-        self.advance_count(t1_s);
+        self.count = self.cursor.count_at_or_before(self.pieces, t1_s);
         let integral = self.integral_at(t1_s);
         let delta = integral - self.integral;
         self.integral = integral;
@@ -693,7 +517,7 @@ mod tests {
 
     #[test]
     fn fifo_behaves_like_a_deque_across_compactions() {
-        let (mut fifo, mut deque) = (Fifo::new(), VecDeque::new());
+        let (mut fifo, mut deque) = (Fifo::new(), std::collections::VecDeque::new());
         // A pseudo-random mix of pushes, front and back pops (long enough to compact often).
         let mut state = 12345u64;
         for k in 0..20_000u64 {
@@ -749,24 +573,6 @@ mod tests {
                 assert_eq!(a, expect, "start {start} step {step} j {j}");
             }
         }
-    }
-
-    #[test]
-    fn galloping_search_counts_like_partition_point() {
-        let mut h = SampleHistory::new(100.0);
-        for k in 0..300 {
-            h.push(
-                k as f64 * 0.01 + if k % 7 == 0 { 0.003 } else { 0.0 },
-                state(1.0),
-            );
-        }
-        for q in 0..700 {
-            let t = q as f64 * 0.0047 - 0.1;
-            let expect = h.samples.as_slice().partition_point(|&(ts, _)| ts <= t);
-            assert_eq!(h.count_at_or_before(t), expect, "t {t}");
-        }
-        assert_eq!(h.count_at_or_before(f64::NAN), 0);
-        assert_eq!(SampleHistory::new(1.0).count_at_or_before(0.0), 0);
     }
 
     /// The command search with its hint answers like `partition_point` for queries that creep
@@ -886,38 +692,6 @@ mod tests {
         for &t in &queries {
             let (a, b) = (cursor.at(t), h.at(t));
             assert!(a == b || (a.is_nan() && b.is_nan()), "at({t}): {a} vs {b}");
-        }
-    }
-
-    /// The cursor counts like `partition_point` on a history that grows at the back and
-    /// loses entries at the front between queries (told, or not: the count is only a guess).
-    #[test]
-    fn time_cursor_counts_like_partition_point() {
-        let mut history: std::collections::VecDeque<(f64, ())> = std::collections::VecDeque::new();
-        let (mut told, mut untold) = (TimeCursor::new(), TimeCursor::new());
-        for k in 0..3000 {
-            let t = k as f64 * 0.001 + if k % 13 == 0 { 0.0004 } else { 0.0 };
-            history.push_back((t, ()));
-            if history.len() > 400 {
-                history.pop_front();
-                told.dropped_front(1);
-            }
-            // Mostly forward by a step, jumps forward and back, out of range, NaN.
-            let query = match k % 50 {
-                7 => t - 0.35,
-                19 => t + 1.0,
-                23 => -1.0,
-                31 => f64::NAN,
-                41 => t - 0.001 * (k % 9) as f64,
-                _ => t - 0.3,
-            };
-            let expect = if query.is_nan() {
-                0
-            } else {
-                history.partition_point(|&(ts, _)| ts <= query)
-            };
-            assert_eq!(told.count_at_or_before(&history, query), expect, "k {k}");
-            assert_eq!(untold.count_at_or_before(&history, query), expect, "k {k}");
         }
     }
 }

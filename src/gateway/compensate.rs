@@ -121,9 +121,10 @@ impl Compensator {
         self.slots[0].kind
     }
 
-    /// Every predictor run, the shown one first.
-    pub fn kinds(&self) -> Vec<PredictorKind> {
-        self.slots.iter().map(|s| s.kind).collect()
+    /// Predictor number `index` of those run (0: the shown one); None past the last. No
+    /// allocation: the gateway asks once per predictor per prediction.
+    pub fn slot_kind(&self, index: usize) -> Option<PredictorKind> {
+        self.slots.get(index).map(|s| s.kind)
     }
 
     /// A command the vehicle starts using at `t_s` (vehicle clock).
@@ -187,7 +188,7 @@ impl Compensator {
         self.predict_slot(0, now_s)
     }
 
-    /// Predictor number `index` (in [`kinds`](Self::kinds) order) at `now_s`.
+    /// Predictor number `index` (as [`slot_kind`](Self::slot_kind) numbers them) at `now_s`.
     pub fn predict_slot(&mut self, index: usize, now_s: f64) -> Option<VerticalState> {
         self.expire_command(now_s);
         let newest = self.newest?;

@@ -770,7 +770,10 @@ impl GatewayCore {
         let at_s = self.held_at_horizon(vehicle_now);
         let age_s = vehicle_now - newest.time_s;
         let Sample { state: delayed, .. } = newest;
-        for (index, kind) in self.compensator.kinds().into_iter().enumerate() {
+        for index in 0.. {
+            let Some(kind) = self.compensator.slot_kind(index) else {
+                break;
+            };
             let Some(predicted) = self.compensator.predict_slot(index, at_s) else {
                 continue;
             };

@@ -9,6 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use super::LinkError;
 use super::rng::{LinkRng, SplitMix64};
+use crate::estimate::history::TimeCursor;
 
 /// The largest delay bound a profile may have: anything longer is a typo (ms for s, ...), and
 /// an infinite bound would make the history and queue bounds meaningless.
@@ -586,6 +587,8 @@ pub struct TraceDelay {
     points: Vec<(f64, f64)>,
     looped: bool,
     max_s: f64,
+    /// Where the last `delay_s` was found in the points (times mostly increase).
+    cursor: TimeCursor,
 }
 
 impl TraceDelay {
@@ -659,10 +662,12 @@ impl TraceDelay {
             points,
             looped,
             max_s,
+            cursor: TimeCursor::new(),
         })
     }
 
-    fn at(&self, t_s: f64) -> f64 {
+    /// The delay at `t_s`, searched from `cursor` (moved to where it was found).
+    fn at(&self, t_s: f64, cursor: &mut TimeCursor) -> f64 {
         let (first_t_s, first_delay_s) = self.points[0];
         let (last_t_s, last_delay_s) = self.points[self.points.len() - 1];
         let mut t = t_s;
@@ -676,7 +681,7 @@ impl TraceDelay {
             return last_delay_s;
         }
         // First row strictly after t; it exists and is not row 0 given the checks above.
-        let upper = self.points.partition_point(|&(pt, _)| pt <= t);
+        let upper = cursor.count_at_or_before(&self.points[..], t);
         let (t0, d0) = self.points[upper - 1];
         let (t1, d1) = self.points[upper];
         d0 + (d1 - d0) * (t - t0) / (t1 - t0)
@@ -685,13 +690,17 @@ impl TraceDelay {
 
 impl DelayProcess for TraceDelay {
     fn delay_s(&mut self, t_s: f64) -> f64 {
-        self.at(t_s)
+        let mut cursor = self.cursor;
+        let delay_s = self.at(t_s, &mut cursor);
+        self.cursor = cursor;
+        delay_s
     }
     fn max_delay_s(&self) -> f64 {
         self.max_s
     }
     fn peek_delay_s(&self, t_s: f64) -> Option<f64> {
-        Some(self.at(t_s))
+        let mut cursor = self.cursor;
+        Some(self.at(t_s, &mut cursor))
     }
 }
 
@@ -918,7 +927,7 @@ mod tests {
     #[test]
     fn trace_interpolates_linearly_and_holds_its_ends() {
         let mut trace = TraceDelay::parse(TRACE, Path::new("t.csv"), false).unwrap();
-        for (t_s, expected) in [
+        let cases = [
             (-1.0, 0.1),
             (0.0, 0.1),
             (0.5, 0.2),
@@ -926,8 +935,11 @@ mod tests {
             (2.0, 0.25),
             (3.0, 0.2),
             (9.0, 0.2),
-        ] {
+        ];
+        // Forward, then backward (the search remembers its place), and peeking.
+        for (t_s, expected) in cases.into_iter().chain(cases.into_iter().rev()) {
             assert!((trace.delay_s(t_s) - expected).abs() < 1e-15, "t = {t_s}");
+            assert!((trace.peek_delay_s(t_s).unwrap() - expected).abs() < 1e-15);
         }
         assert_eq!(trace.max_delay_s(), 0.3);
     }

@@ -5,12 +5,11 @@
 use std::collections::VecDeque;
 
 use super::delay::DelayProcess;
+use crate::estimate::history::TimeCursor;
 
 /// How far `push` may run ahead of `delayed` (the history kept covers it, so memory is bounded
 /// by (max delay + this) × push rate even when nobody asks).
 pub const PUSH_AHEAD_ALLOWANCE_S: f64 = 1.0;
-/// Entries of the history looked at from the front before a binary search (s_eff sits there).
-const FRONT_SCAN: usize = 8;
 
 /// What the ground side sees at one instant.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -35,6 +34,8 @@ pub struct DelayedStream<const N: usize> {
     effective_time_s: f64,
     /// Whether the first sample has been dropped from the history.
     pruned: bool,
+    /// Where s_eff was found in the history (it creeps forward, near the front).
+    cursor: TimeCursor,
 }
 
 impl<const N: usize> DelayedStream<N> {
@@ -45,6 +46,7 @@ impl<const N: usize> DelayedStream<N> {
             initial: None,
             effective_time_s: f64::NEG_INFINITY,
             pruned: false,
+            cursor: TimeCursor::new(),
         }
     }
 
@@ -71,6 +73,7 @@ impl<const N: usize> DelayedStream<N> {
         let keep_from_s = horizon_s.max(self.effective_time_s);
         while self.history.len() >= 2 && self.history[1].0 <= keep_from_s {
             self.history.pop_front();
+            self.cursor.dropped_front(1);
             self.pruned = true;
         }
     }
@@ -97,7 +100,7 @@ impl<const N: usize> DelayedStream<N> {
         }
     }
 
-    fn interpolate(&self, s: f64, newest_t_s: f64, newest: [f64; N]) -> [f64; N] {
+    fn interpolate(&mut self, s: f64, newest_t_s: f64, newest: [f64; N]) -> [f64; N] {
         let (oldest_t_s, oldest) = self.history[0];
         if s >= newest_t_s {
             return newest;
@@ -110,10 +113,8 @@ impl<const N: usize> DelayedStream<N> {
                 self.initial.unwrap_or(oldest)
             };
         }
-        // Pruning leaves s_eff near the front: look there first (a short scan), then search.
-        let upper = (1..self.history.len().min(FRONT_SCAN + 1))
-            .find(|&i| self.history[i].0 > s)
-            .unwrap_or_else(|| self.history.partition_point(|&(t, _)| t <= s));
+        // oldest ≤ s < newest: 0 < upper < len.
+        let upper = self.cursor.count_at_or_before(&self.history, s);
         let (t0, y0) = self.history[upper - 1];
         let (t1, y1) = self.history[upper];
         let fraction = (s - t0) / (t1 - t0);
