@@ -42,6 +42,10 @@ pub struct GatewayArgs {
     /// Predictor for compensation (causal only; default: the best causal one).
     #[arg(long, value_name = "NAME")]
     pub predictor: Option<String>,
+    /// Causal predictors run beside the shown one, comma-separated (`--compare cv,smith`):
+    /// each sends its own UCAV_PREDICTION, named in its `predictor` field; none rewrites.
+    #[arg(long, value_name = "A,B,...", value_delimiter = ',')]
+    pub compare: Vec<String>,
     /// Estimator parameters: built-in name or TOML file.
     #[arg(long, value_name = "NAME|FILE")]
     pub estimator: Option<String>,
@@ -123,6 +127,9 @@ impl GatewayArgs {
         set(&mut c.link, &self.link);
         if self.predictor.is_some() {
             c.predictor.clone_from(&self.predictor);
+        }
+        if !self.compare.is_empty() {
+            c.compare = self.compare.clone();
         }
         if self.estimator.is_some() {
             c.estimator.clone_from(&self.estimator);
@@ -224,5 +231,94 @@ mod sensors_flag_tests {
         );
         let err = sensors(&["--sensors", "perfect"]).unwrap_err().to_string();
         assert!(err.contains("perfect"), "{err}");
+    }
+}
+
+#[cfg(test)]
+mod compare_flag_tests {
+    use super::*;
+    use clap::Parser as _;
+    use ucavlink::gateway::{GatewayCore, GatewayError};
+    use ucavlink::proto::{self, FrameView, ucav};
+
+    #[derive(clap::Parser)]
+    struct Cli {
+        #[command(flatten)]
+        args: GatewayArgs,
+    }
+
+    fn config(flags: &[&str]) -> GatewayConfig {
+        let cli = Cli::try_parse_from(
+            ["gateway", "--gcs", "udpout:127.0.0.1:9"]
+                .into_iter()
+                .chain(flags.iter().copied()),
+        )
+        .expect("flags parse");
+        cli.args.to_config().expect("no config file")
+    }
+
+    /// The predictor field of every UCAV_PREDICTION of the first `until_s` seconds of the
+    /// gateway these flags make, on a virtual clock.
+    fn predictors_reported(flags: &[&str], until_s: f64) -> Vec<ucav::UcavPredictor> {
+        let (mut cores, _) = config(flags).resolve(0.0).expect("config resolves");
+        let mut core = GatewayCore::new(cores.remove(0)).expect("core");
+        let mut named = Vec::new();
+        while let Some(t) = core.next_deadline_s().filter(|&t| t <= until_s) {
+            core.handle_timeout(t);
+            while let Some(transmit) = core.poll_transmit() {
+                let Ok(frame) = FrameView::new(&transmit.bytes) else {
+                    continue;
+                };
+                if let Some(ucav::MavMessage::UCAV_PREDICTION(p)) = proto::decode(&frame) {
+                    named.push(p.predictor);
+                }
+            }
+        }
+        named
+    }
+
+    #[test]
+    fn each_compared_predictor_reports_under_its_own_name() {
+        use ucav::UcavPredictor::*;
+        let named = predictors_reported(&["--compare", "cv,adaptive-smith", "--link", "zero"], 3.0);
+        assert!(named.len() >= 30, "{} predictions", named.len());
+        // Every round: the shown (default) predictor, then the compared ones in order.
+        for round in named.chunks(3) {
+            assert_eq!(
+                round,
+                [
+                    UCAV_PREDICTOR_LEARNED,
+                    UCAV_PREDICTOR_CV,
+                    UCAV_PREDICTOR_ADAPTIVE_SMITH
+                ]
+            );
+        }
+        // Without --compare only the shown one reports.
+        let alone = predictors_reported(&["--predictor", "smith", "--link", "zero"], 3.0);
+        assert!(!alone.is_empty() && alone.iter().all(|p| *p == UCAV_PREDICTOR_SMITH));
+    }
+
+    #[test]
+    fn bad_compare_names_are_refused_clearly() {
+        let err = |flags: &[&str]| config(flags).compare_kinds().unwrap_err();
+        let unknown = err(&["--compare", "cv,kalman"]);
+        assert!(matches!(&unknown, GatewayError::UnknownPredictor(n) if n == "kalman"));
+        // The message lists what would be accepted.
+        assert!(unknown.to_string().contains("adaptive-smith"), "{unknown}");
+        assert!(matches!(
+            err(&["--compare", "paper"]),
+            GatewayError::NonCausalPredictor(_)
+        ));
+        let twice = err(&["--compare", "cv,ca,cv"]);
+        assert!(twice.to_string().contains("twice"), "{twice}");
+        let shown = err(&["--predictor", "cv", "--compare", "cv"]);
+        assert!(shown.to_string().contains("shown"), "{shown}");
+        assert_eq!(
+            config(&["--compare", "CV,smith"]).compare_kinds().unwrap(),
+            [
+                ucavlink::estimate::PredictorKind::Cv,
+                ucavlink::estimate::PredictorKind::Smith
+            ]
+        );
     }
 }

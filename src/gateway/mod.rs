@@ -77,8 +77,11 @@ pub enum GatewayError {
          never has): the gateway refuses it; use it in `ucavlink sim` only"
     )]
     NonCausalPredictor(String),
-    #[error("unknown predictor {0:?}")]
+    #[error("unknown predictor {0:?} (the gateway's: {names})", names = causal_predictor_names())]
     UnknownPredictor(String),
+    /// `--compare` names the shown predictor or one predictor twice.
+    #[error("--compare {name:?}: {why}")]
+    Compare { name: String, why: String },
     #[error("gateway config {file}: {why}")]
     Config { file: String, why: String },
     #[error("link")]
@@ -137,6 +140,9 @@ pub struct GatewayConfig {
     pub link: String,
     /// Predictor name; `None` is the default causal predictor.
     pub predictor: Option<String>,
+    /// `--compare a,b`: causal predictors run beside the shown one, each reported in its own
+    /// UCAV_PREDICTION (named in its `predictor` field); they rewrite nothing.
+    pub compare: Vec<String>,
     /// Estimator parameters (built-in name or TOML file); `None` is the built-in default.
     pub estimator: Option<String>,
     pub compensate: bool,
@@ -174,6 +180,7 @@ impl Default for GatewayConfig {
             speed: 1.0,
             link: "paper".to_string(),
             predictor: None,
+            compare: Vec::new(),
             estimator: None,
             compensate: true,
             pilot: PilotKind::None,
@@ -195,6 +202,12 @@ impl Default for GatewayConfig {
             sensors: None,
         }
     }
+}
+
+/// The causal predictors' names, comma-separated (what the gateway accepts).
+fn causal_predictor_names() -> String {
+    let causal = PredictorKind::ALL.into_iter().filter(|k| k.is_causal());
+    causal.map(|k| k.name()).collect::<Vec<_>>().join(", ")
 }
 
 /// A string or a list of strings (`vehicle = "sim:ucav-a"` or `vehicle = ["sim:ucav-a", ...]`).
@@ -248,6 +261,34 @@ impl GatewayConfig {
             return Err(GatewayError::NonCausalPredictor(kind.name().to_string()));
         }
         Ok(kind)
+    }
+
+    /// The compared predictors, in order: each causal, none twice, none the shown one.
+    pub fn compare_kinds(&self) -> Result<Vec<PredictorKind>, GatewayError> {
+        let shown = self.predictor_kind()?;
+        let mut kinds: Vec<PredictorKind> = Vec::with_capacity(self.compare.len());
+        for name in &self.compare {
+            let kind = PredictorKind::parse(name)
+                .map_err(|_| GatewayError::UnknownPredictor(name.clone()))?;
+            if !kind.is_causal() {
+                return Err(GatewayError::NonCausalPredictor(kind.name().to_string()));
+            }
+            let repeated = if kind == shown {
+                Some("it is the shown predictor (--predictor), reported already")
+            } else if kinds.contains(&kind) {
+                Some("listed twice")
+            } else {
+                None
+            };
+            if let Some(why) = repeated {
+                return Err(GatewayError::Compare {
+                    name: name.clone(),
+                    why: why.to_string(),
+                });
+            }
+            kinds.push(kind);
+        }
+        Ok(kinds)
     }
 
     /// The `sensors` override of the airframes' own sensors, if any.
@@ -326,6 +367,7 @@ impl GatewayConfig {
         let specs = self.vehicle_specs()?;
         let link = LinkProfile::load(&self.link)?;
         let predictor = self.predictor_kind()?;
+        let compare = self.compare_kinds()?;
         let estimator = match &self.estimator {
             Some(name) => EstimatorConfig::load(name)?,
             None => EstimatorConfig::default(),
@@ -363,6 +405,7 @@ impl GatewayConfig {
             let mut core = CoreOptions::new(gcs.clone(), vehicle, link.clone());
             core.seed = self.seed.wrapping_add(2 * index as u64);
             core.predictor = predictor;
+            core.compare.clone_from(&compare);
             core.estimator = estimator.clone();
             core.compensate = self.compensate;
             core.pilot = match self.pilot {
