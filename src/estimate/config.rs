@@ -10,19 +10,27 @@ use super::EstimateError;
 /// The built-in estimator file (the paper's parameters).
 pub const BUILTIN_ESTIMATOR_TOML: &str = include_str!("../../configs/estimator.toml");
 
+/// Every predictor's parameters (`configs/estimator.toml`, or a user's TOML).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct EstimatorConfig {
     /// Longest RK4 step used when integrating a model over the delay window (≤ 10 ms).
     pub integration_step_s: f64,
+    /// The `ca` predictor's parameters.
     pub ca: CaConfig,
+    /// The `smith` predictor's parameters.
     pub smith: SmithConfig,
+    /// The `adaptive-smith` predictor's parameters.
     pub adaptive_smith: AdaptiveSmithConfig,
+    /// The RBF observer's parameters (`rbf`, and `paper` unless overridden).
     pub rbf: RbfConfig,
+    /// What the non-causal `paper` predictor changes from `rbf`.
     pub paper: PaperConfig,
+    /// The default `learned` predictor's parameters.
     pub learned: LearnedConfig,
 }
 
+/// Parameters of the constant-acceleration predictor.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CaConfig {
@@ -30,6 +38,7 @@ pub struct CaConfig {
     pub jerk_window_s: f64,
 }
 
+/// Parameters of the fixed-model Smith predictor.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SmithConfig {
@@ -37,6 +46,7 @@ pub struct SmithConfig {
     pub time_constant_s: f64,
 }
 
+/// Parameters of the adaptive Smith predictor (RLS on a first-order CAS model).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct AdaptiveSmithConfig {
@@ -46,8 +56,11 @@ pub struct AdaptiveSmithConfig {
     pub forgetting_time_s: f64,
     /// Initial (c, b) of a_y' = c (u − a_y) + b.
     pub theta0: [f64; 2],
+    /// Initial RLS covariance diagonal of (c, b).
     pub p0: [f64; 2],
+    /// Smallest identified c accepted, 1/s.
     pub c_min: f64,
+    /// Largest identified c accepted, 1/s.
     pub c_max: f64,
 }
 
@@ -73,27 +86,39 @@ pub enum SignMode {
     Sampled,
 }
 
+/// Parameters of the RBF observer and predictor (paper Eqs. 24, 33–36).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RbfConfig {
+    /// Which basis the observer's network uses.
     pub basis: BasisKind,
     /// Paper basis: centres per input (7 each) and common width.
     pub paper_centres_h_m: Vec<f64>,
+    /// Paper basis: centres on V_y, m/s.
     pub paper_centres_vy_m_s: Vec<f64>,
+    /// Paper basis: centres on a_y, m/s².
     pub paper_centres_ay_m_s2: Vec<f64>,
+    /// Paper basis: the Gaussians' common width.
     pub paper_width: f64,
+    /// Normalised basis: centres on a_y, m/s².
     pub normalised_centres_m_s2: Vec<f64>,
+    /// Normalised basis: the Gaussians' width, m/s².
     pub normalised_width_m_s2: f64,
     /// Observer gains Γ1..Γ3 (Eq. 24).
     pub gamma: [f64; 3],
     /// Adaptive gains F1, F2 and leakage κ (Eq. 34).
     pub f1: f64,
+    /// Adaptive gain F2 (Eq. 34).
     pub f2: f64,
+    /// Leakage κ of the adaptive law (Eq. 34).
     pub kappa: f64,
     /// Sliding gains D1, D2 (Eq. 33).
     pub d1: f64,
+    /// Sliding gain D2 (Eq. 33).
     pub d2: f64,
+    /// How sign(ỹ) of the sliding term is evaluated.
     pub sign_mode: SignMode,
+    /// Boundary-layer width φ of sat(ỹ/φ), in the units of ỹ.
     pub boundary_layer: f64,
     /// Pole of L⁻¹(s) = 1/(s + p) filtering the adaptive law's regressor.
     pub regressor_filter_pole: f64,
@@ -103,6 +128,7 @@ pub struct RbfConfig {
     pub observer_step_s: f64,
 }
 
+/// What the non-causal `paper` predictor uses instead of the `rbf` settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PaperConfig {
@@ -113,6 +139,7 @@ pub struct PaperConfig {
     pub sign_mode: SignMode,
 }
 
+/// Parameters of the default `learned` predictor.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LearnedConfig {
@@ -120,7 +147,9 @@ pub struct LearnedConfig {
     pub grid_step_s: f64,
     /// Autoregressive order (past a_y differences) and input order (past command means).
     pub accel_order: usize,
+    /// Input order: past command means in the model.
     pub command_order: usize,
+    /// Memory of the identification with clean telemetry, s.
     pub forgetting_time_s: f64,
     /// The memory while the telemetry is noisy (the filter smooths it).
     pub noisy_forgetting_time_s: f64,
@@ -135,6 +164,7 @@ pub struct LearnedConfig {
     pub warmup_updates: usize,
     /// Hindcast: how often, and the averaging time of the squared hindcast errors.
     pub hindcast_interval_s: f64,
+    /// Averaging time of the squared hindcast errors, s.
     pub hindcast_time_constant_s: f64,
     /// The learned model is used for a state while its hindcast error is below this fraction
     /// of the best baseline's.
@@ -143,7 +173,9 @@ pub struct LearnedConfig {
     /// bend), of the IMU bias's random walk (m²/s⁵), and the averaging time of the measured
     /// sample noise.
     pub filter_snap_psd: f64,
+    /// PSD of the IMU bias's random walk, m²/s⁵.
     pub filter_bias_walk_psd: f64,
+    /// Averaging time of the measured sample noise, s.
     pub noise_time_constant_s: f64,
 }
 

@@ -41,6 +41,7 @@ struct Answers {
     values: [[f64; 3]; MAX_CANDIDATES],
 }
 
+/// The per-state hindcast guard around the default predictor (see the module docs).
 pub struct HindcastGuard {
     /// The guarded predictor first, then the other candidates (the held sample is implicit).
     predictors: Vec<Box<dyn Predictor>>,

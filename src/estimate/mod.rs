@@ -46,8 +46,11 @@ use baseline::{
 /// The paper's universal state x = [H, V_y, a_y] (Eq. 2), SI, positive up.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct VerticalState {
+    /// Altitude H above the datum, m.
     pub altitude_m: f64,
+    /// Climb rate V_y, m/s (positive up).
     pub climb_m_s: f64,
+    /// Vertical acceleration a_y, m/s² (positive up).
     pub accel_m_s2: f64,
 }
 
@@ -62,6 +65,7 @@ impl VerticalState {
 
 /// Every predictor answers "the state now" from delayed samples and the commands sent.
 pub trait Predictor: Send {
+    /// Which predictor this is.
     fn kind(&self) -> PredictorKind;
     /// The pilot's command a_yc, in effect at the vehicle from `t_s` on.
     fn on_command(&mut self, t_s: f64, accel_cmd_m_s2: f64);
@@ -78,9 +82,12 @@ pub trait Predictor: Send {
     }
 }
 
+/// What a predictor shows of its insides, for traces and the gateway's flags.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PredictorDiagnostics {
+    /// The RBF observer's estimate f̂ of the unknown dynamics (NaN elsewhere).
     pub f_hat: f64,
+    /// The RBF observer's estimate ĝ of the input gain (NaN elsewhere).
     pub g_hat: f64,
     /// True while the predictor shows a baseline because its model is not trusted.
     pub fallback: bool,
@@ -105,14 +112,22 @@ impl Default for PredictorDiagnostics {
     }
 }
 
+/// The predictors, by the names the CLI and the dialect's UCAV_PREDICTOR use.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum PredictorKind {
+    /// Shows the delayed sample as it is.
     None,
+    /// Constant velocity over the delay.
     Cv,
+    /// Constant acceleration (with a jerk estimate) over the delay.
     Ca,
+    /// Smith predictor with a fixed first-order CAS model.
     Smith,
+    /// Smith predictor with the first-order model identified online (RLS).
     AdaptiveSmith,
+    /// The paper's RBF observer and predictor, causal form (Eqs. 24, 33–36).
     Rbf,
+    /// The paper's non-causal form: the observer reads the undelayed state.
     Paper,
     /// The learned causal predictor (the default): a discrete-time linear model of the
     /// aircraft-plus-CAS identified online, with hindcast-checked fallback to the baselines.
@@ -196,31 +211,56 @@ impl std::str::FromStr for PredictorKind {
     }
 }
 
+/// Why a predictor or its configuration cannot be built.
 #[derive(Debug, thiserror::Error)]
 pub enum EstimateError {
+    /// A predictor name not in [`PredictorKind::ALL`].
     #[error("unknown predictor `{name}`; valid predictors: {valid}")]
-    UnknownPredictor { name: String, valid: String },
+    UnknownPredictor {
+        /// The name given.
+        name: String,
+        /// The valid names, comma-separated.
+        valid: String,
+    },
+    /// An estimator TOML that does not parse or holds a bad value.
     #[error("estimator config {file}: {message}{location}")]
     Config {
+        /// The file (or built-in name).
         file: String,
+        /// What is wrong.
         message: String,
+        /// Where in the file (" at line L"), or empty.
         location: String,
     },
+    /// An estimator file that cannot be read.
     #[error("cannot read estimator config {file}: {message}")]
-    Io { file: String, message: String },
+    Io {
+        /// The file.
+        file: String,
+        /// The operating system's reason.
+        message: String,
+    },
+    /// A predictor gain that the longest round trip would make oscillate (K·τ ≥ π/2).
     #[error(
         "predictor `{predictor}`: gain K{index} = {gain} with a round-trip delay of up to \
          {max_delay_s} s gives K·τ = {product:.3} ≥ π/2: the delayed correction of Eq. 36 would \
          oscillate; lower K{index} below {limit:.3} or the delay"
     )]
     DelayedGainUnstable {
+        /// The predictor's name.
         predictor: &'static str,
+        /// Which gain, K1..K3.
         index: usize,
+        /// The gain, 1/s.
         gain: f64,
+        /// The longest round-trip delay, s.
         max_delay_s: f64,
+        /// K·τ, dimensionless.
         product: f64,
+        /// The largest stable gain for that delay, 1/s.
         limit: f64,
     },
+    /// A maximum round-trip delay that is negative or not finite, s.
     #[error("invalid maximum round-trip delay {0} s (must be finite and ≥ 0)")]
     BadMaxDelay(f64),
 }

@@ -34,54 +34,79 @@ pub trait DelayProcess: Send {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum DelayConfig {
+    /// The same delay always.
     Constant {
+        /// The delay, s.
         delay_s: f64,
     },
     /// The paper's Fig. 4: knot j holds `max_s·U_j` over `[j·hold_s, (j+1)·hold_s)`.
     Hold {
+        /// The largest delay, s.
         max_s: f64,
+        /// How long each knot holds, s.
         hold_s: f64,
+        /// Seed of the knot draws.
         seed: u64,
     },
     /// Piecewise linear between the `hold` knots, knot j at `t = j·hold_s`.
     Linear {
+        /// The largest delay, s.
         max_s: f64,
+        /// Spacing of the knots, s.
         hold_s: f64,
+        /// Seed of the knot draws.
         seed: u64,
     },
     /// An independent uniform draw on `[min_s, max_s)` each time it is asked: per packet in a
     /// direction, per step in the offline stream.
     Uniform {
+        /// The smallest delay, s.
         min_s: f64,
+        /// The delay's upper bound (not reached), s.
         max_s: f64,
+        /// Seed of the draws.
         seed: u64,
     },
     /// netem-like jitter: `mean_s + jitter_s·z`, z an AR(1) standard normal with lag-one
     /// correlation `correlation` between draws (stationary spread stays `jitter_s`, unlike netem's
     /// blend which shrinks it), clipped to `[0, mean_s + 4·jitter_s]`.
     Normal {
+        /// The mean delay, s.
         mean_s: f64,
+        /// The delay's standard deviation, s.
         jitter_s: f64,
+        /// Lag-one correlation of consecutive draws, in [0, 1).
         #[serde(default)]
         correlation: f64,
+        /// Seed of the draws.
         seed: u64,
     },
     /// Every `interval_s` the delay takes a normal step of spread `step_s`, reflected into
     /// `[min_s, max_s]`; linear between steps.
     RandomWalk {
+        /// The delay at t = 0, s.
         start_s: f64,
+        /// The smallest delay, s.
         min_s: f64,
+        /// The largest delay, s.
         max_s: f64,
+        /// Standard deviation of one step, s.
         step_s: f64,
+        /// Time between steps, s.
         interval_s: f64,
+        /// Seed of the steps.
         seed: u64,
     },
     /// `base_s + s_per_km·range`, the range clipped to `max_range_km` (so the delay is bounded);
     /// the range starts at `initial_range_km` until the vehicle reports one.
     Distance {
+        /// The delay at zero range, s.
         base_s: f64,
+        /// Added delay per km of range, s/km.
         s_per_km: f64,
+        /// The range the delay stops growing at, km.
         max_range_km: f64,
+        /// The range assumed until the vehicle reports one, km.
         #[serde(default)]
         initial_range_km: f64,
     },
@@ -89,7 +114,9 @@ pub enum DelayConfig {
     /// repeated with period `last t − first t` when `loop = true`. A relative `file` is relative
     /// to the profile file.
     Trace {
+        /// The CSV file (relative to the profile file).
         file: PathBuf,
+        /// Repeat the trace instead of holding its last delay.
         #[serde(rename = "loop", default)]
         looped: bool,
     },
@@ -318,6 +345,7 @@ impl DelayConfig {
 /// `delay_s` fixed.
 #[derive(Debug, Clone)]
 pub struct ConstantDelay {
+    /// The delay, s.
     pub delay_s: f64,
 }
 
@@ -384,6 +412,7 @@ pub struct KnotDelay {
 }
 
 impl KnotDelay {
+    /// Knots of `max_s·U_j` (s) every `hold_s` (s), held or interpolated as `shape` says.
     pub fn new(shape: KnotShape, max_s: f64, hold_s: f64, seed: u64) -> Self {
         Self {
             knots: Knots {
@@ -710,6 +739,7 @@ pub struct SumDelay {
 }
 
 impl SumDelay {
+    /// The sum of `parts`' delays.
     pub fn new(parts: Vec<Box<dyn DelayProcess>>) -> Self {
         Self { parts }
     }

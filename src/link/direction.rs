@@ -23,7 +23,9 @@ fn default_queue_limit() -> usize {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DirectionConfig {
+    /// The propagation delay process.
     pub delay: DelayConfig,
+    /// The impairments, applied in this order before the delay.
     #[serde(default)]
     pub impairments: Vec<ImpairmentConfig>,
     /// Let packets overtake each other when a later one gets a shorter delay.
@@ -62,8 +64,11 @@ impl DirectionConfig {
 /// Drops by reason.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
 pub struct DropCounts {
+    /// Lost by a loss model.
     pub loss: u64,
+    /// Refused by a full queue.
     pub queue_full: u64,
+    /// Refused by a rate limiter.
     pub rate: u64,
 }
 
@@ -75,6 +80,7 @@ impl DropCounts {
             DropReason::Rate => self.rate += 1,
         }
     }
+    /// Every drop, whatever the reason.
     pub fn total(&self) -> u64 {
         self.loss + self.queue_full + self.rate
     }
@@ -87,13 +93,19 @@ pub struct DirectionStats {
     pub frames_in: u64,
     /// Packets released (duplicates included).
     pub frames_out: u64,
+    /// Bytes pushed.
     pub bytes_in: u64,
+    /// Bytes released (duplicates included).
     pub bytes_out: u64,
+    /// Packets dropped, by reason.
     pub dropped: DropCounts,
+    /// Packets duplicated.
     pub duplicated: u64,
+    /// Packets whose bytes were corrupted.
     pub corrupted: u64,
     /// Packets waiting now, and the most ever waiting.
     pub queue_len: usize,
+    /// The most packets ever waiting.
     pub queue_peak: usize,
     /// Requested delay of each queued packet (release − entry: propagation, rate limit and
     /// FIFO hold together).
@@ -103,9 +115,11 @@ pub struct DirectionStats {
 /// A packet released by [`Direction::pop_due`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct Released<O = u32> {
+    /// The frame's bytes, as impaired.
     pub frame: Vec<u8>,
     /// Where the packet came from, as the caller tagged it at `push`.
     pub tag: O,
+    /// When it was pushed, s.
     pub entered_s: f64,
     /// When it was due; the caller's lateness is its release time minus this.
     pub requested_release_s: f64,
@@ -115,7 +129,12 @@ pub struct Released<O = u32> {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum PushOutcome {
     /// `copies` (2 when duplicated) are queued; the first is due at `release_s`.
-    Queued { copies: usize, release_s: f64 },
+    Queued {
+        /// Copies queued: 1, or 2 when duplicated.
+        copies: usize,
+        /// When the first copy is due, s.
+        release_s: f64,
+    },
     /// Nothing was queued; the first reason met.
     Dropped(DropReason),
 }
@@ -379,14 +398,17 @@ impl<O: Copy> Direction<O> {
         self.delay.observe_range_m(range_m);
     }
 
+    /// Packets waiting now.
     pub fn queue_len(&self) -> usize {
         self.queue.len()
     }
 
+    /// The most packets that may wait.
     pub fn queue_limit(&self) -> usize {
         self.queue_limit
     }
 
+    /// What this direction has done so far.
     pub fn stats(&self) -> &DirectionStats {
         &self.stats
     }

@@ -24,6 +24,7 @@ pub enum DropReason {
 /// A packet on its way through a direction's impairments.
 #[derive(Debug, Clone, PartialEq)]
 pub struct InFlight {
+    /// The frame's bytes.
     pub frame: Vec<u8>,
     /// The earliest time it may start its propagation delay (a rate limiter pushes it later).
     pub ready_s: f64,
@@ -32,7 +33,9 @@ pub struct InFlight {
 /// What an impairment did to one packet.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Verdict {
+    /// Unchanged; on to the next stage.
     Pass,
+    /// Dropped, for this reason.
     Drop(DropReason),
     /// Keep it and send a copy right after it (the copy meets the later impairments too).
     Duplicate,
@@ -42,6 +45,7 @@ pub enum Verdict {
 
 /// One impairment stage.
 pub trait Impairment: Send {
+    /// Applies this stage to `packet` at `now_s` (s), possibly changing it.
     fn apply(&mut self, now_s: f64, packet: &mut InFlight) -> Verdict;
 }
 
@@ -50,27 +54,49 @@ pub trait Impairment: Send {
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum ImpairmentConfig {
     /// Each packet lost independently with probability `p`.
-    Bernoulli { p: f64, seed: u64 },
+    Bernoulli {
+        /// Loss probability per packet.
+        p: f64,
+        /// Seed of the draws.
+        seed: u64,
+    },
     /// Two-state loss: good → bad with probability `p`, bad → good with `r` per packet (mean
     /// bad run 1/r packets); loss probability `loss_bad` (default 1) and `loss_good` (default 0).
     GilbertElliott {
+        /// Probability of good → bad per packet.
         p: f64,
+        /// Probability of bad → good per packet.
         r: f64,
+        /// Loss probability in the bad state.
         #[serde(default = "certain")]
         loss_bad: f64,
+        /// Loss probability in the good state.
         #[serde(default)]
         loss_good: f64,
+        /// Seed of the draws.
         seed: u64,
     },
     /// Each packet sent twice with probability `p`.
-    Duplicate { p: f64, seed: u64 },
+    Duplicate {
+        /// Duplication probability per packet.
+        p: f64,
+        /// Seed of the draws.
+        seed: u64,
+    },
     /// One byte of the frame flipped with probability `p`, inside the MAVLink payload or CRC
     /// when the frame is MAVLink, so the receiver sees a CRC failure.
-    Corrupt { p: f64, seed: u64 },
+    Corrupt {
+        /// Corruption probability per packet.
+        p: f64,
+        /// Seed of the draws.
+        seed: u64,
+    },
     /// A serial link of `bytes_per_s` with a transmit queue of `queue_bytes`: a packet waits
     /// for the ones before it, and is dropped when the queue cannot take it.
     Rate {
+        /// The line rate, bytes/s.
         bytes_per_s: f64,
+        /// The transmit queue's capacity, bytes.
         #[serde(alias = "queue")]
         queue_bytes: u64,
     },
@@ -209,6 +235,7 @@ impl Impairment for GilbertElliottLoss {
     }
 }
 
+/// Flips one byte of a packet with probability p (see [`ImpairmentConfig::Corrupt`]).
 #[derive(Debug, Clone)]
 pub struct Corrupt {
     p: f64,

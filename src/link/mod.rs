@@ -57,25 +57,46 @@ pub use stream::{DelayedSample, DelayedStream};
 pub enum LinkError {
     /// The TOML did not parse or did not fit the schema (the message names the key).
     #[error("link profile {origin}: {message}")]
-    Parse { origin: String, message: String },
+    Parse {
+        /// The profile (built-in name or file).
+        origin: String,
+        /// The parser's message.
+        message: String,
+    },
     /// A value is out of range.
     #[error("link profile {origin}: key `{key}` {message}")]
     Invalid {
+        /// The profile (built-in name or file).
         origin: String,
+        /// The key, dotted (`uplink.delay.max_s`).
         key: String,
+        /// What is wrong with its value.
         message: String,
     },
+    /// A link name that is neither a built-in profile nor a file.
     #[error("unknown link `{name}`: not a built-in ({builtins}) and no such file")]
-    Unknown { name: String, builtins: String },
+    Unknown {
+        /// The name given.
+        name: String,
+        /// The built-in names, comma-separated.
+        builtins: String,
+    },
+    /// A profile or trace file that cannot be read.
     #[error("reading {}: {source}", path.display())]
     Io {
+        /// The file.
         path: PathBuf,
+        /// The operating system's error.
         source: std::io::Error,
     },
+    /// A malformed row of a delay trace CSV.
     #[error("delay trace {}, line {line}: {message}", file.display())]
     Trace {
+        /// The trace file.
         file: PathBuf,
+        /// The line, from 1.
         line: usize,
+        /// What is wrong with it.
         message: String,
     },
 }

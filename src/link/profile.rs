@@ -37,11 +37,15 @@ struct LinkSection {
 /// A whole link: uplink (GCS → vehicle) and downlink (vehicle → GCS).
 #[derive(Debug, Clone, PartialEq)]
 pub struct LinkProfile {
+    /// The profile's name (its `[link]` table's `name`).
     pub name: String,
+    /// What the link models, in a line (its `[link]` table's `description`).
     pub description: String,
     /// Where it came from (`built-in link "paper"` or the file's path), for messages.
     pub origin: String,
+    /// Ground station to vehicle.
     pub uplink: DirectionConfig,
+    /// Vehicle to ground station.
     pub downlink: DirectionConfig,
     max_round_trip_s: f64,
 }

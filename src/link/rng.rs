@@ -22,10 +22,12 @@ pub struct SplitMix64 {
 }
 
 impl SplitMix64 {
+    /// A generator starting from `seed` (every seed is valid).
     pub fn new(seed: u64) -> Self {
         Self { state: seed }
     }
 
+    /// The next 64 random bits.
     pub fn next_u64(&mut self) -> u64 {
         self.state = self.state.wrapping_add(GOLDEN_GAMMA);
         mix(self.state)
@@ -54,6 +56,7 @@ pub struct LinkRng {
 }
 
 impl LinkRng {
+    /// A generator starting from `seed` (the same seed, the same draws).
     pub fn new(seed: u64) -> Self {
         Self {
             source: SplitMix64::new(seed),
@@ -61,6 +64,7 @@ impl LinkRng {
         }
     }
 
+    /// The next 64 random bits.
     pub fn next_u64(&mut self) -> u64 {
         self.source.next_u64()
     }

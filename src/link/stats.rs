@@ -57,6 +57,7 @@ impl Default for DelayHistogram {
 }
 
 impl DelayHistogram {
+    /// Records one delay, s (negative ones count as 0 and are counted apart; NaN is ignored).
     pub fn record_s(&mut self, value_s: f64) {
         if !value_s.is_finite() {
             return;
@@ -78,6 +79,7 @@ impl DelayHistogram {
         };
     }
 
+    /// Values recorded.
     pub fn count(&self) -> u64 {
         self.count
     }
@@ -106,10 +108,12 @@ impl DelayHistogram {
         self.negative
     }
 
+    /// The largest value recorded, s (0 when empty).
     pub fn max_s(&self) -> f64 {
         self.max_s
     }
 
+    /// The mean of the values recorded, s (0 when empty).
     pub fn mean_s(&self) -> f64 {
         if self.count == 0 {
             0.0
@@ -136,6 +140,7 @@ impl DelayHistogram {
         self.max_s
     }
 
+    /// Count, mean, median, 90th and 99th percentiles and maximum.
     pub fn summary(&self) -> DelaySummary {
         DelaySummary {
             count: self.count,
@@ -151,11 +156,17 @@ impl DelayHistogram {
 /// What a histogram serialises as.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
 pub struct DelaySummary {
+    /// Values recorded.
     pub count: u64,
+    /// Mean, s.
     pub mean_s: f64,
+    /// Median, s.
     pub p50_s: f64,
+    /// 90th percentile, s.
     pub p90_s: f64,
+    /// 99th percentile, s.
     pub p99_s: f64,
+    /// Maximum, s.
     pub max_s: f64,
 }
 

@@ -16,6 +16,7 @@ pub const PUSH_AHEAD_ALLOWANCE_S: f64 = 1.0;
 pub struct DelayedSample<const N: usize> {
     /// s_eff: the vehicle time the values belong to (negative at the start: pre-history).
     pub sample_time_s: f64,
+    /// The values y(s_eff), interpolated in the history.
     pub values: [f64; N],
     /// τ_d at the asking time, as the delay process gave it. The sample's age `t −
     /// sample_time_s` is smaller while s_eff holds after τ_d grew (the newest sample seen is one
@@ -39,6 +40,7 @@ pub struct DelayedStream<const N: usize> {
 }
 
 impl<const N: usize> DelayedStream<N> {
+    /// An empty stream delayed by `delay`.
     pub fn new(delay: Box<dyn DelayProcess>) -> Self {
         Self {
             delay,

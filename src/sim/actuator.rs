@@ -5,11 +5,15 @@
 /// Actuator parameters, SI and rad.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct Actuator {
+    /// First-order servo time constant T_s, s.
     pub time_constant_s: f64,
+    /// Servo rate limit, rad/s.
     pub rate_max_rad_s: f64,
+    /// Servo position limit, ± rad.
     pub position_max_rad: f64,
     /// Total width b of the backlash.
     pub backlash_rad: f64,
+    /// Half-width dz of the dead zone, rad.
     pub dead_zone_rad: f64,
 }
 

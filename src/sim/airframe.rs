@@ -58,18 +58,31 @@ struct ActuatorSection {
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct Aero {
+    /// Lift coefficient at zero alpha and elevator, CL0.
     pub cl0: f64,
+    /// Lift slope away from Mach 1, CLa0, 1/rad.
     pub cla0: f64,
+    /// Lift per elevator deflection, CLd, 1/rad.
     pub cld: f64,
+    /// Stall angle alpha_s of the lift curve's cubic softening, rad.
     pub alpha_s_rad: f64,
+    /// Peak transonic rise kL_bump of the lift slope (fraction of CLa0).
     pub kl_bump: f64,
+    /// Width Ma_bump_w of the transonic lift bump, in Mach.
     pub ma_bump_w: f64,
+    /// Subsonic static margin SM_sub (negative: statically unstable).
     pub sm_sub: f64,
+    /// Change dSM of the static margin through the transonic region.
     pub dsm: f64,
+    /// Width Ma_trans_w of the static margin's transition, in Mach.
     pub ma_trans_w: f64,
+    /// Pitching moment coefficient at zero alpha, CM0.
     pub cm0: f64,
+    /// Cubic pitching moment coefficient CM3, 1/rad³.
     pub cm3: f64,
+    /// Pitching moment per elevator deflection, CMd, 1/rad.
     pub cmd: f64,
+    /// Pitch damping CMq (per q cbar/(2 V0)).
     pub cmq: f64,
 }
 
@@ -219,6 +232,7 @@ impl Airframe {
         })
     }
 
+    /// The airframe's name (`ucav-a`, ...).
     pub fn name(&self) -> &str {
         &self.name
     }
@@ -226,12 +240,15 @@ impl Airframe {
     pub fn origin(&self) -> &str {
         &self.origin
     }
+    /// Mass, kg.
     pub fn mass_kg(&self) -> f64 {
         self.mass_kg
     }
+    /// Pitch moment of inertia Iyy, kg m².
     pub fn iyy_kg_m2(&self) -> f64 {
         self.iyy_kg_m2
     }
+    /// Reference (wing) area S, m².
     pub fn ref_area_m2(&self) -> f64 {
         self.ref_area_m2
     }
@@ -247,12 +264,15 @@ impl Airframe {
     pub fn v0_m_s(&self) -> f64 {
         self.v0_m_s
     }
+    /// The aerodynamic coefficients.
     pub fn aero(&self) -> &Aero {
         &self.aero
     }
+    /// The elevator actuator's parameters.
     pub fn actuator(&self) -> &Actuator {
         &self.actuator
     }
+    /// The control augmentation system's gains.
     pub fn cas_gains(&self) -> &CasGains {
         &self.cas
     }

@@ -5,7 +5,9 @@
 use super::SimError;
 use crate::G0_M_S2;
 
+/// Lowest altitude the atmosphere model covers, m.
 pub const ISA_MIN_ALTITUDE_M: f64 = -500.0;
+/// Highest altitude the atmosphere model covers, m.
 pub const ISA_MAX_ALTITUDE_M: f64 = 20_000.0;
 /// Specific gas constant of air, J/(kg K).
 pub(super) const R_AIR: f64 = 287.05287;
@@ -23,13 +25,18 @@ const P_TROPOPAUSE_PA: f64 = 22_632.06;
 /// Air properties at one altitude.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Atmosphere {
+    /// Static temperature, K.
     pub temperature_k: f64,
+    /// Static pressure, Pa.
     pub pressure_pa: f64,
+    /// Density, kg/m³.
     pub density_kg_m3: f64,
+    /// Speed of sound, m/s.
     pub speed_of_sound_m_s: f64,
 }
 
 impl Atmosphere {
+    /// The ISA at `altitude_m` (m); an error outside the model's range.
     #[inline]
     pub fn at(altitude_m: f64) -> Result<Atmosphere, SimError> {
         if !(ISA_MIN_ALTITUDE_M..=ISA_MAX_ALTITUDE_M).contains(&altitude_m) {

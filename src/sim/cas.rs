@@ -10,16 +10,22 @@ use super::{SimError, check_param};
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct CasGains {
+    /// Pitch-rate gain Kq, rad per rad/s.
     pub kq: f64,
+    /// Angle-of-attack gain Ka, rad per rad.
     pub ka: f64,
+    /// Integral gain Ki on the acceleration error, rad/s per m/s².
     pub ki: f64,
+    /// Proportional gain Kp on the acceleration error, rad per m/s².
     pub kp: f64,
+    /// Feed-forward gain Kff on the command, rad per m/s².
     pub kff: f64,
     /// Scale the gains with k = clip(q̄_design/q̄, 0.25, 4).
     pub schedule: bool,
 }
 
 impl CasGains {
+    /// Checks every gain is finite (`origin` names the file in the error).
     pub fn validate(&self, origin: &str) -> Result<(), SimError> {
         for (key, value) in [
             ("cas.kq", self.kq),

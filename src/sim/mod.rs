@@ -56,67 +56,106 @@ pub use vehicle::{MAX_ALPHA_RAD, Vehicle};
 /// command and disturbance at that instant).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct VehicleState {
+    /// Simulation time, s.
     pub time_s: f64,
+    /// Altitude H, m.
     pub altitude_m: f64,
+    /// Climb rate V_y, m/s (positive up).
     pub climb_m_s: f64,
+    /// Vertical acceleration a_y, m/s² (positive up).
     pub accel_m_s2: f64,
+    /// Angle of attack, rad.
     pub alpha_rad: f64,
+    /// Pitch rate q, rad/s.
     pub pitch_rate_rad_s: f64,
+    /// Pitch angle θ, rad.
     pub pitch_rad: f64,
     /// Elevator after servo, backlash and dead zone.
     pub elevator_rad: f64,
+    /// Servo position before backlash and dead zone, rad.
     pub servo_rad: f64,
+    /// The CAS integrator's state, rad.
     pub cas_integrator_rad: f64,
+    /// Mach number.
     pub mach: f64,
+    /// Dynamic pressure q̄, Pa.
     pub dynamic_pressure_pa: f64,
     /// The command the CAS tracked during the last step.
     pub applied_command_m_s2: f64,
+    /// True airspeed (held at the airframe's V0), m/s.
     pub airspeed_m_s: f64,
 }
 
 /// Every way loading or flying the vehicle can fail; each names what it was about.
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
+    /// A config file that cannot be read.
     #[error("cannot read {path}: {source}")]
     Io {
+        /// The file.
         path: String,
+        /// The operating system's error.
         #[source]
         source: std::io::Error,
     },
     /// Malformed TOML, unknown key or missing key (the message names the key).
     #[error("{origin}: {message}")]
-    Config { origin: String, message: String },
+    Config {
+        /// The config (built-in name or file).
+        origin: String,
+        /// What is wrong, naming the key.
+        message: String,
+    },
     /// A parameter that is non-finite or physically meaningless.
     #[error("{origin}: `{key}` = {value}: {reason}")]
     InvalidParameter {
+        /// The config (built-in name or file).
         origin: String,
+        /// The key, dotted (`cas.kq`).
         key: String,
+        /// Its value.
         value: f64,
+        /// What it must be.
         reason: String,
     },
+    /// An altitude outside the standard atmosphere's table.
     #[error("altitude {altitude_m} m is outside the ISA range {min_m}..{max_m} m")]
     OutsideAtmosphere {
+        /// The altitude asked for, m.
         altitude_m: f64,
+        /// The table's lowest altitude, m.
         min_m: f64,
+        /// The table's highest altitude, m.
         max_m: f64,
     },
+    /// No trimmed level flight at that altitude.
     #[error("airframe {airframe}: cannot trim at {altitude_m} m: {reason}")]
     Trim {
+        /// The airframe's name.
         airframe: String,
+        /// The trim altitude, m.
         altitude_m: f64,
+        /// Why the trim failed.
         reason: String,
     },
     /// The vehicle left the flight envelope; the state is the one before the failed step.
     #[error("airframe {airframe} left the envelope at t = {time_s:.3} s: {reason}")]
     Envelope {
+        /// The airframe's name.
         airframe: String,
+        /// When it left, s.
         time_s: f64,
+        /// Which limit it crossed.
         reason: String,
     },
+    /// A function argument out of its range.
     #[error("invalid argument `{name}` = {value}: {reason}")]
     InvalidArgument {
+        /// The argument's name.
         name: &'static str,
+        /// Its value.
         value: f64,
+        /// What it must be.
         reason: &'static str,
     },
 }

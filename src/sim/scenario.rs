@@ -21,7 +21,9 @@ pub const BUILTIN_SCENARIOS: &[(&str, &str)] = &[
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct Sine {
+    /// Amplitude (m/s² for a command term).
     pub amp: f64,
+    /// Angular frequency, rad/s.
     pub omega: f64,
 }
 
@@ -29,7 +31,9 @@ pub struct Sine {
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct Step {
+    /// Step height, m/s².
     pub amp: f64,
+    /// When the step starts, s.
     pub at_s: f64,
 }
 
@@ -39,20 +43,27 @@ struct ScenarioFile {
     scenario: Scenario,
 }
 
+/// A flight to fly: its command u(t), disturbance d(t), length and step (`[scenario]` TOML).
 #[derive(Debug, Clone, PartialEq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct Scenario {
+    /// The scenario's name.
     pub name: String,
+    /// Length of the flight, s.
     pub duration_s: f64,
+    /// Integration step, s.
     pub dt_s: f64,
     /// Initial altitude; `None` starts at the airframe's h0_m.
     #[serde(default)]
     pub h_init_m: Option<f64>,
     /// Estimators start at x(0) + this ([H, V_y, a_y]).
     pub estimator_offset: [f64; 3],
+    /// The command u(t): the sum of these sines, m/s².
     pub command: Vec<Sine>,
+    /// An optional command step added to the sines.
     #[serde(default)]
     pub step: Option<Step>,
+    /// The disturbance term d(t) (see [`Sine`]).
     pub disturbance: Sine,
 }
 
@@ -63,6 +74,7 @@ impl Scenario {
         Scenario::from_toml_str(&text, &origin)
     }
 
+    /// A scenario from TOML text, validated (`origin` names it in errors).
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Scenario, SimError> {
         let scenario = parse_toml::<ScenarioFile>(text, origin)?.scenario;
         let positive = |key: &str, v: f64| check_param(origin, key, v, |v| v > 0.0, "> 0");
@@ -167,6 +179,7 @@ pub struct StageInputs<'a> {
 }
 
 impl StageInputs<'_> {
+    /// The command u(t_s), m/s².
     pub fn command_m_s2(&self, t_s: f64) -> f64 {
         self.scenario.command_with(t_s, |i, angle| {
             let mut anchor = self.command[i].get();
@@ -176,6 +189,7 @@ impl StageInputs<'_> {
         })
     }
 
+    /// The disturbance's vertical acceleration at `t_s`, m/s².
     pub fn disturbance_accel_m_s2(&self, t_s: f64) -> f64 {
         self.scenario.disturbance_accel_with(t_s, |angle| {
             let mut anchor = self.disturbance.get();

@@ -19,6 +19,7 @@ use crate::link::rng::SplitMix64;
 pub enum SensorConfig {
     /// Exact values, and every 50 Hz stream emitted at every sim step.
     Ideal,
+    /// Noisy, biased, quantised sensors at the standard stream rates.
     Realistic(RealisticSensors),
 }
 
@@ -103,10 +104,12 @@ impl SensorConfig {
         }
     }
 
+    /// Whether the sensors are exact.
     pub fn is_ideal(&self) -> bool {
         matches!(self, SensorConfig::Ideal)
     }
 
+    /// Checks every noise parameter is finite and in range (`origin` names it in errors).
     pub fn validate(&self, origin: &str) -> Result<(), SimError> {
         match self {
             SensorConfig::Ideal => Ok(()),
@@ -155,6 +158,7 @@ impl Serialize for SensorConfig {
 /// What the sensors report at one instant; the standard telemetry is built from this.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct SensedState {
+    /// When the sensors read, s.
     pub time_s: f64,
     /// Barometric altitude (AMSL), m.
     pub altitude_m: f64,
@@ -164,6 +168,7 @@ pub struct SensedState {
     pub specific_force_m_s2: [f64; 3],
     /// Attitude as ATTITUDE reports it, rad.
     pub pitch_rad: f64,
+    /// Roll angle as ATTITUDE reports it, rad.
     pub roll_rad: f64,
 }
 
@@ -196,6 +201,7 @@ pub struct SensorModel {
 }
 
 impl SensorModel {
+    /// The sensors `config` describes, their noise drawn from `seed`.
     pub fn new(config: &SensorConfig, seed: u64) -> SensorModel {
         let mut source = SplitMix64::new(seed);
         let seeds = StreamSeeds {
@@ -221,6 +227,7 @@ impl SensorModel {
         }
     }
 
+    /// The sensors' configuration.
     pub fn config(&self) -> &SensorConfig {
         &self.config
     }

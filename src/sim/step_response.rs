@@ -7,6 +7,7 @@ use super::{Airframe, SimError, Vehicle};
 /// The step of paper Fig. 3 (docs/design.md, "The simulated vehicle"), and a run long enough for
 /// the integrator to settle and the chatter window (second half) to be steady.
 pub const STEP_COMMAND_M_S2: f64 = 5.0;
+/// Length of the step-response run, s.
 pub const STEP_DURATION_S: f64 = 10.0;
 
 /// Integration step of the measurement (1 ms RK4; docs/design.md, "The simulated vehicle").
@@ -16,12 +17,18 @@ const TRACE_DECIMATION: usize = 10;
 /// Chatter is measured over this final fraction of the run.
 const CHATTER_WINDOW_FRACTION: f64 = 0.5;
 
+/// The step response of an airframe's a_y to a commanded acceleration step (paper Fig. 3).
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct StepResponse {
+    /// The airframe's name.
     pub airframe: String,
+    /// The trim altitude, m.
     pub altitude_m: f64,
+    /// The airspeed, m/s.
     pub airspeed_m_s: f64,
+    /// The commanded step, m/s².
     pub step_m_s2: f64,
+    /// The length of the run, s.
     pub duration_s: f64,
     /// Time from 10 % to 90 % of the step (first crossings, interpolated).
     pub rise_time_s: f64,
@@ -33,7 +40,9 @@ pub struct StepResponse {
     pub chatter_window_start_s: f64,
     /// Mean a_y over the chatter window.
     pub steady_mean_m_s2: f64,
+    /// Times of the 100 Hz trace, s.
     pub trace_time_s: Vec<f64>,
+    /// a_y at each trace time, m/s².
     pub trace_accel_m_s2: Vec<f64>,
 }
 

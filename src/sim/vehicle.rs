@@ -365,6 +365,7 @@ impl Vehicle {
         Ok(())
     }
 
+    /// The outputs at the current time.
     pub fn state(&self) -> VehicleState {
         let out = &self.current.outputs;
         VehicleState {
@@ -385,10 +386,12 @@ impl Vehicle {
         }
     }
 
+    /// The current simulation time, s.
     pub fn time_s(&self) -> f64 {
         self.time_s
     }
 
+    /// The airframe flown.
     pub fn airframe(&self) -> &Airframe {
         &self.plant.airframe
     }
@@ -397,6 +400,7 @@ impl Vehicle {
     pub fn trim_alpha_rad(&self) -> f64 {
         self.plant.alpha_trim_rad
     }
+    /// Trim servo position, rad.
     pub fn trim_servo_rad(&self) -> f64 {
         self.plant.servo_trim_rad
     }
