@@ -9,6 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use super::LinkError;
 use super::rng::{LinkRng, SplitMix64};
+use crate::estimate::history::TimeCursor;
 
 /// The largest delay bound a profile may have: anything longer is a typo (ms for s, ...), and
 /// an infinite bound would make the history and queue bounds meaningless.
@@ -33,54 +34,79 @@ pub trait DelayProcess: Send {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum DelayConfig {
+    /// The same delay always.
     Constant {
+        /// The delay, s.
         delay_s: f64,
     },
     /// The paper's Fig. 4: knot j holds `max_s·U_j` over `[j·hold_s, (j+1)·hold_s)`.
     Hold {
+        /// The largest delay, s.
         max_s: f64,
+        /// How long each knot holds, s.
         hold_s: f64,
+        /// Seed of the knot draws.
         seed: u64,
     },
     /// Piecewise linear between the `hold` knots, knot j at `t = j·hold_s`.
     Linear {
+        /// The largest delay, s.
         max_s: f64,
+        /// Spacing of the knots, s.
         hold_s: f64,
+        /// Seed of the knot draws.
         seed: u64,
     },
     /// An independent uniform draw on `[min_s, max_s)` each time it is asked: per packet in a
     /// direction, per step in the offline stream.
     Uniform {
+        /// The smallest delay, s.
         min_s: f64,
+        /// The delay's upper bound (not reached), s.
         max_s: f64,
+        /// Seed of the draws.
         seed: u64,
     },
     /// netem-like jitter: `mean_s + jitter_s·z`, z an AR(1) standard normal with lag-one
     /// correlation `correlation` between draws (stationary spread stays `jitter_s`, unlike netem's
     /// blend which shrinks it), clipped to `[0, mean_s + 4·jitter_s]`.
     Normal {
+        /// The mean delay, s.
         mean_s: f64,
+        /// The delay's standard deviation, s.
         jitter_s: f64,
+        /// Lag-one correlation of consecutive draws, in [0, 1).
         #[serde(default)]
         correlation: f64,
+        /// Seed of the draws.
         seed: u64,
     },
     /// Every `interval_s` the delay takes a normal step of spread `step_s`, reflected into
     /// `[min_s, max_s]`; linear between steps.
     RandomWalk {
+        /// The delay at t = 0, s.
         start_s: f64,
+        /// The smallest delay, s.
         min_s: f64,
+        /// The largest delay, s.
         max_s: f64,
+        /// Standard deviation of one step, s.
         step_s: f64,
+        /// Time between steps, s.
         interval_s: f64,
+        /// Seed of the steps.
         seed: u64,
     },
     /// `base_s + s_per_km·range`, the range clipped to `max_range_km` (so the delay is bounded);
     /// the range starts at `initial_range_km` until the vehicle reports one.
     Distance {
+        /// The delay at zero range, s.
         base_s: f64,
+        /// Added delay per km of range, s/km.
         s_per_km: f64,
+        /// The range the delay stops growing at, km.
         max_range_km: f64,
+        /// The range assumed until the vehicle reports one, km.
         #[serde(default)]
         initial_range_km: f64,
     },
@@ -88,7 +114,9 @@ pub enum DelayConfig {
     /// repeated with period `last t − first t` when `loop = true`. A relative `file` is relative
     /// to the profile file.
     Trace {
+        /// The CSV file (relative to the profile file).
         file: PathBuf,
+        /// Repeat the trace instead of holding its last delay.
         #[serde(rename = "loop", default)]
         looped: bool,
     },
@@ -317,6 +345,7 @@ impl DelayConfig {
 /// `delay_s` fixed.
 #[derive(Debug, Clone)]
 pub struct ConstantDelay {
+    /// The delay, s.
     pub delay_s: f64,
 }
 
@@ -383,6 +412,7 @@ pub struct KnotDelay {
 }
 
 impl KnotDelay {
+    /// Knots of `max_s·U_j` (s) every `hold_s` (s), held or interpolated as `shape` says.
     pub fn new(shape: KnotShape, max_s: f64, hold_s: f64, seed: u64) -> Self {
         Self {
             knots: Knots {
@@ -586,6 +616,8 @@ pub struct TraceDelay {
     points: Vec<(f64, f64)>,
     looped: bool,
     max_s: f64,
+    /// Where the last `delay_s` was found in the points (times mostly increase).
+    cursor: TimeCursor,
 }
 
 impl TraceDelay {
@@ -659,10 +691,12 @@ impl TraceDelay {
             points,
             looped,
             max_s,
+            cursor: TimeCursor::new(),
         })
     }
 
-    fn at(&self, t_s: f64) -> f64 {
+    /// The delay at `t_s`, searched from `cursor` (moved to where it was found).
+    fn at(&self, t_s: f64, cursor: &mut TimeCursor) -> f64 {
         let (first_t_s, first_delay_s) = self.points[0];
         let (last_t_s, last_delay_s) = self.points[self.points.len() - 1];
         let mut t = t_s;
@@ -676,7 +710,7 @@ impl TraceDelay {
             return last_delay_s;
         }
         // First row strictly after t; it exists and is not row 0 given the checks above.
-        let upper = self.points.partition_point(|&(pt, _)| pt <= t);
+        let upper = cursor.count_at_or_before(&self.points[..], t);
         let (t0, d0) = self.points[upper - 1];
         let (t1, d1) = self.points[upper];
         d0 + (d1 - d0) * (t - t0) / (t1 - t0)
@@ -685,13 +719,17 @@ impl TraceDelay {
 
 impl DelayProcess for TraceDelay {
     fn delay_s(&mut self, t_s: f64) -> f64 {
-        self.at(t_s)
+        let mut cursor = self.cursor;
+        let delay_s = self.at(t_s, &mut cursor);
+        self.cursor = cursor;
+        delay_s
     }
     fn max_delay_s(&self) -> f64 {
         self.max_s
     }
     fn peek_delay_s(&self, t_s: f64) -> Option<f64> {
-        Some(self.at(t_s))
+        let mut cursor = self.cursor;
+        Some(self.at(t_s, &mut cursor))
     }
 }
 
@@ -701,6 +739,7 @@ pub struct SumDelay {
 }
 
 impl SumDelay {
+    /// The sum of `parts`' delays.
     pub fn new(parts: Vec<Box<dyn DelayProcess>>) -> Self {
         Self { parts }
     }
@@ -918,7 +957,7 @@ mod tests {
     #[test]
     fn trace_interpolates_linearly_and_holds_its_ends() {
         let mut trace = TraceDelay::parse(TRACE, Path::new("t.csv"), false).unwrap();
-        for (t_s, expected) in [
+        let cases = [
             (-1.0, 0.1),
             (0.0, 0.1),
             (0.5, 0.2),
@@ -926,8 +965,11 @@ mod tests {
             (2.0, 0.25),
             (3.0, 0.2),
             (9.0, 0.2),
-        ] {
+        ];
+        // Forward, then backward (the search remembers its place), and peeking.
+        for (t_s, expected) in cases.into_iter().chain(cases.into_iter().rev()) {
             assert!((trace.delay_s(t_s) - expected).abs() < 1e-15, "t = {t_s}");
+            assert!((trace.peek_delay_s(t_s).unwrap() - expected).abs() < 1e-15);
         }
         assert_eq!(trace.max_delay_s(), 0.3);
     }
