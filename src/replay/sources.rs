@@ -9,6 +9,7 @@ use serde::Serialize;
 use mavlink::dialects::ardupilotmega::AHRS2_DATA;
 use ucavlink_dialect::MessageData;
 
+use crate::estimate::history::{TimeOrdered, count_at_or_before};
 use crate::proto::ucav::{
     ALTITUDE_DATA, GLOBAL_POSITION_INT_DATA, LOCAL_POSITION_NED_DATA, UCAV_STATE_DATA, VFR_HUD_DATA,
 };
@@ -174,6 +175,15 @@ pub fn extract(frame: &FrameView) -> Vec<(Field, f64)> {
     out
 }
 
+impl TimeOrdered for Series {
+    fn len(&self) -> usize {
+        self.t_s.len()
+    }
+    fn time_s(&self, i: usize) -> f64 {
+        self.t_s[i]
+    }
+}
+
 /// The samples of one field: log time (s from the log's first record), value, and the index of
 /// the record that carried it.
 #[derive(Debug, Clone)]
@@ -244,7 +254,7 @@ impl Series {
     /// Linear interpolation at `t_s`; None outside the span or across a gap longer than
     /// `max_gap_s`.
     pub fn at(&self, t_s: f64, max_gap_s: f64) -> Option<f64> {
-        let upper = self.t_s.partition_point(|&t| t <= t_s);
+        let upper = count_at_or_before(self, t_s);
         if upper == 0 {
             return None;
         }
@@ -262,7 +272,7 @@ impl Series {
     /// The newest sample at or before `t_s` (no interpolation: across a step of the field's
     /// reference, interpolation would invent values on neither side).
     pub fn latest_at(&self, t_s: f64) -> Option<f64> {
-        let upper = self.t_s.partition_point(|&t| t <= t_s);
+        let upper = count_at_or_before(self, t_s);
         self.values.get(upper.checked_sub(1)?).copied()
     }
 
