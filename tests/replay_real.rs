@@ -80,7 +80,7 @@ fn real_log_replays_through_the_engine_and_pymavlink_reads_the_compensated_log()
     assert_eq!(replay["commands"], "none in the log: u = 0");
 
     // The default against the raw delayed stream, scored on the vehicle's own clock (the log's
-    // radio delivered 0.3 to 0.7 s late, varying). Measured: H +28 %, V_y −6 %, a_y +22 %.
+    // radio delivered 0.3 to 0.7 s late, varying). Measured: H +29 %, V_y −3 %, a_y +28 %.
     // The climb is the one state it does not improve: the engine reads GLOBAL_POSITION_INT.vz
     // (sign corrected), the log is scored on VFR_HUD.climb, two sensors that agree only to
     // r = 0.90; held within 8 % of none there.

@@ -8,16 +8,14 @@
 
 use std::net::{Ipv4Addr, SocketAddr};
 
-use ucavlink_dialect::MessageData as _;
-use ucavlink_dialect::ucav::{self, MavMessage};
+use ucavlink_dialect::ucav;
 
 use crate::autopilot::{AutopilotConfig, SimAutopilot};
-use crate::estimate::{self, EstimatorConfig, PredictorDiagnostics, PredictorKind, VerticalState};
+use crate::estimate::{self, EstimatorConfig, PredictorKind, VerticalState};
 use crate::gateway::{CoreOptions, GatewayCore, PilotPlan, UdpEndpoint, VehicleSetup};
 use crate::link::LinkProfile;
-use crate::offline::result::{ExperimentResult, OfflineError, Trace};
-use crate::offline::score::ErrorAccumulator;
-use crate::proto::{self, Chunk};
+use crate::offline::ground::{self, GroundScorer, Instant};
+use crate::offline::result::{ExperimentResult, OfflineError};
 use crate::sim::{Airframe, Scenario, SensorConfig};
 
 /// The ground station the offline driver plays (never a socket: only a routing key).
@@ -163,131 +161,63 @@ fn vertical(s: &crate::sim::VehicleState) -> VerticalState {
     }
 }
 
-/// The ground side: decodes what the engine transmits and scores it against the truth tap.
+/// The offline ground station: the shared scorer, fed the built-in vehicle's truth tap.
 struct GroundRecorder {
-    /// UCAV_PREDICTOR id → index in the predictor list.
-    index_of_id: [Option<usize>; 256],
-    window_start_s: f64,
-    record_every: usize,
-    instants: usize,
-    /// The instant the current row belongs to, and whether it is recorded.
-    row: Option<(f64, bool)>,
-    truth_now: VerticalState,
-    delayed_score: ErrorAccumulator,
-    scores: Vec<ErrorAccumulator>,
-    trace: Trace,
+    scorer: GroundScorer,
 }
 
 impl GroundRecorder {
     fn new(predictors: &[PredictorKind], window_start_s: f64, record_every: usize) -> Self {
-        let mut index_of_id = [None; 256];
-        for (i, k) in predictors.iter().enumerate() {
-            index_of_id[usize::from(k.id())] = Some(i);
-        }
         Self {
-            index_of_id,
-            window_start_s,
-            record_every: record_every.max(1),
-            instants: 0,
-            row: None,
-            truth_now: VerticalState::default(),
-            delayed_score: ErrorAccumulator::default(),
-            scores: vec![ErrorAccumulator::default(); predictors.len()],
-            trace: Trace {
-                predictions: vec![Vec::new(); predictors.len()],
-                diagnostics: vec![Vec::new(); predictors.len()],
-                ..Trace::default()
-            },
+            scorer: GroundScorer::new(predictors, window_start_s, record_every),
         }
     }
 
     fn receive(&mut self, core: &GatewayCore, now_s: f64, datagram: &[u8]) {
-        for chunk in proto::split(datagram) {
-            let Chunk::Frame(frame) = chunk else { continue };
-            if frame.msgid() != ucav::UCAV_PREDICTION_DATA::ID {
-                continue;
+        for p in ground::predictions(datagram) {
+            if self.scorer.is_new_instant(now_s) {
+                self.start_row(core, now_s, &p);
             }
-            let Some(MavMessage::UCAV_PREDICTION(p)) = proto::decode(&frame) else {
-                continue;
-            };
-            let Some(index) = self.index_of_id[usize::from(p.predictor as u8)] else {
-                continue;
-            };
-            self.prediction(core, now_s, index, &p);
-        }
-    }
-
-    fn prediction(
-        &mut self,
-        core: &GatewayCore,
-        now_s: f64,
-        index: usize,
-        p: &ucav::UCAV_PREDICTION_DATA,
-    ) {
-        let predicted = VerticalState {
-            altitude_m: f64::from(p.predicted_altitude_m),
-            climb_m_s: f64::from(p.predicted_climb_m_s),
-            accel_m_s2: f64::from(p.predicted_accel_m_s2),
-        };
-        if self.row.is_none_or(|(t, _)| t != now_s) {
-            self.start_row(core, now_s, p);
-        }
-        let Some((_, recorded)) = self.row else {
-            return;
-        };
-        if now_s >= self.window_start_s {
-            self.scores[index].add(&self.truth_now, &predicted);
-        }
-        if recorded {
-            self.trace.predictions[index].push(predicted);
-            self.trace.diagnostics[index].push(PredictorDiagnostics::default());
+            self.scorer.add(now_s, &p);
         }
     }
 
     /// A new prediction instant: the truth at the vehicle's present, the delayed sample shown.
     fn start_row(&mut self, core: &GatewayCore, now_s: f64, p: &ucav::UCAV_PREDICTION_DATA) {
         let vehicle_now_s = core.vehicle_now_s(now_s);
-        self.truth_now = core
+        let truth = core
             .truth()
             .map_or(VerticalState::default(), |t| t.carried_to(vehicle_now_s));
-        let delayed = VerticalState {
-            altitude_m: f64::from(p.delayed_altitude_m),
-            climb_m_s: f64::from(p.delayed_climb_m_s),
-            accel_m_s2: f64::from(p.delayed_accel_m_s2),
-        };
-        if now_s >= self.window_start_s {
-            self.delayed_score.add(&self.truth_now, &delayed);
+        let kept = self.scorer.start(
+            now_s,
+            Instant {
+                t_s: vehicle_now_s,
+                command_m_s2: core.builtin_command_m_s2().unwrap_or(f64::NAN),
+                sample_age_s: f64::from(p.sample_age_s),
+                truth: Some(truth),
+                delayed: Some(ground::delayed_of(p)),
+                shift: Some(VerticalState::default()),
+            },
+        );
+        if kept {
+            let state = core.builtin_truth();
+            let tr = &mut self.scorer.trace;
+            tr.alpha_rad
+                .push(state.as_ref().map_or(f64::NAN, |s| s.alpha_rad));
+            tr.elevator_rad
+                .push(state.as_ref().map_or(f64::NAN, |s| s.elevator_rad));
         }
-        let recorded = self.instants.is_multiple_of(self.record_every);
-        self.instants += 1;
-        self.row = Some((now_s, recorded));
-        if !recorded {
-            return;
-        }
-        self.trace.pad_predictions();
-        let tr = &mut self.trace;
-        let state = core.builtin_truth();
-        tr.t_s.push(vehicle_now_s);
-        tr.command_m_s2
-            .push(core.builtin_command_m_s2().unwrap_or(f64::NAN));
-        tr.delay_s.push(f64::from(p.sample_age_s));
-        tr.truth.push(self.truth_now);
-        tr.delayed.push(delayed);
-        tr.alpha_rad
-            .push(state.as_ref().map_or(f64::NAN, |s| s.alpha_rad));
-        tr.elevator_rad
-            .push(state.as_ref().map_or(f64::NAN, |s| s.elevator_rad));
     }
 
     fn finish(
-        mut self,
+        self,
         spec: &FlightSpec,
         predictors: &[PredictorKind],
         duration_s: f64,
         rate_hz: f64,
         warnings: Vec<String>,
     ) -> ExperimentResult {
-        self.trace.pad_predictions();
+        let (delayed_errors, errors, trace) = self.scorer.finish();
         ExperimentResult {
             airframe: spec.airframe.name().to_string(),
             scenario: spec.scenario.name.clone(),
@@ -296,9 +226,9 @@ impl GroundRecorder {
             dt_s: 1.0 / rate_hz,
             window_start_s: spec.window_start_s,
             predictors: predictors.to_vec(),
-            delayed_errors: self.delayed_score.finish(),
-            errors: self.scores.iter().map(ErrorAccumulator::finish).collect(),
-            trace: self.trace,
+            delayed_errors,
+            errors,
+            trace,
             warnings,
             integration_steps: (duration_s / spec.scenario.dt_s).round() as usize,
         }

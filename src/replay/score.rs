@@ -18,10 +18,10 @@ use crate::gateway::samples::AltitudeSource;
 use crate::gateway::stats::DirectionReport;
 use crate::gateway::{CoreOptions, GatewayCore, Peer, UdpEndpoint, VehicleSetup};
 use crate::link::LinkProfile;
+use crate::offline::ground::{self, GroundScorer, Instant};
 use crate::offline::output::{self, OutputError};
 use crate::offline::plot::{self, PALETTE, Panel, Series as PlotSeries};
-use crate::offline::result::{ExperimentResult, Trace};
-use crate::offline::score::ErrorAccumulator;
+use crate::offline::result::ExperimentResult;
 use crate::proto::{self, FrameView, ucav};
 use crate::replay::sources::{self, ChosenSources, Field, Series, SourceError, SourceReport};
 use crate::replay::tlog::{TlogError, TlogReader, TlogStats, TlogWriter};
@@ -490,24 +490,14 @@ pub fn run_replay(
     options.stats_log_interval_s = 0.0;
     options.log_ground_stations = false;
     let mut core = GatewayCore::new(options).map_err(|e| ReplayError::Invalid(e.to_string()))?;
-    let mut index_of = [None; 256];
-    for (i, k) in predictors.iter().enumerate() {
-        index_of[usize::from(k.id())] = Some(i);
-    }
 
     let mut writer = match &spec.compensated_tlog {
         Some(path) => Some(TlogWriter::create(path)?),
         None => None,
     };
     let mut ground = ReplayGround {
-        index_of,
-        record_every: spec.trace_every.max(1),
+        scorer: GroundScorer::new(&predictors, f64::INFINITY, spec.trace_every),
         window_s: spec.window_s,
-        window_start_s: f64::INFINITY,
-        queries: 0,
-        scored_queries: 0,
-        row: None,
-        truth: None,
         engine_series: log
             .series
             .iter()
@@ -515,14 +505,6 @@ pub fn run_replay(
             .cloned()
             .collect(),
         scored_altitude: chosen.altitude.clone(),
-        frame_shift: None,
-        delayed_score: ErrorAccumulator::default(),
-        scores: vec![ErrorAccumulator::default(); predictors.len()],
-        trace: Trace {
-            predictions: vec![Vec::new(); predictors.len()],
-            diagnostics: vec![Vec::new(); predictors.len()],
-            ..Trace::default()
-        },
         last_command: None,
     };
     let end_s = log.duration_s() + spec.link.max_round_trip_s() + spec.query_step_s;
@@ -577,7 +559,7 @@ pub fn run_replay(
         }
         None => 0,
     };
-    if ground.scored_queries == 0 {
+    if ground.scorer.scored_instants == 0 {
         return Err(ReplayError::Invalid(format!(
             "{}: nothing to score: the chosen sources ({}, {}) never give a truth {} s after \
              the first sample reached the ground",
@@ -586,7 +568,7 @@ pub fn run_replay(
     }
     let mut warnings = estimate::load_warnings(
         &spec.estimator,
-        truth_at(ground.window_start_s).unwrap_or_default(),
+        truth_at(ground.scorer.window_start_s).unwrap_or_default(),
     );
     let commands = if log.commands.is_empty() {
         "none in the log: u = 0".to_string()
@@ -605,15 +587,9 @@ pub fn run_replay(
         );
     }
     let report = core.report();
-    let ReplayGround {
-        window_start_s,
-        scored_queries,
-        delayed_score,
-        scores,
-        mut trace,
-        ..
-    } = ground;
-    trace.pad_predictions();
+    let (window_start_s, scored_queries) =
+        (ground.scorer.window_start_s, ground.scorer.scored_instants);
+    let (delayed_errors, errors, trace) = ground.scorer.finish();
     let experiment = ExperimentResult {
         airframe: log.vehicle.clone(),
         scenario: log.name.clone(),
@@ -622,8 +598,8 @@ pub fn run_replay(
         dt_s: spec.query_step_s,
         window_start_s,
         predictors,
-        delayed_errors: delayed_score.finish(),
-        errors: scores.iter().map(ErrorAccumulator::finish).collect(),
+        delayed_errors,
+        errors,
         trace,
         warnings,
         integration_steps: (end_s / spec.query_step_s).ceil() as usize,
@@ -652,26 +628,13 @@ fn manual_accel_max_m_s2() -> f64 {
 /// The ground side of a replay: decodes what the engine transmits, writes it to the
 /// compensated tlog and scores it against the log's own telemetry.
 struct ReplayGround {
-    /// UCAV_PREDICTOR id → column (the core also runs the default when it was not asked for).
-    index_of: [Option<usize>; 256],
-    record_every: usize,
+    scorer: GroundScorer,
+    /// The scoring window opens this long after the first prediction, s.
     window_s: f64,
-    window_start_s: f64,
-    queries: usize,
-    scored_queries: usize,
-    /// The prediction instant being recorded, and whether it is kept in the trace.
-    row: Option<(f64, bool)>,
-    truth: Option<VerticalState>,
     /// The log's series of the fields the engine may read its altitude from, and the one
     /// scored.
     engine_series: Vec<Series>,
     scored_altitude: Series,
-    /// The scored field's offset from the engine's altitude field (see
-    /// [`ReplayGround::start_row`]).
-    frame_shift: Option<VerticalState>,
-    delayed_score: ErrorAccumulator,
-    scores: Vec<ErrorAccumulator>,
-    trace: Trace,
     last_command: Option<f64>,
 }
 
@@ -719,51 +682,14 @@ impl ReplayGround {
                 let ts = first_timestamp_us as f64 + now_s * 1e6;
                 w.write(ts.round().max(0.0) as u64, &tx.bytes)?;
             }
-            for chunk in proto::split(&tx.bytes) {
-                let proto::Chunk::Frame(frame) = chunk else {
-                    continue;
-                };
-                if frame.msgid() != ucav::UCAV_PREDICTION_DATA::ID {
-                    continue;
+            for p in ground::predictions(&tx.bytes) {
+                if self.scorer.is_new_instant(now_s) {
+                    self.start_row(now_s, &p, truth_at, engine);
                 }
-                if let Some(ucav::MavMessage::UCAV_PREDICTION(p)) = proto::decode(&frame) {
-                    self.prediction(now_s, &p, truth_at, engine);
-                }
+                self.scorer.add(now_s, &p);
             }
         }
         Ok(())
-    }
-
-    fn prediction(
-        &mut self,
-        now_s: f64,
-        p: &ucav::UCAV_PREDICTION_DATA,
-        truth_at: &dyn Fn(f64) -> Option<VerticalState>,
-        engine: EngineFrame,
-    ) {
-        if self.row.is_none_or(|(t, _)| t != now_s) {
-            self.start_row(now_s, p, truth_at, engine);
-        }
-        let Some(index) = self.index_of[usize::from(p.predictor as u8)] else {
-            return;
-        };
-        let Some(shift) = self.frame_shift else {
-            return;
-        };
-        let predicted = VerticalState {
-            altitude_m: f64::from(p.predicted_altitude_m) + shift.altitude_m,
-            climb_m_s: f64::from(p.predicted_climb_m_s) + shift.climb_m_s,
-            accel_m_s2: f64::from(p.predicted_accel_m_s2) + shift.accel_m_s2,
-        };
-        if now_s >= self.window_start_s
-            && let Some(truth) = self.truth
-        {
-            self.scores[index].add(&truth, &predicted);
-        }
-        if self.row.is_some_and(|(_, kept)| kept) {
-            self.trace.predictions[index].push(predicted);
-            self.trace.diagnostics[index].push(Default::default());
-        }
     }
 
     /// A new prediction instant. The engine predicts altitude in the frame of the field it
@@ -779,16 +705,15 @@ impl ReplayGround {
         truth_at: &dyn Fn(f64) -> Option<VerticalState>,
         engine: EngineFrame,
     ) {
-        if self.window_start_s.is_infinite() {
-            self.window_start_s = now_s + self.window_s;
+        if self.scorer.window_start_s.is_infinite() {
+            self.scorer.window_start_s = now_s + self.window_s;
         }
-        self.truth = truth_at(now_s);
         let sample_s = now_s - f64::from(p.sample_age_s);
         let offset_at =
             |t: f64| Some(self.scored_altitude.latest_at(t)? - self.engine_altitude_m(engine, t)?);
         // Across a step of either field's reference the offset is ambiguous (which side the
         // shown sample is on): such instants are not scored.
-        self.frame_shift = match (offset_at(sample_s), offset_at(now_s)) {
+        let shift = match (offset_at(sample_s), offset_at(now_s)) {
             (Some(then), Some(now)) if (then - now).abs() <= FRAME_OFFSET_TOLERANCE_M => {
                 Some(VerticalState {
                     altitude_m: now,
@@ -797,30 +722,21 @@ impl ReplayGround {
             }
             _ => None,
         };
-        let delayed = self.frame_shift.map(|shift| VerticalState {
-            altitude_m: f64::from(p.delayed_altitude_m) + shift.altitude_m,
-            climb_m_s: f64::from(p.delayed_climb_m_s),
-            accel_m_s2: f64::from(p.delayed_accel_m_s2),
-        });
-        if now_s >= self.window_start_s
-            && let (Some(truth), Some(delayed)) = (self.truth, delayed)
-        {
-            self.delayed_score.add(&truth, &delayed);
-            self.scored_queries += 1;
-        }
-        let kept = self.queries.is_multiple_of(self.record_every);
-        self.queries += 1;
-        self.row = Some((now_s, kept));
-        if !kept {
-            return;
-        }
-        self.trace.pad_predictions();
-        let tr = &mut self.trace;
-        tr.t_s.push(now_s);
-        tr.command_m_s2.push(self.last_command.unwrap_or(0.0));
-        tr.delay_s.push(f64::from(p.sample_age_s));
-        tr.truth.push(self.truth.unwrap_or(VerticalState::UNKNOWN));
-        tr.delayed.push(delayed.unwrap_or(VerticalState::UNKNOWN));
+        let engine_delayed = ground::delayed_of(p);
+        self.scorer.start(
+            now_s,
+            Instant {
+                t_s: now_s,
+                command_m_s2: self.last_command.unwrap_or(0.0),
+                sample_age_s: f64::from(p.sample_age_s),
+                truth: truth_at(now_s),
+                delayed: shift.map(|shift| VerticalState {
+                    altitude_m: engine_delayed.altitude_m + shift.altitude_m,
+                    ..engine_delayed
+                }),
+                shift,
+            },
+        );
     }
 }
 
