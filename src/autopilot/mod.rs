@@ -68,6 +68,7 @@ pub use streams::StreamKind;
 use ucavlink_dialect::ucav::PROTOCOL_VERSION_DATA;
 use ucavlink_dialect::{Message as _, MessageData as _};
 
+use crate::proto::setpoint::{self, AltitudeFrame, VehicleClass, VerticalSetpoint, setpoint_of};
 use crate::proto::{CrcCheck, Encoder, FrameView, check_crc, decode};
 use crate::sim::{
     Airframe, SensedState, SensorConfig, SensorModel, SimError, Vehicle, VehicleState,
@@ -234,7 +235,36 @@ pub struct AutopilotStats {
 struct PilotCommand {
     /// Vehicle time at which it arrived.
     received_s: f64,
-    accel_m_s2: f64,
+    target: VerticalTarget,
+}
+
+/// What a pilot command sets: a_yc itself, or a climb rate or an altitude the autopilot's
+/// guidance loops turn into a_yc (docs/design.md, "MAVLink").
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum VerticalTarget {
+    Accel(f64),
+    Climb(f64),
+    Altitude(f64),
+}
+
+/// Guidance gains: a_yc = K_v (V_sp − V_y), and V_sp = K_h (H_sp − H) for an altitude target;
+/// slow beside the CAS so that it sees a smooth a_yc.
+const CLIMB_LOOP_GAIN_1_S: f64 = 1.0;
+const ALTITUDE_LOOP_GAIN_1_S: f64 = 0.3;
+/// The climb rate an altitude target is flown at, at most.
+const GUIDED_MAX_CLIMB_M_S: f64 = 10.0;
+
+impl VerticalTarget {
+    /// a_yc for the state now; guidance is limited to the stick's full-scale acceleration.
+    fn accel_m_s2(&self, altitude_m: f64, climb_m_s: f64, max_accel_m_s2: f64) -> f64 {
+        let climb_sp = match *self {
+            VerticalTarget::Accel(a) => return a,
+            VerticalTarget::Climb(v) => v,
+            VerticalTarget::Altitude(h) => (ALTITUDE_LOOP_GAIN_1_S * (h - altitude_m))
+                .clamp(-GUIDED_MAX_CLIMB_M_S, GUIDED_MAX_CLIMB_M_S),
+        };
+        (CLIMB_LOOP_GAIN_1_S * (climb_sp - climb_m_s)).clamp(-max_accel_m_s2, max_accel_m_s2)
+    }
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -547,43 +577,65 @@ impl SimAutopilot {
 
     // ---- pilot commands ----
 
+    /// The vertical channel under any type_mask (the position, else the velocity, else the
+    /// acceleration: `proto::setpoint`'s reading); z is NED from the local origin, the start.
     fn set_position_target(&mut self, t_s: f64, d: &SET_POSITION_TARGET_LOCAL_NED_DATA) {
-        if d.type_mask.bits() == ACCEL_ONLY_TYPE_MASK {
-            // NED: a_z is down, a_yc is up.
-            self.accept_pilot_command(t_s, -f64::from(d.afz), CommandSource::SetPositionTarget);
-        } else {
-            self.stats.pilot_commands_rejected += 1;
-        }
+        let vehicle = setpoint::Vehicle {
+            sysid: self.cfg.sysid,
+            class: VehicleClass::Aircraft,
+        };
+        let msg = MavMessage::SET_POSITION_TARGET_LOCAL_NED(d.clone());
+        let target = match setpoint_of(&msg, &vehicle).map(|s| s.vertical) {
+            Some(VerticalSetpoint::Accel(a)) => VerticalTarget::Accel(a),
+            Some(VerticalSetpoint::Climb(v)) => VerticalTarget::Climb(v),
+            Some(VerticalSetpoint::Altitude {
+                m,
+                frame: AltitudeFrame::Local,
+            }) => VerticalTarget::Altitude(self.start_altitude_m + m),
+            _ => {
+                self.stats.pilot_commands_rejected += 1;
+                return;
+            }
+        };
+        self.accept_pilot_command(t_s, target, CommandSource::SetPositionTarget);
     }
 
+    /// x is the pitch stick, MAVLink's sense: forward (x > 0) is nose down, a descent.
     fn manual_control(&mut self, t_s: f64, d: &MANUAL_CONTROL_DATA) {
         // INT16_MAX marks an unused axis.
         if d.x == i16::MAX {
             self.stats.pilot_commands_rejected += 1;
             return;
         }
-        let stick = (f64::from(d.x) / MANUAL_FULL_SCALE).clamp(-1.0, 1.0);
-        let accel_m_s2 = stick * self.cfg.manual_accel_max_m_s2;
-        self.accept_pilot_command(t_s, accel_m_s2, CommandSource::ManualControl);
+        let stick_back = (-f64::from(d.x) / MANUAL_FULL_SCALE).clamp(-1.0, 1.0);
+        let accel_m_s2 = stick_back * self.cfg.manual_accel_max_m_s2;
+        self.accept_pilot_command(
+            t_s,
+            VerticalTarget::Accel(accel_m_s2),
+            CommandSource::ManualControl,
+        );
     }
 
     fn ucav_accel_command(&mut self, t_s: f64, d: &UCAV_ACCEL_COMMAND_DATA) {
         self.accept_pilot_command(
             t_s,
-            f64::from(d.accel_cmd_m_s2),
+            VerticalTarget::Accel(f64::from(d.accel_cmd_m_s2)),
             CommandSource::UcavAccelCommand,
         );
     }
 
-    fn accept_pilot_command(&mut self, t_s: f64, accel_m_s2: f64, _source: CommandSource) {
-        if !accel_m_s2.is_finite() {
+    fn accept_pilot_command(&mut self, t_s: f64, target: VerticalTarget, _source: CommandSource) {
+        let value = match target {
+            VerticalTarget::Accel(x) | VerticalTarget::Climb(x) | VerticalTarget::Altitude(x) => x,
+        };
+        if !value.is_finite() {
             self.stats.pilot_commands_rejected += 1;
             return;
         }
         self.stats.pilot_commands_accepted += 1;
         let command = PilotCommand {
             received_s: t_s,
-            accel_m_s2,
+            target,
         };
         if t_s <= self.vehicle.time_s() + TIME_EPS_S {
             self.active_command = Some(command);
@@ -598,10 +650,15 @@ impl SimAutopilot {
         }
     }
 
-    /// a_yc at vehicle time `t_s` from the command in force (0 once it is too old).
+    /// a_yc at vehicle time `t_s` from the command in force and the state now (0 once the
+    /// command is too old).
     fn command_at(&self, t_s: f64) -> f64 {
         match self.active_command {
-            Some(c) if t_s - c.received_s <= self.cfg.command_timeout_s => c.accel_m_s2,
+            Some(c) if t_s - c.received_s <= self.cfg.command_timeout_s => {
+                let s = self.vehicle.state();
+                c.target
+                    .accel_m_s2(s.altitude_m, s.climb_m_s, self.cfg.manual_accel_max_m_s2)
+            }
             _ => 0.0,
         }
     }
@@ -623,8 +680,10 @@ impl SimAutopilot {
         }
         let active = self.active_command;
         let timeout_s = self.cfg.command_timeout_s;
+        // Guidance runs once per step, on the state at its start.
+        let accel_m_s2 = self.command_at(t0_s);
         let command = move |t: f64| match active {
-            Some(c) if t - c.received_s <= timeout_s => c.accel_m_s2,
+            Some(c) if t - c.received_s <= timeout_s => accel_m_s2,
             _ => 0.0,
         };
         self.vehicle.step(self.cfg.sim_dt_s, &command, &|_| 0.0)?;

@@ -632,13 +632,69 @@ fn set_position_target_acceleration_commands_the_cas() {
 #[test]
 fn manual_control_x_axis_commands_the_cas() {
     let mut gcs = Gcs::new();
-    // x = 600 of 1000 at the default 5 m/s² full scale.
+    // x = 600 of 1000 at the default 5 m/s² full scale; forward (x > 0) is nose down.
     let frame = gcs.frame(MavMessage::MANUAL_CONTROL(MANUAL_CONTROL_DATA {
         x: 600,
         target: 1,
         ..MANUAL_CONTROL_DATA::default()
     }));
-    pilot_command_moves_the_aircraft(frame, 3.0);
+    pilot_command_moves_the_aircraft(frame, -3.0);
+}
+
+/// Runs the vehicle to `until_s` with `frame` resent every 0.1 s from t = 1 s; returns the
+/// truth at the end.
+fn fly_guided(frame: &[u8], until_s: f64) -> crate::sim::VehicleState {
+    let mut ap = vehicle(1);
+    let mut out = Vec::new();
+    let mut t = 1.0;
+    while t < until_s {
+        deliver(&mut ap, t, frame, &mut out);
+        t += 0.1;
+        run_until(&mut ap, t, &mut out);
+        out.clear();
+    }
+    ap.truth()
+}
+
+#[test]
+fn a_velocity_target_is_flown_as_a_climb_rate() {
+    let mut gcs = Gcs::new();
+    let z = PositionTargetTypemask::POSITION_TARGET_TYPEMASK_Z_IGNORE;
+    // Every other axis ignored but vz: NED vz = −4 is a 4 m/s climb.
+    let mask = PositionTargetTypemask::from_bits_retain(0b1101_1111_1111) | z;
+    let frame = gcs.frame(MavMessage::SET_POSITION_TARGET_LOCAL_NED(
+        SET_POSITION_TARGET_LOCAL_NED_DATA {
+            vz: -4.0,
+            type_mask: mask & !PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VZ_IGNORE,
+            target_system: 1,
+            target_component: 1,
+            coordinate_frame: ucavlink_dialect::ucav::MavFrame::MAV_FRAME_LOCAL_NED,
+            ..SET_POSITION_TARGET_LOCAL_NED_DATA::default()
+        },
+    ));
+    let s = fly_guided(&frame, 15.0);
+    assert!((s.climb_m_s - 4.0).abs() < 0.2, "climb {}", s.climb_m_s);
+}
+
+#[test]
+fn a_position_target_is_flown_to_its_altitude() {
+    let mut gcs = Gcs::new();
+    let start_m = vehicle(1).truth().altitude_m;
+    // x, y, z given (the rest ignored): z = −30 m NED is 30 m above the local origin.
+    let frame = gcs.frame(MavMessage::SET_POSITION_TARGET_LOCAL_NED(
+        SET_POSITION_TARGET_LOCAL_NED_DATA {
+            z: -30.0,
+            type_mask: PositionTargetTypemask::from_bits_retain(0b1111_1111_1000),
+            target_system: 1,
+            target_component: 1,
+            coordinate_frame: ucavlink_dialect::ucav::MavFrame::MAV_FRAME_LOCAL_NED,
+            ..SET_POSITION_TARGET_LOCAL_NED_DATA::default()
+        },
+    ));
+    let s = fly_guided(&frame, 40.0);
+    let above_m = s.altitude_m - start_m;
+    assert!((above_m - 30.0).abs() < 1.0, "{above_m} m above the start");
+    assert!(s.climb_m_s.abs() < 0.5, "settled: climb {}", s.climb_m_s);
 }
 
 #[test]
@@ -663,7 +719,8 @@ fn pilot_commands_from_mavlink1_ground_stations_work_too() {
     assert_eq!(v1[0], crate::proto::STX_V1);
     ap.handle_frame(0.0, &v1);
     ap.advance(0.01).unwrap();
-    assert_eq!(ap.applied_command_m_s2(), -5.0);
+    // Full stick back: full nose up.
+    assert_eq!(ap.applied_command_m_s2(), 5.0);
 }
 
 #[test]

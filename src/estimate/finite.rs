@@ -6,7 +6,7 @@
 use std::collections::VecDeque;
 
 use super::stream::is_finite_state;
-use super::{Predictor, PredictorDiagnostics, PredictorKind, VerticalState};
+use super::{Predictor, PredictorDiagnostics, PredictorKind, Setpoint, VerticalState};
 
 /// Builds a fresh predictor with the given initial state.
 pub(crate) type Rebuild = Box<dyn Fn(VerticalState) -> Box<dyn Predictor> + Send>;
@@ -17,7 +17,7 @@ pub(crate) struct Finite {
     /// The newest finite sample passed on, and the commands since it, less `keep_s` (what a
     /// rebuilt predictor is fed).
     newest: Option<(f64, VerticalState)>,
-    commands: VecDeque<(f64, f64)>,
+    commands: VecDeque<(f64, Setpoint)>,
     keep_s: f64,
     initial: VerticalState,
     resets: u64,
@@ -63,8 +63,8 @@ impl Finite {
         self.resets += 1;
         let start = self.delayed();
         let mut fresh = (self.rebuild)(start);
-        for &(t, u) in &self.commands {
-            fresh.on_command(t, u);
+        for &(t, setpoint) in &self.commands {
+            fresh.on_setpoint(t, setpoint);
         }
         if let Some((s, x)) = self.newest {
             fresh.on_sample(s, x);
@@ -79,16 +79,20 @@ impl Predictor for Finite {
     }
 
     fn on_command(&mut self, t_s: f64, accel_cmd_m_s2: f64) {
-        if t_s.is_finite() && accel_cmd_m_s2.is_finite() {
+        self.on_setpoint(t_s, Setpoint::Accel(accel_cmd_m_s2));
+    }
+
+    fn on_setpoint(&mut self, t_s: f64, setpoint: Setpoint) {
+        if t_s.is_finite() && setpoint.value().is_finite() {
             // (a command for an earlier time rewrites what follows it, as in the histories)
             while self.commands.back().is_some_and(|&(t, _)| t >= t_s) {
                 self.commands.pop_back();
             }
-            self.commands.push_back((t_s, accel_cmd_m_s2));
+            self.commands.push_back((t_s, setpoint));
             let horizon = self.newest.map_or(t_s, |(s, _)| s) - self.keep_s;
             self.forget_commands_before(horizon);
         }
-        self.inner.on_command(t_s, accel_cmd_m_s2);
+        self.inner.on_setpoint(t_s, setpoint);
     }
 
     fn on_sample(&mut self, sample_time_s: f64, sample: VerticalState) {

@@ -206,6 +206,12 @@ impl Predictor for HindcastGuard {
         }
     }
 
+    fn on_setpoint(&mut self, t_s: f64, setpoint: super::Setpoint) {
+        for p in &mut self.predictors {
+            p.on_setpoint(t_s, setpoint);
+        }
+    }
+
     fn on_sample(&mut self, sample_time_s: f64, sample: VerticalState) {
         if self.newest.is_some_and(|(t, _)| sample_time_s <= t) {
             return;

@@ -1,17 +1,141 @@
 //! `learned`, the default causal predictor: a discrete-time linear model of aircraft plus CAS
-//! (input u = a_yc, output a_y), identified online by ridge least squares on the time-aligned
-//! delayed stream and iterated over the delay window with the buffered commands; a hindcast
-//! (predicting each newly arrived sample from older data) compares it with the baselines and
-//! falls back per state.
+//! (input u from the setpoint: a_yc itself, or the error of a climb or altitude setpoint;
+//! output a_y), identified online by ridge least squares on the time-aligned delayed stream and
+//! iterated over the delay window with the buffered setpoints; a hindcast (predicting each
+//! newly arrived sample from older data) compares it with the baselines and falls back per
+//! state.
 
 use super::baseline::{AdaptiveFirstOrder, ConstantAcceleration, Hold, Model, Received};
 use super::config::{EstimatorConfig, LearnedConfig};
 use super::least_squares::{MAX_PARAMETERS, RidgeLeastSquares};
-use super::stream::{CommandWalker, SampleHistory, from_array, is_finite_state, to_array};
-use super::{Predictor, PredictorDiagnostics, PredictorKind, VerticalState};
+use super::stream::{
+    CommandHistory, CommandWalker, SampleHistory, from_array, is_finite_state, to_array,
+};
+use super::{Predictor, PredictorDiagnostics, PredictorKind, Setpoint, VerticalState};
+
+/// The model's input u, from the setpoint in force: the setpoint less the state it sets, so
+/// that the loops a vehicle closes around it are linear in u. u = a_yc for an acceleration
+/// command (and the value of a stick, pitch or thrust: a gain the model learns); u = V_sp − V_y
+/// for a climb setpoint; u = H_sp − H for an altitude one (a position loop's K (H_sp − H); the
+/// −V_y of its inner climb loop is the difference of consecutive u). With none sent u = 0 and
+/// the model predicts from the vehicle's own motion (docs/design.md, "Estimation").
+pub(crate) struct SetpointInput {
+    /// The setpoint's value from each setpoint's time on (0 before the first).
+    value: CommandHistory,
+    /// 1 while an altitude (a climb) setpoint is in force, else 0; empty until one is sent,
+    /// so acceleration commands take the path they always took.
+    altitude_weight: CommandHistory,
+    climb_weight: CommandHistory,
+    form: Option<std::mem::Discriminant<Setpoint>>,
+}
+
+impl SetpointInput {
+    fn new() -> Self {
+        Self {
+            value: CommandHistory::new(),
+            altitude_weight: CommandHistory::new(),
+            climb_weight: CommandHistory::new(),
+            form: None,
+        }
+    }
+
+    /// Stores a setpoint; true if its form differs from the one before (what was learnt of the
+    /// response to one form is no model of the response to another).
+    fn push(&mut self, t_s: f64, setpoint: Setpoint) -> bool {
+        if !(t_s.is_finite() && setpoint.value().is_finite()) {
+            return false;
+        }
+        self.value.push(t_s, setpoint.value());
+        let (w_h, w_v) = match setpoint {
+            Setpoint::Altitude(_) => (1.0, 0.0),
+            Setpoint::Climb(_) => (0.0, 1.0),
+            _ => (0.0, 0.0),
+        };
+        for (history, w) in [
+            (&mut self.altitude_weight, w_h),
+            (&mut self.climb_weight, w_v),
+        ] {
+            if w != 0.0 || !history.pieces().is_empty() {
+                history.push(t_s, w);
+            }
+        }
+        let form = Some(std::mem::discriminant(&setpoint));
+        let changed = self.form.is_some() && self.form != form;
+        self.form = form;
+        changed
+    }
+
+    fn forget_before(&mut self, t_s: f64) {
+        self.value.forget_before(t_s);
+        self.altitude_weight.forget_before(t_s);
+        self.climb_weight.forget_before(t_s);
+    }
+
+    /// Whether u depends on the state anywhere in the kept history.
+    fn weighted(&self) -> bool {
+        [&self.altitude_weight, &self.climb_weight]
+            .iter()
+            .any(|h| h.pieces().iter().any(|&(_, w)| w != 0.0))
+    }
+
+    /// Mean u over [t0, t1] with the state `x0` at t0 (`weighted`: [`Self::weighted`]).
+    fn mean(&self, t0_s: f64, t1_s: f64, x0: &VerticalState, weighted: bool) -> f64 {
+        let u = self.value.mean(t0_s, t1_s);
+        if !weighted {
+            return u;
+        }
+        u - self.altitude_weight.mean(t0_s, t1_s) * x0.altitude_m
+            - self.climb_weight.mean(t0_s, t1_s) * x0.climb_m_s
+    }
+
+    /// A forward reader of u over consecutive steps from `t0_s` on.
+    fn walker(&self, t0_s: f64, weighted: bool) -> StepInput<'_> {
+        StepInput {
+            value: self.value.walker(t0_s),
+            weights: weighted.then(|| {
+                (
+                    self.altitude_weight.walker(t0_s),
+                    self.climb_weight.walker(t0_s),
+                )
+            }),
+        }
+    }
+}
+
+/// u over the forecast's steps: the setpoint's walker, and the state weights' when u is an
+/// error.
+pub(crate) struct StepInput<'a> {
+    value: CommandWalker<'a>,
+    weights: Option<(CommandWalker<'a>, CommandWalker<'a>)>,
+}
+
+impl<'a> StepInput<'a> {
+    #[cfg(test)]
+    fn plain(value: CommandWalker<'a>) -> Self {
+        Self {
+            value,
+            weights: None,
+        }
+    }
+
+    /// Mean u from the previous end to `t1_s` (`inv_dt` its length's inverse), H and V_y the
+    /// state at the step's start.
+    #[inline]
+    fn mean_until(&mut self, t1_s: f64, inv_dt: f64, altitude_m: f64, climb_m_s: f64) -> f64 {
+        let u = self.value.integral_until(t1_s) * inv_dt;
+        match self.weights.as_mut() {
+            None => u,
+            Some((w_h, w_v)) => {
+                u - w_h.integral_until(t1_s) * inv_dt * altitude_m
+                    - w_v.integral_until(t1_s) * inv_dt * climb_m_s
+            }
+        }
+    }
+}
 
 /// a_y on a grid of step Δ: the slope d_k = (a_k − a_{k−1})/Δ follows
-/// d_k = Σ α_i d_{k−i} + γ a_{k−1} + Σ β_j ū_{k−j} + c, ū_j the mean command over grid step j.
+/// d_k = Σ α_i d_{k−i} + γ a_{k−1} + Σ β_j ū_{k−j} + c, ū_j the mean input over grid step j
+/// ([`SetpointInput`], with the state at the step's start).
 /// Δ is the configured grid step, coarsened when telemetry is sparser (Δ ≥ interval / gap
 /// limit); a change of rate restarts the identification.
 pub(crate) struct GridModel {
@@ -29,6 +153,7 @@ pub(crate) struct GridModel {
     /// Recent intervals between samples (their median sets the grid).
     intervals: Vec<f64>,
     last_sample_s: Option<f64>,
+    pub(crate) input: SetpointInput,
 }
 
 /// Beyond this the model's own forecast is not believed (a diverging identified model).
@@ -56,6 +181,16 @@ impl GridModel {
             memory_s: c.forgetting_time_s,
             intervals: Vec::with_capacity(INTERVALS_PER_REGRID),
             last_sample_s: None,
+            input: SetpointInput::new(),
+        }
+    }
+
+    /// A setpoint in force from `t_s`; a new form restarts the identification there.
+    pub(crate) fn on_setpoint(&mut self, t_s: f64, setpoint: Setpoint) {
+        if self.input.push(t_s, setpoint) {
+            self.fit = Self::fresh_fit(&self.cfg);
+            self.updates = 0;
+            self.next_k = Some((t_s / self.step_s).ceil() as i64);
         }
     }
 
@@ -122,6 +257,7 @@ impl Model for GridModel {
         let lookback = (na.max(nb) + 1) as f64 * dt;
         let first_k = ((oldest + lookback) / dt).ceil() as i64;
         let mut k = self.next_k.unwrap_or(first_k).max(first_k);
+        let weighted = self.input.weighted();
         let lambda = (-dt / self.memory_s).exp();
         // (with a little slack: telemetry exactly at the limit counts as dense)
         let max_gap = self.cfg.max_sample_gap_steps * dt * (1.0 + 1e-6);
@@ -153,9 +289,13 @@ impl Model for GridModel {
                 }
                 let mut commands = [0.0; MAX_ORDER];
                 for (j, u) in commands.iter_mut().enumerate().take(nb) {
-                    *u = r
-                        .commands
-                        .mean(t_k - (j + 1) as f64 * dt, t_k - j as f64 * dt);
+                    let t0 = t_k - (j + 1) as f64 * dt;
+                    let x0 = if weighted {
+                        r.samples.at(t0).unwrap_or_default()
+                    } else {
+                        VerticalState::default()
+                    };
+                    *u = self.input.mean(t0, t_k - j as f64 * dt, &x0, weighted);
                 }
                 let (phi, n) = self.regressor(&slopes[..na], accel[1], &commands[..nb]);
                 self.fit.update(&phi[..n], slope(0), lambda);
@@ -171,9 +311,7 @@ impl Model for GridModel {
             return x;
         }
         let dt = self.step_s;
-        let nb = self.cfg.command_order;
-        let mut walker = r.commands.walker(start_s - nb as f64 * dt);
-        let z = self.start_state(r, start_s, &x, &mut walker);
+        let (z, input) = self.start_state(r, start_s, &x);
         let (na, nb) = (self.cfg.accel_order, self.cfg.command_order);
         // (compiled for the built-in orders; any other is padded to the largest)
         let forecast = if (na, nb) == (DEFAULT_ORDER, DEFAULT_ORDER) {
@@ -181,7 +319,7 @@ impl Model for GridModel {
         } else {
             forecast::<MAX_ORDER, MAX_ORDER>
         };
-        let forecast = forecast(&self.fit.theta, na, nb, &z, walker, dt, start_s, now_s);
+        let forecast = forecast(&self.fit.theta, na, nb, &z, input, dt, start_s, now_s);
         match forecast {
             Some(x) => from_array(&x),
             None => ConstantAcceleration { jerk_window_s: dt }.propagate(r, start_s, x, now_s),
@@ -194,8 +332,8 @@ const DEFAULT_ORDER: usize = 4;
 
 /// The grid steps of [`GridModel::propagate`] from the start state `z` (orders `na` ≤ NA,
 /// `nb` ≤ NB: the coefficients beyond them are 0): d_k = Σ α_i d_{k−1−i} + γ a_{k−1} +
-/// Σ β_j ū_{k−j} + c, a_y linear over each step (exact kinematics; the last step may be
-/// shorter). None if the forecast diverges.
+/// Σ β_j ū_{k−j} + c, ū_k the step's input from the forecast's own state, a_y linear over each
+/// step (exact kinematics; the last step may be shorter). None if the forecast diverges.
 ///
 /// The forecast is a chain of dependent steps: its length, not its arithmetic, sets the time.
 /// So a_{k−1} = a_{k−1−NA} + Δ (d_{k−1} + … + d_{k−NA}) is folded in: d_k = Σ (α_i + γΔ)
@@ -207,7 +345,7 @@ fn forecast<const NA: usize, const NB: usize>(
     na: usize,
     nb: usize,
     z: &GridState,
-    mut walker: CommandWalker<'_>,
+    mut input: StepInput<'_>,
     dt: f64,
     start_s: f64,
     now_s: f64,
@@ -236,7 +374,7 @@ fn forecast<const NA: usize, const NB: usize>(
     let mut t = start_s;
     while t < now_s {
         // (shifted by value: the arrays stay in registers)
-        let u = walker.integral_until(t + dt) * inv_dt;
+        let u = input.mean_until(t + dt, inv_dt, h, v);
         means = std::array::from_fn(|j| if j == 0 { u } else { means[j - 1] });
         // Everything but the newest slope's term is known a step ahead (the late terms last).
         let mut early = constant + gamma * earlier_accel[NA - 1];
@@ -274,14 +412,13 @@ type GridState = [f64; 3 + 2 * MAX_ORDER];
 
 impl GridModel {
     /// z at `start_s`: the sample's state, the slopes of the interpolated history before it and
-    /// (if `with_commands`) the command means of the grid steps before it.
+    /// the input means of the grid steps before it; and the input's reader from `start_s` on.
     fn start_state(
         &self,
         r: &Received,
         start_s: f64,
         x: &VerticalState,
-        commands: &mut CommandWalker<'_>,
-    ) -> GridState {
+    ) -> (GridState, StepInput<'_>) {
         let dt = self.step_s;
         let (na, nb) = (self.cfg.accel_order, self.cfg.command_order);
         let mut z = [0.0; 3 + 2 * MAX_ORDER];
@@ -294,11 +431,26 @@ impl GridModel {
             z[3 + j] = (later - earlier[j]) / dt;
             later = earlier[j];
         }
-        // Oldest first (means over [s − (j+1)Δ, s − jΔ]); the walker ends at `start_s`.
-        for j in (0..nb).rev() {
-            z[3 + na + j] = commands.mean_until(start_s - j as f64 * dt);
+        if self.input.weighted() {
+            for j in 0..nb {
+                let t0 = start_s - (j + 1) as f64 * dt;
+                let x0 = r.samples.at(t0).unwrap_or(*x);
+                z[3 + na + j] = self.input.mean(t0, t0 + dt, &x0, true);
+            }
+            return (z, self.input.walker(start_s, true));
         }
-        z
+        // Oldest first (means over [s − (j+1)Δ, s − jΔ]); the walker ends at `start_s`.
+        let mut value = self.input.value.walker(start_s - nb as f64 * dt);
+        for j in (0..nb).rev() {
+            z[3 + na + j] = value.mean_until(start_s - j as f64 * dt);
+        }
+        (
+            z,
+            StepInput {
+                value,
+                weights: None,
+            },
+        )
     }
 }
 
@@ -641,7 +793,13 @@ impl Predictor for LearnedPredictor {
     }
 
     fn on_command(&mut self, t_s: f64, accel_cmd_m_s2: f64) {
-        self.received.commands.push(t_s, accel_cmd_m_s2);
+        self.on_setpoint(t_s, Setpoint::Accel(accel_cmd_m_s2));
+    }
+
+    /// The baselines get an acceleration command or none; the model its input.
+    fn on_setpoint(&mut self, t_s: f64, setpoint: Setpoint) {
+        self.received.commands.push(t_s, setpoint.accel_m_s2());
+        self.grid.on_setpoint(t_s, setpoint);
     }
 
     fn on_sample(&mut self, sample_time_s: f64, raw: VerticalState) {
@@ -663,6 +821,10 @@ impl Predictor for LearnedPredictor {
         };
         if !self.received.push_sample(sample_time_s, sample) {
             return;
+        }
+        if let Some(oldest) = self.received.samples.oldest_time_s() {
+            // (as the received commands are forgotten)
+            self.grid.input.forget_before(oldest - 1.0);
         }
         self.grid.observe(&self.received);
         self.adaptive.observe(&self.received);
@@ -746,7 +908,7 @@ mod tests {
             for j in 0..nb {
                 z[3 + na + j] = 1.0 + 0.2 * j as f64;
             }
-            let walker = commands.walker(start_s);
+            let walker = StepInput::plain(commands.walker(start_s));
             let got = if (na, nb) == (4, 4) {
                 forecast::<4, 4>(&theta, na, nb, &z, walker, dt, start_s, now_s)
             } else {

@@ -63,6 +63,11 @@ pub trait Predictor: Send {
     fn kind(&self) -> PredictorKind;
     /// The pilot's command a_yc, in effect at the vehicle from `t_s` on.
     fn on_command(&mut self, t_s: f64, accel_cmd_m_s2: f64);
+    /// Any vertical setpoint, in effect from `t_s` on. A predictor that only understands an
+    /// acceleration command gets it, and 0 ("none") for every other form.
+    fn on_setpoint(&mut self, t_s: f64, setpoint: Setpoint) {
+        self.on_command(t_s, setpoint.accel_m_s2());
+    }
     /// A delayed measurement: the vehicle's state at `sample_time_s`. Samples not newer than the
     /// newest already seen are ignored.
     fn on_sample(&mut self, sample_time_s: f64, sample: VerticalState);
@@ -73,6 +78,41 @@ pub trait Predictor: Send {
     /// Internal signals for plots (f̂, ĝ of the RBF observer, ...); NaN where not applicable.
     fn diagnostics(&self) -> PredictorDiagnostics {
         PredictorDiagnostics::default()
+    }
+}
+
+/// A vertical setpoint as the vehicle follows it (docs/design.md, "MAVLink"): the command
+/// forms reduced to what they set, altitudes in the samples' reference (MSL).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Setpoint {
+    /// Vertical acceleration a_yc, m/s² up.
+    Accel(f64),
+    /// Climb rate, m/s up.
+    Climb(f64),
+    /// Altitude, m.
+    Altitude(f64),
+    /// Pitch attitude, rad nose up; normalised thrust 0..1; a vertical stick −1..1 (+1 nose
+    /// up or full climb): inputs whose gain and trim only the vehicle knows.
+    Pitch(f64),
+    Thrust(f64),
+    Stick(f64),
+}
+
+impl Setpoint {
+    /// The acceleration command it is, or 0 for every other form.
+    pub fn accel_m_s2(&self) -> f64 {
+        match *self {
+            Setpoint::Accel(a) => a,
+            _ => 0.0,
+        }
+    }
+
+    /// The number the setpoint carries, whatever its form.
+    pub fn value(&self) -> f64 {
+        use Setpoint::*;
+        match *self {
+            Accel(x) | Climb(x) | Altitude(x) | Pitch(x) | Thrust(x) | Stick(x) => x,
+        }
     }
 }
 

@@ -1,11 +1,11 @@
 //! Ground-side delay compensation: turns the delayed downlink (as released to the ground
-//! stations) into timestamped samples and the uplink commands (as released to the vehicle) into
-//! command events for a causal predictor, and answers "the vertical state now".
+//! stations) into timestamped samples and the uplink setpoints (as released to the vehicle)
+//! into setpoint events for a causal predictor, and answers "the vertical state now".
 
 use ucavlink_dialect::ucav::MavMessage;
 
-use crate::autopilot::ACCEL_ONLY_TYPE_MASK;
-use crate::estimate::{self, EstimatorConfig, Predictor, PredictorKind, VerticalState};
+use crate::estimate::{self, EstimatorConfig, Predictor, PredictorKind, Setpoint, VerticalState};
+use crate::proto::setpoint::{AltitudeFrame, Vehicle, VehicleClass, VerticalSetpoint, setpoint_of};
 
 use super::GatewayError;
 use super::samples::Sample;
@@ -14,26 +14,55 @@ use super::samples::Sample;
 /// back to a_yc = 0.
 pub const COMMAND_TIMEOUT_S: f64 = 3.0;
 
-/// The vertical acceleration command a pilot frame addressed to `vehicle_sysid` carries
-/// (docs/design.md, "MAVLink"), with the built-in vehicle's rules; MANUAL_CONTROL x = ±1000 is ±`manual_max_m_s2`.
+/// The vertical acceleration command a pilot frame addressed to `vehicle_sysid` carries, read
+/// the way the built-in vehicle (an aircraft) reads it (docs/design.md, "MAVLink"): an
+/// acceleration setpoint under any type_mask, and the pitch stick, MANUAL_CONTROL x = ∓1000
+/// (stick back, nose up: +) being ±`manual_max_m_s2`.
 pub fn command_of(msg: &MavMessage, vehicle_sysid: u8, manual_max_m_s2: f64) -> Option<f64> {
-    let addressed = |target: u8| target == 0 || target == vehicle_sysid;
-    match msg {
-        MavMessage::UCAV_ACCEL_COMMAND(d) if addressed(d.target_system) => {
-            Some(f64::from(d.accel_cmd_m_s2))
-        }
-        // Acceleration only; NED z is down, a_yc is up.
-        MavMessage::SET_POSITION_TARGET_LOCAL_NED(d)
-            if addressed(d.target_system) && d.type_mask.bits() == ACCEL_ONLY_TYPE_MASK =>
-        {
-            Some(-f64::from(d.afz))
-        }
-        // INT16_MAX marks an unused axis.
-        MavMessage::MANUAL_CONTROL(d) if addressed(d.target) && d.x != i16::MAX => {
-            Some((f64::from(d.x) / 1000.0).clamp(-1.0, 1.0) * manual_max_m_s2)
-        }
+    let vehicle = Vehicle {
+        sysid: vehicle_sysid,
+        class: VehicleClass::Aircraft,
+    };
+    match setpoint_of(msg, &vehicle)?.vertical {
+        VerticalSetpoint::Accel(a) => Some(a),
+        VerticalSetpoint::Stick(s) => Some(s * manual_max_m_s2),
         _ => None,
     }
+}
+
+/// What an altitude setpoint is measured from, as the vehicle's telemetry tells it: home (the
+/// MSL altitude of relative_alt's zero) and the local NED origin.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct AltitudeReferences {
+    pub home_msl_m: Option<f64>,
+    pub local_origin_msl_m: Option<f64>,
+}
+
+/// The setpoint as the predictors take it (altitudes in the samples' MSL), or None when its
+/// reference is not known yet. `builtin_manual_max_m_s2`: the built-in vehicle, which flies a
+/// stick as an acceleration command of that full scale.
+pub fn predictor_setpoint(
+    vertical: VerticalSetpoint,
+    refs: &AltitudeReferences,
+    builtin_manual_max_m_s2: Option<f64>,
+) -> Option<Setpoint> {
+    Some(match vertical {
+        VerticalSetpoint::Accel(a) => Setpoint::Accel(a),
+        VerticalSetpoint::Climb(v) => Setpoint::Climb(v),
+        VerticalSetpoint::Altitude { m, frame } => Setpoint::Altitude(
+            m + match frame {
+                AltitudeFrame::Msl => 0.0,
+                AltitudeFrame::Relative => refs.home_msl_m?,
+                AltitudeFrame::Local => refs.local_origin_msl_m?,
+            },
+        ),
+        VerticalSetpoint::Stick(s) => match builtin_manual_max_m_s2 {
+            Some(max) => Setpoint::Accel(s * max),
+            None => Setpoint::Stick(s),
+        },
+        VerticalSetpoint::Pitch(p) => Setpoint::Pitch(p),
+        VerticalSetpoint::Thrust(t) => Setpoint::Thrust(t),
+    })
 }
 
 /// One predictor and what it has been told, built lazily at the first sample (its initial
@@ -41,8 +70,8 @@ pub fn command_of(msg: &MavMessage, vehicle_sysid: u8, manual_max_m_s2: f64) -> 
 struct Slot {
     kind: PredictorKind,
     predictor: Option<Box<dyn Predictor>>,
-    /// The command in effect before the predictor existed.
-    pending_command: Option<(f64, f64)>,
+    /// The setpoint in effect before the predictor existed.
+    pending_command: Option<(f64, Setpoint)>,
     /// The last answer: the rewritten messages of one release instant share it.
     cached: Option<(f64, VerticalState)>,
 }
@@ -61,11 +90,11 @@ impl Slot {
         *self = Slot::new(self.kind);
     }
 
-    fn on_command(&mut self, t_s: f64, accel_cmd_m_s2: f64) {
+    fn on_setpoint(&mut self, t_s: f64, setpoint: Setpoint) {
         self.cached = None;
         match self.predictor.as_mut() {
-            Some(p) => p.on_command(t_s, accel_cmd_m_s2),
-            None => self.pending_command = Some((t_s, accel_cmd_m_s2)),
+            Some(p) => p.on_setpoint(t_s, setpoint),
+            None => self.pending_command = Some((t_s, setpoint)),
         }
     }
 }
@@ -126,12 +155,17 @@ impl Compensator {
         self.slots.iter().map(|s| s.kind).collect()
     }
 
-    /// A command the vehicle starts using at `t_s` (vehicle clock).
+    /// An acceleration command the vehicle starts using at `t_s` (vehicle clock).
     pub fn on_command(&mut self, t_s: f64, accel_cmd_m_s2: f64) {
+        self.on_setpoint(t_s, Setpoint::Accel(accel_cmd_m_s2));
+    }
+
+    /// A setpoint the vehicle starts using at `t_s` (vehicle clock).
+    pub fn on_setpoint(&mut self, t_s: f64, setpoint: Setpoint) {
         self.expire_command(t_s);
         self.last_command_s = Some(t_s);
         for slot in &mut self.slots {
-            slot.on_command(t_s, accel_cmd_m_s2);
+            slot.on_setpoint(t_s, setpoint);
         }
     }
 
@@ -142,7 +176,7 @@ impl Compensator {
         {
             self.last_command_s = None;
             for slot in &mut self.slots {
-                slot.on_command(t + timeout_s, 0.0);
+                slot.on_setpoint(t + timeout_s, Setpoint::Accel(0.0));
             }
         }
     }
@@ -165,8 +199,8 @@ impl Compensator {
             if slot.predictor.is_none() {
                 let mut p =
                     estimate::build(slot.kind, &self.config, sample.state, self.max_round_trip_s)?;
-                if let Some((t, u)) = slot.pending_command.take() {
-                    p.on_command(t.min(sample.time_s), u);
+                if let Some((t, setpoint)) = slot.pending_command.take() {
+                    p.on_setpoint(t.min(sample.time_s), setpoint);
                 }
                 slot.predictor = Some(p);
             }
@@ -259,10 +293,11 @@ mod tests {
                 ..Default::default()
             });
         assert_eq!(command_of(&other_mask, 1, 5.0), None);
+        // Stick back (x < 0) is nose up, a climb.
         let manual = MavMessage::MANUAL_CONTROL(MANUAL_CONTROL_DATA {
             x: -500,
             ..Default::default()
         });
-        assert_eq!(command_of(&manual, 1, 4.0), Some(-2.0));
+        assert_eq!(command_of(&manual, 1, 4.0), Some(2.0));
     }
 }

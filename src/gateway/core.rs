@@ -21,13 +21,14 @@ use crate::estimate::{EstimatorConfig, PredictorKind, VerticalState};
 use crate::link::stats::DelayHistogram;
 use crate::link::{Direction, LinkProfile, PushOutcome, Released};
 use crate::proto::rewrite::{self, VerticalTarget};
+use crate::proto::setpoint::{SetpointTracker, VerticalSetpoint};
 use crate::proto::signing::{Signer, SigningKey, SigningVerifier};
 use crate::proto::{self, Chunk, CrcCheck, Encoder, FrameView};
 
 use super::GatewayError;
 use super::access::{self, AccessControl, AccessReport, Cidr, SampleGate};
 use super::clients::{ClientEvent, ClientTable};
-use super::compensate::{Compensator, command_of};
+use super::compensate::{AltitudeReferences, Compensator, predictor_setpoint};
 use super::endpoint::UdpEndpoint;
 use super::pilot::{Pilot, PilotPlan, next_tick};
 use super::samples::{Sample, SampleAssembler, SampleSourceReport};
@@ -82,6 +83,9 @@ pub struct CoreOptions {
     pub compare: Vec<PredictorKind>,
     pub estimator: EstimatorConfig,
     pub compensate: bool,
+    /// Feed the predictors the setpoints sent to the vehicle (false: none, u = 0; a
+    /// comparison's baseline).
+    pub setpoints: bool,
     pub pilot: PilotPlan,
     pub signing_key: Option<SigningKey>,
     /// Unix time at gateway time 0 (signing timestamps).
@@ -114,6 +118,7 @@ impl CoreOptions {
             compare: Vec::new(),
             estimator: EstimatorConfig::default(),
             compensate: true,
+            setpoints: true,
             pilot: PilotPlan::None,
             signing_key: None,
             unix_time_at_zero_s: 0.0,
@@ -165,6 +170,14 @@ pub struct GatewayCore {
     manual_accel_max_m_s2: f64,
     compensate: bool,
     compensator: Compensator,
+    /// The vehicle's commands and missions as they reach it (docs/design.md, "MAVLink"), and
+    /// whether the predictors get them.
+    setpoints: SetpointTracker,
+    use_setpoints: bool,
+    /// The MSL altitude of relative_alt's zero (GLOBAL_POSITION_INT alt − relative_alt).
+    home_msl_m: Option<f64>,
+    /// The AUTO mission's altitude last given to the predictors.
+    mission_setpoint: Option<VerticalSetpoint>,
     samples: SampleAssembler,
     /// Released sample-only frames (IMU, ATTITUDE) not yet fed to the predictor.
     deferred_samples: Vec<Vec<u8>>,
@@ -267,6 +280,10 @@ impl GatewayCore {
             manual_accel_max_m_s2,
             compensate: options.compensate,
             compensator,
+            setpoints: SetpointTracker::new(vehicle_sysid),
+            use_setpoints: options.setpoints,
+            home_msl_m: None,
+            mission_setpoint: None,
             samples: SampleAssembler::default(),
             deferred_samples: Vec::new(),
             external_truth: None,
@@ -469,6 +486,7 @@ impl GatewayCore {
         if frame.compid() == 1 {
             self.vehicle_sysid = frame.sysid();
             self.gateway_encoder.sysid = frame.sysid();
+            self.setpoints.set_vehicle_sysid(frame.sysid());
         }
     }
 
@@ -583,13 +601,12 @@ impl GatewayCore {
             ..
         } = released;
         if let Ok(view) = FrameView::new(&frame)
-            && let Some(u) = proto::decode(&view)
-                .and_then(|m| command_of(&m, self.vehicle_sysid, self.manual_accel_max_m_s2))
+            && let Some(msg) = proto::decode(&view)
+            && let Some(setpoint) = self.setpoints.on_uplink(&msg)
         {
-            // The vehicle starts using the command now: the gateway knows the uplink delay.
+            // The vehicle starts using the setpoint now: the gateway knows the uplink delay.
             let t = self.vehicle_time_s(requested_release_s);
-            self.apply_deferred_samples();
-            self.compensator.on_command(t, u);
+            self.give_setpoint(t, setpoint.vertical);
         }
         match &mut self.vehicle {
             Vehicle::Builtin(ap) => {
@@ -618,6 +635,7 @@ impl GatewayCore {
             return;
         };
         let requested_s = released.requested_release_s;
+        self.follow_vehicle_modes(&released);
         let bytes = self.process_downlink(now_s, released);
         self.down.frames_out += 1;
         self.send_to_clients(bytes, requested_s);
@@ -658,8 +676,57 @@ impl GatewayCore {
         self.sign_builtin(now_s, &view, tag).unwrap_or(frame)
     }
 
+    /// A setpoint in force at the vehicle from `t_s` (vehicle clock), to the predictors.
+    fn give_setpoint(&mut self, t_s: f64, vertical: VerticalSetpoint) {
+        let refs = AltitudeReferences {
+            home_msl_m: self.home_msl_m,
+            local_origin_msl_m: self.samples.local_origin_m(),
+        };
+        let builtin_manual =
+            matches!(self.vehicle, Vehicle::Builtin(_)).then_some(self.manual_accel_max_m_s2);
+        if self.use_setpoints
+            && let Some(setpoint) = predictor_setpoint(vertical, &refs, builtin_manual)
+        {
+            self.apply_deferred_samples();
+            self.compensator.on_setpoint(t_s, setpoint);
+        }
+    }
+
+    /// The vehicle's type, mode and mission as the ground learns them; in AUTO, a new mission
+    /// item's altitude is a setpoint from when the vehicle sent the news.
+    fn follow_vehicle_modes(&mut self, released: &Released<Origin>) {
+        let Ok(view) = FrameView::new(&released.frame) else {
+            return;
+        };
+        let id = view.msgid();
+        if !(id == ucav::HEARTBEAT_DATA::ID
+            || id == ucav::MISSION_CURRENT_DATA::ID
+            || id == ucav::MISSION_ACK_DATA::ID
+            || id == ucav::MISSION_COUNT_DATA::ID
+            || id == ucav::MISSION_ITEM_INT_DATA::ID)
+        {
+            return;
+        }
+        let Some(msg) = proto::decode(&view) else {
+            return;
+        };
+        self.setpoints.on_downlink(view.sysid(), &msg);
+        let mission = self.setpoints.mission_setpoint().map(|s| s.vertical);
+        if mission != self.mission_setpoint {
+            self.mission_setpoint = mission;
+            if let Some(vertical) = mission {
+                let t = self.vehicle_time_s(released.entered_s);
+                self.give_setpoint(t, vertical);
+            }
+        }
+    }
+
     /// What a released downlink message tells the predictor.
     fn observe(&mut self, msg: &MavMessage) {
+        if let MavMessage::GLOBAL_POSITION_INT(d) = msg {
+            let home_m = (f64::from(d.alt) - f64::from(d.relative_alt)) * 1e-3;
+            self.home_msl_m = Some(home_m).filter(|h| h.is_finite());
+        }
         if let Some(sample) = self.samples.sample(msg)
             && self.admit_sample(&sample)
             && let Err(e) = self.compensator.on_sample(sample)

@@ -375,6 +375,11 @@ impl SetpointTracker {
         self.vehicle
     }
 
+    /// The vehicle speaks with another system id (an external vehicle, once heard).
+    pub fn set_vehicle_sysid(&mut self, sysid: u8) {
+        self.vehicle.sysid = sysid;
+    }
+
     pub fn in_auto(&self) -> bool {
         self.auto
     }
