@@ -26,8 +26,9 @@
 //! command ACKed UNSUPPORTED (even ids the dialect does not know); the parameter protocol over
 //! [`Param`] (CAS_KQ, CAS_KA, CAS_KI, CAS_KP, CAS_KFF — the live CAS gains — CMD_TIMEOUT_S,
 //! MAN_ACC_MAX; REAL32); a mission protocol with zero items; TIMESYNC (tc1 = vehicle ns). Pilot commands
-//! (SET_POSITION_TARGET_LOCAL_NED acceleration-only, MANUAL_CONTROL x axis, UCAV_ACCEL_COMMAND)
-//! set a_yc; one older than `command_timeout_s` falls back to a_yc = 0. Only frames addressed to
+//! (SET_POSITION_TARGET_LOCAL_NED's vertical channel under any type_mask — a position or
+//! velocity target flown by altitude and climb loops —, MANUAL_CONTROL x axis with forward nose
+//! down, UCAV_ACCEL_COMMAND) set a_yc; one older than `command_timeout_s` falls back to a_yc = 0. Only frames addressed to
 //! us (target 0 or ours) are acted on; every frame is counted in [`AutopilotStats`].
 //!
 //! Sensors (docs/design.md, "Sensors"): the standard telemetry (ATTITUDE, HIGHRES_IMU,

@@ -16,9 +16,11 @@ use super::{Predictor, PredictorDiagnostics, PredictorKind, Setpoint, VerticalSt
 /// The model's input u, from the setpoint in force: the setpoint less the state it sets, so
 /// that the loops a vehicle closes around it are linear in u. u = a_yc for an acceleration
 /// command (and the value of a stick, pitch or thrust: a gain the model learns); u = V_sp − V_y
-/// for a climb setpoint; u = H_sp − H for an altitude one (a position loop's K (H_sp − H); the
-/// −V_y of its inner climb loop is the difference of consecutive u). With none sent u = 0 and
-/// the model predicts from the vehicle's own motion (docs/design.md, "Estimation").
+/// for a climb setpoint; u = H_sp − H for an altitude one (a position loop's K (H_sp − H)).
+/// Every lag of u takes the state at the newest step's start: lags of a state would repeat
+/// the slopes (V_y's differences are a_y), and fitted against them would turn each setpoint
+/// step into a spike. With none sent u = 0 and the model predicts from the vehicle's own
+/// motion (docs/design.md, "Estimation").
 pub(crate) struct SetpointInput {
     /// The setpoint's value from each setpoint's time on (0 before the first).
     value: CommandHistory,
@@ -78,35 +80,36 @@ impl SetpointInput {
             .any(|h| h.pieces().iter().any(|&(_, w)| w != 0.0))
     }
 
-    /// Mean u over [t0, t1] with the state `x0` at t0 (`weighted`: [`Self::weighted`]).
-    fn mean(&self, t0_s: f64, t1_s: f64, x0: &VerticalState, weighted: bool) -> f64 {
+    /// Mean u over [t0, t1] with the reference state `x` (`weighted`: [`Self::weighted`]).
+    fn mean(&self, t0_s: f64, t1_s: f64, x: &VerticalState, weighted: bool) -> f64 {
         let u = self.value.mean(t0_s, t1_s);
         if !weighted {
             return u;
         }
-        u - self.altitude_weight.mean(t0_s, t1_s) * x0.altitude_m
-            - self.climb_weight.mean(t0_s, t1_s) * x0.climb_m_s
+        let (w_h, w_v) = self.weight_means(t0_s, t1_s);
+        u - w_h * x.altitude_m - w_v * x.climb_m_s
     }
 
-    /// A forward reader of u over consecutive steps from `t0_s` on.
-    fn walker(&self, t0_s: f64, weighted: bool) -> StepInput<'_> {
-        StepInput {
-            value: self.value.walker(t0_s),
-            weights: weighted.then(|| {
-                (
-                    self.altitude_weight.walker(t0_s),
-                    self.climb_weight.walker(t0_s),
-                )
-            }),
-        }
+    /// The mean weights of H and V_y over [t0, t1].
+    fn weight_means(&self, t0_s: f64, t1_s: f64) -> (f64, f64) {
+        (
+            self.altitude_weight.mean(t0_s, t1_s),
+            self.climb_weight.mean(t0_s, t1_s),
+        )
     }
 }
 
-/// u over the forecast's steps: the setpoint's walker, and the state weights' when u is an
-/// error.
+/// u over the forecast's steps: the setpoint's walker, and when u is an error the weights'
+/// walkers with the weight means of the steps before the start (newest first).
 pub(crate) struct StepInput<'a> {
     value: CommandWalker<'a>,
-    weights: Option<(CommandWalker<'a>, CommandWalker<'a>)>,
+    weights: Option<StepWeights<'a>>,
+}
+
+pub(crate) struct StepWeights<'a> {
+    altitude: CommandWalker<'a>,
+    climb: CommandWalker<'a>,
+    lags: [[f64; MAX_ORDER]; 2],
 }
 
 impl<'a> StepInput<'a> {
@@ -117,25 +120,12 @@ impl<'a> StepInput<'a> {
             weights: None,
         }
     }
-
-    /// Mean u from the previous end to `t1_s` (`inv_dt` its length's inverse), H and V_y the
-    /// state at the step's start.
-    #[inline]
-    fn mean_until(&mut self, t1_s: f64, inv_dt: f64, altitude_m: f64, climb_m_s: f64) -> f64 {
-        let u = self.value.integral_until(t1_s) * inv_dt;
-        match self.weights.as_mut() {
-            None => u,
-            Some((w_h, w_v)) => {
-                u - w_h.integral_until(t1_s) * inv_dt * altitude_m
-                    - w_v.integral_until(t1_s) * inv_dt * climb_m_s
-            }
-        }
-    }
 }
 
 /// a_y on a grid of step Δ: the slope d_k = (a_k − a_{k−1})/Δ follows
-/// d_k = Σ α_i d_{k−i} + γ a_{k−1} + Σ β_j ū_{k−j} + c, ū_j the mean input over grid step j
-/// ([`SetpointInput`], with the state at the step's start).
+/// d_k = Σ α_i d_{k−i} + γ a_{k−1} + Σ β_j ū_{k−j} + c (+ δ V_y{k−1} under an altitude
+/// setpoint), ū_j the mean input over grid step j ([`SetpointInput`], with the state at the
+/// step's start).
 /// Δ is the configured grid step, coarsened when telemetry is sparser (Δ ≥ interval / gap
 /// limit); a change of rate restarts the identification.
 pub(crate) struct GridModel {
@@ -154,6 +144,9 @@ pub(crate) struct GridModel {
     intervals: Vec<f64>,
     last_sample_s: Option<f64>,
     pub(crate) input: SetpointInput,
+    /// Under an altitude setpoint the slope also has a term in V_y: the inner climb loop of
+    /// a position loop, which noisy altitude differences would carry badly.
+    climb_term: bool,
 }
 
 /// Beyond this the model's own forecast is not believed (a diverging identified model).
@@ -162,6 +155,8 @@ const MAX_FORECAST_ACCEL_M_S2: f64 = 200.0;
 const MAX_ORDER: usize = 8;
 const MAX_REGRESSOR: usize = 2 * MAX_ORDER + 2;
 const _: () = assert!(MAX_REGRESSOR <= MAX_PARAMETERS);
+/// The regressor must leave room for V_y to take the climb term.
+const MAX_PLAIN_REGRESSOR_WITH_CLIMB: usize = MAX_REGRESSOR - 1;
 /// Coarsest grid the model is identified on; sparser telemetry is left to the baselines.
 const MAX_GRID_STEP_S: f64 = 0.05;
 /// Sample intervals per check of the telemetry rate (the median resists the bursts and
@@ -173,7 +168,7 @@ impl GridModel {
         let c = &cfg.learned;
         Self {
             cfg: c.clone(),
-            fit: Self::fresh_fit(c),
+            fit: Self::fresh_fit(c, false),
             step_s: c.grid_step_s,
             next_k: None,
             updates: 0,
@@ -182,28 +177,36 @@ impl GridModel {
             intervals: Vec::with_capacity(INTERVALS_PER_REGRID),
             last_sample_s: None,
             input: SetpointInput::new(),
+            climb_term: false,
         }
     }
 
     /// A setpoint in force from `t_s`; a new form restarts the identification there.
     pub(crate) fn on_setpoint(&mut self, t_s: f64, setpoint: Setpoint) {
-        if self.input.push(t_s, setpoint) {
-            self.fit = Self::fresh_fit(&self.cfg);
+        let c = &self.cfg;
+        let climb_term = matches!(setpoint, Setpoint::Altitude(_))
+            && c.accel_order + c.command_order + 2 <= MAX_PLAIN_REGRESSOR_WITH_CLIMB;
+        if self.input.push(t_s, setpoint) || climb_term != self.climb_term {
+            self.climb_term = climb_term;
+            self.fit = Self::fresh_fit(&self.cfg, climb_term);
             self.updates = 0;
             self.next_k = Some((t_s / self.step_s).ceil() as i64);
         }
     }
 
-    fn fresh_fit(c: &LearnedConfig) -> RidgeLeastSquares {
-        RidgeLeastSquares::new(c.accel_order + 1 + c.command_order + 1, 1.0 / c.p0, c.ridge)
+    fn fresh_fit(c: &LearnedConfig, climb_term: bool) -> RidgeLeastSquares {
+        let n = c.accel_order + 1 + c.command_order + 1 + usize::from(climb_term);
+        RidgeLeastSquares::new(n, 1.0 / c.p0, c.ridge)
     }
 
-    /// [slopes…, a_{k−1}, commands…, 1] in a fixed buffer; returns it and its length.
+    /// [slopes…, a_{k−1}, commands…, 1, (V_y{k−1})] in a fixed buffer; returns it and its
+    /// length.
     fn regressor(
         &self,
         slopes: &[f64],
         accel_prev: f64,
         commands: &[f64],
+        climb_prev: Option<f64>,
     ) -> ([f64; MAX_REGRESSOR], usize) {
         let mut phi = [0.0; MAX_REGRESSOR];
         let (na, nb) = (slopes.len(), commands.len());
@@ -211,7 +214,13 @@ impl GridModel {
         phi[na] = accel_prev;
         phi[na + 1..na + 1 + nb].copy_from_slice(commands);
         phi[na + 1 + nb] = 1.0;
-        (phi, na + nb + 2)
+        match climb_prev {
+            Some(v) => {
+                phi[na + nb + 2] = v;
+                (phi, na + nb + 3)
+            }
+            None => (phi, na + nb + 2),
+        }
     }
 
     pub(crate) fn trained(&self) -> bool {
@@ -235,7 +244,7 @@ impl GridModel {
         let wanted = base * (needed / base).ceil().max(1.0);
         if !(0.67..=1.5).contains(&(wanted / self.step_s)) {
             self.step_s = wanted;
-            self.fit = Self::fresh_fit(&self.cfg);
+            self.fit = Self::fresh_fit(&self.cfg, self.climb_term);
             self.updates = 0;
             self.next_k = None;
         }
@@ -288,16 +297,19 @@ impl Model for GridModel {
                     *d = slope(j + 1);
                 }
                 let mut commands = [0.0; MAX_ORDER];
+                let reference = if weighted {
+                    r.samples.at(t_k - dt).unwrap_or_default()
+                } else {
+                    VerticalState::default()
+                };
                 for (j, u) in commands.iter_mut().enumerate().take(nb) {
                     let t0 = t_k - (j + 1) as f64 * dt;
-                    let x0 = if weighted {
-                        r.samples.at(t0).unwrap_or_default()
-                    } else {
-                        VerticalState::default()
-                    };
-                    *u = self.input.mean(t0, t_k - j as f64 * dt, &x0, weighted);
+                    *u = self.input.mean(t0, t0 + dt, &reference, weighted);
                 }
-                let (phi, n) = self.regressor(&slopes[..na], accel[1], &commands[..nb]);
+                let climb_prev = self
+                    .climb_term
+                    .then(|| r.samples.at(t_k - dt).map_or(0.0, |x| x.climb_m_s));
+                let (phi, n) = self.regressor(&slopes[..na], accel[1], &commands[..nb], climb_prev);
                 self.fit.update(&phi[..n], slope(0), lambda);
                 self.updates += 1;
             }
@@ -319,7 +331,22 @@ impl Model for GridModel {
         } else {
             forecast::<MAX_ORDER, MAX_ORDER>
         };
-        let forecast = forecast(&self.fit.theta, na, nb, &z, input, dt, start_s, now_s);
+        let climb_gain = if self.climb_term {
+            self.fit.theta[na + nb + 2]
+        } else {
+            0.0
+        };
+        let forecast = forecast(
+            &self.fit.theta,
+            climb_gain,
+            na,
+            nb,
+            &z,
+            input,
+            dt,
+            start_s,
+            now_s,
+        );
         match forecast {
             Some(x) => from_array(&x),
             None => ConstantAcceleration { jerk_window_s: dt }.propagate(r, start_s, x, now_s),
@@ -342,6 +369,7 @@ const DEFAULT_ORDER: usize = 4;
 #[inline]
 fn forecast<const NA: usize, const NB: usize>(
     theta: &[f64],
+    climb_gain: f64,
     na: usize,
     nb: usize,
     z: &GridState,
@@ -371,15 +399,32 @@ fn forecast<const NA: usize, const NB: usize>(
         *e = back;
     }
     let (inv_dt, half_dt2, sixth_dt3) = (1.0 / dt, dt * dt / 2.0, dt.powi(3) / 6.0);
+    // Weight means of H and V_y, newest first (an error input's state part).
+    let (mut w_h, mut w_v) = ([0.0; NB], [0.0; NB]);
+    if let Some(w) = &input.weights {
+        w_h[..nb].copy_from_slice(&w.lags[0][..nb]);
+        w_v[..nb].copy_from_slice(&w.lags[1][..nb]);
+    }
     let mut t = start_s;
     while t < now_s {
         // (shifted by value: the arrays stay in registers)
-        let u = input.mean_until(t + dt, inv_dt, h, v);
+        let u = input.value.integral_until(t + dt) * inv_dt;
         means = std::array::from_fn(|j| if j == 0 { u } else { means[j - 1] });
         // Everything but the newest slope's term is known a step ahead (the late terms last).
-        let mut early = constant + gamma * earlier_accel[NA - 1];
+        let mut early = constant + gamma * earlier_accel[NA - 1] + climb_gain * v;
         for j in 0..NB {
             early += beta[j] * means[j];
+        }
+        if let Some(w) = input.weights.as_mut() {
+            let (uh, uv) = (
+                w.altitude.integral_until(t + dt) * inv_dt,
+                w.climb.integral_until(t + dt) * inv_dt,
+            );
+            w_h = std::array::from_fn(|j| if j == 0 { uh } else { w_h[j - 1] });
+            w_v = std::array::from_fn(|j| if j == 0 { uv } else { w_v[j - 1] });
+            for j in 0..NB {
+                early -= beta[j] * (w_h[j] * h + w_v[j] * v);
+            }
         }
         for i in (1..NA).rev() {
             early += folded[i] * slopes[i];
@@ -432,12 +477,21 @@ impl GridModel {
             later = earlier[j];
         }
         if self.input.weighted() {
+            let mut lags = [[0.0; MAX_ORDER]; 2];
             for j in 0..nb {
                 let t0 = start_s - (j + 1) as f64 * dt;
-                let x0 = r.samples.at(t0).unwrap_or(*x);
-                z[3 + na + j] = self.input.mean(t0, t0 + dt, &x0, true);
+                z[3 + na + j] = self.input.value.mean(t0, t0 + dt);
+                (lags[0][j], lags[1][j]) = self.input.weight_means(t0, t0 + dt);
             }
-            return (z, self.input.walker(start_s, true));
+            let input = StepInput {
+                value: self.input.value.walker(start_s),
+                weights: Some(StepWeights {
+                    altitude: self.input.altitude_weight.walker(start_s),
+                    climb: self.input.climb_weight.walker(start_s),
+                    lags,
+                }),
+            };
+            return (z, input);
         }
         // Oldest first (means over [s − (j+1)Δ, s − jΔ]); the walker ends at `start_s`.
         let mut value = self.input.value.walker(start_s - nb as f64 * dt);
@@ -910,9 +964,11 @@ mod tests {
             }
             let walker = StepInput::plain(commands.walker(start_s));
             let got = if (na, nb) == (4, 4) {
-                forecast::<4, 4>(&theta, na, nb, &z, walker, dt, start_s, now_s)
+                forecast::<4, 4>(&theta, 0.0, na, nb, &z, walker, dt, start_s, now_s)
             } else {
-                forecast::<MAX_ORDER, MAX_ORDER>(&theta, na, nb, &z, walker, dt, start_s, now_s)
+                forecast::<MAX_ORDER, MAX_ORDER>(
+                    &theta, 0.0, na, nb, &z, walker, dt, start_s, now_s,
+                )
             }
             .expect("a stable model does not diverge");
             // The plain recurrence.
@@ -1052,6 +1108,70 @@ mod tests {
             .zip(sq)
             .map(|(p, e)| ((e / (steps / 2) as f64).sqrt(), p.diagnostics().fallback))
             .collect()
+    }
+
+    /// A level in −1..1 for step `i` (SplitMix64).
+    fn level(i: u64) -> f64 {
+        2.0 * Normals(i.wrapping_mul(0x9E37_79B9_7F4A_7C15)).uniform() - 1.0
+    }
+
+    /// The plant under a climb-rate (altitude) loop a_c = K_v (V_sp − V_y) (V_sp = K_h (H_sp −
+    /// H)), the setpoint a tone; the learned predictor's V_y and H RMS with the setpoint given,
+    /// and withheld.
+    fn run_guided(altitude: bool, given: bool) -> (f64, f64) {
+        let cfg = EstimatorConfig::default();
+        let mut p = build(PredictorKind::Learned, &cfg, VerticalState::default(), 0.6).unwrap();
+        let mut plant = SecondOrder {
+            x: VerticalState::default(),
+            rate: 0.0,
+        };
+        let (dt, steps, lag) = (0.001, 60_000, 300);
+        let mut history = Vec::with_capacity(steps);
+        let (mut sq_v, mut sq_h) = (0.0, 0.0);
+        for k in 0..steps {
+            let t = k as f64 * dt;
+            // Steps to levels no model of the past motion foresees.
+            let sp = if altitude {
+                15.0 * level((t / 6.0) as u64)
+            } else {
+                3.0 * level((t / 1.5) as u64)
+            };
+            if given && k % 100 == 0 {
+                let setpoint = if altitude {
+                    Setpoint::Altitude(sp)
+                } else {
+                    Setpoint::Climb(sp)
+                };
+                p.on_setpoint(t, setpoint);
+            }
+            history.push(plant.x);
+            let s_k = k.saturating_sub(lag);
+            p.on_sample(s_k as f64 * dt, history[s_k]);
+            let x = p.predict(t);
+            if k > steps / 2 {
+                sq_v += (x.climb_m_s - plant.x.climb_m_s).powi(2);
+                sq_h += (x.altitude_m - plant.x.altitude_m).powi(2);
+            }
+            let climb_sp = if altitude {
+                0.3 * (sp - plant.x.altitude_m)
+            } else {
+                sp
+            };
+            plant.step(dt, 1.0 * (climb_sp - plant.x.climb_m_s));
+        }
+        let n = (steps / 2) as f64;
+        ((sq_v / n).sqrt(), (sq_h / n).sqrt())
+    }
+
+    #[test]
+    fn climb_and_altitude_setpoints_are_learned_as_inputs() {
+        for altitude in [false, true] {
+            let (on_v, on_h) = run_guided(altitude, true);
+            let (off_v, off_h) = run_guided(altitude, false);
+            eprintln!("altitude {altitude}: on {on_v} {on_h} off {off_v} {off_h}");
+            assert!(on_v < 0.5 * off_v, "V_y: {on_v} vs {off_v} withheld");
+            assert!(on_h < 0.5 * off_h, "H: {on_h} vs {off_h} withheld");
+        }
     }
 
     #[test]
