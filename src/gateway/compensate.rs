@@ -272,6 +272,45 @@ mod tests {
     };
 
     #[test]
+    fn setpoints_reach_the_predictor_in_its_frame() {
+        let refs = AltitudeReferences {
+            home_msl_m: Some(100.0),
+            local_origin_msl_m: Some(250.0),
+        };
+        let at = |m, frame| VerticalSetpoint::Altitude { m, frame };
+        let given = |v| predictor_setpoint(v, &refs, None);
+        assert_eq!(
+            given(at(50.0, AltitudeFrame::Relative)),
+            Some(Setpoint::Altitude(150.0))
+        );
+        assert_eq!(
+            given(at(50.0, AltitudeFrame::Local)),
+            Some(Setpoint::Altitude(300.0))
+        );
+        assert_eq!(
+            given(at(50.0, AltitudeFrame::Msl)),
+            Some(Setpoint::Altitude(50.0))
+        );
+        let unknown = AltitudeReferences::default();
+        assert_eq!(
+            predictor_setpoint(at(50.0, AltitudeFrame::Relative), &unknown, None),
+            None,
+            "home not known yet"
+        );
+        assert_eq!(
+            given(VerticalSetpoint::Climb(2.0)),
+            Some(Setpoint::Climb(2.0))
+        );
+        // A stick is the built-in vehicle's acceleration command; another vehicle's own input.
+        let stick = VerticalSetpoint::Stick(-0.5);
+        assert_eq!(given(stick), Some(Setpoint::Stick(-0.5)));
+        assert_eq!(
+            predictor_setpoint(stick, &refs, Some(4.0)),
+            Some(Setpoint::Accel(-2.0))
+        );
+    }
+
+    #[test]
     fn commands_from_all_three_messages() {
         let ucav = MavMessage::UCAV_ACCEL_COMMAND(UCAV_ACCEL_COMMAND_DATA {
             accel_cmd_m_s2: 2.5,

@@ -603,6 +603,7 @@ impl GatewayCore {
         if let Ok(view) = FrameView::new(&frame)
             && let Some(msg) = proto::decode(&view)
             && let Some(setpoint) = self.setpoints.on_uplink(&msg)
+            && self.vehicle_flies(&msg)
         {
             // The vehicle starts using the setpoint now: the gateway knows the uplink delay.
             let t = self.vehicle_time_s(requested_release_s);
@@ -674,6 +675,20 @@ impl GatewayCore {
             }
         }
         self.sign_builtin(now_s, &view, tag).unwrap_or(frame)
+    }
+
+    /// Whether the vehicle follows the setpoint `msg` carries: the built-in one flies only its
+    /// pilot commands (docs/design.md, "MAVLink"); an external vehicle is taken to fly them all.
+    fn vehicle_flies(&self, msg: &MavMessage) -> bool {
+        match self.vehicle {
+            Vehicle::Builtin(_) => matches!(
+                msg,
+                MavMessage::UCAV_ACCEL_COMMAND(_)
+                    | MavMessage::SET_POSITION_TARGET_LOCAL_NED(_)
+                    | MavMessage::MANUAL_CONTROL(_)
+            ),
+            Vehicle::External { .. } => true,
+        }
     }
 
     /// A setpoint in force at the vehicle from `t_s` (vehicle clock), to the predictors.
