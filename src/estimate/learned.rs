@@ -411,7 +411,7 @@ fn forecast<const NA: usize, const NB: usize>(
         let u = input.value.integral_until(t + dt) * inv_dt;
         means = std::array::from_fn(|j| if j == 0 { u } else { means[j - 1] });
         // Everything but the newest slope's term is known a step ahead (the late terms last).
-        let mut early = constant + gamma * earlier_accel[NA - 1] + climb_gain * v;
+        let mut early = constant + gamma * earlier_accel[NA - 1];
         for j in 0..NB {
             early += beta[j] * means[j];
         }
@@ -425,6 +425,7 @@ fn forecast<const NA: usize, const NB: usize>(
             for j in 0..NB {
                 early -= beta[j] * (w_h[j] * h + w_v[j] * v);
             }
+            early += climb_gain * v;
         }
         for i in (1..NA).rev() {
             early += folded[i] * slopes[i];
