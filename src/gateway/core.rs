@@ -20,6 +20,7 @@ use crate::autopilot::{AutopilotConfig, SimAutopilot};
 use crate::estimate::{EstimatorConfig, PredictorKind, VerticalState};
 use crate::link::stats::DelayHistogram;
 use crate::link::{Direction, LinkProfile, PushOutcome, Released};
+use crate::proto::imu;
 use crate::proto::rewrite::{self, VerticalTarget};
 use crate::proto::setpoint::{SetpointTracker, VerticalSetpoint};
 use crate::proto::signing::{Signer, SigningKey, SigningVerifier};
@@ -31,7 +32,7 @@ use super::clients::{ClientEvent, ClientTable};
 use super::compensate::{AltitudeReferences, Compensator, predictor_setpoint};
 use super::endpoint::UdpEndpoint;
 use super::pilot::{Pilot, PilotPlan, next_tick};
-use super::samples::{Sample, SampleAssembler, SampleSourceReport};
+use super::samples::{Sample, SampleAssembler, SampleSourceReport, is_altitude_step};
 use super::stats::{DirectionCounters, DirectionReport, GatewayReport, GroundCounters};
 use super::truth::{SCORE_FROM_S, ShownErrorAcc, TruthSample};
 use super::vehicle_time::VehicleClock;
@@ -466,21 +467,22 @@ impl GatewayCore {
             return;
         };
         let id = frame.msgid();
-        if !(id == ucav::GLOBAL_POSITION_INT_DATA::ID
-            || id == ucav::ATTITUDE_DATA::ID
-            || id == ucav::UCAV_STATE_DATA::ID)
-        {
+        // Every stamped stream, not one style's: a PX4-style vehicle sends neither
+        // GLOBAL_POSITION_INT nor ATTITUDE.
+        if !(imu::is_boot_stamped(id) || id == ucav::UCAV_STATE_DATA::ID) {
             return;
         }
         let time_s = match proto::decode(frame) {
-            Some(MavMessage::GLOBAL_POSITION_INT(d)) => f64::from(d.time_boot_ms) * 1e-3,
-            Some(MavMessage::ATTITUDE(d)) => f64::from(d.time_boot_ms) * 1e-3,
             Some(msg @ MavMessage::UCAV_STATE(_)) => {
                 // The truth channel of an instrumented vehicle: scoring only.
                 self.external_truth = TruthSample::from_message(&msg);
                 return;
             }
-            _ => return,
+            Some(msg) => match imu::boot_stamp_s(&msg) {
+                Some(t_s) => t_s,
+                None => return,
+            },
+            None => return,
         };
         clock.observe(now_s, time_s);
         if frame.compid() == 1 {
@@ -658,10 +660,7 @@ impl GatewayCore {
             CrcCheck::Valid => {}
         }
         let msgid = view.msgid();
-        if msgid == ucav::HIGHRES_IMU_DATA::ID
-            || msgid == ucav::SCALED_IMU_DATA::ID
-            || msgid == ucav::ATTITUDE_DATA::ID
-        {
+        if imu::is_imu_input(msgid) {
             // Sent as it is: the predictor learns from it after the send, before it is next
             // asked (the release of the frames behind it is not held up by its update).
             self.deferred_samples.push(frame.clone());
@@ -742,10 +741,22 @@ impl GatewayCore {
             let home_m = (f64::from(d.alt) - f64::from(d.relative_alt)) * 1e-3;
             self.home_msl_m = Some(home_m).filter(|h| h.is_finite());
         }
-        if let Some(sample) = self.samples.sample(msg)
-            && self.admit_sample(&sample)
-            && let Err(e) = self.compensator.on_sample(sample)
-        {
+        let Some(sample) = self.samples.sample(msg) else {
+            return;
+        };
+        if !self.admit_sample(&sample) {
+            return;
+        }
+        if sample.altitude_step {
+            // A new altitude reference (a GPS fix, an origin reset): a model of the old one
+            // would predict a climb that never happened.
+            info!(
+                time_s = sample.time_s,
+                "altitude reference stepped: prediction restarts"
+            );
+            self.compensator.restart();
+        }
+        if let Err(e) = self.compensator.on_sample(sample) {
             warn!(error = %e, "predictor failed");
         }
     }
@@ -783,10 +794,24 @@ impl GatewayCore {
         if !self.compensate {
             return None;
         }
+        // A field in another frame than the prediction's (its vehicle has just moved its
+        // reference) would be moved by the frames' difference: it goes as it is.
+        if let (Some(own_m), Some(newest)) = (
+            self.samples.altitude_in_sample_frame_m(msg),
+            self.compensator.newest(),
+        ) && is_altitude_step(
+            own_m,
+            newest.state.climb_m_s,
+            vehicle_now - newest.time_s,
+            predicted.altitude_m,
+        ) {
+            self.samples.count_off_frame();
+            return None;
+        }
         let target = VerticalTarget {
             altitude_m: predicted.altitude_m,
             climb_m_s: predicted.climb_m_s,
-            local_origin_altitude_m: self.samples.local_origin_m(),
+            conventions: self.samples.conventions(),
         };
         let unix = self.unix_s(now_s);
         let out = rewrite::rewrite_vertical(view, &target, self.signer.as_mut().map(|s| (s, unix)));
@@ -1069,6 +1094,11 @@ impl GatewayCore {
     /// Which telemetry the samples came from.
     pub fn sample_sources(&self) -> SampleSourceReport {
         self.samples.report()
+    }
+
+    /// The telemetry sample assembly: which source the predictor reads, and its frames.
+    pub fn samples(&self) -> &SampleAssembler {
+        &self.samples
     }
 
     /// Predictor restarts after a non-finite answer.
