@@ -77,8 +77,11 @@ pub enum GatewayError {
          never has): the gateway refuses it; use it in `ucavlink sim` only"
     )]
     NonCausalPredictor(String),
-    #[error("unknown predictor {0:?}")]
+    #[error("unknown predictor {0:?} (the gateway's: {names})", names = causal_predictor_names())]
     UnknownPredictor(String),
+    /// `--compare` names the shown predictor or one predictor twice.
+    #[error("--compare {name:?}: {why}")]
+    Compare { name: String, why: String },
     #[error("gateway config {file}: {why}")]
     Config { file: String, why: String },
     #[error("link")]
@@ -137,6 +140,9 @@ pub struct GatewayConfig {
     pub link: String,
     /// Predictor name; `None` is the default causal predictor.
     pub predictor: Option<String>,
+    /// `--compare a,b`: causal predictors run beside the shown one, each reported in its own
+    /// UCAV_PREDICTION (named in its `predictor` field); they rewrite nothing.
+    pub compare: Vec<String>,
     /// Estimator parameters (built-in name or TOML file); `None` is the built-in default.
     pub estimator: Option<String>,
     pub compensate: bool,
@@ -160,6 +166,9 @@ pub struct GatewayConfig {
     pub client_rate_fps: Option<f64>,
     /// Telemetry older than this is stale and prediction holds; `None`: round trip + 1 s.
     pub stale_horizon_s: Option<f64>,
+    /// How far this host's Unix clock may be from true time when it is synchronised, s;
+    /// `None`: not trusted (docs/design.md, "Vehicle time").
+    pub unix_clock_error_s: Option<f64>,
     /// Sensors of the built-in vehicles, `ideal` or `realistic`; `None`: each airframe's own
     /// `[sensors]` table (docs/design.md, "Sensors").
     pub sensors: Option<String>,
@@ -174,6 +183,7 @@ impl Default for GatewayConfig {
             speed: 1.0,
             link: "paper".to_string(),
             predictor: None,
+            compare: Vec::new(),
             estimator: None,
             compensate: true,
             pilot: PilotKind::None,
@@ -192,9 +202,16 @@ impl Default for GatewayConfig {
             allow: Vec::new(),
             client_rate_fps: None,
             stale_horizon_s: None,
+            unix_clock_error_s: None,
             sensors: None,
         }
     }
+}
+
+/// The causal predictors' names, comma-separated (what the gateway accepts).
+fn causal_predictor_names() -> String {
+    let causal = PredictorKind::ALL.into_iter().filter(|k| k.is_causal());
+    causal.map(|k| k.name()).collect::<Vec<_>>().join(", ")
 }
 
 /// A string or a list of strings (`vehicle = "sim:ucav-a"` or `vehicle = ["sim:ucav-a", ...]`).
@@ -248,6 +265,34 @@ impl GatewayConfig {
             return Err(GatewayError::NonCausalPredictor(kind.name().to_string()));
         }
         Ok(kind)
+    }
+
+    /// The compared predictors, in order: each causal, none twice, none the shown one.
+    pub fn compare_kinds(&self) -> Result<Vec<PredictorKind>, GatewayError> {
+        let shown = self.predictor_kind()?;
+        let mut kinds: Vec<PredictorKind> = Vec::with_capacity(self.compare.len());
+        for name in &self.compare {
+            let kind = PredictorKind::parse(name)
+                .map_err(|_| GatewayError::UnknownPredictor(name.clone()))?;
+            if !kind.is_causal() {
+                return Err(GatewayError::NonCausalPredictor(kind.name().to_string()));
+            }
+            let repeated = if kind == shown {
+                Some("it is the shown predictor (--predictor), reported already")
+            } else if kinds.contains(&kind) {
+                Some("listed twice")
+            } else {
+                None
+            };
+            if let Some(why) = repeated {
+                return Err(GatewayError::Compare {
+                    name: name.clone(),
+                    why: why.to_string(),
+                });
+            }
+            kinds.push(kind);
+        }
+        Ok(kinds)
     }
 
     /// The `sensors` override of the airframes' own sensors, if any.
@@ -326,6 +371,7 @@ impl GatewayConfig {
         let specs = self.vehicle_specs()?;
         let link = LinkProfile::load(&self.link)?;
         let predictor = self.predictor_kind()?;
+        let compare = self.compare_kinds()?;
         let estimator = match &self.estimator {
             Some(name) => EstimatorConfig::load(name)?,
             None => EstimatorConfig::default(),
@@ -363,6 +409,7 @@ impl GatewayConfig {
             let mut core = CoreOptions::new(gcs.clone(), vehicle, link.clone());
             core.seed = self.seed.wrapping_add(2 * index as u64);
             core.predictor = predictor;
+            core.compare.clone_from(&compare);
             core.estimator = estimator.clone();
             core.compensate = self.compensate;
             core.pilot = match self.pilot {
@@ -378,6 +425,7 @@ impl GatewayConfig {
             core.allow = allow.clone();
             core.client_rate_fps = self.client_rate_fps;
             core.stale_horizon_s = self.stale_horizon_s;
+            core.ground_unix_error_s = self.unix_clock_error_s;
             if index > 0 {
                 // One log line per event, not one per vehicle: the first vehicle logs the
                 // ground stations and its link; every vehicle's figures are in `--stats`.
