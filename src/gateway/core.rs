@@ -44,6 +44,8 @@ use crate::proto::timesync::{ClockMethod, LinkClockConfig};
 /// The gateway's own MAVLink component (MAV_COMP_ID_UDP_BRIDGE).
 pub const GATEWAY_COMPID: u8 = 240;
 pub use super::pilot::{PILOT_COMPID, PILOT_RATE_HZ, PILOT_SYSID};
+/// An attitude target within this of another setpoint form goes beside it (s).
+const ATTITUDE_BESIDE_S: f64 = 1.0;
 /// Link id the gateway signs with.
 const SIGNING_LINK_ID: u8 = 0;
 
@@ -190,6 +192,8 @@ pub struct GatewayCore {
     home_msl_m: Option<f64>,
     /// The AUTO mission's altitude last given to the predictors.
     mission_setpoint: Option<VerticalSetpoint>,
+    /// When a setpoint other than an attitude target was last given (vehicle clock).
+    last_direct_setpoint_s: Option<f64>,
     samples: SampleAssembler,
     /// Released sample-only frames (IMU, ATTITUDE) not yet fed to the predictor.
     deferred_samples: Vec<Vec<u8>>,
@@ -303,6 +307,7 @@ impl GatewayCore {
             use_setpoints: options.setpoints,
             home_msl_m: None,
             mission_setpoint: None,
+            last_direct_setpoint_s: None,
             samples: SampleAssembler::default(),
             deferred_samples: Vec::new(),
             external_truth: None,
@@ -741,6 +746,21 @@ impl GatewayCore {
 
     /// A setpoint in force at the vehicle from `t_s` (vehicle clock), to the predictors.
     fn give_setpoint(&mut self, t_s: f64, vertical: VerticalSetpoint) {
+        // An attitude target sent beside a position, velocity or acceleration target (a bank
+        // for a turn) does not replace it: the vehicle flies the other one vertically.
+        if matches!(
+            vertical,
+            VerticalSetpoint::Pitch(_) | VerticalSetpoint::Thrust(_)
+        ) {
+            if self
+                .last_direct_setpoint_s
+                .is_some_and(|last| t_s - last < ATTITUDE_BESIDE_S)
+            {
+                return;
+            }
+        } else {
+            self.last_direct_setpoint_s = Some(t_s);
+        }
         let refs = AltitudeReferences {
             home_msl_m: self.home_msl_m,
             local_origin_msl_m: self.samples.local_origin_m(),
