@@ -5,8 +5,10 @@
 //! from the newest finite sample and the commands kept since (a reset, counted), and the
 //! delayed value is shown for that query.
 
-use super::stream::{CommandHistory, is_finite_state};
-use super::{Predictor, PredictorDiagnostics, PredictorKind, VerticalState};
+use std::collections::VecDeque;
+
+use super::stream::is_finite_state;
+use super::{Predictor, PredictorDiagnostics, PredictorKind, Setpoint, VerticalState};
 
 /// The vertical acceleration a prediction may add to the newest sample's own, and the slack
 /// above it, before it counts as diverged (a 3 g pull-up is inside it).
@@ -34,7 +36,7 @@ pub(crate) struct Finite {
     /// The newest finite sample passed on, and the commands since it, less `keep_s` (what a
     /// rebuilt predictor is fed).
     newest: Option<(f64, VerticalState)>,
-    commands: CommandHistory,
+    commands: VecDeque<(f64, Setpoint)>,
     keep_s: f64,
     initial: VerticalState,
     resets: u64,
@@ -52,7 +54,7 @@ impl Finite {
             inner,
             rebuild,
             newest: None,
-            commands: CommandHistory::new(),
+            commands: VecDeque::new(),
             keep_s,
             initial: if is_finite_state(&initial) {
                 initial
@@ -69,12 +71,19 @@ impl Finite {
         self.newest.map_or(self.initial, |(_, x)| x)
     }
 
+    /// Drops commands before `t_s`, keeping the one in effect there.
+    fn forget_commands_before(&mut self, t_s: f64) {
+        while self.commands.get(1).is_some_and(|&(t, _)| t <= t_s) {
+            self.commands.pop_front();
+        }
+    }
+
     fn reset(&mut self) {
         self.resets += 1;
         let start = self.delayed();
         let mut fresh = (self.rebuild)(start);
-        for &(t, u) in self.commands.pieces() {
-            fresh.on_command(t, u);
+        for &(t, setpoint) in &self.commands {
+            fresh.on_setpoint(t, setpoint);
         }
         if let Some((s, x)) = self.newest {
             fresh.on_sample(s, x);
@@ -89,12 +98,20 @@ impl Predictor for Finite {
     }
 
     fn on_command(&mut self, t_s: f64, accel_cmd_m_s2: f64) {
-        if t_s.is_finite() && accel_cmd_m_s2.is_finite() {
-            self.commands.push(t_s, accel_cmd_m_s2);
+        self.on_setpoint(t_s, Setpoint::Accel(accel_cmd_m_s2));
+    }
+
+    fn on_setpoint(&mut self, t_s: f64, setpoint: Setpoint) {
+        if t_s.is_finite() && setpoint.value().is_finite() {
+            // (a command for an earlier time rewrites what follows it, as in the histories)
+            while self.commands.back().is_some_and(|&(t, _)| t >= t_s) {
+                self.commands.pop_back();
+            }
+            self.commands.push_back((t_s, setpoint));
             let horizon = self.newest.map_or(t_s, |(s, _)| s) - self.keep_s;
-            self.commands.forget_before(horizon);
+            self.forget_commands_before(horizon);
         }
-        self.inner.on_command(t_s, accel_cmd_m_s2);
+        self.inner.on_setpoint(t_s, setpoint);
     }
 
     fn on_sample(&mut self, sample_time_s: f64, sample: VerticalState) {
@@ -104,7 +121,7 @@ impl Predictor for Finite {
         }
         if self.newest.is_none_or(|(t, _)| sample_time_s > t) {
             self.newest = Some((sample_time_s, sample));
-            self.commands.forget_before(sample_time_s - self.keep_s);
+            self.forget_commands_before(sample_time_s - self.keep_s);
         }
         self.inner.on_sample(sample_time_s, sample);
     }
