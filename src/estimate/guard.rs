@@ -41,6 +41,7 @@ struct Answers {
     values: [[f64; 3]; MAX_CANDIDATES],
 }
 
+/// The per-state hindcast guard around the default predictor (see the module docs).
 pub struct HindcastGuard {
     /// The guarded predictor first, then the other candidates (the held sample is implicit).
     predictors: Vec<Box<dyn Predictor>>,
@@ -203,6 +204,12 @@ impl Predictor for HindcastGuard {
     fn on_command(&mut self, t_s: f64, accel_cmd_m_s2: f64) {
         for p in &mut self.predictors {
             p.on_command(t_s, accel_cmd_m_s2);
+        }
+    }
+
+    fn on_setpoint(&mut self, t_s: f64, setpoint: super::Setpoint) {
+        for p in &mut self.predictors {
+            p.on_setpoint(t_s, setpoint);
         }
     }
 

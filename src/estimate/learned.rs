@@ -1,17 +1,131 @@
 //! `learned`, the default causal predictor: a discrete-time linear model of aircraft plus CAS
-//! (input u = a_yc, output a_y), identified online by ridge least squares on the time-aligned
-//! delayed stream and iterated over the delay window with the buffered commands; a hindcast
-//! (predicting each newly arrived sample from older data) compares it with the baselines and
-//! falls back per state.
+//! (input u from the setpoint: a_yc itself, or the error of a climb or altitude setpoint;
+//! output a_y), identified online by ridge least squares on the time-aligned delayed stream and
+//! iterated over the delay window with the buffered setpoints; a hindcast (predicting each
+//! newly arrived sample from older data) compares it with the baselines and falls back per
+//! state.
 
 use super::baseline::{AdaptiveFirstOrder, ConstantAcceleration, Hold, Model, Received};
 use super::config::{EstimatorConfig, LearnedConfig};
 use super::least_squares::{MAX_PARAMETERS, RidgeLeastSquares};
-use super::stream::{CommandWalker, SampleHistory, from_array, is_finite_state, to_array};
-use super::{Predictor, PredictorDiagnostics, PredictorKind, VerticalState};
+use super::stream::{
+    CommandHistory, CommandWalker, SampleHistory, from_array, is_finite_state, to_array,
+};
+use super::{Predictor, PredictorDiagnostics, PredictorKind, Setpoint, VerticalState};
+
+/// The model's input u, from the setpoint in force: the setpoint less the state it sets, so
+/// that the loops a vehicle closes around it are linear in u. u = a_yc for an acceleration
+/// command (and the value of a stick, pitch or thrust: a gain the model learns); u = V_sp − V_y
+/// for a climb setpoint; u = H_sp − H for an altitude one (a position loop's K (H_sp − H)).
+/// Every lag of u takes the state at the newest step's start: lags of a state would repeat
+/// the slopes (V_y's differences are a_y), and fitted against them would turn each setpoint
+/// step into a spike. With none sent u = 0 and the model predicts from the vehicle's own
+/// motion (docs/design.md, "Estimation").
+pub(crate) struct SetpointInput {
+    /// The setpoint's value from each setpoint's time on (0 before the first).
+    value: CommandHistory,
+    /// 1 while an altitude (a climb) setpoint is in force, else 0; empty until one is sent,
+    /// so acceleration commands take the path they always took.
+    altitude_weight: CommandHistory,
+    climb_weight: CommandHistory,
+    form: Option<std::mem::Discriminant<Setpoint>>,
+}
+
+impl SetpointInput {
+    fn new() -> Self {
+        Self {
+            value: CommandHistory::new(),
+            altitude_weight: CommandHistory::new(),
+            climb_weight: CommandHistory::new(),
+            form: None,
+        }
+    }
+
+    /// Stores a setpoint; true if its form differs from the one before (what was learnt of the
+    /// response to one form is no model of the response to another).
+    fn push(&mut self, t_s: f64, setpoint: Setpoint) -> bool {
+        if !(t_s.is_finite() && setpoint.value().is_finite()) {
+            return false;
+        }
+        self.value.push(t_s, setpoint.value());
+        let (w_h, w_v) = match setpoint {
+            Setpoint::Altitude(_) => (1.0, 0.0),
+            Setpoint::Climb(_) => (0.0, 1.0),
+            _ => (0.0, 0.0),
+        };
+        for (history, w) in [
+            (&mut self.altitude_weight, w_h),
+            (&mut self.climb_weight, w_v),
+        ] {
+            if w != 0.0 || !history.pieces().is_empty() {
+                history.push(t_s, w);
+            }
+        }
+        let form = Some(std::mem::discriminant(&setpoint));
+        let changed = self.form.is_some() && self.form != form;
+        self.form = form;
+        changed
+    }
+
+    fn forget_before(&mut self, t_s: f64) {
+        self.value.forget_before(t_s);
+        self.altitude_weight.forget_before(t_s);
+        self.climb_weight.forget_before(t_s);
+    }
+
+    /// Whether u depends on the state anywhere in the kept history.
+    fn weighted(&self) -> bool {
+        [&self.altitude_weight, &self.climb_weight]
+            .iter()
+            .any(|h| h.pieces().iter().any(|&(_, w)| w != 0.0))
+    }
+
+    /// Mean u over [t0, t1] with the reference state `x` (`weighted`: [`Self::weighted`]).
+    fn mean(&self, t0_s: f64, t1_s: f64, x: &VerticalState, weighted: bool) -> f64 {
+        let u = self.value.mean(t0_s, t1_s);
+        if !weighted {
+            return u;
+        }
+        let (w_h, w_v) = self.weight_means(t0_s, t1_s);
+        u - w_h * x.altitude_m - w_v * x.climb_m_s
+    }
+
+    /// The mean weights of H and V_y over [t0, t1].
+    fn weight_means(&self, t0_s: f64, t1_s: f64) -> (f64, f64) {
+        (
+            self.altitude_weight.mean(t0_s, t1_s),
+            self.climb_weight.mean(t0_s, t1_s),
+        )
+    }
+}
+
+/// u over the forecast's steps: the setpoint's walker, and when u is an error the weights'
+/// walkers with the weight means of the steps before the start (newest first).
+pub(crate) struct StepInput<'a> {
+    value: CommandWalker<'a>,
+    weights: Option<StepWeights<'a>>,
+}
+
+pub(crate) struct StepWeights<'a> {
+    altitude: CommandWalker<'a>,
+    climb: CommandWalker<'a>,
+    lags: [[f64; MAX_ORDER]; 2],
+}
+
+impl<'a> StepInput<'a> {
+    #[cfg(test)]
+    fn plain(value: CommandWalker<'a>) -> Self {
+        Self {
+            value,
+            weights: None,
+        }
+    }
+}
 
 /// a_y on a grid of step Δ: the slope d_k = (a_k − a_{k−1})/Δ follows
-/// d_k = Σ α_i d_{k−i} + γ a_{k−1} + Σ β_j ū_{k−j} + c, ū_j the mean command over grid step j.
+/// d_k = Σ α_i d_{k−i} + γ a_{k−1} + Σ β_j ū_{k−j} + c (+ δ V_y{k−1} under an altitude
+/// setpoint), ū_j the mean input over grid step j ([`SetpointInput`], with the state at the
+/// step's start).
 /// Δ is the configured grid step, coarsened when telemetry is sparser (Δ ≥ interval / gap
 /// limit); a change of rate restarts the identification.
 pub(crate) struct GridModel {
@@ -29,6 +143,10 @@ pub(crate) struct GridModel {
     /// Recent intervals between samples (their median sets the grid).
     intervals: Vec<f64>,
     last_sample_s: Option<f64>,
+    pub(crate) input: SetpointInput,
+    /// Under an altitude setpoint the slope also has a term in V_y: the inner climb loop of
+    /// a position loop, which noisy altitude differences would carry badly.
+    climb_term: bool,
 }
 
 /// Beyond this the model's own forecast is not believed (a diverging identified model).
@@ -37,6 +155,8 @@ const MAX_FORECAST_ACCEL_M_S2: f64 = 200.0;
 const MAX_ORDER: usize = 8;
 const MAX_REGRESSOR: usize = 2 * MAX_ORDER + 2;
 const _: () = assert!(MAX_REGRESSOR <= MAX_PARAMETERS);
+/// The regressor must leave room for V_y to take the climb term.
+const MAX_PLAIN_REGRESSOR_WITH_CLIMB: usize = MAX_REGRESSOR - 1;
 /// Coarsest grid the model is identified on; sparser telemetry is left to the baselines.
 const MAX_GRID_STEP_S: f64 = 0.05;
 /// Sample intervals per check of the telemetry rate (the median resists the bursts and
@@ -48,7 +168,7 @@ impl GridModel {
         let c = &cfg.learned;
         Self {
             cfg: c.clone(),
-            fit: Self::fresh_fit(c),
+            fit: Self::fresh_fit(c, false),
             step_s: c.grid_step_s,
             next_k: None,
             updates: 0,
@@ -56,19 +176,37 @@ impl GridModel {
             memory_s: c.forgetting_time_s,
             intervals: Vec::with_capacity(INTERVALS_PER_REGRID),
             last_sample_s: None,
+            input: SetpointInput::new(),
+            climb_term: false,
         }
     }
 
-    fn fresh_fit(c: &LearnedConfig) -> RidgeLeastSquares {
-        RidgeLeastSquares::new(c.accel_order + 1 + c.command_order + 1, 1.0 / c.p0, c.ridge)
+    /// A setpoint in force from `t_s`; a new form restarts the identification there.
+    pub(crate) fn on_setpoint(&mut self, t_s: f64, setpoint: Setpoint) {
+        let c = &self.cfg;
+        let climb_term = matches!(setpoint, Setpoint::Altitude(_))
+            && c.accel_order + c.command_order + 2 <= MAX_PLAIN_REGRESSOR_WITH_CLIMB;
+        if self.input.push(t_s, setpoint) || climb_term != self.climb_term {
+            self.climb_term = climb_term;
+            self.fit = Self::fresh_fit(&self.cfg, climb_term);
+            self.updates = 0;
+            self.next_k = Some((t_s / self.step_s).ceil() as i64);
+        }
     }
 
-    /// [slopes…, a_{k−1}, commands…, 1] in a fixed buffer; returns it and its length.
+    fn fresh_fit(c: &LearnedConfig, climb_term: bool) -> RidgeLeastSquares {
+        let n = c.accel_order + 1 + c.command_order + 1 + usize::from(climb_term);
+        RidgeLeastSquares::new(n, 1.0 / c.p0, c.ridge)
+    }
+
+    /// [slopes…, a_{k−1}, commands…, 1, (V_y{k−1})] in a fixed buffer; returns it and its
+    /// length.
     fn regressor(
         &self,
         slopes: &[f64],
         accel_prev: f64,
         commands: &[f64],
+        climb_prev: Option<f64>,
     ) -> ([f64; MAX_REGRESSOR], usize) {
         let mut phi = [0.0; MAX_REGRESSOR];
         let (na, nb) = (slopes.len(), commands.len());
@@ -76,7 +214,13 @@ impl GridModel {
         phi[na] = accel_prev;
         phi[na + 1..na + 1 + nb].copy_from_slice(commands);
         phi[na + 1 + nb] = 1.0;
-        (phi, na + nb + 2)
+        match climb_prev {
+            Some(v) => {
+                phi[na + nb + 2] = v;
+                (phi, na + nb + 3)
+            }
+            None => (phi, na + nb + 2),
+        }
     }
 
     pub(crate) fn trained(&self) -> bool {
@@ -100,7 +244,7 @@ impl GridModel {
         let wanted = base * (needed / base).ceil().max(1.0);
         if !(0.67..=1.5).contains(&(wanted / self.step_s)) {
             self.step_s = wanted;
-            self.fit = Self::fresh_fit(&self.cfg);
+            self.fit = Self::fresh_fit(&self.cfg, self.climb_term);
             self.updates = 0;
             self.next_k = None;
         }
@@ -122,6 +266,7 @@ impl Model for GridModel {
         let lookback = (na.max(nb) + 1) as f64 * dt;
         let first_k = ((oldest + lookback) / dt).ceil() as i64;
         let mut k = self.next_k.unwrap_or(first_k).max(first_k);
+        let weighted = self.input.weighted();
         let lambda = (-dt / self.memory_s).exp();
         // (with a little slack: telemetry exactly at the limit counts as dense)
         let max_gap = self.cfg.max_sample_gap_steps * dt * (1.0 + 1e-6);
@@ -152,12 +297,19 @@ impl Model for GridModel {
                     *d = slope(j + 1);
                 }
                 let mut commands = [0.0; MAX_ORDER];
+                let reference = if weighted {
+                    r.samples.at(t_k - dt).unwrap_or_default()
+                } else {
+                    VerticalState::default()
+                };
                 for (j, u) in commands.iter_mut().enumerate().take(nb) {
-                    *u = r
-                        .commands
-                        .mean(t_k - (j + 1) as f64 * dt, t_k - j as f64 * dt);
+                    let t0 = t_k - (j + 1) as f64 * dt;
+                    *u = self.input.mean(t0, t0 + dt, &reference, weighted);
                 }
-                let (phi, n) = self.regressor(&slopes[..na], accel[1], &commands[..nb]);
+                let climb_prev = self
+                    .climb_term
+                    .then(|| r.samples.at(t_k - dt).map_or(0.0, |x| x.climb_m_s));
+                let (phi, n) = self.regressor(&slopes[..na], accel[1], &commands[..nb], climb_prev);
                 self.fit.update(&phi[..n], slope(0), lambda);
                 self.updates += 1;
             }
@@ -171,9 +323,7 @@ impl Model for GridModel {
             return x;
         }
         let dt = self.step_s;
-        let nb = self.cfg.command_order;
-        let mut walker = r.commands.walker(start_s - nb as f64 * dt);
-        let z = self.start_state(r, start_s, &x, &mut walker);
+        let (z, input) = self.start_state(r, start_s, &x);
         let (na, nb) = (self.cfg.accel_order, self.cfg.command_order);
         // (compiled for the built-in orders; any other is padded to the largest)
         let forecast = if (na, nb) == (DEFAULT_ORDER, DEFAULT_ORDER) {
@@ -181,7 +331,22 @@ impl Model for GridModel {
         } else {
             forecast::<MAX_ORDER, MAX_ORDER>
         };
-        let forecast = forecast(&self.fit.theta, na, nb, &z, walker, dt, start_s, now_s);
+        let climb_gain = if self.climb_term {
+            self.fit.theta[na + nb + 2]
+        } else {
+            0.0
+        };
+        let forecast = forecast(
+            &self.fit.theta,
+            climb_gain,
+            na,
+            nb,
+            &z,
+            input,
+            dt,
+            start_s,
+            now_s,
+        );
         match forecast {
             Some(x) => from_array(&x),
             None => ConstantAcceleration { jerk_window_s: dt }.propagate(r, start_s, x, now_s),
@@ -194,8 +359,8 @@ const DEFAULT_ORDER: usize = 4;
 
 /// The grid steps of [`GridModel::propagate`] from the start state `z` (orders `na` ≤ NA,
 /// `nb` ≤ NB: the coefficients beyond them are 0): d_k = Σ α_i d_{k−1−i} + γ a_{k−1} +
-/// Σ β_j ū_{k−j} + c, a_y linear over each step (exact kinematics; the last step may be
-/// shorter). None if the forecast diverges.
+/// Σ β_j ū_{k−j} + c, ū_k the step's input from the forecast's own state, a_y linear over each
+/// step (exact kinematics; the last step may be shorter). None if the forecast diverges.
 ///
 /// The forecast is a chain of dependent steps: its length, not its arithmetic, sets the time.
 /// So a_{k−1} = a_{k−1−NA} + Δ (d_{k−1} + … + d_{k−NA}) is folded in: d_k = Σ (α_i + γΔ)
@@ -204,10 +369,11 @@ const DEFAULT_ORDER: usize = 4;
 #[inline]
 fn forecast<const NA: usize, const NB: usize>(
     theta: &[f64],
+    climb_gain: f64,
     na: usize,
     nb: usize,
     z: &GridState,
-    mut walker: CommandWalker<'_>,
+    mut input: StepInput<'_>,
     dt: f64,
     start_s: f64,
     now_s: f64,
@@ -233,15 +399,33 @@ fn forecast<const NA: usize, const NB: usize>(
         *e = back;
     }
     let (inv_dt, half_dt2, sixth_dt3) = (1.0 / dt, dt * dt / 2.0, dt.powi(3) / 6.0);
+    // Weight means of H and V_y, newest first (an error input's state part).
+    let (mut w_h, mut w_v) = ([0.0; NB], [0.0; NB]);
+    if let Some(w) = &input.weights {
+        w_h[..nb].copy_from_slice(&w.lags[0][..nb]);
+        w_v[..nb].copy_from_slice(&w.lags[1][..nb]);
+    }
     let mut t = start_s;
     while t < now_s {
         // (shifted by value: the arrays stay in registers)
-        let u = walker.integral_until(t + dt) * inv_dt;
+        let u = input.value.integral_until(t + dt) * inv_dt;
         means = std::array::from_fn(|j| if j == 0 { u } else { means[j - 1] });
         // Everything but the newest slope's term is known a step ahead (the late terms last).
         let mut early = constant + gamma * earlier_accel[NA - 1];
         for j in 0..NB {
             early += beta[j] * means[j];
+        }
+        if let Some(w) = input.weights.as_mut() {
+            let (uh, uv) = (
+                w.altitude.integral_until(t + dt) * inv_dt,
+                w.climb.integral_until(t + dt) * inv_dt,
+            );
+            w_h = std::array::from_fn(|j| if j == 0 { uh } else { w_h[j - 1] });
+            w_v = std::array::from_fn(|j| if j == 0 { uv } else { w_v[j - 1] });
+            for j in 0..NB {
+                early -= beta[j] * (w_h[j] * h + w_v[j] * v);
+            }
+            early += climb_gain * v;
         }
         for i in (1..NA).rev() {
             early += folded[i] * slopes[i];
@@ -274,14 +458,13 @@ type GridState = [f64; 3 + 2 * MAX_ORDER];
 
 impl GridModel {
     /// z at `start_s`: the sample's state, the slopes of the interpolated history before it and
-    /// (if `with_commands`) the command means of the grid steps before it.
+    /// the input means of the grid steps before it; and the input's reader from `start_s` on.
     fn start_state(
         &self,
         r: &Received,
         start_s: f64,
         x: &VerticalState,
-        commands: &mut CommandWalker<'_>,
-    ) -> GridState {
+    ) -> (GridState, StepInput<'_>) {
         let dt = self.step_s;
         let (na, nb) = (self.cfg.accel_order, self.cfg.command_order);
         let mut z = [0.0; 3 + 2 * MAX_ORDER];
@@ -294,11 +477,35 @@ impl GridModel {
             z[3 + j] = (later - earlier[j]) / dt;
             later = earlier[j];
         }
-        // Oldest first (means over [s − (j+1)Δ, s − jΔ]); the walker ends at `start_s`.
-        for j in (0..nb).rev() {
-            z[3 + na + j] = commands.mean_until(start_s - j as f64 * dt);
+        if self.input.weighted() {
+            let mut lags = [[0.0; MAX_ORDER]; 2];
+            for j in 0..nb {
+                let t0 = start_s - (j + 1) as f64 * dt;
+                z[3 + na + j] = self.input.value.mean(t0, t0 + dt);
+                (lags[0][j], lags[1][j]) = self.input.weight_means(t0, t0 + dt);
+            }
+            let input = StepInput {
+                value: self.input.value.walker(start_s),
+                weights: Some(StepWeights {
+                    altitude: self.input.altitude_weight.walker(start_s),
+                    climb: self.input.climb_weight.walker(start_s),
+                    lags,
+                }),
+            };
+            return (z, input);
         }
-        z
+        // Oldest first (means over [s − (j+1)Δ, s − jΔ]); the walker ends at `start_s`.
+        let mut value = self.input.value.walker(start_s - nb as f64 * dt);
+        for j in (0..nb).rev() {
+            z[3 + na + j] = value.mean_until(start_s - j as f64 * dt);
+        }
+        (
+            z,
+            StepInput {
+                value,
+                weights: None,
+            },
+        )
     }
 }
 
@@ -641,7 +848,13 @@ impl Predictor for LearnedPredictor {
     }
 
     fn on_command(&mut self, t_s: f64, accel_cmd_m_s2: f64) {
-        self.received.commands.push(t_s, accel_cmd_m_s2);
+        self.on_setpoint(t_s, Setpoint::Accel(accel_cmd_m_s2));
+    }
+
+    /// The baselines get an acceleration command or none; the model its input.
+    fn on_setpoint(&mut self, t_s: f64, setpoint: Setpoint) {
+        self.received.commands.push(t_s, setpoint.accel_m_s2());
+        self.grid.on_setpoint(t_s, setpoint);
     }
 
     fn on_sample(&mut self, sample_time_s: f64, raw: VerticalState) {
@@ -663,6 +876,10 @@ impl Predictor for LearnedPredictor {
         };
         if !self.received.push_sample(sample_time_s, sample) {
             return;
+        }
+        if let Some(oldest) = self.received.samples.oldest_time_s() {
+            // (as the received commands are forgotten)
+            self.grid.input.forget_before(oldest - 1.0);
         }
         self.grid.observe(&self.received);
         self.adaptive.observe(&self.received);
@@ -746,11 +963,13 @@ mod tests {
             for j in 0..nb {
                 z[3 + na + j] = 1.0 + 0.2 * j as f64;
             }
-            let walker = commands.walker(start_s);
+            let walker = StepInput::plain(commands.walker(start_s));
             let got = if (na, nb) == (4, 4) {
-                forecast::<4, 4>(&theta, na, nb, &z, walker, dt, start_s, now_s)
+                forecast::<4, 4>(&theta, 0.0, na, nb, &z, walker, dt, start_s, now_s)
             } else {
-                forecast::<MAX_ORDER, MAX_ORDER>(&theta, na, nb, &z, walker, dt, start_s, now_s)
+                forecast::<MAX_ORDER, MAX_ORDER>(
+                    &theta, 0.0, na, nb, &z, walker, dt, start_s, now_s,
+                )
             }
             .expect("a stable model does not diverge");
             // The plain recurrence.
@@ -890,6 +1109,70 @@ mod tests {
             .zip(sq)
             .map(|(p, e)| ((e / (steps / 2) as f64).sqrt(), p.diagnostics().fallback))
             .collect()
+    }
+
+    /// A level in −1..1 for step `i` (SplitMix64).
+    fn level(i: u64) -> f64 {
+        2.0 * Normals(i.wrapping_mul(0x9E37_79B9_7F4A_7C15)).uniform() - 1.0
+    }
+
+    /// The plant under a climb-rate (altitude) loop a_c = K_v (V_sp − V_y) (V_sp = K_h (H_sp −
+    /// H)), the setpoint a tone; the learned predictor's V_y and H RMS with the setpoint given,
+    /// and withheld.
+    fn run_guided(altitude: bool, given: bool) -> (f64, f64) {
+        let cfg = EstimatorConfig::default();
+        let mut p = build(PredictorKind::Learned, &cfg, VerticalState::default(), 0.6).unwrap();
+        let mut plant = SecondOrder {
+            x: VerticalState::default(),
+            rate: 0.0,
+        };
+        let (dt, steps, lag) = (0.001, 60_000, 300);
+        let mut history = Vec::with_capacity(steps);
+        let (mut sq_v, mut sq_h) = (0.0, 0.0);
+        for k in 0..steps {
+            let t = k as f64 * dt;
+            // Steps to levels no model of the past motion foresees.
+            let sp = if altitude {
+                15.0 * level((t / 6.0) as u64)
+            } else {
+                3.0 * level((t / 1.5) as u64)
+            };
+            if given && k % 100 == 0 {
+                let setpoint = if altitude {
+                    Setpoint::Altitude(sp)
+                } else {
+                    Setpoint::Climb(sp)
+                };
+                p.on_setpoint(t, setpoint);
+            }
+            history.push(plant.x);
+            let s_k = k.saturating_sub(lag);
+            p.on_sample(s_k as f64 * dt, history[s_k]);
+            let x = p.predict(t);
+            if k > steps / 2 {
+                sq_v += (x.climb_m_s - plant.x.climb_m_s).powi(2);
+                sq_h += (x.altitude_m - plant.x.altitude_m).powi(2);
+            }
+            let climb_sp = if altitude {
+                0.3 * (sp - plant.x.altitude_m)
+            } else {
+                sp
+            };
+            plant.step(dt, 1.0 * (climb_sp - plant.x.climb_m_s));
+        }
+        let n = (steps / 2) as f64;
+        ((sq_v / n).sqrt(), (sq_h / n).sqrt())
+    }
+
+    #[test]
+    fn climb_and_altitude_setpoints_are_learned_as_inputs() {
+        for altitude in [false, true] {
+            let (on_v, on_h) = run_guided(altitude, true);
+            let (off_v, off_h) = run_guided(altitude, false);
+            eprintln!("altitude {altitude}: on {on_v} {on_h} off {off_v} {off_h}");
+            assert!(on_v < 0.5 * off_v, "V_y: {on_v} vs {off_v} withheld");
+            assert!(on_h < 0.5 * off_h, "H: {on_h} vs {off_h} withheld");
+        }
     }
 
     #[test]

@@ -22,13 +22,14 @@ use crate::link::stats::DelayHistogram;
 use crate::link::{Direction, LinkProfile, PushOutcome, Released};
 use crate::proto::imu;
 use crate::proto::rewrite::{self, VerticalTarget};
+use crate::proto::setpoint::{SetpointTracker, VerticalSetpoint};
 use crate::proto::signing::{Signer, SigningKey, SigningVerifier};
 use crate::proto::{self, Chunk, CrcCheck, Encoder, FrameView};
 
 use super::GatewayError;
 use super::access::{self, AccessControl, AccessReport, Cidr, SampleGate};
 use super::clients::{ClientEvent, ClientTable};
-use super::compensate::{Compensator, command_of};
+use super::compensate::{AltitudeReferences, Compensator, predictor_setpoint};
 use super::endpoint::UdpEndpoint;
 use super::pilot::{Pilot, PilotPlan, next_tick};
 use super::samples::{Sample, SampleAssembler, SampleSourceReport, is_altitude_step};
@@ -43,6 +44,8 @@ use crate::proto::timesync::{ClockMethod, LinkClockConfig};
 /// The gateway's own MAVLink component (MAV_COMP_ID_UDP_BRIDGE).
 pub const GATEWAY_COMPID: u8 = 240;
 pub use super::pilot::{PILOT_COMPID, PILOT_RATE_HZ, PILOT_SYSID};
+/// An attitude target within this of another setpoint form goes beside it (s).
+const ATTITUDE_BESIDE_S: f64 = 1.0;
 /// Link id the gateway signs with.
 const SIGNING_LINK_ID: u8 = 0;
 
@@ -86,6 +89,9 @@ pub struct CoreOptions {
     pub compare: Vec<PredictorKind>,
     pub estimator: EstimatorConfig,
     pub compensate: bool,
+    /// Feed the predictors the setpoints sent to the vehicle (false: none, u = 0; a
+    /// comparison's baseline).
+    pub setpoints: bool,
     pub pilot: PilotPlan,
     pub signing_key: Option<SigningKey>,
     /// Unix time at gateway time 0 (signing timestamps).
@@ -122,6 +128,7 @@ impl CoreOptions {
             compare: Vec::new(),
             estimator: EstimatorConfig::default(),
             compensate: true,
+            setpoints: true,
             pilot: PilotPlan::None,
             signing_key: None,
             unix_time_at_zero_s: 0.0,
@@ -177,6 +184,16 @@ pub struct GatewayCore {
     manual_accel_max_m_s2: f64,
     compensate: bool,
     compensator: Compensator,
+    /// The vehicle's commands and missions as they reach it (docs/design.md, "MAVLink"), and
+    /// whether the predictors get them.
+    setpoints: SetpointTracker,
+    use_setpoints: bool,
+    /// The MSL altitude of relative_alt's zero (GLOBAL_POSITION_INT alt − relative_alt).
+    home_msl_m: Option<f64>,
+    /// The AUTO mission's altitude last given to the predictors.
+    mission_setpoint: Option<VerticalSetpoint>,
+    /// When a setpoint other than an attitude target was last given (vehicle clock).
+    last_direct_setpoint_s: Option<f64>,
     samples: SampleAssembler,
     /// Released sample-only frames (IMU, ATTITUDE) not yet fed to the predictor.
     deferred_samples: Vec<Vec<u8>>,
@@ -286,6 +303,11 @@ impl GatewayCore {
             manual_accel_max_m_s2,
             compensate: options.compensate,
             compensator,
+            setpoints: SetpointTracker::new(vehicle_sysid),
+            use_setpoints: options.setpoints,
+            home_msl_m: None,
+            mission_setpoint: None,
+            last_direct_setpoint_s: None,
             samples: SampleAssembler::default(),
             deferred_samples: Vec::new(),
             external_truth: None,
@@ -489,6 +511,7 @@ impl GatewayCore {
         if position && frame.compid() == 1 {
             self.vehicle_sysid = frame.sysid();
             self.gateway_encoder.sysid = frame.sysid();
+            self.setpoints.set_vehicle_sysid(frame.sysid());
         }
     }
 
@@ -633,14 +656,14 @@ impl GatewayCore {
             ..
         } = released;
         if let Ok(view) = FrameView::new(&frame)
-            && let Some(u) = proto::decode(&view)
-                .and_then(|m| command_of(&m, self.vehicle_sysid, self.manual_accel_max_m_s2))
+            && let Some(msg) = proto::decode(&view)
+            && let Some(setpoint) = self.setpoints.on_uplink(&msg)
+            && self.vehicle_flies(&msg)
         {
-            // The vehicle starts using the command when it arrives: now, or after the radio's
+            // The vehicle starts using the setpoint when it arrives: now, or after the radio's
             // uplink delay the TIMESYNC exchange measured.
             let t = self.vehicle_time_s(requested_release_s) + self.uplink_beyond_s();
-            self.apply_deferred_samples();
-            self.compensator.on_command(t, u);
+            self.give_setpoint(t, setpoint.vertical);
         }
         match &mut self.vehicle {
             Vehicle::Builtin(ap) => {
@@ -669,6 +692,7 @@ impl GatewayCore {
             return;
         };
         let requested_s = released.requested_release_s;
+        self.follow_vehicle_modes(&released);
         let bytes = self.process_downlink(now_s, released);
         self.down.frames_out += 1;
         self.send_to_clients(bytes, requested_s);
@@ -706,8 +730,86 @@ impl GatewayCore {
         self.sign_builtin(now_s, &view, tag).unwrap_or(frame)
     }
 
+    /// Whether the vehicle follows the setpoint `msg` carries: the built-in one flies only its
+    /// pilot commands (docs/design.md, "MAVLink"); an external vehicle is taken to fly them all.
+    fn vehicle_flies(&self, msg: &MavMessage) -> bool {
+        match self.vehicle {
+            Vehicle::Builtin(_) => matches!(
+                msg,
+                MavMessage::UCAV_ACCEL_COMMAND(_)
+                    | MavMessage::SET_POSITION_TARGET_LOCAL_NED(_)
+                    | MavMessage::MANUAL_CONTROL(_)
+            ),
+            Vehicle::External { .. } => true,
+        }
+    }
+
+    /// A setpoint in force at the vehicle from `t_s` (vehicle clock), to the predictors.
+    fn give_setpoint(&mut self, t_s: f64, vertical: VerticalSetpoint) {
+        // An attitude target sent beside a position, velocity or acceleration target (a bank
+        // for a turn) does not replace it: the vehicle flies the other one vertically.
+        if matches!(
+            vertical,
+            VerticalSetpoint::Pitch(_) | VerticalSetpoint::Thrust(_)
+        ) {
+            if self
+                .last_direct_setpoint_s
+                .is_some_and(|last| t_s - last < ATTITUDE_BESIDE_S)
+            {
+                return;
+            }
+        } else {
+            self.last_direct_setpoint_s = Some(t_s);
+        }
+        let refs = AltitudeReferences {
+            home_msl_m: self.home_msl_m,
+            local_origin_msl_m: self.samples.local_origin_m(),
+        };
+        let builtin_manual =
+            matches!(self.vehicle, Vehicle::Builtin(_)).then_some(self.manual_accel_max_m_s2);
+        if self.use_setpoints
+            && let Some(setpoint) = predictor_setpoint(vertical, &refs, builtin_manual)
+        {
+            self.apply_deferred_samples();
+            self.compensator.on_setpoint(t_s, setpoint);
+        }
+    }
+
+    /// The vehicle's type, mode and mission as the ground learns them; in AUTO, a new mission
+    /// item's altitude is a setpoint from when the vehicle sent the news.
+    fn follow_vehicle_modes(&mut self, released: &Released<Origin>) {
+        let Ok(view) = FrameView::new(&released.frame) else {
+            return;
+        };
+        let id = view.msgid();
+        if !(id == ucav::HEARTBEAT_DATA::ID
+            || id == ucav::MISSION_CURRENT_DATA::ID
+            || id == ucav::MISSION_ACK_DATA::ID
+            || id == ucav::MISSION_COUNT_DATA::ID
+            || id == ucav::MISSION_ITEM_INT_DATA::ID)
+        {
+            return;
+        }
+        let Some(msg) = proto::decode(&view) else {
+            return;
+        };
+        self.setpoints.on_downlink(view.sysid(), &msg);
+        let mission = self.setpoints.mission_setpoint().map(|s| s.vertical);
+        if mission != self.mission_setpoint {
+            self.mission_setpoint = mission;
+            if let Some(vertical) = mission {
+                let t = self.vehicle_time_s(released.entered_s);
+                self.give_setpoint(t, vertical);
+            }
+        }
+    }
+
     /// What a released downlink message tells the predictor.
     fn observe(&mut self, msg: &MavMessage) {
+        if let MavMessage::GLOBAL_POSITION_INT(d) = msg {
+            let home_m = (f64::from(d.alt) - f64::from(d.relative_alt)) * 1e-3;
+            self.home_msl_m = Some(home_m).filter(|h| h.is_finite());
+        }
         let Some(sample) = self.samples.sample(msg) else {
             return;
         };
@@ -844,7 +946,10 @@ impl GatewayCore {
         let at_s = self.held_at_horizon(vehicle_now);
         let age_s = vehicle_now - newest.time_s;
         let Sample { state: delayed, .. } = newest;
-        for (index, kind) in self.compensator.kinds().into_iter().enumerate() {
+        for index in 0.. {
+            let Some(kind) = self.compensator.slot_kind(index) else {
+                break;
+            };
             let Some(predicted) = self.compensator.predict_slot(index, at_s) else {
                 continue;
             };
