@@ -4,6 +4,7 @@
 //! instant, and keeps every `record_every`-th instant as a trace row. The drivers differ only in
 //! where the truth comes from (the built-in vehicle's tap, or the log's own telemetry) and in
 //! the extra trace columns they fill.
+#![warn(missing_docs)]
 
 use ucavlink_dialect::MessageData as _;
 use ucavlink_dialect::ucav::{self, MavMessage};
@@ -51,7 +52,9 @@ pub fn predicted_of(p: &ucav::UCAV_PREDICTION_DATA) -> VerticalState {
 pub struct Instant {
     /// The trace's time column, s.
     pub t_s: f64,
+    /// Commanded vertical acceleration, m/s².
     pub command_m_s2: f64,
+    /// Age of the delayed sample shown, s (the trace's delay column).
     pub sample_age_s: f64,
     /// The truth now; `None`: the instant is not scored.
     pub truth: Option<VerticalState>,
@@ -78,10 +81,12 @@ pub struct GroundScorer {
     shift: Option<VerticalState>,
     delayed_score: ErrorAccumulator,
     scores: Vec<ErrorAccumulator>,
+    /// The recorded signals of the kept instants.
     pub trace: Trace,
 }
 
 impl GroundScorer {
+    /// A scorer of `predictors` from `window_start_s` on, keeping every `record_every`-th instant.
     pub fn new(predictors: &[PredictorKind], window_start_s: f64, record_every: usize) -> Self {
         let mut index_of_id = [None; 256];
         for (i, k) in predictors.iter().enumerate() {
