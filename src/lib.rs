@@ -24,6 +24,8 @@
 //!   and scoring of captured logs, the hindcast guard, paced live replay.
 //! - [`sweep`] — Monte Carlo campaigns: airframe × link × seed in parallel, shards, merge.
 
+#![warn(missing_docs)]
+
 pub mod autopilot;
 pub mod estimate;
 pub mod gateway;

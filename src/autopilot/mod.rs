@@ -42,7 +42,6 @@
 //! the vehicle then stays frozen at its last valid state, sends one STATUSTEXT (EMERGENCY),
 //! keeps HEARTBEAT (MAV_STATE_FLIGHT_TERMINATION) and SYS_STATUS going, stops the other
 //! streams, and still answers commands and parameters.
-#![warn(missing_docs)]
 
 mod params;
 mod services;

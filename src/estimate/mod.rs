@@ -100,7 +100,9 @@ pub enum Setpoint {
     /// Pitch attitude, rad nose up; normalised thrust 0..1; a vertical stick −1..1 (+1 nose
     /// up or full climb): inputs whose gain and trim only the vehicle knows.
     Pitch(f64),
+    /// Normalised thrust, 0..1.
     Thrust(f64),
+    /// A vertical stick, −1..1 (+1 nose up or full climb).
     Stick(f64),
 }
 

@@ -1,7 +1,6 @@
 //! Who may talk to the vehicle: the allow-list of ground-station addresses for `udpin:`
 //! endpoints (`--allow CIDR`), a per-client token-bucket rate limit (`--client-rate`), a bound
 //! on the client table, and the sanity gate that keeps absurd telemetry out of the predictor.
-#![warn(missing_docs)]
 
 use std::collections::HashMap;
 use std::net::{IpAddr, SocketAddr};

@@ -1,6 +1,5 @@
 //! The ground-station client table: fixed `udpout:` peers, and the peers of each `udpin:`
 //! endpoint, learned from what they send, expired when idle, followed when they change port.
-#![warn(missing_docs)]
 
 use std::net::SocketAddr;
 

@@ -34,7 +34,9 @@ pub fn command_of(msg: &MavMessage, vehicle_sysid: u8, manual_max_m_s2: f64) -> 
 /// MSL altitude of relative_alt's zero) and the local NED origin.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct AltitudeReferences {
+    /// The vehicle's home altitude, MSL, m (GLOBAL_POSITION_INT alt − relative_alt), for setpoints relative to home.
     pub home_msl_m: Option<f64>,
+    /// The MSL altitude of LOCAL_POSITION_NED's origin, m, for local-frame setpoints.
     pub local_origin_msl_m: Option<f64>,
 }
 
@@ -190,6 +192,7 @@ impl Compensator {
         self.slots.iter_mut().for_each(Slot::reset);
     }
 
+    /// Feeds every predictor a sample (the first one builds them, from it).
     pub fn on_sample(&mut self, sample: Sample) -> Result<(), GatewayError> {
         if self.newest.is_some_and(|n| sample.time_s <= n.time_s) {
             return Ok(());

@@ -53,7 +53,12 @@ const SIGNING_LINK_ID: u8 = 0;
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Peer {
     /// A ground station at `addr`, talking to GCS endpoint (socket) number `endpoint`.
-    Gcs { endpoint: usize, addr: SocketAddr },
+    Gcs {
+        /// The GCS endpoint (socket) number.
+        endpoint: usize,
+        /// The ground station's address.
+        addr: SocketAddr,
+    },
     /// The external vehicle.
     Vehicle(SocketAddr),
 }
@@ -61,7 +66,9 @@ pub enum Peer {
 /// A datagram the shell must send now.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Transmit {
+    /// Where it goes.
     pub dest: Peer,
+    /// The datagram.
     pub bytes: Vec<u8>,
     /// When the core wanted it on the wire (gateway clock); the shell measures its lateness.
     pub requested_s: f64,
@@ -74,31 +81,46 @@ pub enum VehicleSetup {
     /// The built-in simulated UCAV, advanced in the core's time.
     Builtin(Box<SimAutopilot>),
     /// An external vehicle: a fixed address (`udpout:`) or learned from its datagrams (`udpin:`).
-    External { fixed: Option<SocketAddr> },
+    External {
+        /// The vehicle's address (`udpout:`), or `None` to learn it (`udpin:`).
+        fixed: Option<SocketAddr>,
+    },
 }
 
 /// Everything the core needs, loaded.
 pub struct CoreOptions {
+    /// The ground-station endpoints (sockets), in order.
     pub gcs: Vec<UdpEndpoint>,
+    /// The vehicle: built in or external.
     pub vehicle: VehicleSetup,
+    /// The emulated link.
     pub link: LinkProfile,
+    /// Added to the link profile's seeds.
     pub seed: u64,
     /// The predictor shown (it rewrites the telemetry).
     pub predictor: PredictorKind,
     /// Predictors run alongside for comparison, each in its own UCAV_PREDICTION.
     pub compare: Vec<PredictorKind>,
+    /// The predictors' parameters.
     pub estimator: EstimatorConfig,
+    /// Rewrite the telemetry with the prediction (false: forward it untouched).
     pub compensate: bool,
     /// Feed the predictors the setpoints sent to the vehicle (false: none, u = 0; a
     /// comparison's baseline).
     pub setpoints: bool,
+    /// The virtual pilot, if any.
     pub pilot: PilotPlan,
+    /// MAVLink 2 signing key: rejects unsigned uplink frames and signs what the gateway sends.
     pub signing_key: Option<SigningKey>,
     /// Unix time at gateway time 0 (signing timestamps).
     pub unix_time_at_zero_s: f64,
+    /// A ground station silent this long is forgotten, s.
     pub client_timeout_s: f64,
+    /// UCAV_PREDICTION messages per second (0: none).
     pub prediction_rate_hz: f64,
+    /// UCAV_LINK_STATUS messages per second (0: none).
     pub link_status_rate_hz: f64,
+    /// Seconds between statistics log lines (0: none).
     pub stats_log_interval_s: f64,
     /// `--allow`: address blocks a `udpin:` ground station must be in (empty: any).
     pub allow: Vec<Cidr>,
@@ -170,6 +192,7 @@ enum Vehicle {
     },
 }
 
+/// The sans-IO engine (docs/design.md, "The engine"): fed time and datagrams, polled for transmits and its next deadline.
 pub struct GatewayCore {
     now_s: f64,
     unix_time_at_zero_s: f64,
@@ -231,6 +254,7 @@ struct VehicleTap {
 }
 
 impl GatewayCore {
+    /// An engine for `options`; fails on an invalid option.
     pub fn new(options: CoreOptions) -> Result<Self, GatewayError> {
         let mut clients = ClientTable::new(options.client_timeout_s);
         for (index, endpoint) in options.gcs.iter().enumerate() {

@@ -1,7 +1,6 @@
 //! Endpoint specifications in mavlink-router / MAVProxy style (`udpout:HOST:PORT`,
 //! `udpin:ADDR:PORT`) and the vehicle side (`sim:NAME`, an external vehicle endpoint, or
 //! `tlog:FILE`, a captured log played as the vehicle).
-#![warn(missing_docs)]
 
 use std::fmt;
 use std::net::{SocketAddr, ToSocketAddrs};

@@ -2,7 +2,6 @@
 //! same ground-station endpoints. Each vehicle keeps its own link state, predictor and pilot;
 //! the formation routes what ground stations send as mavlink-router does (by target_system,
 //! broadcasts to all) and merges what the cores release. Sans-IO like the core it wraps.
-#![warn(missing_docs)]
 
 use std::collections::HashMap;
 

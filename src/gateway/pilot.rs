@@ -4,7 +4,6 @@
 //! Two plans: `Live` (`gateway --pilot paper`) adds a weak altitude hold on the telemetry the
 //! pilot sees, so it can fly for hours; `Scenario` (what `ucavlink sim` drives) flies the
 //! scenario open loop, as the paper does.
-#![warn(missing_docs)]
 
 use ucavlink_dialect::ucav::{self, MavMessage};
 

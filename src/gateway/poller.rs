@@ -1,7 +1,6 @@
 //! The event loop's waiting: one `epoll` over the sockets, a `timerfd` armed at the next
 //! deadline (an hrtimer: it fires on time without the slack `epoll_wait`'s own timeout has),
 //! and an `eventfd` that SIGINT/SIGTERM write, so a signal wakes the loop like any event.
-#![warn(missing_docs)]
 
 use std::os::fd::{AsRawFd, FromRawFd, OwnedFd, RawFd};
 use std::sync::atomic::{AtomicI32, Ordering};

@@ -30,7 +30,7 @@ const ALTITUDE_STEP_M: f64 = 5.0;
 const ALTITUDE_STEP_ACCEL_M_S2: f64 = 30.0;
 
 /// Is `to_m`, `dt_s` after `from_m` at `climb_m_s`, further away than the climb and a 3 g
-/// manoeuvre explain ([`ALTITUDE_STEP_M`])?
+/// manoeuvre explain (`ALTITUDE_STEP_M`)?
 pub fn is_altitude_step(from_m: f64, climb_m_s: f64, dt_s: f64, to_m: f64) -> bool {
     let dt = dt_s.abs();
     let unexplained_m = (to_m - from_m - climb_m_s * dt_s).abs();
@@ -40,12 +40,14 @@ pub fn is_altitude_step(from_m: f64, climb_m_s: f64, dt_s: f64, to_m: f64) -> bo
 /// A vertical-state measurement the vehicle made at `time_s` (vehicle clock).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Sample {
+    /// The vehicle's time of the measurement, s.
     pub time_s: f64,
+    /// H, V_y, a_y.
     pub state: VerticalState,
     /// a_y was derived from the climb signal (no IMU heard), not measured.
     pub accel_estimated: bool,
     /// The altitude stepped to a new reference since the previous sample (see
-    /// [`ALTITUDE_STEP_M`]): what was learned about the old one no longer applies.
+    /// `ALTITUDE_STEP_M`): what was learned about the old one no longer applies.
     pub altitude_step: bool,
 }
 
@@ -53,8 +55,11 @@ pub struct Sample {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize)]
 #[serde(rename_all = "SCREAMING_SNAKE_CASE")]
 pub enum AltitudeSource {
+    /// LOCAL_POSITION_NED z and vz, with the learned MSL origin.
     LocalPositionNed,
+    /// GLOBAL_POSITION_INT alt and vz (mm, cm/s).
     GlobalPositionInt,
+    /// VFR_HUD alt and climb.
     VfrHud,
 }
 
@@ -435,6 +440,7 @@ impl SampleAssembler {
         }
     }
 
+    /// What the assembler did so far.
     pub fn report(&self) -> SampleSourceReport {
         SampleSourceReport {
             origin_resets: self.origin.resets,

@@ -49,14 +49,19 @@ const STATS_LOG_INTERVAL_NS: u64 = 10_000_000_000;
 /// What the shell needs beyond the core.
 #[derive(Debug, Clone)]
 pub struct ShellOptions {
+    /// The ground-station endpoints.
     pub gcs: Vec<UdpEndpoint>,
     /// The external vehicle's endpoint; `None` for the built-in vehicle or a log.
     pub vehicle: Option<UdpEndpoint>,
     /// `--vehicle tlog:FILE`: the log to play as the vehicle, and `--speed`.
     pub vehicle_log: Option<(PathBuf, f64)>,
+    /// Where to write the statistics JSON at exit.
     pub stats_file: Option<PathBuf>,
+    /// A file written once the sockets are bound (for scripts that wait on it).
     pub ready_file: Option<PathBuf>,
+    /// Stop after this long, s (None: until a signal).
     pub duration_s: Option<f64>,
+    /// Each socket's receive buffer, bytes.
     pub rcvbuf_bytes: usize,
     /// `--tlog DIR`: record what the ground stations saw and sent, and what the vehicle sent.
     pub tlog_dir: Option<PathBuf>,

@@ -1,6 +1,5 @@
 //! Gateway statistics: what the core counts per direction beyond the link's own statistics,
 //! and the report written as JSON on exit (`--stats FILE`).
-#![warn(missing_docs)]
 
 use serde::Serialize;
 

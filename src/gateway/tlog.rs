@@ -2,7 +2,6 @@
 //! big-endian u64 of µs since the Unix epoch followed by the raw frame
 //! (docs/design.md, "Files and commands"): the ground side (`ucavlink-<unix>-ground.tlog`) and the
 //! vehicle side (`ucavlink-<unix>-vehicle.tlog`).
-#![warn(missing_docs)]
 
 use std::fs::File;
 use std::io::{BufWriter, Write};

@@ -3,7 +3,6 @@
 //! datagrams at the log's own pace × `--speed`; what the ground stations send the vehicle has
 //! nowhere to go and is dropped and counted. Sans-IO: the shell asks when the next frame is due
 //! and takes what is due (docs/design.md, "Files and commands").
-#![warn(missing_docs)]
 
 use std::net::SocketAddr;
 use std::path::Path;

@@ -1,7 +1,6 @@
 //! The truth tap: what the ground stations are shown, scored against the vehicle's true state.
 //! The truth comes from the vehicle side — the built-in vehicle's simulator, or the UCAV_STATE
 //! an instrumented external vehicle sends — and is never an input of the predictor.
-#![warn(missing_docs)]
 
 use ucavlink_dialect::ucav::MavMessage;
 

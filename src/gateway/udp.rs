@@ -1,7 +1,6 @@
 //! Batched UDP for the gateway's event loop: `recvmmsg` into reused buffers (with the kernel's
 //! count of datagrams it dropped for a full receive buffer, `SO_RXQ_OVFL`) and `sendmmsg` of
 //! queued datagrams. Plain non-blocking syscalls; the loop decides when to call them.
-#![warn(missing_docs)]
 
 use std::net::{Ipv4Addr, Ipv6Addr, SocketAddr, SocketAddrV4, SocketAddrV6, UdpSocket};
 use std::os::fd::AsRawFd;

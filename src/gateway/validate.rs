@@ -1,6 +1,5 @@
 //! Range checks of the gateway's numeric options (CLI and `[gateway]`), so a NaN, a negative or
 //! an absurd value is an error naming the option instead of a panic deep in the timer code.
-#![warn(missing_docs)]
 
 use super::{GatewayConfig, GatewayError};
 

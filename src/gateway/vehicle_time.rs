@@ -6,7 +6,6 @@
 //! clock by more than [`MAX_CLOCK_LEAD_S`] is a leap, refused until [`LEAP_CONFIRM_STAMPS`]
 //! consecutive stamps agree on the new base. The clock estimate, the sample gate and the
 //! compensator all ask it, each with its own instance at its own point of the path.
-#![warn(missing_docs)]
 
 use serde::Serialize;
 use ucavlink_dialect::MessageData as _;

@@ -1,5 +1,4 @@
 //! Building the built-in vehicles: one, or the members of a formation.
-#![warn(missing_docs)]
 
 use crate::autopilot::{AutopilotConfig, SimAutopilot};
 use crate::sim::Airframe;

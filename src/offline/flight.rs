@@ -24,9 +24,13 @@ const GROUND: SocketAddr = SocketAddr::new(std::net::IpAddr::V4(Ipv4Addr::LOCALH
 /// Everything that defines one flight.
 #[derive(Debug, Clone)]
 pub struct FlightSpec {
+    /// The airframe flown.
     pub airframe: Airframe,
+    /// The pilot's command u(t) and the flight's length.
     pub scenario: Scenario,
+    /// The emulated link.
     pub link: LinkProfile,
+    /// The predictors' parameters.
     pub estimator: EstimatorConfig,
     /// Causal predictors; the first is the one shown (it rewrites the telemetry).
     pub predictors: Vec<PredictorKind>,

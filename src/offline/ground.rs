@@ -4,7 +4,6 @@
 //! instant, and keeps every `record_every`-th instant as a trace row. The drivers differ only in
 //! where the truth comes from (the built-in vehicle's tap, or the log's own telemetry) and in
 //! the extra trace columns they fill.
-#![warn(missing_docs)]
 
 use ucavlink_dialect::MessageData as _;
 use ucavlink_dialect::ucav::{self, MavMessage};

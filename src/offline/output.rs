@@ -1,6 +1,5 @@
 //! The files an offline run leaves in its output directory (docs/design.md "Files and commands"): `trace.csv`,
 //! `summary.json`, and PNG plots laid out like the paper's Figures 3–7.
-#![warn(missing_docs)]
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{BufWriter, Write};

@@ -1,7 +1,6 @@
 //! PNG line charts for the offline tools (sim, replay, sweep): stacked panels sharing a time
 //! axis, one legend per panel. Text uses the DejaVu Sans font compiled into the binary, so plots
 //! render the same on a machine without fonts installed.
-#![warn(missing_docs)]
 use std::path::Path;
 use std::sync::Once;
 

@@ -1,6 +1,5 @@
 //! What one offline flight produced: the recorded signals, the error statistics per
 //! predictor, and the errors an offline driver reports.
-#![warn(missing_docs)]
 
 use crate::estimate::{PredictorDiagnostics, PredictorKind, VerticalState};
 use crate::offline::score::StateErrors;

@@ -11,10 +11,15 @@ use crate::sim::{Airframe, Scenario, Vehicle, VehicleState};
 
 /// Everything that defines one offline flight.
 pub struct ExperimentSpec {
+    /// The airframe flown.
     pub airframe: Airframe,
+    /// The command u(t) and the flight's length.
     pub scenario: Scenario,
+    /// The delayed-measurement link.
     pub link: LinkProfile,
+    /// The predictors' parameters.
     pub estimator: EstimatorConfig,
+    /// The predictors run (non-causal ones included: this is the ideal bench).
     pub predictors: Vec<PredictorKind>,
     /// Added to every seed of the link profile (0 = the profile's own seeds).
     pub seed: u64,

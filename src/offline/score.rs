@@ -1,6 +1,5 @@
 //! Error statistics of an estimate against the truth: RMS and maximum absolute error per state
 //! over a scoring window (docs/design.md "Files and commands": `errors.<predictor>.{H,Vy,ay}.{rms,max}`).
-#![warn(missing_docs)]
 use serde::Serialize;
 
 use crate::estimate::VerticalState;

@@ -3,7 +3,6 @@
 //! the vehicle-time rules for `time_usec` stamps (boot or Unix epoch). Without an IMU stream,
 //! [`ClimbDifferentiator`] estimates a_y from climb samples, flagged as estimated
 //! (docs/design.md, "MAVLink").
-#![warn(missing_docs)]
 
 use std::collections::VecDeque;
 

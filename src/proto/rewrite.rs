@@ -1,7 +1,6 @@
 //! Rewriting the altitude and climb fields of the telemetry a ground station shows
 //! (GLOBAL_POSITION_INT, VFR_HUD, LOCAL_POSITION_NED, ALTITUDE) with the predicted present
 //! state: fields patched in the payload, every other byte kept, a new CRC, re-signed on request.
-#![warn(missing_docs)]
 
 use ucavlink_dialect::MessageData;
 

@@ -26,8 +26,11 @@ pub enum VerticalSetpoint {
     Accel(f64),
     /// Climb rate, m/s up.
     Climb(f64),
+    /// Altitude, m, in the frame the command names.
     Altitude {
+        /// The altitude, m.
         m: f64,
+        /// What it is measured from.
         frame: AltitudeFrame,
     },
     /// Pitch attitude, rad, nose up.
@@ -42,7 +45,9 @@ pub enum VerticalSetpoint {
 /// A setpoint and the system it is addressed to (0: broadcast).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Setpoint {
+    /// The system the command is addressed to (0: broadcast).
     pub target_system: u8,
+    /// Its vertical channel.
     pub vertical: VerticalSetpoint,
 }
 
@@ -50,11 +55,14 @@ pub struct Setpoint {
 /// (multirotors, helicopters).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum VehicleClass {
+    /// A fixed-wing aircraft: MANUAL_CONTROL x is pitch.
     Aircraft,
+    /// A multirotor or helicopter: MANUAL_CONTROL z is thrust.
     Multirotor,
 }
 
 impl VehicleClass {
+    /// The class of a HEARTBEAT type.
     pub fn of(mav_type: MavType) -> Self {
         use MavType::*;
         match mav_type {
@@ -75,7 +83,9 @@ impl VehicleClass {
 /// The vehicle commands are read for.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Vehicle {
+    /// The vehicle's system id.
     pub sysid: u8,
+    /// What kind of vehicle it is (from its HEARTBEAT).
     pub class: VehicleClass,
 }
 
@@ -371,6 +381,7 @@ impl SetpointTracker {
         }
     }
 
+    /// The vehicle as last heard.
     pub fn vehicle(&self) -> Vehicle {
         self.vehicle
     }
@@ -380,6 +391,7 @@ impl SetpointTracker {
         self.vehicle.sysid = sysid;
     }
 
+    /// Whether the vehicle flies a mission (AUTO).
     pub fn in_auto(&self) -> bool {
         self.auto
     }

@@ -1,7 +1,6 @@
 //! MAVLink 2 message signing: the shared key, a signer for what the gateway emits or rewrites,
 //! and a verifier for uplink frames (per-stream timestamps, replay window, counted rejections).
 //! Time comes in as an argument (Unix seconds); nothing here reads a clock.
-#![warn(missing_docs)]
 
 use std::collections::HashMap;
 use std::path::Path;

@@ -2,7 +2,6 @@
 //! TIMESYNC requests, reads the replies, SYSTEM_TIME and every vehicle timestamp on the
 //! downlink, and estimates the clock offset and one-way delays with an error bound
 //! (docs/design.md, "Vehicle time").
-#![warn(missing_docs)]
 
 use std::collections::VecDeque;
 

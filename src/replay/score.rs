@@ -31,31 +31,46 @@ pub const GCS_SYSID: u8 = 255;
 const MAV_TYPE_GCS: u8 = ucav::MavType::MAV_TYPE_GCS as u8;
 
 #[derive(Debug, thiserror::Error)]
+/// What can go wrong replaying a log.
 pub enum ReplayError {
     #[error(transparent)]
+    /// The log could not be read.
     Tlog(#[from] TlogError),
     #[error("{path}: {source} (read {records} records, {bytes} bytes)")]
+    /// No usable altitude or climb source in the log.
     Sources {
+        /// The log.
         path: String,
+        /// Records read.
         records: u64,
+        /// Bytes read.
         bytes: u64,
+        /// Why no source was usable.
         source: SourceError,
     },
     #[error(transparent)]
+    /// The link profile is invalid.
     Link(#[from] crate::link::LinkError),
     #[error(transparent)]
+    /// A predictor could not be built.
     Estimate(#[from] crate::estimate::EstimateError),
     #[error("{0}")]
+    /// An invalid option or an unscorable log.
     Invalid(String),
 }
 
 /// One record of the log, with its time from the log's first record.
 #[derive(Debug, Clone)]
 pub struct LogRecord {
+    /// The tlog timestamp, µs since the Unix epoch.
     pub timestamp_us: u64,
+    /// Seconds since the log's first record.
     pub t_s: f64,
+    /// The MAVLink frame.
     pub frame: Vec<u8>,
+    /// The sender's system id.
     pub sysid: u8,
+    /// The message id.
     pub msgid: u32,
 }
 
@@ -185,11 +200,15 @@ impl MeasurementClock {
 /// A whole log in memory, with what the replay needs already pulled out of it.
 #[derive(Debug)]
 pub struct LoadedLog {
+    /// The path as given.
     pub path: String,
     /// The file name (the summary's `scenario`).
     pub name: String,
+    /// The log's records, in file order.
     pub records: Vec<LogRecord>,
+    /// What reading the file found (records, bad bytes, bad CRCs).
     pub stats: TlogStats,
+    /// The first record's timestamp, µs since the Unix epoch.
     pub first_timestamp_us: u64,
     /// The system whose telemetry is the truth (most altitude/climb frames).
     pub vehicle_sysid: u8,
@@ -212,6 +231,7 @@ pub struct LoadedLog {
 }
 
 impl LoadedLog {
+    /// From the first record to the last, s.
     pub fn duration_s(&self) -> f64 {
         self.records.last().map_or(0.0, |r| r.t_s)
     }
@@ -373,8 +393,11 @@ pub fn load_log(path: &Path) -> Result<LoadedLog, ReplayError> {
 /// How to replay.
 #[derive(Debug, Clone)]
 pub struct ReplaySpec {
+    /// The emulated link the log is sent through.
     pub link: LinkProfile,
+    /// The predictors' parameters.
     pub estimator: EstimatorConfig,
+    /// The predictors scored (all causal).
     pub predictors: Vec<PredictorKind>,
     /// Added to every seed of the link profile.
     pub seed: u64,
@@ -389,6 +412,7 @@ pub struct ReplaySpec {
 }
 
 impl ReplaySpec {
+    /// A replay through `link` scoring `predictors`, with the defaults for the rest.
     pub fn new(link: LinkProfile, predictors: Vec<PredictorKind>) -> Self {
         Self {
             link,
@@ -408,18 +432,25 @@ impl ReplaySpec {
 pub struct ReplayResult {
     /// Errors, trace and names in the `sim` layout (written by `offline::output`).
     pub experiment: ExperimentResult,
+    /// Which fields were believed, and what disagreed.
     pub sources: SourceReport,
     /// `"none in the log: u = 0"` or the messages the commands came from.
     pub commands: String,
+    /// Pilot commands in the log.
     pub command_count: usize,
+    /// The engine's downlink statistics.
     pub downlink: DirectionReport,
+    /// Records written to compensated.tlog.
     pub compensated_records: u64,
     /// The predictor the compensated tlog was rewritten with.
     pub compensated_with: PredictorKind,
     /// Query instants scored (truth known and the window started).
     pub scored_queries: usize,
+    /// What reading the log found.
     pub tlog_stats: TlogStats,
+    /// Records in the log.
     pub records: usize,
+    /// The vehicle's system id.
     pub vehicle_sysid: u8,
     /// With the guard: the default predictor's share of queries per state (H, V_y, a_y) that
     /// showed the raw delayed value.
@@ -743,15 +774,25 @@ impl ReplayGround {
 /// summary.json: the `sim` schema plus the replay's own report.
 #[derive(Debug, Serialize)]
 pub struct ReplayReport<'a> {
+    /// Which fields were believed, and what disagreed.
     pub sources: &'a SourceReport,
+    /// The pilot commands, in words.
     pub commands: &'a str,
+    /// Pilot commands in the log.
     pub command_count: usize,
+    /// The vehicle's system id.
     pub vehicle_sysid: u8,
+    /// Records in the log.
     pub records: usize,
+    /// What reading the log found.
     pub tlog: TlogStats,
+    /// The engine's downlink statistics.
     pub downlink: &'a DirectionReport,
+    /// Prediction instants scored.
     pub scored_queries: usize,
+    /// Records written to compensated.tlog.
     pub compensated_tlog_records: u64,
+    /// The predictor the compensated tlog was rewritten with.
     pub compensated_with: &'static str,
     /// Relative RMS improvement of the default predictor over `none`, percent per state.
     pub default_improvement_pct: std::collections::BTreeMap<&'static str, f64>,
@@ -777,6 +818,7 @@ impl ReplayResult {
             .collect()
     }
 
+    /// The summary.json `replay` block.
     pub fn report(&self) -> ReplayReport<'_> {
         ReplayReport {
             sources: &self.sources,

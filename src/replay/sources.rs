@@ -3,7 +3,6 @@
 //! ALTITUDE, UCAV_STATE), its rate, and a cross-check of each climb field against the numerical
 //! derivative of each altitude field (correlation and regression), so no contradicting field is
 //! used silently.
-#![warn(missing_docs)]
 
 use serde::Serialize;
 

@@ -3,7 +3,6 @@
 //! real logs hold (noise between records, bad CRCs, unknown ids, a cut-off last record, jumping
 //! clocks) and counts what it skipped; the writer is buffered and reports its errors; `summarize`
 //! is `tlog info`.
-#![warn(missing_docs)]
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;

@@ -2,7 +2,6 @@
 //! all requested predictors on one flight, in parallel on a bounded rayon pool, sliced into shards
 //! for batch engines (Slurm arrays, Kubernetes Indexed Jobs) and merged back into one result.
 //! Deterministic: rows come out in combination order whatever the thread scheduling.
-#![warn(missing_docs)]
 pub mod aggregate;
 pub mod files;
 pub mod plot;
