@@ -19,23 +19,12 @@ use std::path::PathBuf;
 
 use ucavlink::estimate::{self, EstimatorConfig, Predictor, PredictorKind, VerticalState};
 use ucavlink::link::{DelayedStream, LinkProfile};
-use ucavlink::sim::{Airframe, Scenario, Vehicle};
+use ucavlink::sim::{Airframe, Scenario, SensorModel, Vehicle, vertical_accel_from_imu_m_s2};
 
 /// Telemetry and command rate of the ground station's view, s.
 const SAMPLE_INTERVAL_S: f64 = 0.02;
 /// Errors are scored from here on (the observers' transient, as `ucavlink sim` scores).
 const WINDOW_START_S: f64 = 3.0;
-
-/// The sensor errors of the brief (a stand-in for the real sensor model, same σ).
-const BARO_WHITE_M: f64 = 0.3;
-const BARO_DRIFT_M_PER_SQRT_S: f64 = 0.02;
-const CLIMB_WHITE_M_S: f64 = 0.1;
-const IMU_WHITE_M_S2: f64 = 0.3;
-const IMU_VIBRATION_RMS_M_S2: f64 = 0.2;
-const IMU_BIAS_MAX_M_S2: f64 = 0.05;
-/// The vibration tone lies in this band (below the 25 Hz Nyquist rate of 50 Hz telemetry: a
-/// higher one aliases into it anyway when the autopilot decimates without filtering).
-const VIBRATION_BAND_HZ: (f64, f64) = (5.0, 20.0);
 
 /// The predictors of issue 12 (every causal one), in table order.
 fn causal_kinds() -> Vec<PredictorKind> {
@@ -46,69 +35,28 @@ fn causal_kinds() -> Vec<PredictorKind> {
 }
 const STATES: [&str; 3] = ["H", "Vy", "ay"];
 
-/// SplitMix64 with Box–Muller normals: seeded, self-contained, the same on every machine.
-struct Rng(u64);
-
-impl Rng {
-    fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in (0, 1).
-    fn uniform(&mut self) -> f64 {
-        ((self.next_u64() >> 11) as f64 + 0.5) / (1u64 << 53) as f64
-    }
-
-    fn normal(&mut self) -> f64 {
-        let (u1, u2) = (self.uniform(), self.uniform());
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-    }
-}
-
-/// Barometer (white + random-walk drift), climb (white) and IMU (white + a vibration tone +
-/// a constant bias), quantised as GLOBAL_POSITION_INT / VFR_HUD carry them.
-struct Sensors {
-    rng: Rng,
-    drift_m: f64,
-    bias_m_s2: f64,
-    vibration_hz: f64,
-    vibration_phase_rad: f64,
-}
+/// The built-in vehicle's own sensor model (`sim::sensors`, the airframe's `[sensors]`), read as
+/// a ground station decodes it: GLOBAL_POSITION_INT's mm and cm/s, and a_y from HIGHRES_IMU's
+/// f32 specific force rotated with ATTITUDE's pitch.
+struct Sensors(SensorModel);
 
 impl Sensors {
-    fn new(seed: u64) -> Self {
-        let mut rng = Rng(seed ^ 0x5EED_0F5E_4501_2500);
-        let bias_m_s2 = IMU_BIAS_MAX_M_S2 * (2.0 * rng.uniform() - 1.0);
-        let vibration_hz =
-            VIBRATION_BAND_HZ.0 + (VIBRATION_BAND_HZ.1 - VIBRATION_BAND_HZ.0) * rng.uniform();
-        let vibration_phase_rad = std::f64::consts::TAU * rng.uniform();
-        Self {
-            rng,
-            drift_m: 0.0,
-            bias_m_s2,
-            vibration_hz,
-            vibration_phase_rad,
-        }
+    fn new(airframe: &Airframe, seed: u64) -> Self {
+        Self(SensorModel::new(airframe.sensors(), seed))
     }
 
-    /// The telemetry sample of `truth` at `t_s` (called every `SAMPLE_INTERVAL_S`).
-    fn measure(&mut self, t_s: f64, truth: &VerticalState) -> VerticalState {
-        self.drift_m += BARO_DRIFT_M_PER_SQRT_S * SAMPLE_INTERVAL_S.sqrt() * self.rng.normal();
-        let altitude_m = truth.altitude_m + self.drift_m + BARO_WHITE_M * self.rng.normal();
-        let climb_m_s = truth.climb_m_s + CLIMB_WHITE_M_S * self.rng.normal();
-        let vibration = IMU_VIBRATION_RMS_M_S2
-            * std::f64::consts::SQRT_2
-            * (std::f64::consts::TAU * self.vibration_hz * t_s + self.vibration_phase_rad).sin();
-        let accel_m_s2 =
-            truth.accel_m_s2 + IMU_WHITE_M_S2 * self.rng.normal() + vibration + self.bias_m_s2;
+    /// The telemetry sample of `vehicle` at `t_s`.
+    fn measure(&mut self, t_s: f64, vehicle: &Vehicle) -> VerticalState {
+        let sensed = self.0.sense(t_s, &vehicle.state());
+        let [forward_m_s2, _, down_m_s2] = sensed.specific_force_m_s2.map(|f| f as f32 as f64);
         VerticalState {
-            altitude_m: (altitude_m * 1e3).round() / 1e3,
-            climb_m_s: (climb_m_s * 1e2).round() / 1e2,
-            accel_m_s2: accel_m_s2 as f32 as f64,
+            altitude_m: (sensed.altitude_m * 1e3).round() / 1e3,
+            climb_m_s: (sensed.climb_m_s * 1e2).round() / 1e2,
+            accel_m_s2: vertical_accel_from_imu_m_s2(
+                forward_m_s2,
+                down_m_s2,
+                sensed.pitch_rad as f32 as f64,
+            ),
         }
     }
 }
@@ -170,10 +118,9 @@ fn fly(
     let mut vehicle = Vehicle::trimmed(airframe, start_altitude_m).expect("trim");
     let mut stream: DelayedStream<3> =
         DelayedStream::new(link.round_trip_delay(seed).expect("built-in link"));
-    let mut sensors = Sensors::new(seed);
-    let truth0 = vertical(&vehicle);
+    let mut sensors = Sensors::new(airframe, seed);
     // The ground knows only what it receives: the first telemetry sample is its initial guess.
-    let initial = Sensors::new(seed).measure(0.0, &truth0);
+    let initial = Sensors::new(airframe, seed).measure(0.0, &vehicle);
     let max_delay_s = link.max_round_trip_s();
     let mut predictors: Vec<Box<dyn Predictor>> = causal_kinds()
         .iter()
@@ -194,7 +141,7 @@ fn fly(
         let tick = k % per_sample == 0;
         if tick {
             command_m_s2 = scenario.command_m_s2(t_s);
-            newest_sent = sensors.measure(t_s, &truth);
+            newest_sent = sensors.measure(t_s, &vehicle);
             in_flight.push_back((t_s, newest_sent));
             samples += 1;
             events.push(Event::Command(t_s, command_m_s2));
