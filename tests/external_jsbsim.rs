@@ -8,13 +8,12 @@
 
 mod interop_support;
 
-use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Mutex;
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-use interop_support::{Gateway, num, run_script, scratch_dir};
+use interop_support::{Gateway, num, python_or_skip, run_script, scratch_dir};
 use serde_json::Value;
 
 const FLIGHT_S: u32 = 16;
@@ -22,17 +21,6 @@ const FLIGHT_S: u32 = 16;
 const BRIDGE_EXTRA_S: u32 = 4;
 /// Flights take the whole machine's attention: one pair at a time across this file's tests.
 static ONE_FLIGHT_AT_A_TIME: Mutex<()> = Mutex::new(());
-
-fn python_or_skip() -> Option<PathBuf> {
-    match std::env::var_os("UCAVLINK_PYTHON") {
-        Some(p) if !p.is_empty() => Some(PathBuf::from(p)),
-        _ => {
-            // Straight to stderr: libtest captures eprintln! of passing tests.
-            let _ = writeln!(std::io::stderr(), "UCAVLINK-SKIP: UCAVLINK_PYTHON not set");
-            None
-        }
-    }
-}
 
 /// One JSBSim flight: aircraft, telemetry style, fly.py profile, bank angle and the bridge's
 /// `--sensors` (`exact` or `noisy`).
@@ -184,7 +172,10 @@ struct MinRatio {
 /// compensation shows the altitude and climb closer to the truth by at least `min_ratio`.
 /// `commands` are the messages the bridge must have received, each at least so many times.
 fn check(flight: Flight, min_ratio: MinRatio, commands: &[(&str, f64)]) {
-    let Some(python) = python_or_skip() else {
+    let Some(python) = python_or_skip(&format!(
+        "{} {} {} {}°",
+        flight.aircraft, flight.style, flight.profile, flight.bank_deg
+    )) else {
         return;
     };
     let _one = ONE_FLIGHT_AT_A_TIME
@@ -370,7 +361,7 @@ fn b737_ardupilot_style_position_targets_level() {
 /// follows an acceleration target, holds a coordinated 30° turn and ignores non-finite targets.
 #[test]
 fn bridge_sensors_and_autopilot_do_what_they_claim() {
-    let Some(python) = python_or_skip() else {
+    let Some(python) = python_or_skip("bridge_sensors_and_autopilot_do_what_they_claim") else {
         return;
     };
     let r = run_script(
@@ -439,7 +430,8 @@ fn bridge_sensors_and_autopilot_do_what_they_claim() {
 /// airliner: the bridge receives the commands and its vertical acceleration follows them.
 #[test]
 fn gateway_paper_pilot_flies_the_737_by_ucav_accel_command() {
-    let Some(python) = python_or_skip() else {
+    let Some(python) = python_or_skip("gateway_paper_pilot_flies_the_737_by_ucav_accel_command")
+    else {
         return;
     };
     let _one = ONE_FLIGHT_AT_A_TIME

@@ -5,6 +5,9 @@
 use std::path::PathBuf;
 use std::process::Command;
 
+mod interop_support;
+use interop_support::python_or_skip;
+
 use serde_json::Value;
 use ucavlink::estimate::PredictorKind;
 use ucavlink::replay::tlog::{TlogReader, summarize};
@@ -144,7 +147,7 @@ fn real_log_replays_through_the_engine_and_pymavlink_reads_the_compensated_log()
     // What a pymavlink ground station reads in it: every record parsed, no BAD_DATA, and the
     // relative_alt it displays closer to the truth than the vehicle's own delayed value
     // (measured: 0.22 vs 0.32 m as delivered, 0.26 vs 0.40 m held between deliveries).
-    if let Some(python) = python_or_skip() {
+    if let Some(python) = python_or_skip("replay_real: pymavlink reads the compensated log") {
         let module = out.join("pymavlink-ucav");
         std::fs::create_dir_all(&module).unwrap();
         let xml =
@@ -180,20 +183,4 @@ fn real_log_replays_through_the_engine_and_pymavlink_reads_the_compensated_log()
         eprintln!("pymavlink reads the compensated log: {seen}");
     }
     let _ = std::fs::remove_dir_all(out);
-}
-
-/// The venv's python (tools/check sets `UCAVLINK_PYTHON`); without it the pymavlink half is
-/// skipped, loudly (tools/check fails on the marker).
-fn python_or_skip() -> Option<PathBuf> {
-    match std::env::var_os("UCAVLINK_PYTHON") {
-        Some(p) if !p.is_empty() => Some(PathBuf::from(p)),
-        _ => {
-            use std::io::Write as _;
-            let _ = writeln!(
-                std::io::stderr(),
-                "UCAVLINK-SKIP: UCAVLINK_PYTHON not set: pymavlink half of replay_real skipped"
-            );
-            None
-        }
-    }
 }
