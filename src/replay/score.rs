@@ -219,10 +219,6 @@ pub struct LoadedLog {
     pub gcs_sysids: Vec<u8>,
     /// Candidate fields of the vehicle, one series per field present.
     pub series: Vec<Series>,
-    /// The altitude field of each vertical message record (GLOBAL_POSITION_INT.alt,
-    /// VFR_HUD.alt, −LOCAL_POSITION_NED.z, ALTITUDE.altitude_amsl), NaN elsewhere: the
-    /// compensated tlog shifts it by the predicted change.
-    pub own_altitude_m: Vec<f64>,
     /// Pilot commands (log time, a_yc), from SET_POSITION_TARGET_LOCAL_NED (type_mask 3135),
     /// MANUAL_CONTROL and UCAV_ACCEL_COMMAND.
     pub commands: Vec<(f64, f64)>,
@@ -321,7 +317,6 @@ pub fn load_log(path: &Path) -> Result<LoadedLog, ReplayError> {
     let manual_accel_max_m_s2 = crate::autopilot::AutopilotConfig::default().manual_accel_max_m_s2;
     let mut measured_at = MeasurementClock::new(&records, vehicle_sysid);
     let mut points: Vec<(Field, f64, f64, usize)> = Vec::new();
-    let mut own_altitude_m = vec![f64::NAN; records.len()];
     let mut commands = Vec::new();
     let mut command_messages: Vec<String> = Vec::new();
     for (i, r) in records.iter().enumerate() {
@@ -354,12 +349,6 @@ pub fn load_log(path: &Path) -> Result<LoadedLog, ReplayError> {
         let measured_s = measured_at.time_s(i, r.t_s);
         for (field, value) in sources::extract(&view) {
             points.push((field, measured_s, value, i));
-            if matches!(
-                field,
-                Field::GlobalAlt | Field::VfrAlt | Field::LocalZ | Field::AltitudeAmsl
-            ) {
-                own_altitude_m[i] = value;
-            }
         }
     }
     // In measurement order (the radio's lateness varies, so arrival order is not it).
@@ -384,7 +373,6 @@ pub fn load_log(path: &Path) -> Result<LoadedLog, ReplayError> {
         vehicle,
         gcs_sysids,
         series,
-        own_altitude_m,
         commands,
         command_messages,
     })
