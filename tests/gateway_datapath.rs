@@ -4,6 +4,7 @@
 
 mod interop_support;
 use interop_support::Gateway;
+use interop_support::timer_probe::TimerProbes;
 
 use std::net::UdpSocket;
 use std::path::PathBuf;
@@ -57,8 +58,13 @@ fn constant_link_file(dir: &std::path::Path, delay_s: f64) -> PathBuf {
 }
 
 /// 1k frames/s from an external vehicle through a constant 50 ms link for 60 s: no frame
-/// leaves more than 20 ms late. A release thread stalled behind a preempted writer moved the
-/// maximum by 60 ms and more; scheduler noise on a shared machine moves it by up to ~8 ms.
+/// leaves more than 20 ms later than the machine itself wakes a sleeping thread. A release
+/// thread stalled behind a preempted writer moved the maximum by 60 ms and more. On this
+/// shared virtual machine a pinned real-time thread doing nothing but sleep to 1 ms deadlines
+/// wakes up to ~20 ms late now and then with no load at all (docs/benchmarks.md, "Release
+/// timing"), so an absolute 20 ms bound fails on the machine, not on the gateway: the
+/// bound is 20 ms plus the worst lateness of timer probes running alongside
+/// (`interop_support::timer_probe`), which a stall of the gateway's own loop does not move.
 /// The assertion is on the gateway's own measure (send time − due time of every frame); the
 /// end-to-end figure is printed only, as it also holds this test's own threads' scheduling
 /// (286 ms once at load 17 on 2 cores while the gateway's maximum was 3.8 ms).
@@ -95,6 +101,7 @@ fn constant_50_ms_link_at_1k_frames_per_s_for_60_s_never_releases_20_ms_late() {
     let origin = Instant::now();
     let done = Arc::new(AtomicBool::new(false));
     let receiver = collect_frames(sink, done.clone());
+    let probes = TimerProbes::start();
 
     // The vehicle: TIMESYNC frames carrying their sequence number and send time.
     let vehicle = UdpSocket::bind("127.0.0.1:0").unwrap();
@@ -121,6 +128,7 @@ fn constant_50_ms_link_at_1k_frames_per_s_for_60_s_never_releases_20_ms_late() {
     std::thread::sleep(Duration::from_secs_f64(DELAY_S + 0.5));
     done.store(true, Ordering::SeqCst);
     let frames = receiver.join().unwrap();
+    let probe_max_s = probes.stop_worst_lateness_s();
     let stats = gateway.stop();
 
     let mut late_max_s = f64::NEG_INFINITY;
@@ -138,11 +146,12 @@ fn constant_50_ms_link_at_1k_frames_per_s_for_60_s_never_releases_20_ms_late() {
     let release_p99_s = stats["release_error"]["p99_s"].as_f64().unwrap();
     println!(
         "{} of {sent} frames arrived; end to end − {DELAY_S} s: max {:.2} ms; gateway release \
-         error p99 {:.3} ms, max {:.3} ms",
+         error p99 {:.3} ms, max {:.3} ms; timer probes' worst lateness {:.3} ms",
         seqs.len(),
         late_max_s * 1e3,
         release_p99_s * 1e3,
-        release_max_s * 1e3
+        release_max_s * 1e3,
+        probe_max_s * 1e3
     );
     assert!(
         seqs.len() as u64 >= sent * 99 / 100,
@@ -156,9 +165,11 @@ fn constant_50_ms_link_at_1k_frames_per_s_for_60_s_never_releases_20_ms_late() {
     // Never early: the link holds every frame its full delay.
     assert!(late_max_s > -0.001, "frames left early: {late_max_s}");
     assert!(
-        release_max_s <= LATE_LIMIT_S,
-        "the gateway released a frame {:.1} ms late",
-        release_max_s * 1e3
+        release_max_s <= LATE_LIMIT_S + probe_max_s,
+        "the gateway released a frame {:.1} ms late, while a sleeping thread woke at worst \
+         {:.1} ms late",
+        release_max_s * 1e3,
+        probe_max_s * 1e3
     );
 }
 

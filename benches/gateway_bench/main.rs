@@ -14,6 +14,8 @@ mod formation;
 mod forwarder;
 mod load;
 mod targets;
+#[path = "../../tests/interop_support/timer_probe.rs"]
+mod timer_probe;
 mod timers;
 
 use std::collections::BTreeMap;
@@ -406,10 +408,19 @@ fn run(options: &Options) -> Result<(), String> {
                 rate_per_s: rate,
                 duration_s: 2.0 * run_s,
             };
-            let drain = Duration::from_millis(200) + kind.max_delay();
-            let fig = measure(&sink, &target, run_id, spec, drain).map_err(io)?;
-            let delay_us = CONSTANT_DELAY_MS * 1e3;
             let label = format!("{:.0}k/s", rate / 1e3);
+            let drain = Duration::from_millis(200) + kind.max_delay();
+            // The machine's own timer lateness over the same run: a release maximum that
+            // matches it is the machine's, not the gateway's (docs/benchmarks.md).
+            let probes = timer_probe::TimerProbes::start();
+            let fig = measure(&sink, &target, run_id, spec, drain).map_err(io)?;
+            let machine_late_us = probes.stop_worst_lateness_s() * 1e6;
+            table.set(
+                &format!("a pinned sleeping thread's worst wake-up lateness at {label} (µs)"),
+                &target.name,
+                format!("{machine_late_us:.0}"),
+            );
+            let delay_us = CONSTANT_DELAY_MS * 1e3;
             table.set(
                 &format!("external latency − {CONSTANT_DELAY_MS} ms p50/p99 at {label} (µs)"),
                 &target.name,
@@ -435,7 +446,7 @@ fn run(options: &Options) -> Result<(), String> {
             }
             out.push(json!({
                 "rate_per_s": rate, "delay_ms": CONSTANT_DELAY_MS, "run": fig.to_json(),
-                "gateway_stats": stats,
+                "gateway_stats": stats, "machine_timer_worst_lateness_us": machine_late_us,
             }));
         }
         results.insert("constant_delay".into(), Value::Array(out));

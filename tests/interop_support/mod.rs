@@ -5,6 +5,8 @@
 //! while `tools/check`, which installs them, fails on any such notice.
 #![allow(dead_code)]
 
+pub mod timer_probe;
+
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
