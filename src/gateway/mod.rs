@@ -498,6 +498,8 @@ impl GatewayConfig {
             rcvbuf_bytes: self.rcvbuf_bytes,
             tlog_dir: self.tlog.clone(),
             unix_time_at_zero_s,
+            timed_release: link.max_round_trip_s() > 0.0
+                || specs.iter().any(|s| matches!(s, VehicleSpec::Tlog(_))),
         };
         Ok((cores, shell))
     }
@@ -536,6 +538,27 @@ mod tests {
                 VehicleSetup::External { .. } => panic!("built-in vehicles only"),
             })
             .collect()
+    }
+
+    #[test]
+    fn only_a_link_that_holds_frames_or_a_played_log_asks_for_a_timed_release() {
+        let timed = |link: &str, vehicle: &str| {
+            let config = GatewayConfig {
+                gcs: vec!["udpin:127.0.0.1:0".to_string()],
+                vehicle: vec![vehicle.to_string()],
+                link: link.to_string(),
+                ..GatewayConfig::default()
+            };
+            config.resolve(0.0).unwrap().1.timed_release
+        };
+        assert!(!timed("zero", "udpin:127.0.0.1:0"));
+        assert!(!timed("zero", "sim:ucav-a"));
+        assert!(timed("paper", "udpin:127.0.0.1:0"));
+        let log = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/data/arducopter-flight-v1.tlog"
+        );
+        assert!(timed("zero", &format!("tlog:{log}")));
     }
 
     #[test]

@@ -67,6 +67,9 @@ pub struct ShellOptions {
     pub tlog_dir: Option<PathBuf>,
     /// Unix time at gateway time 0 (tlog timestamps).
     pub unix_time_at_zero_s: f64,
+    /// Frames are held and released at a time (a link that delays them, or a log played at
+    /// its pace): the loop then runs in real time (see [`realtime_priority`]).
+    pub timed_release: bool,
 }
 
 #[derive(Serialize)]
@@ -141,7 +144,10 @@ fn tighten_timer_slack() {
 /// the process may (root or CAP_SYS_NICE): on a busy machine a thread that wakes on time
 /// still queues behind other processes for a core. The loop blocks in `epoll` between events
 /// and waits on no other thread, so it can neither starve the machine nor spin on a lock a
-/// normal-priority thread holds. `UCAVLINK_NO_REALTIME=1` turns it off.
+/// normal-priority thread holds. Only for a timed release: a real-time thread pre-empts
+/// whatever runs at each datagram, a context switch a plain forwarder does not pay (1.3–1.9x
+/// its CPU per frame at 10k frames/s, docs/benchmarks.md), and a link that delays nothing has
+/// no release to keep on time. `UCAVLINK_NO_REALTIME=1` turns it off.
 fn realtime_priority() {
     if std::env::var_os("UCAVLINK_NO_REALTIME").is_some() {
         return;
@@ -252,6 +258,7 @@ fn run_core(
             unix_time_at_zero_s: shell.unix_time_at_zero_s,
         },
         start_ns,
+        timed_release: shell.timed_release,
         stop_at_ns: shell
             .duration_s
             .map(|d| start_ns.saturating_add((d.max(0.0) * 1e9) as u64)),
@@ -298,6 +305,8 @@ struct EventLoop {
     out: Outbound,
     start_ns: u64,
     stop_at_ns: Option<u64>,
+    /// Run in real time ([`ShellOptions::timed_release`]).
+    timed_release: bool,
     log_source: Option<(PathBuf, TlogVehicle)>,
     /// Per socket, the kernel's receive-buffer drop counter as last seen.
     kernel_drops: Vec<u32>,
@@ -322,7 +331,9 @@ impl EventLoop {
 
     fn run(mut self) -> (GatewayReport, Option<TlogVehicleReport>) {
         tighten_timer_slack();
-        realtime_priority();
+        if self.timed_release {
+            realtime_priority();
+        }
         let all_sockets = (1u64 << self.out.sockets.len()) - 1;
         loop {
             let now_ns = monotonic_ns();
