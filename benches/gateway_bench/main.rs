@@ -576,17 +576,20 @@ fn run(options: &Options) -> Result<(), String> {
     Ok(())
 }
 
-/// The forwarder and the gateway (zero delay, compensation off and on) at each of [`RATES`],
+/// The forwarder, mavlink-router where `UCAVLINK_MAVLINK_ROUTER` names it, and the gateway
+/// (zero delay, compensation off and on) at each of [`RATES`],
 /// interleaved (each rate runs every target in turn, so machine noise hits all alike):
 /// CPU per frame, latency added over bare loopback at the same rate, loss.
 fn compare_at_rates(table: &mut Table, run_id: &mut u16, run_s: f64) -> Result<Value, String> {
     let io = |e: std::io::Error| e.to_string();
-    let kinds = [
-        TargetKind::Direct,
-        TargetKind::Forwarder,
-        TargetKind::Gateway(LinkChoice::Zero),
-        TargetKind::GatewayCompensated(LinkChoice::Zero),
-    ];
+    let router = targets::mavlink_router().map(|_| TargetKind::MavlinkRouter);
+    let kinds = [TargetKind::Direct, TargetKind::Forwarder]
+        .into_iter()
+        .chain(router)
+        .chain([
+            TargetKind::Gateway(LinkChoice::Zero),
+            TargetKind::GatewayCompensated(LinkChoice::Zero),
+        ]);
     let mut running = Vec::new();
     for kind in kinds {
         let sink = Sink::bind().map_err(io)?;

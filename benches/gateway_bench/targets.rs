@@ -27,6 +27,8 @@ pub enum LinkChoice {
 pub enum TargetKind {
     Direct,
     Forwarder,
+    /// mavlink-router (C++), when `UCAVLINK_MAVLINK_ROUTER` names its `mavlink-routerd`.
+    MavlinkRouter,
     Gateway(LinkChoice),
     /// The same with compensation on (the predictor runs on the ground side of the link).
     GatewayCompensated(LinkChoice),
@@ -142,6 +144,39 @@ impl Target {
                     .ok_or_else(|| other(format!("forwarder ready file without address: {v}")))?;
                 Ok(Self {
                     name: "tokio forwarder".into(),
+                    ingress,
+                    pid: Some(child.id()),
+                    child: Mutex::new(Some(child)),
+                    stats_file: None,
+                    scratch,
+                })
+            }
+            TargetKind::MavlinkRouter => {
+                let exe = mavlink_router()
+                    .ok_or_else(|| other("UCAVLINK_MAVLINK_ROUTER is not set".into()))?;
+                // It writes no ready file: take a free port, hand it over, and wait until a
+                // socket is bound to it.
+                let port = std::net::UdpSocket::bind("127.0.0.1:0")?
+                    .local_addr()?
+                    .port();
+                let ingress = SocketAddr::from(([127, 0, 0, 1], port));
+                let mut child = Command::new(exe)
+                    .args(["-t", "0", "-d", &scratch.display().to_string()])
+                    .args(["-c", &scratch.join("none.conf").display().to_string()])
+                    .args(["-e", &sink.to_string(), &ingress.to_string()])
+                    .stdin(Stdio::null())
+                    .stderr(Stdio::null())
+                    .spawn()?;
+                let deadline = Instant::now() + Duration::from_secs(10);
+                while std::net::UdpSocket::bind(ingress).is_ok() {
+                    if child.try_wait()?.is_some() || Instant::now() > deadline {
+                        let _ = child.kill();
+                        return Err(other(format!("mavlink-routerd did not bind {ingress}")));
+                    }
+                    std::thread::sleep(Duration::from_millis(20));
+                }
+                Ok(Self {
+                    name: "mavlink-router".into(),
                     ingress,
                     pid: Some(child.id()),
                     child: Mutex::new(Some(child)),
@@ -277,6 +312,14 @@ impl Drop for Target {
         }
         let _ = std::fs::remove_dir_all(&self.scratch);
     }
+}
+
+/// `UCAVLINK_MAVLINK_ROUTER`: a `mavlink-routerd` binary to compare with (built from
+/// mavlink-router's source; see docs/benchmarks.md), or `None`.
+pub fn mavlink_router() -> Option<PathBuf> {
+    std::env::var_os("UCAVLINK_MAVLINK_ROUTER")
+        .map(PathBuf::from)
+        .filter(|p| p.is_file())
 }
 
 /// The `--link` argument for a choice: a built-in name, or a TOML file written to `dir`.
