@@ -7,6 +7,7 @@ use ucavlink::gateway::stats::ShownError;
 use ucavlink::gateway::{CoreOptions, GatewayCore, Peer, UdpEndpoint, VehicleSetup};
 use ucavlink::link::LinkProfile;
 use ucavlink::proto::Encoder;
+use ucavlink::sim::SensorConfig;
 use ucavlink_dialect::ucav::{
     MANUAL_CONTROL_DATA, MavFrame, MavMessage, PositionTargetTypemask,
     SET_POSITION_TARGET_LOCAL_NED_DATA,
@@ -55,10 +56,15 @@ fn altitude_profile(t_s: f64) -> MavMessage {
 
 /// The built-in UCAV-A flown for `duration_s` by a ground station sending `profile` at 10 Hz
 /// over the paper link, compensating; `setpoints`: whether the predictor is given them.
-fn flight(profile: fn(f64) -> MavMessage, setpoints: bool, duration_s: f64) -> ShownError {
+fn flight(
+    profile: fn(f64) -> MavMessage,
+    setpoints: bool,
+    sensors: SensorConfig,
+    duration_s: f64,
+) -> ShownError {
     let gcs = GCS.parse().unwrap();
-    // (realistic sensors, the default: noisy altitude, climb and IMU)
-    let vehicle = builtin_vehicle("ucav-a", 1.7e9).unwrap();
+    let mut vehicle = builtin_vehicle("ucav-a", 1.7e9).unwrap();
+    vehicle.set_sensors(sensors, 7).unwrap();
     let mut o = CoreOptions::new(
         vec![UdpEndpoint::Out(gcs)],
         VehicleSetup::Builtin(Box::new(vehicle)),
@@ -96,10 +102,10 @@ fn flight(profile: fn(f64) -> MavMessage, setpoints: bool, duration_s: f64) -> S
 }
 
 /// The errors with and without the setpoints, and the delayed telemetry's.
-fn compare(profile: fn(f64) -> MavMessage) -> (ShownError, ShownError) {
+fn compare(profile: fn(f64) -> MavMessage, sensors: SensorConfig) -> (ShownError, ShownError) {
     let (on, off) = std::thread::scope(|s| {
-        let on = s.spawn(|| flight(profile, true, 60.0));
-        let off = s.spawn(|| flight(profile, false, 60.0));
+        let on = s.spawn(|| flight(profile, true, sensors, 60.0));
+        let off = s.spawn(|| flight(profile, false, sensors, 60.0));
         (on.join().unwrap(), off.join().unwrap())
     });
     eprintln!(
@@ -137,16 +143,62 @@ fn assert_setpoint_helps(on: &ShownError, off: &ShownError) {
     }
 }
 
+/// Exact sensors (1 kHz, no noise) and the realistic default (noisy altitude, climb and IMU).
+fn sensors() -> [(&'static str, SensorConfig); 2] {
+    [
+        ("exact", SensorConfig::Ideal),
+        ("noisy", SensorConfig::default()),
+    ]
+}
+
 #[test]
 fn a_climb_rate_setpoint_improves_the_shown_climb() {
-    let (on, off) = compare(climb_profile);
-    assert_setpoint_helps(&on, &off);
+    for (name, sensors) in sensors() {
+        eprint!("{name}: ");
+        let (on, off) = compare(climb_profile, sensors);
+        assert_setpoint_helps(&on, &off);
+    }
 }
 
 #[test]
 fn an_altitude_setpoint_improves_the_shown_climb() {
-    let (on, off) = compare(altitude_profile);
-    assert_setpoint_helps(&on, &off);
+    for (name, sensors) in sensors() {
+        eprint!("{name}: ");
+        let (on, off) = compare(altitude_profile, sensors);
+        assert_setpoint_helps(&on, &off);
+    }
+}
+
+/// Climb-rate and altitude targets in turn, 6 s each: every change of form restarts the
+/// identification of the response.
+fn mixed_profile(t_s: f64) -> MavMessage {
+    if ((t_s / 6.0) as u64).is_multiple_of(2) {
+        altitude_profile(t_s)
+    } else {
+        climb_profile(t_s)
+    }
+}
+
+/// Each change of form costs the model its fit of the response (measured, exact: altitude
+/// ×0.94, climb ×0.96 of withholding; noisy: ), yet never shows worse than withholding.
+#[test]
+fn changing_the_setpoint_form_does_not_harm() {
+    for (name, sensors) in sensors() {
+        eprint!("{name}: ");
+        let (on, off) = compare(mixed_profile, sensors);
+        assert!(
+            on.compensated_climb_rms_m_s <= off.compensated_climb_rms_m_s,
+            "climb {} vs {} withheld",
+            on.compensated_climb_rms_m_s,
+            off.compensated_climb_rms_m_s
+        );
+        assert!(
+            on.compensated_altitude_rms_m <= off.compensated_altitude_rms_m,
+            "altitude {} vs {} withheld",
+            on.compensated_altitude_rms_m,
+            off.compensated_altitude_rms_m
+        );
+    }
 }
 
 /// MANUAL_CONTROL x is MAVLink's pitch stick: forward (x > 0) is nose down. The built-in

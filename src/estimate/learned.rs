@@ -21,6 +21,7 @@ use super::{Predictor, PredictorDiagnostics, PredictorKind, Setpoint, VerticalSt
 /// the slopes (V_y's differences are a_y), and fitted against them would turn each setpoint
 /// step into a spike. With none sent u = 0 and the model predicts from the vehicle's own
 /// motion (docs/design.md, "Estimation").
+#[derive(Clone)]
 pub(crate) struct SetpointInput {
     /// The setpoint's value from each setpoint's time on (0 before the first).
     value: CommandHistory,
@@ -128,6 +129,7 @@ impl<'a> StepInput<'a> {
 /// step's start).
 /// Δ is the configured grid step, coarsened when telemetry is sparser (Δ ≥ interval / gap
 /// limit); a change of rate restarts the identification.
+#[derive(Clone)]
 pub(crate) struct GridModel {
     cfg: LearnedConfig,
     fit: RidgeLeastSquares,
@@ -157,6 +159,9 @@ const MAX_REGRESSOR: usize = 2 * MAX_ORDER + 2;
 const _: () = assert!(MAX_REGRESSOR <= MAX_PARAMETERS);
 /// The regressor must leave room for V_y to take the climb term.
 const MAX_PLAIN_REGRESSOR_WITH_CLIMB: usize = MAX_REGRESSOR - 1;
+/// The identification's shortest memory while u is the error of a climb or altitude setpoint,
+/// s: a few of the setpoint steps pilots and autopilots send seconds apart.
+const ERROR_INPUT_MEMORY_S: f64 = 8.0;
 /// Coarsest grid the model is identified on; sparser telemetry is left to the baselines.
 const MAX_GRID_STEP_S: f64 = 0.05;
 /// Sample intervals per check of the telemetry rate (the median resists the bursts and
@@ -267,7 +272,17 @@ impl Model for GridModel {
         let first_k = ((oldest + lookback) / dt).ceil() as i64;
         let mut k = self.next_k.unwrap_or(first_k).max(first_k);
         let weighted = self.input.weighted();
-        let lambda = (-dt / self.memory_s).exp();
+        // A climb or altitude setpoint excites the model in steps seconds apart and hardly
+        // between them (the error u decays as the vehicle converges): a short memory forgets
+        // the response to one step before the next, whose first few samples then set the
+        // input gains alone and the forecast bursts (with exact telemetry and the 1.5 s
+        // memory, a climb-rate setpoint made the shown climb 1.6x worse than withholding it).
+        let memory_s = if weighted {
+            self.memory_s.max(ERROR_INPUT_MEMORY_S)
+        } else {
+            self.memory_s
+        };
+        let lambda = (-dt / memory_s).exp();
         // (with a little slack: telemetry exactly at the limit counts as dense)
         let max_gap = self.cfg.max_sample_gap_steps * dt * (1.0 + 1e-6);
         // No grid point inside a gap wider than `max_gap` is dense: skip the gap instead of
@@ -714,9 +729,16 @@ impl TelemetryFilter {
     }
 }
 
-/// The candidates the hindcast compares: the learned model first, then the baselines, all on
-/// the filtered samples; and apart from them the newest raw sample as is.
-const CANDIDATES: usize = 4;
+/// The candidates the hindcast compares: the learned model first, then the baselines, then the
+/// learned model's twin that is told no setpoints, all on the filtered samples; and apart from
+/// them the newest raw sample as is.
+const CANDIDATES: usize = 5;
+/// The baselines' indices among the candidates.
+const BASELINES: std::ops::Range<usize> = 1..4;
+/// The twin told no setpoints, once one of a form other than an acceleration command came: a
+/// setpoint the model does not yet answer well (its identification restarted by a new form,
+/// or a vehicle whose response it cannot fit) then never shows worse than withholding it.
+const AUTONOMOUS: usize = 4;
 /// `chosen` for a state shown as the raw newest sample: filtering did not help it (what the
 /// filter took for noise was signal, as on sparse telemetry of a real flight).
 const RAW_HOLD: usize = CANDIDATES;
@@ -735,6 +757,7 @@ pub(crate) struct LearnedPredictor {
     raw: SampleHistory,
     raw_target_mse: Option<[[f64; 3]; CANDIDATES + 1]>,
     grid: GridModel,
+    autonomous: Option<Box<GridModel>>,
     adaptive: AdaptiveFirstOrder,
     ca: ConstantAcceleration,
     initial: VerticalState,
@@ -755,6 +778,7 @@ impl LearnedPredictor {
             raw: SampleHistory::new(keep_s),
             raw_target_mse: None,
             grid: GridModel::new(cfg),
+            autonomous: None,
             adaptive: AdaptiveFirstOrder::new(cfg),
             ca: ConstantAcceleration {
                 jerk_window_s: cfg.ca.jerk_window_s,
@@ -774,7 +798,20 @@ impl LearnedPredictor {
             0 => &self.grid,
             1 => &self.adaptive,
             2 => &self.ca,
+            AUTONOMOUS => match &self.autonomous {
+                Some(m) => m.as_ref(),
+                None => &self.grid,
+            },
             _ => &Hold,
+        }
+    }
+
+    /// Whether candidate `i` is a learned model, trained.
+    fn trained_model(&self, i: usize) -> bool {
+        match i {
+            0 => self.grid.trained(),
+            AUTONOMOUS => self.autonomous.as_ref().is_some_and(|m| m.trained()),
+            _ => false,
         }
     }
 
@@ -819,6 +856,9 @@ impl LearnedPredictor {
             .raw_target_mse
             .unwrap_or([[f64::NAN; 3]; CANDIDATES + 1]);
         for (i, row) in mse.iter_mut().enumerate() {
+            if i == AUTONOMOUS && self.autonomous.is_none() {
+                continue;
+            }
             let p = self.candidate(i).propagate(r, start_s, start, s);
             Self::smooth_errors(row, &p, &actual, alpha);
             Self::smooth_errors(&mut raw_mse[i], &p, &raw, alpha);
@@ -827,12 +867,16 @@ impl LearnedPredictor {
         self.hindcast_mse = Some(mse);
         self.raw_target_mse = Some(raw_mse);
         for j in 0..3 {
-            let best_baseline = (1..CANDIDATES)
+            let best_baseline = BASELINES
                 .min_by(|&a, &b| mse[a][j].total_cmp(&mse[b][j]))
                 .unwrap_or(1);
-            let learned_ok =
-                self.grid.trained() && mse[0][j] <= self.cfg.fallback_ratio * mse[best_baseline][j];
-            let pick = if learned_ok { 0 } else { best_baseline };
+            let best_learned = [0, AUTONOMOUS]
+                .into_iter()
+                .filter(|&i| self.trained_model(i) && !mse[i][j].is_nan())
+                .min_by(|&a, &b| mse[a][j].total_cmp(&mse[b][j]));
+            let pick = best_learned
+                .filter(|&i| mse[i][j] <= self.cfg.fallback_ratio * mse[best_baseline][j])
+                .unwrap_or(best_baseline);
             self.chosen[j] = if raw_mse[RAW_HOLD][j] < RAW_HOLD_MARGIN * raw_mse[pick][j] {
                 RAW_HOLD
             } else {
@@ -851,9 +895,14 @@ impl Predictor for LearnedPredictor {
         self.on_setpoint(t_s, Setpoint::Accel(accel_cmd_m_s2));
     }
 
-    /// The baselines get an acceleration command or none; the model its input.
+    /// The baselines get an acceleration command or none; the model its input. The first
+    /// setpoint of another form than an acceleration command makes the model's twin, which
+    /// learns on as if no setpoint had been sent ([`AUTONOMOUS`]).
     fn on_setpoint(&mut self, t_s: f64, setpoint: Setpoint) {
         self.received.commands.push(t_s, setpoint.accel_m_s2());
+        if self.autonomous.is_none() && !matches!(setpoint, Setpoint::Accel(_)) {
+            self.autonomous = Some(Box::new(self.grid.clone()));
+        }
         self.grid.on_setpoint(t_s, setpoint);
     }
 
@@ -882,6 +931,13 @@ impl Predictor for LearnedPredictor {
             self.grid.input.forget_before(oldest - 1.0);
         }
         self.grid.observe(&self.received);
+        if let Some(twin) = self.autonomous.as_mut() {
+            twin.memory_s = self.grid.memory_s;
+            if let Some(oldest) = self.received.samples.oldest_time_s() {
+                twin.input.forget_before(oldest - 1.0);
+            }
+            twin.observe(&self.received);
+        }
         self.adaptive.observe(&self.received);
         if sample_time_s - self.last_hindcast_s >= self.cfg.hindcast_interval_s {
             self.last_hindcast_s = sample_time_s;
@@ -926,7 +982,7 @@ impl Predictor for LearnedPredictor {
 
     fn diagnostics(&self) -> PredictorDiagnostics {
         PredictorDiagnostics {
-            fallback: self.chosen.iter().any(|&i| i != 0),
+            fallback: self.chosen.iter().any(|&i| i != 0 && i != AUTONOMOUS),
             ..self.adaptive.diagnostics()
         }
     }

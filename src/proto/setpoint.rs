@@ -5,7 +5,7 @@
 
 use ucavlink_dialect::ucav::{
     AttitudeTargetTypemask, HEARTBEAT_DATA, MavAutopilot, MavCmd, MavFrame, MavMessage,
-    MavMissionResult, MavMissionType, MavModeFlag, MavType, PositionTargetTypemask,
+    MavMissionResult, MavMissionType, MavModeFlag, MavType, MissionState, PositionTargetTypemask,
 };
 
 /// What an altitude is measured from.
@@ -351,8 +351,9 @@ impl Transfer {
 }
 
 /// Follows what the vehicle is told and what it reports: direct commands on the uplink, mission
-/// uploads (committed when the vehicle accepts them) and downloads, the current item and
-/// whether the vehicle is in AUTO, to answer the altitude a mission is flying to.
+/// uploads (committed when the vehicle accepts them) and downloads, the current item (from
+/// MISSION_CURRENT and MISSION_ITEM_REACHED), the mission's end and whether the vehicle is in
+/// AUTO, to answer the altitude a mission is flying to.
 #[derive(Clone, Debug)]
 pub struct SetpointTracker {
     vehicle: Vehicle,
@@ -361,6 +362,9 @@ pub struct SetpointTracker {
     download: Option<Transfer>,
     clear_pending: bool,
     current_seq: Option<u16>,
+    /// The last item was reached (or the vehicle says the mission is complete): what the
+    /// vehicle flies next is its own choice (loiter, RTL), not an item's altitude.
+    finished: bool,
     auto: bool,
 }
 
@@ -377,6 +381,7 @@ impl SetpointTracker {
             download: None,
             clear_pending: false,
             current_seq: None,
+            finished: false,
             auto: false,
         }
     }
@@ -444,13 +449,36 @@ impl SetpointTracker {
                 self.vehicle.class = VehicleClass::of(d.mavtype);
                 self.auto = is_auto(d);
             }
-            MavMessage::MISSION_CURRENT(d) => self.current_seq = Some(d.seq),
+            MavMessage::MISSION_CURRENT(d) => {
+                match d.mission_state {
+                    MissionState::MISSION_STATE_COMPLETE => self.finished = true,
+                    MissionState::MISSION_STATE_NO_MISSION => self.mission.clear(),
+                    // (older autopilots say nothing of the state: a new item is progress)
+                    _ if self.current_seq != Some(d.seq) => self.finished = false,
+                    _ => {}
+                }
+                // UINT16_MAX: no mission on the vehicle.
+                if d.total == u16::MAX {
+                    self.mission.clear();
+                }
+                self.current_seq = Some(d.seq);
+            }
+            MavMessage::MISSION_ITEM_REACHED(d) => {
+                // Reached: on to the next item (the MISSION_CURRENT that follows says so, or
+                // names a jump's target), or the end.
+                if usize::from(d.seq) + 1 >= self.mission.len() {
+                    self.finished = true;
+                    self.current_seq = Some(d.seq);
+                } else {
+                    self.current_seq = Some(d.seq + 1);
+                }
+            }
             MavMessage::MISSION_ACK(d) if d.mission_type == mission => {
                 let accepted = d.mavtype == MavMissionResult::MAV_MISSION_ACCEPTED;
                 if let Some(items) = self.upload.take().and_then(|u| u.complete())
                     && accepted
                 {
-                    self.mission = items;
+                    self.commit(items);
                 } else if self.clear_pending && accepted {
                     self.mission.clear();
                 }
@@ -467,7 +495,7 @@ impl SetpointTracker {
                         ItemAltitude::of(d.command, d.frame as u32, d.param1, d.z),
                     );
                     if let Some(items) = t.complete() {
-                        self.mission = items;
+                        self.commit(items);
                         self.download = None;
                     }
                 }
@@ -476,9 +504,16 @@ impl SetpointTracker {
         }
     }
 
-    /// In AUTO, the altitude of the active mission item (or of the NAV item before it).
+    /// A mission the vehicle holds now (uploaded and accepted, or downloaded).
+    fn commit(&mut self, items: Vec<ItemAltitude>) {
+        self.mission = items;
+        self.finished = false;
+    }
+
+    /// In AUTO, the altitude of the active mission item (or of the NAV item before it); None
+    /// outside AUTO, once the mission is finished or cleared, and for items without one.
     pub fn mission_setpoint(&self) -> Option<Setpoint> {
-        if !self.auto {
+        if !self.auto || self.finished {
             return None;
         }
         let seq = usize::from(self.current_seq?);
@@ -538,8 +573,9 @@ mod tests {
     use ucavlink_dialect::ucav::{
         COMMAND_INT_DATA, COMMAND_LONG_DATA, MANUAL_CONTROL_DATA, MISSION_ACK_DATA,
         MISSION_CLEAR_ALL_DATA, MISSION_COUNT_DATA, MISSION_CURRENT_DATA, MISSION_ITEM_INT_DATA,
-        RC_CHANNELS_OVERRIDE_DATA, SET_ATTITUDE_TARGET_DATA, SET_POSITION_TARGET_GLOBAL_INT_DATA,
-        SET_POSITION_TARGET_LOCAL_NED_DATA, UCAV_ACCEL_COMMAND_DATA,
+        MISSION_ITEM_REACHED_DATA, RC_CHANNELS_OVERRIDE_DATA, SET_ATTITUDE_TARGET_DATA,
+        SET_POSITION_TARGET_GLOBAL_INT_DATA, SET_POSITION_TARGET_LOCAL_NED_DATA,
+        UCAV_ACCEL_COMMAND_DATA,
     };
 
     const PLANE: Vehicle = Vehicle {
@@ -901,6 +937,85 @@ mod tests {
         );
         t.on_downlink(1, &camera);
         assert_eq!(t.vehicle().class, VehicleClass::Aircraft);
+    }
+
+    /// A plan of waypoints only: 0 at 50 m, 1 at 80 m, 2 at 110 m.
+    fn waypoints() -> Vec<MavMessage> {
+        (0..3)
+            .map(|i| item(i, MavCmd::MAV_CMD_NAV_WAYPOINT, 50.0 + 30.0 * f32::from(i)))
+            .collect()
+    }
+
+    fn flying(items: &[MavMessage]) -> SetpointTracker {
+        let mut t = SetpointTracker::new(1);
+        let ap = MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA;
+        t.on_downlink(1, &heartbeat(ap, MavType::MAV_TYPE_FIXED_WING, 10));
+        upload(&mut t, items);
+        t.on_downlink(1, &ack(MavMissionResult::MAV_MISSION_ACCEPTED));
+        t.on_downlink(1, &current(0));
+        t
+    }
+
+    fn altitude_m(t: &SetpointTracker) -> Option<f64> {
+        match t.mission_setpoint()?.vertical {
+            Altitude { m, .. } => Some(m),
+            _ => None,
+        }
+    }
+
+    fn reached(seq: u16) -> MavMessage {
+        MavMessage::MISSION_ITEM_REACHED(MISSION_ITEM_REACHED_DATA { seq })
+    }
+
+    #[test]
+    fn reaching_an_item_moves_on_and_reaching_the_last_ends_the_mission() {
+        let mut t = flying(&waypoints());
+        assert_eq!(altitude_m(&t), Some(50.0));
+        t.on_downlink(1, &reached(0));
+        assert_eq!(altitude_m(&t), Some(80.0), "on to item 1");
+        t.on_downlink(1, &current(1));
+        assert_eq!(altitude_m(&t), Some(80.0));
+        t.on_downlink(1, &reached(2));
+        assert_eq!(altitude_m(&t), None, "the last item reached");
+        // The vehicle keeps announcing the last item: still the end, not its altitude.
+        t.on_downlink(1, &current(2));
+        assert_eq!(altitude_m(&t), None);
+        // A new item announced (the mission restarted) is progress again.
+        t.on_downlink(1, &current(0));
+        assert_eq!(altitude_m(&t), Some(50.0));
+        // So is a new mission, accepted (flown from the item the vehicle last named).
+        t.on_downlink(1, &reached(2));
+        upload(&mut t, &waypoints());
+        t.on_downlink(1, &ack(MavMissionResult::MAV_MISSION_ACCEPTED));
+        assert_eq!(altitude_m(&t), Some(110.0));
+    }
+
+    #[test]
+    fn the_vehicle_says_its_mission_is_complete_or_gone() {
+        let state = |seq, total, mission_state| {
+            MavMessage::MISSION_CURRENT(MISSION_CURRENT_DATA {
+                seq,
+                total,
+                mission_state,
+                ..Default::default()
+            })
+        };
+        let mut t = flying(&waypoints());
+        t.on_downlink(1, &state(1, 3, MissionState::MISSION_STATE_ACTIVE));
+        assert_eq!(altitude_m(&t), Some(80.0));
+        t.on_downlink(1, &state(1, 3, MissionState::MISSION_STATE_COMPLETE));
+        assert_eq!(altitude_m(&t), None, "complete");
+        let mut t = flying(&waypoints());
+        t.on_downlink(1, &state(1, 0, MissionState::MISSION_STATE_NO_MISSION));
+        assert_eq!(altitude_m(&t), None, "no mission");
+        let mut t = flying(&waypoints());
+        t.on_downlink(1, &state(1, u16::MAX, MissionState::MISSION_STATE_UNKNOWN));
+        assert_eq!(altitude_m(&t), None, "total UINT16_MAX: no mission");
+        // An empty upload, accepted, is a cleared mission too.
+        let mut t = flying(&waypoints());
+        upload(&mut t, &[]);
+        t.on_downlink(1, &ack(MavMissionResult::MAV_MISSION_ACCEPTED));
+        assert_eq!(altitude_m(&t), None);
     }
 
     #[test]
