@@ -186,16 +186,28 @@ impl GridModel {
         }
     }
 
-    /// A setpoint in force from `t_s`; a new form restarts the identification there.
-    pub(crate) fn on_setpoint(&mut self, t_s: f64, setpoint: Setpoint) {
+    /// A setpoint in force from `t_s`; a new form restarts the identification there: from
+    /// `seed`, a model of the same grid told no setpoints, where the regressors match (what it
+    /// learnt of the vehicle's own motion holds; only the response to the input is new), else
+    /// from scratch.
+    pub(crate) fn on_setpoint(&mut self, t_s: f64, setpoint: Setpoint, seed: Option<&GridModel>) {
         let c = &self.cfg;
         let climb_term = matches!(setpoint, Setpoint::Altitude(_))
             && c.accel_order + c.command_order + 2 <= MAX_PLAIN_REGRESSOR_WITH_CLIMB;
         if self.input.push(t_s, setpoint) || climb_term != self.climb_term {
             self.climb_term = climb_term;
-            self.fit = Self::fresh_fit(&self.cfg, climb_term);
-            self.updates = 0;
-            self.next_k = Some((t_s / self.step_s).ceil() as i64);
+            match seed.filter(|m| !climb_term && !m.climb_term && m.step_s == self.step_s) {
+                Some(m) => {
+                    self.fit = m.fit.clone();
+                    self.updates = m.updates;
+                    self.next_k = m.next_k;
+                }
+                None => {
+                    self.fit = Self::fresh_fit(&self.cfg, climb_term);
+                    self.updates = 0;
+                    self.next_k = Some((t_s / self.step_s).ceil() as i64);
+                }
+            }
         }
     }
 
@@ -903,7 +915,8 @@ impl Predictor for LearnedPredictor {
         if self.autonomous.is_none() && !matches!(setpoint, Setpoint::Accel(_)) {
             self.autonomous = Some(Box::new(self.grid.clone()));
         }
-        self.grid.on_setpoint(t_s, setpoint);
+        self.grid
+            .on_setpoint(t_s, setpoint, self.autonomous.as_deref());
     }
 
     fn on_sample(&mut self, sample_time_s: f64, raw: VerticalState) {
