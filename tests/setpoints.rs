@@ -1,6 +1,7 @@
 //! Setpoints through the engine (docs/design.md, "MAVLink"): the built-in vehicle flown by a
 //! ground station with climb-rate and altitude targets across the paper link; the shown error
 //! with the setpoints given to the predictor against the same flight with them withheld.
+use ucavlink::estimate::Setpoint;
 use ucavlink::gateway::compensate::command_of;
 use ucavlink::gateway::core::builtin_vehicle;
 use ucavlink::gateway::stats::ShownError;
@@ -9,8 +10,11 @@ use ucavlink::link::LinkProfile;
 use ucavlink::proto::Encoder;
 use ucavlink::sim::SensorConfig;
 use ucavlink_dialect::ucav::{
-    MANUAL_CONTROL_DATA, MavFrame, MavMessage, PositionTargetTypemask,
-    SET_POSITION_TARGET_LOCAL_NED_DATA,
+    COMMAND_INT_DATA, COMMAND_LONG_DATA, GLOBAL_POSITION_INT_DATA, HEARTBEAT_DATA,
+    MANUAL_CONTROL_DATA, MISSION_ACK_DATA, MISSION_CLEAR_ALL_DATA, MISSION_COUNT_DATA,
+    MISSION_CURRENT_DATA, MISSION_ITEM_INT_DATA, MISSION_ITEM_REACHED_DATA, MavAutopilot, MavCmd,
+    MavFrame, MavMessage, MavMissionResult, MavModeFlag, MavType, PositionTargetTypemask,
+    RC_CHANNELS_OVERRIDE_DATA, SET_ATTITUDE_TARGET_DATA, SET_POSITION_TARGET_LOCAL_NED_DATA,
 };
 
 const GCS: &str = "127.0.0.1:14550";
@@ -230,4 +234,378 @@ fn the_pitch_stick_means_the_same_to_the_vehicle_and_the_predictor() {
         assert_eq!(flown, told, "x = {x}");
         assert_eq!(flown.signum(), -f64::from(x).signum(), "x = {x}: {flown}");
     }
+}
+
+// ---- every command form, through the engine with an external vehicle the test plays ----
+
+/// The vehicle's clock: its boot was this long before the gateway's time 0, s.
+const VEHICLE_CLOCK_AHEAD_S: f64 = 100.0;
+/// Where the vehicle's GLOBAL_POSITION_INT puts it: alt − relative_alt is home.
+const HOME_MSL_M: f64 = 100.0;
+const RELATIVE_ALT_M: f64 = 50.0;
+
+/// A gateway on the paper link in front of an external vehicle (system 1) that the test plays:
+/// the vehicle streams GLOBAL_POSITION_INT at 10 Hz and says what it is told to say; the
+/// ground station sends what a test gives it.
+struct External {
+    core: GatewayCore,
+    gcs: Encoder,
+    vehicle: Encoder,
+    t_s: f64,
+}
+
+impl External {
+    fn new() -> Self {
+        let o = CoreOptions::new(
+            vec![UdpEndpoint::Out(GCS.parse().unwrap())],
+            VehicleSetup::External { fixed: None },
+            LinkProfile::load("paper").unwrap(),
+        );
+        let mut e = External {
+            core: GatewayCore::new(o).unwrap(),
+            gcs: Encoder::new(255, 190),
+            vehicle: Encoder::new(1, 1),
+            t_s: 0.0,
+        };
+        e.vehicle_says(&heartbeat(MavType::MAV_TYPE_FIXED_WING, FBWA));
+        e.run(1.0);
+        e
+    }
+
+    fn vehicle_says(&mut self, msg: &MavMessage) {
+        let bytes = self.vehicle.encode(msg);
+        self.core
+            .handle_datagram(self.t_s, Peer::Vehicle(VEHICLE.parse().unwrap()), &bytes);
+    }
+
+    fn gcs_says(&mut self, msg: &MavMessage) {
+        let bytes = self.gcs.encode(msg);
+        let client = Peer::Gcs {
+            endpoint: 0,
+            addr: GCS.parse().unwrap(),
+        };
+        self.core.handle_datagram(self.t_s, client, &bytes);
+        self.run(0.0);
+    }
+
+    /// Runs the gateway for `duration_s` (past the link's 0.6 s to see what the vehicle said),
+    /// the vehicle streaming its position.
+    fn run(&mut self, duration_s: f64) {
+        let end_s = self.t_s + duration_s;
+        loop {
+            let next_sample_s = ((self.t_s * 10.0).floor() + 1.0) / 10.0;
+            let deadline = self.core.next_deadline_s().unwrap_or(f64::INFINITY);
+            let t = deadline.min(next_sample_s);
+            if t > end_s {
+                break;
+            }
+            self.t_s = t;
+            if t == next_sample_s {
+                let position = position((t + VEHICLE_CLOCK_AHEAD_S) * 1e3);
+                self.vehicle_says(&position);
+            } else {
+                self.core.handle_timeout(t);
+            }
+            while self.core.poll_transmit().is_some() {}
+        }
+        self.t_s = end_s;
+    }
+
+    /// The setpoint the predictors hold now.
+    fn told(&self) -> Option<Setpoint> {
+        self.core.told_setpoint().map(|(_, s)| s)
+    }
+
+    /// The altitude (MSL) the predictors were told, m.
+    fn told_altitude_m(&self) -> Option<f64> {
+        match self.told()? {
+            Setpoint::Altitude(m) => Some(m),
+            other => panic!("not an altitude: {other:?}"),
+        }
+    }
+
+    /// A command from the ground station: the predictors are told it on the vehicle's clock
+    /// as it reaches the vehicle (the paper link's uplink is instant).
+    fn command(&mut self, msg: &MavMessage) -> Option<Setpoint> {
+        self.run(0.05);
+        let sent_s = self.t_s;
+        self.gcs_says(msg);
+        let (t_s, setpoint) = self.core.told_setpoint()?;
+        let vehicle_s = sent_s + VEHICLE_CLOCK_AHEAD_S;
+        (t_s > vehicle_s - 0.01).then_some(())?;
+        assert!(t_s < vehicle_s + 0.01, "told at {t_s}, sent at {vehicle_s}");
+        Some(setpoint)
+    }
+}
+
+const VEHICLE: &str = "127.0.0.1:14560";
+/// ArduPlane's FBWA and AUTO custom modes.
+const FBWA: u32 = 5;
+const AUTO: u32 = 10;
+
+fn heartbeat(mavtype: MavType, custom_mode: u32) -> MavMessage {
+    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+        mavtype,
+        custom_mode,
+        base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+        ..Default::default()
+    })
+}
+
+fn position(time_boot_ms: f64) -> MavMessage {
+    MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA {
+        time_boot_ms: time_boot_ms as u32,
+        alt: ((HOME_MSL_M + RELATIVE_ALT_M) * 1e3) as i32,
+        relative_alt: (RELATIVE_ALT_M * 1e3) as i32,
+        ..Default::default()
+    })
+}
+
+#[allow(deprecated)] // The _INT frames are what ground stations send.
+const RELATIVE_INT: MavFrame = MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT;
+
+fn mission_item(seq: u16, z: f32) -> MavMessage {
+    MavMessage::MISSION_ITEM_INT(MISSION_ITEM_INT_DATA {
+        seq,
+        command: MavCmd::MAV_CMD_NAV_WAYPOINT,
+        z,
+        frame: RELATIVE_INT,
+        target_system: 1,
+        target_component: 1,
+        ..Default::default()
+    })
+}
+
+fn mission_current(seq: u16) -> MavMessage {
+    MavMessage::MISSION_CURRENT(MISSION_CURRENT_DATA {
+        seq,
+        ..Default::default()
+    })
+}
+
+fn mission_ack() -> MavMessage {
+    MavMessage::MISSION_ACK(MISSION_ACK_DATA {
+        target_system: 255,
+        target_component: 190,
+        mavtype: MavMissionResult::MAV_MISSION_ACCEPTED,
+        ..Default::default()
+    })
+}
+
+/// A ground station uploads waypoints at 60, 90 and 120 m above home (MISSION_COUNT, then
+/// MISSION_ITEM_INT each), the vehicle accepts; returns the gateway, the vehicle flying the
+/// mission in AUTO at item 0.
+fn flying_a_mission() -> External {
+    let mut e = External::new();
+    e.gcs_says(&MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+        count: 3,
+        target_system: 1,
+        target_component: 1,
+        ..Default::default()
+    }));
+    for (seq, z) in [(0, 60.0), (1, 90.0), (2, 120.0)] {
+        e.gcs_says(&mission_item(seq, z));
+    }
+    e.vehicle_says(&mission_ack());
+    e.vehicle_says(&mission_current(0));
+    e.run(1.0);
+    assert_eq!(e.told(), None, "a mission outside AUTO is no setpoint");
+    // The ground station asks for AUTO; the vehicle's HEARTBEAT says it is in it.
+    e.gcs_says(&MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        command: MavCmd::MAV_CMD_DO_SET_MODE,
+        param1: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED.bits() as f32,
+        param2: AUTO as f32,
+        target_system: 1,
+        target_component: 1,
+        ..Default::default()
+    }));
+    e.vehicle_says(&heartbeat(MavType::MAV_TYPE_FIXED_WING, AUTO));
+    e.run(1.0);
+    e
+}
+
+/// The altitude the predictors are told follows MISSION_CURRENT and MISSION_ITEM_REACHED,
+/// from the frame the items name (relative: above the home GLOBAL_POSITION_INT gives).
+#[test]
+fn a_mission_in_auto_tells_the_predictors_each_item_altitude() {
+    let mut e = flying_a_mission();
+    assert_eq!(e.told_altitude_m(), Some(HOME_MSL_M + 60.0));
+    e.vehicle_says(&MavMessage::MISSION_ITEM_REACHED(
+        MISSION_ITEM_REACHED_DATA { seq: 0 },
+    ));
+    e.run(1.0);
+    assert_eq!(e.told_altitude_m(), Some(HOME_MSL_M + 90.0), "reached 0");
+    e.vehicle_says(&mission_current(2));
+    e.run(1.0);
+    assert_eq!(e.told_altitude_m(), Some(HOME_MSL_M + 120.0), "current 2");
+}
+
+/// The mission's end leaves no stale altitude target: the last item reached, AUTO left, or
+/// the mission cleared.
+#[test]
+fn the_end_of_a_mission_ends_its_altitude_target() {
+    let reached_last = MavMessage::MISSION_ITEM_REACHED(MISSION_ITEM_REACHED_DATA { seq: 2 });
+    let ends: [(&str, Vec<(bool, MavMessage)>); 3] = [
+        (
+            "the last item reached",
+            // (the vehicle goes on naming the last item: still the end)
+            vec![
+                (false, mission_current(2)),
+                (false, reached_last),
+                (false, mission_current(2)),
+            ],
+        ),
+        (
+            "AUTO left",
+            vec![(false, heartbeat(MavType::MAV_TYPE_FIXED_WING, FBWA))],
+        ),
+        (
+            "the mission cleared",
+            vec![
+                (
+                    true,
+                    MavMessage::MISSION_CLEAR_ALL(MISSION_CLEAR_ALL_DATA {
+                        target_system: 1,
+                        target_component: 1,
+                        ..Default::default()
+                    }),
+                ),
+                (false, mission_ack()),
+            ],
+        ),
+    ];
+    for (name, messages) in ends {
+        let mut e = flying_a_mission();
+        assert!(e.told().is_some(), "{name}: flying the mission");
+        for (from_gcs, msg) in &messages {
+            if *from_gcs {
+                e.gcs_says(msg);
+            } else {
+                e.vehicle_says(msg);
+            }
+        }
+        e.run(1.0);
+        assert_eq!(e.told(), None, "{name}");
+    }
+}
+
+/// COMMAND_LONG DO_CHANGE_ALTITUDE (param2 its frame), COMMAND_INT DO_REPOSITION (z in the
+/// frame the command names) and COMMAND_LONG DO_REPOSITION (param7 MSL).
+#[test]
+fn altitude_commands_tell_the_predictors_the_altitude() {
+    let mut e = External::new();
+    let long = |command, param1, param2, param7| {
+        MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            command,
+            param1,
+            param2,
+            param7,
+            target_system: 1,
+            target_component: 1,
+            ..Default::default()
+        })
+    };
+    let relative = MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT as u32 as f32;
+    let change = long(MavCmd::MAV_CMD_DO_CHANGE_ALTITUDE, 80.0, relative, 0.0);
+    assert_eq!(
+        e.command(&change),
+        Some(Setpoint::Altitude(HOME_MSL_M + 80.0))
+    );
+    let reposition = MavMessage::COMMAND_INT(COMMAND_INT_DATA {
+        command: MavCmd::MAV_CMD_DO_REPOSITION,
+        frame: RELATIVE_INT,
+        param1: -1.0,
+        z: 65.0,
+        target_system: 1,
+        target_component: 1,
+        ..Default::default()
+    });
+    assert_eq!(
+        e.command(&reposition),
+        Some(Setpoint::Altitude(HOME_MSL_M + 65.0))
+    );
+    let msl = long(MavCmd::MAV_CMD_DO_REPOSITION, -1.0, 0.0, 420.0);
+    assert_eq!(e.command(&msl), Some(Setpoint::Altitude(420.0)));
+    // Another system's command is not this vehicle's.
+    let mut other = change.clone();
+    if let MavMessage::COMMAND_LONG(d) = &mut other {
+        d.target_system = 2;
+    }
+    assert_eq!(e.command(&other), None);
+}
+
+fn manual(x: i16, z: i16) -> MavMessage {
+    MavMessage::MANUAL_CONTROL(MANUAL_CONTROL_DATA {
+        x,
+        z,
+        target: 1,
+        ..Default::default()
+    })
+}
+
+fn rc(chan2_raw: u16, chan3_raw: u16) -> MavMessage {
+    MavMessage::RC_CHANNELS_OVERRIDE(RC_CHANNELS_OVERRIDE_DATA {
+        chan2_raw,
+        chan3_raw,
+        target_system: 1,
+        target_component: 1,
+        ..Default::default()
+    })
+}
+
+fn attitude(pitch_rad: f64, thrust: f32) -> MavMessage {
+    let q = [(pitch_rad / 2.0).cos(), 0.0, (pitch_rad / 2.0).sin(), 0.0].map(|c| c as f32);
+    MavMessage::SET_ATTITUDE_TARGET(SET_ATTITUDE_TARGET_DATA {
+        q,
+        thrust,
+        target_system: 1,
+        target_component: 1,
+        ..Default::default()
+    })
+}
+
+/// An aircraft climbs by pitch: MANUAL_CONTROL x (forward: nose down), RC channel 2, an
+/// attitude target's pitch. Its HEARTBEAT saying QUADROTOR makes z the stick (throttle, 500
+/// the neutral), channel 3 and the thrust what counts, and x nothing.
+#[test]
+fn sticks_overrides_and_attitude_targets_per_vehicle_type() {
+    let mut e = External::new();
+    assert_eq!(e.command(&manual(600, 900)), Some(Setpoint::Stick(-0.6)));
+    assert_eq!(e.command(&rc(1750, 1100)), Some(Setpoint::Stick(0.5)));
+    let pitch = 10f64.to_radians();
+    // (apart from the stick by more than the time an attitude target goes beside another)
+    e.run(1.5);
+    let Some(Setpoint::Pitch(p)) = e.command(&attitude(pitch, 0.3)) else {
+        panic!("an aircraft's attitude target is its pitch");
+    };
+    assert!((p - pitch).abs() < 1e-6, "{p}");
+    e.vehicle_says(&heartbeat(MavType::MAV_TYPE_QUADROTOR, 0));
+    e.run(1.0);
+    assert_eq!(e.command(&manual(600, 750)), Some(Setpoint::Stick(0.5)));
+    assert_eq!(
+        e.command(&manual(600, i16::MAX)),
+        None,
+        "x is not a multirotor's"
+    );
+    assert_eq!(e.command(&rc(1750, 1900)), Some(Setpoint::Stick(0.8)));
+    e.run(1.5);
+    assert_eq!(
+        e.command(&attitude(pitch, 0.75)),
+        Some(Setpoint::Thrust(0.75))
+    );
+}
+
+/// A pitch target sent beside a velocity target (a turn's bank with it) does not replace it:
+/// the vehicle flies the velocity vertically.
+#[test]
+fn an_attitude_target_beside_a_velocity_target_does_not_replace_it() {
+    let mut e = External::new();
+    assert_eq!(
+        e.command(&target(VELOCITY_MASK, 0.0, -1.5)),
+        Some(Setpoint::Climb(1.5))
+    );
+    e.run(0.2);
+    assert_eq!(e.command(&attitude(0.1, 0.5)), None);
+    assert_eq!(e.told(), Some(Setpoint::Climb(1.5)));
 }

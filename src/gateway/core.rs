@@ -17,7 +17,7 @@ use ucavlink_dialect::MessageData;
 use ucavlink_dialect::ucav::{self, MavMessage};
 
 use crate::autopilot::{AutopilotConfig, SimAutopilot};
-use crate::estimate::{EstimatorConfig, PredictorKind, VerticalState};
+use crate::estimate::{EstimatorConfig, PredictorKind, Setpoint, VerticalState};
 use crate::link::stats::DelayHistogram;
 use crate::link::{Direction, LinkProfile, PushOutcome, Released};
 use crate::proto::imu;
@@ -215,6 +215,10 @@ pub struct GatewayCore {
     home_msl_m: Option<f64>,
     /// The AUTO mission's altitude last given to the predictors.
     mission_setpoint: Option<VerticalSetpoint>,
+    /// What the predictors were last told and from when (vehicle clock), and whether it is the
+    /// mission's altitude.
+    told_setpoint: Option<(f64, Setpoint)>,
+    mission_told: bool,
     /// When a setpoint other than an attitude target was last given (vehicle clock).
     last_direct_setpoint_s: Option<f64>,
     samples: SampleAssembler,
@@ -331,6 +335,8 @@ impl GatewayCore {
             use_setpoints: options.setpoints,
             home_msl_m: None,
             mission_setpoint: None,
+            told_setpoint: None,
+            mission_told: false,
             last_direct_setpoint_s: None,
             samples: SampleAssembler::default(),
             deferred_samples: Vec::new(),
@@ -687,7 +693,9 @@ impl GatewayCore {
             // The vehicle starts using the setpoint when it arrives: now, or after the radio's
             // uplink delay the TIMESYNC exchange measured.
             let t = self.vehicle_time_s(requested_release_s) + self.uplink_beyond_s();
-            self.give_setpoint(t, setpoint.vertical);
+            if self.give_setpoint(t, setpoint.vertical) {
+                self.mission_told = false;
+            }
         }
         match &mut self.vehicle {
             Vehicle::Builtin(ap) => {
@@ -768,8 +776,9 @@ impl GatewayCore {
         }
     }
 
-    /// A setpoint in force at the vehicle from `t_s` (vehicle clock), to the predictors.
-    fn give_setpoint(&mut self, t_s: f64, vertical: VerticalSetpoint) {
+    /// A setpoint in force at the vehicle from `t_s` (vehicle clock), to the predictors; true if
+    /// they were told it.
+    fn give_setpoint(&mut self, t_s: f64, vertical: VerticalSetpoint) -> bool {
         // An attitude target sent beside a position, velocity or acceleration target (a bank
         // for a turn) does not replace it: the vehicle flies the other one vertically.
         if matches!(
@@ -780,7 +789,7 @@ impl GatewayCore {
                 .last_direct_setpoint_s
                 .is_some_and(|last| t_s - last < ATTITUDE_BESIDE_S)
             {
-                return;
+                return false;
             }
         } else {
             self.last_direct_setpoint_s = Some(t_s);
@@ -796,7 +805,27 @@ impl GatewayCore {
         {
             self.apply_deferred_samples();
             self.compensator.on_setpoint(t_s, setpoint);
+            self.told_setpoint = Some((t_s, setpoint));
+            return true;
         }
+        false
+    }
+
+    /// The mission's altitude no longer holds from `t_s` (its end, AUTO left, the mission
+    /// cleared): the vehicle flies on by its own choice (loiter, return, sticks the gateway does
+    /// not see), so the predictors are told no setpoint, u = 0, and predict from its own
+    /// motion (docs/design.md, "Estimation").
+    fn end_mission_setpoint(&mut self, t_s: f64) {
+        self.mission_told = false;
+        self.told_setpoint = None;
+        self.apply_deferred_samples();
+        self.compensator.on_setpoint(t_s, Setpoint::Accel(0.0));
+    }
+
+    /// The setpoint the predictors were last told and from when (vehicle clock, s); None before
+    /// any and once a mission's altitude ended.
+    pub fn told_setpoint(&self) -> Option<(f64, Setpoint)> {
+        self.told_setpoint
     }
 
     /// The vehicle's type, mode and mission as the ground learns them; in AUTO, a new mission
@@ -810,7 +839,8 @@ impl GatewayCore {
             || id == ucav::MISSION_CURRENT_DATA::ID
             || id == ucav::MISSION_ACK_DATA::ID
             || id == ucav::MISSION_COUNT_DATA::ID
-            || id == ucav::MISSION_ITEM_INT_DATA::ID)
+            || id == ucav::MISSION_ITEM_INT_DATA::ID
+            || id == ucav::MISSION_ITEM_REACHED_DATA::ID)
         {
             return;
         }
@@ -821,9 +851,11 @@ impl GatewayCore {
         let mission = self.setpoints.mission_setpoint().map(|s| s.vertical);
         if mission != self.mission_setpoint {
             self.mission_setpoint = mission;
-            if let Some(vertical) = mission {
-                let t = self.vehicle_time_s(released.entered_s);
-                self.give_setpoint(t, vertical);
+            let t = self.vehicle_time_s(released.entered_s);
+            match mission {
+                Some(vertical) if self.give_setpoint(t, vertical) => self.mission_told = true,
+                None if self.mission_told => self.end_mission_setpoint(t),
+                _ => {}
             }
         }
     }
