@@ -747,9 +747,11 @@ impl TelemetryFilter {
 const CANDIDATES: usize = 5;
 /// The baselines' indices among the candidates.
 const BASELINES: std::ops::Range<usize> = 1..4;
-/// The twin told no setpoints, once one of a form other than an acceleration command came: a
-/// setpoint the model does not yet answer well (its identification restarted by a new form,
-/// or a vehicle whose response it cannot fit) then never shows worse than withholding it.
+/// The twin told no setpoints, once one of a form other than an acceleration command came: where
+/// the model answers a setpoint worse than the twin forecasts the vehicle's own motion, for as
+/// long as the hindcast sees (seconds: an identification restarted by a new form, a vehicle
+/// whose response it cannot fit), the shown state is no worse than with the setpoint withheld.
+/// (It does not catch a forecast that bursts for a few tens of ms: the memory must prevent that.)
 const AUTONOMOUS: usize = 4;
 /// `chosen` for a state shown as the raw newest sample: filtering did not help it (what the
 /// filter took for noise was signal, as on sparse telemetry of a real flight).
