@@ -5,6 +5,8 @@
 //! newly arrived sample from older data) compares it with the baselines and falls back per
 //! state.
 
+use std::collections::VecDeque;
+
 use super::baseline::{AdaptiveFirstOrder, ConstantAcceleration, Hold, Model, Received};
 use super::config::{EstimatorConfig, LearnedConfig};
 use super::least_squares::{MAX_PARAMETERS, RidgeLeastSquares};
@@ -142,6 +144,8 @@ pub(crate) struct GridModel {
     pub(crate) memory_s: f64,
     /// Recent intervals between samples (their median sets the grid).
     intervals: Vec<f64>,
+    /// Whether the telemetry rate was checked once.
+    rate_checked: bool,
     last_sample_s: Option<f64>,
     pub(crate) input: SetpointInput,
     /// Under an altitude setpoint the slope also has a term in V_y: the inner climb loop of
@@ -162,6 +166,8 @@ const MAX_GRID_STEP_S: f64 = 0.05;
 /// Sample intervals per check of the telemetry rate (the median resists the bursts and
 /// stalls a varying delay puts into the stream).
 const INTERVALS_PER_REGRID: usize = 31;
+/// Intervals before the first check (at 10 Hz the 31 took 3 s, all learnt on the wrong grid).
+const FIRST_REGRID_INTERVALS: usize = 7;
 
 impl GridModel {
     pub(crate) fn new(cfg: &EstimatorConfig) -> Self {
@@ -175,6 +181,7 @@ impl GridModel {
             grid_points_visited: 0,
             memory_s: c.forgetting_time_s,
             intervals: Vec::with_capacity(INTERVALS_PER_REGRID),
+            rate_checked: false,
             last_sample_s: None,
             input: SetpointInput::new(),
             climb_term: false,
@@ -223,8 +230,12 @@ impl GridModel {
         }
     }
 
+    /// The warm-up is a time, `warmup_updates` steps of the configured grid: on the coarser
+    /// grid of sparser telemetry each update spans more of the flight (at 10 Hz, 200 updates
+    /// of 40 ms were 8 s of a 20 s flight left to the baselines).
     pub(crate) fn trained(&self) -> bool {
-        self.updates >= self.cfg.warmup_updates && self.step_s <= MAX_GRID_STEP_S
+        let warmup_s = self.cfg.warmup_updates as f64 * self.cfg.grid_step_s;
+        self.updates as f64 * self.step_s >= warmup_s - 1e-9 && self.step_s <= MAX_GRID_STEP_S
     }
 
     /// Tracks the telemetry interval; refits the grid (and restarts learning) when it changes.
@@ -233,11 +244,18 @@ impl GridModel {
             self.intervals.push(newest_s - last);
         }
         self.last_sample_s = Some(newest_s);
-        if self.intervals.len() < INTERVALS_PER_REGRID {
+        // The first check comes early: until it, learning is on a grid that may be restarted.
+        let needed = if self.rate_checked {
+            INTERVALS_PER_REGRID
+        } else {
+            FIRST_REGRID_INTERVALS
+        };
+        if self.intervals.len() < needed {
             return;
         }
+        self.rate_checked = true;
         self.intervals.sort_by(f64::total_cmp);
-        let median = self.intervals[INTERVALS_PER_REGRID / 2];
+        let median = self.intervals[needed / 2];
         self.intervals.clear();
         let base = self.cfg.grid_step_s;
         let needed = median / self.cfg.max_sample_gap_steps;
@@ -526,29 +544,55 @@ const NOISE_VARIANCE_FLOOR: f64 = 1e-18;
 const EXACT_NOISE_STD: [f64; 3] = [1e-4, 1e-5, 1e-4];
 /// Noise is measured only on telemetry at least this dense: on sparser samples the third
 /// difference holds the motion too (it grows with the interval cubed), which a filter would
-/// then smooth away as noise.
-const NOISE_MAX_INTERVAL_S: f64 = 0.05;
-/// White noise of variance σ² has a third difference x₀ − 3x₁ + 3x₂ − x₃ of variance 20 σ²;
-/// a smooth signal sampled at tens of hertz adds next to nothing (Δ³ times its third
-/// derivative).
-const THIRD_DIFFERENCE_GAIN: f64 = 20.0;
+/// then smooth away as noise. 10 Hz (ArduPilot's usual stream rate) is dense enough: a 5 m/s⁴
+/// third derivative of V_y leaves 1e-6 (m/s)² in a 0.1 s third difference, against the 1e-2
+/// of a 0.1 m/s noise; the 2.7 Hz of a real log is not.
+const NOISE_MAX_INTERVAL_S: f64 = 0.12;
+/// Four samples whose shortest interval is below this fraction of the longest are not used
+/// for the noise (the combination's weights would hang on one near-duplicate stamp).
+const NOISE_MIN_INTERVAL_RATIO: f64 = 0.25;
 
-/// The telemetry filter in front of the learned model: a Kalman filter on the kinematic chain
-/// H' = V_y, V_y' = a_y, a_y' = j (j a random walk), fusing the altitude, climb and IMU a_y
-/// samples, with the IMU bias as a slow state (observable through the climb samples).
+/// The third divided difference's weights c_i = 1 / Π_{j≠i} (t_i − t_j) for four stamps: Σ
+/// c_i y_i is 0 on any quadratic, so on a smooth signal sampled densely it holds the noise
+/// alone, of variance σ² Σ c_i² (equal steps: c ∝ (−1, 3, −3, 1), Σ c² ∝ 20). Stamps need
+/// not be evenly spaced: a vehicle stamps its 50 Hz stream on its own loop's ticks (16.7 and
+/// 25 ms apart on a 120 Hz one), which an equal-step rule would never measure.
+fn third_difference_weights(t: [f64; 4]) -> [f64; 4] {
+    std::array::from_fn(|i| {
+        let product: f64 = (0..4).filter(|&j| j != i).map(|j| t[i] - t[j]).product();
+        1.0 / product
+    })
+}
+
+/// The telemetry filter in front of the learned model: Kalman filters on the kinematic chain
+/// H' = V_y, V_y' = a_y, a_y' = j (j driven by white snap), fusing the altitude, climb and IMU
+/// a_y samples, with the IMU bias as a slow state (observable through the climb samples).
 ///
 /// Why: real telemetry is noisy (barometer, climb, IMU white noise and vibration); learning the
 /// model from the raw samples and starting its forecast at the raw newest sample puts all that
 /// noise, differentiated and extrapolated, into the prediction. Each channel's noise variance
-/// is not configured but measured from the samples themselves (third differences of regularly
-/// spaced samples), so exact telemetry passes through unchanged and noisier telemetry is
-/// smoothed as much as its noise calls for.
+/// is not configured but measured from the samples themselves (third divided differences of
+/// densely spaced samples), so exact telemetry passes through unchanged and noisier telemetry
+/// is smoothed as much as its noise calls for.
+///
+/// How fast a_y bends is not configured either: a fighter's control augmentation moves it
+/// within a tenth of a second, an airliner's autopilot over seconds, and a snap PSD right for
+/// one smooths the other too little (the IMU noise passes into the forecast) or too much (a_y
+/// lags). A bank of filters spans [`SNAP_PSD_DECADES`] decades below `filter_snap_psd`; the
+/// one shown is the one whose state, extrapolated over the delay the predictions bridge,
+/// lands nearest the samples that arrive: the start a forecast over that delay needs. (The
+/// likelihood of the innovations, the textbook choice, judges one sample interval ahead, not
+/// the delay's span: on the JSBSim flights its pick forecast V_y about 10 % worse.)
 pub(crate) struct TelemetryFilter {
-    snap_psd: f64,
-    bias_walk_psd: f64,
+    bank: [ChainFilter; SNAP_PSD_DECADES],
+    /// Per filter: the exponentially weighted sum of its hindcast errors (see
+    /// [`Self::score_hindcasts`]), and the sum of the weights (their ratio: the mean).
+    score: [f64; SNAP_PSD_DECADES],
+    score_weight: f64,
+    /// Every filter's output (H, V_y, a_y, jerk) at the recent samples, oldest first.
+    past: VecDeque<(f64, [[f64; 4]; SNAP_PSD_DECADES])>,
+    chosen: usize,
     noise_time_constant_s: f64,
-    x: [f64; FILTER_STATES],
-    p: [[f64; FILTER_STATES]; FILTER_STATES],
     t_s: Option<f64>,
     /// The last four raw samples (oldest first) and the noise variance estimate per channel.
     recent: [(f64, [f64; 3]); 4],
@@ -559,71 +603,31 @@ pub(crate) struct TelemetryFilter {
     filtering: bool,
 }
 
-impl TelemetryFilter {
-    pub(crate) fn new(c: &LearnedConfig) -> Self {
-        Self {
-            snap_psd: c.filter_snap_psd,
-            bias_walk_psd: c.filter_bias_walk_psd,
-            noise_time_constant_s: c.noise_time_constant_s,
-            x: [0.0; FILTER_STATES],
-            p: [[0.0; FILTER_STATES]; FILTER_STATES],
-            t_s: None,
-            recent: [(0.0, [0.0; 3]); 4],
-            recent_len: 0,
-            noise_variance: [0.0; 3],
-            noise_estimates: 0,
-            filtering: false,
-        }
-    }
+/// Filters in the bank: snap PSDs `filter_snap_psd` × 10^−k, k = 0 … (from the built-in UCAV's
+/// fast CAS down to a light aircraft's gentle autopilot, 0.1 m²/s⁷ under the default 1e4).
+const SNAP_PSD_DECADES: usize = 6;
+/// A filter replaces the one shown once its mean hindcast error is this much lower (switching
+/// on the scores' scatter would jerk the filtered a_y the model learns from).
+const SWITCH_MARGIN: f64 = 0.8;
 
-    pub(crate) fn filtering(&self) -> bool {
-        self.filtering
-    }
+/// One Kalman filter of the bank, with its snap PSD.
+#[derive(Clone)]
+struct ChainFilter {
+    snap_psd: f64,
+    bias_walk_psd: f64,
+    x: [f64; FILTER_STATES],
+    p: [[f64; FILTER_STATES]; FILTER_STATES],
+}
 
-    /// The measured noise standard deviations (H m, V_y m/s, a_y m/s²).
-    #[cfg(test)]
-    pub(crate) fn noise_std(&self) -> [f64; 3] {
-        self.noise_variance.map(f64::sqrt)
-    }
-
-    /// Updates the noise estimate with a raw sample (only regularly spaced runs count: the
-    /// third difference assumes equal steps).
-    fn measure_noise(&mut self, t_s: f64, y: [f64; 3]) {
-        if self.recent_len == 4 {
-            self.recent.rotate_left(1);
-            self.recent_len = 3;
-        }
-        self.recent[self.recent_len] = (t_s, y);
-        self.recent_len += 1;
-        if self.recent_len < 4 {
-            return;
-        }
-        let r = &self.recent;
-        let steps = [r[1].0 - r[0].0, r[2].0 - r[1].0, r[3].0 - r[2].0];
-        let step = steps[1];
-        if step > NOISE_MAX_INTERVAL_S || steps.iter().any(|&h| (h - step).abs() > 1e-3 * step) {
-            return;
-        }
-        // Averaged over the first estimates, then exponentially over the configured time.
-        self.noise_estimates += 1;
-        let weight = (1.0 / self.noise_estimates as f64)
-            .max(1.0 - (-step / self.noise_time_constant_s).exp());
-        for c in 0..3 {
-            let d3 = r[3].1[c] - 3.0 * r[2].1[c] + 3.0 * r[1].1[c] - r[0].1[c];
-            let v = d3 * d3 / THIRD_DIFFERENCE_GAIN;
-            self.noise_variance[c] += weight * (v - self.noise_variance[c]);
-        }
-    }
-
-    fn restart(&mut self, t_s: f64, y: [f64; 3]) {
+impl ChainFilter {
+    fn restart(&mut self, y: [f64; 3], noise_variance: &[f64; 3]) {
         self.x = [y[0], y[1], y[2], 0.0, 0.0];
         self.p = [[0.0; FILTER_STATES]; FILTER_STATES];
         for c in 0..3 {
-            self.p[c][c] = self.noise_variance[c].max(NOISE_VARIANCE_FLOOR);
+            self.p[c][c] = noise_variance[c].max(NOISE_VARIANCE_FLOOR);
         }
         self.p[JERK][JERK] = PRIOR_JERK_M_S3 * PRIOR_JERK_M_S3;
         self.p[BIAS][BIAS] = PRIOR_BIAS_M_S2 * PRIOR_BIAS_M_S2;
-        self.t_s = Some(t_s);
     }
 
     /// x ← F x, P ← F P Fᵀ + Q over `dt` (constant jerk; Q of white snap of PSD q: Q_ij =
@@ -680,10 +684,135 @@ impl TelemetryFilter {
         }
     }
 
+    /// Predicts over `dt` and takes the sample `y` (noise variances `r`).
+    fn step(&mut self, dt: f64, y: [f64; 3], r: [f64; 3]) {
+        self.predict(dt);
+        self.update(&[1.0, 0.0, 0.0, 0.0, 0.0], y[0], r[0]);
+        self.update(&[0.0, 1.0, 0.0, 0.0, 0.0], y[1], r[1]);
+        self.update(&[0.0, 0.0, 1.0, 0.0, 1.0], y[2], r[2]);
+    }
+}
+
+impl TelemetryFilter {
+    pub(crate) fn new(c: &LearnedConfig) -> Self {
+        let filter = |k: usize| ChainFilter {
+            snap_psd: c.filter_snap_psd * 10f64.powi(-(k as i32)),
+            bias_walk_psd: c.filter_bias_walk_psd,
+            x: [0.0; FILTER_STATES],
+            p: [[0.0; FILTER_STATES]; FILTER_STATES],
+        };
+        Self {
+            bank: std::array::from_fn(filter),
+            score: [0.0; SNAP_PSD_DECADES],
+            score_weight: 0.0,
+            past: VecDeque::new(),
+            chosen: 0,
+            noise_time_constant_s: c.noise_time_constant_s,
+            t_s: None,
+            recent: [(0.0, [0.0; 3]); 4],
+            recent_len: 0,
+            noise_variance: [0.0; 3],
+            noise_estimates: 0,
+            filtering: false,
+        }
+    }
+
+    pub(crate) fn filtering(&self) -> bool {
+        self.filtering
+    }
+
+    /// The measured noise standard deviations (H m, V_y m/s, a_y m/s²).
+    #[cfg(test)]
+    pub(crate) fn noise_std(&self) -> [f64; 3] {
+        self.noise_variance.map(f64::sqrt)
+    }
+
+    /// The snap PSD of the filter shown, m²/s⁷.
+    #[cfg(test)]
+    pub(crate) fn snap_psd(&self) -> f64 {
+        self.bank[self.chosen].snap_psd
+    }
+
+    /// Updates the noise estimate with a raw sample (only densely spaced runs count).
+    fn measure_noise(&mut self, t_s: f64, y: [f64; 3]) {
+        if self.recent_len == 4 {
+            self.recent.rotate_left(1);
+            self.recent_len = 3;
+        }
+        self.recent[self.recent_len] = (t_s, y);
+        self.recent_len += 1;
+        if self.recent_len < 4 {
+            return;
+        }
+        let r = &self.recent;
+        let steps = [r[1].0 - r[0].0, r[2].0 - r[1].0, r[3].0 - r[2].0];
+        let (shortest, longest) = steps.iter().fold((f64::INFINITY, 0.0_f64), |(lo, hi), &h| {
+            (lo.min(h), hi.max(h))
+        });
+        if !(longest <= NOISE_MAX_INTERVAL_S && shortest >= NOISE_MIN_INTERVAL_RATIO * longest) {
+            return;
+        }
+        let c = third_difference_weights([r[0].0, r[1].0, r[2].0, r[3].0]);
+        let gain: f64 = c.iter().map(|w| w * w).sum();
+        if !(gain.is_finite() && gain > 0.0) {
+            return;
+        }
+        // Averaged over the first estimates, then exponentially over the configured time.
+        self.noise_estimates += 1;
+        let weight = (1.0 / self.noise_estimates as f64)
+            .max(1.0 - (-steps[2] / self.noise_time_constant_s).exp());
+        for ch in 0..3 {
+            let d3: f64 = (0..4).map(|i| c[i] * r[i].1[ch]).sum();
+            let v = d3 * d3 / gain;
+            self.noise_variance[ch] += weight * (v - self.noise_variance[ch]);
+        }
+    }
+
+    fn restart(&mut self, t_s: f64, y: [f64; 3]) {
+        for f in &mut self.bank {
+            f.restart(y, &self.noise_variance);
+        }
+        self.past.clear();
+        self.t_s = Some(t_s);
+    }
+
+    /// Scores every filter by its output at about `horizon_s` before the raw sample `y` (at
+    /// `t_s`), carried to `t_s` at constant jerk, against `y`: the squared V_y error (the
+    /// altitude's carries the barometer's drift, the same for all). The sample's own noise
+    /// adds the same to every filter. Then shows the best, if clearly better.
+    fn score_hindcasts(&mut self, t_s: f64, y: [f64; 3], horizon_s: f64) {
+        let Some(&(t0, outputs)) = self.past.iter().rev().find(|(t, _)| *t <= t_s - horizon_s)
+        else {
+            return;
+        };
+        let h = t_s - t0;
+        if h > horizon_s + FILTER_MAX_GAP_S {
+            return;
+        }
+        let decay = (-h.max(1e-3) / self.noise_time_constant_s).exp();
+        self.score_weight = decay * self.score_weight + 1.0;
+        for (score, x) in self.score.iter_mut().zip(outputs) {
+            let e = (x[1] + x[2] * h + x[3] * h * h / 2.0 - y[1]).powi(2);
+            *score = decay * *score + if e.is_finite() { e } else { f64::MAX };
+        }
+        let best = (0..SNAP_PSD_DECADES)
+            .min_by(|&a, &b| self.score[a].total_cmp(&self.score[b]))
+            .unwrap_or(0);
+        if self.score[best] < SWITCH_MARGIN * self.score[self.chosen] {
+            self.chosen = best;
+        }
+    }
+
     /// Filters a raw sample taken at `t_s`; returns the filtered state (H, V_y and the
     /// bias-corrected a_y) at `t_s`. Samples must come in time order (the caller drops older
     /// ones).
-    pub(crate) fn filter(&mut self, t_s: f64, raw: &VerticalState) -> VerticalState {
+    /// `horizon_s`: how far ahead of its newest sample the predictor is typically asked.
+    pub(crate) fn filter(
+        &mut self,
+        t_s: f64,
+        raw: &VerticalState,
+        horizon_s: f64,
+    ) -> VerticalState {
         let y = to_array(raw);
         self.measure_noise(t_s, y);
         let exact = (0..3).all(|c| self.noise_variance[c] < EXACT_NOISE_STD[c].powi(2));
@@ -694,22 +823,37 @@ impl TelemetryFilter {
         }
         match self.t_s {
             Some(last) if t_s > last && t_s - last <= FILTER_MAX_GAP_S => {
-                self.predict(t_s - last);
+                let dt = t_s - last;
                 self.t_s = Some(t_s);
                 let r = self.noise_variance.map(|v| v.max(NOISE_VARIANCE_FLOOR));
-                self.update(&[1.0, 0.0, 0.0, 0.0, 0.0], y[0], r[0]);
-                self.update(&[0.0, 1.0, 0.0, 0.0, 0.0], y[1], r[1]);
-                self.update(&[0.0, 0.0, 1.0, 0.0, 1.0], y[2], r[2]);
-                if !self.x.iter().all(|v| v.is_finite()) {
+                for f in &mut self.bank {
+                    f.step(dt, y, r);
+                }
+                if !self.bank.iter().all(|f| f.x.iter().all(|v| v.is_finite())) {
                     self.restart(t_s, y);
                 }
+                self.score_hindcasts(t_s, y, horizon_s);
             }
             _ => self.restart(t_s, y),
         }
+        self.past.push_back((
+            t_s,
+            self.bank
+                .each_ref()
+                .map(|f| [f.x[0], f.x[1], f.x[2], f.x[3]]),
+        ));
+        while self
+            .past
+            .get(1)
+            .is_some_and(|&(t, _)| t < t_s - horizon_s - FILTER_MAX_GAP_S)
+        {
+            self.past.pop_front();
+        }
+        let x = &self.bank[self.chosen].x;
         VerticalState {
-            altitude_m: self.x[0],
-            climb_m_s: self.x[1],
-            accel_m_s2: self.x[2],
+            altitude_m: x[0],
+            climb_m_s: x[1],
+            accel_m_s2: x[2],
         }
     }
 }
@@ -819,6 +963,14 @@ impl LearnedPredictor {
             .raw_target_mse
             .unwrap_or([[f64::NAN; 3]; CANDIDATES + 1]);
         for (i, row) in mse.iter_mut().enumerate() {
+            if i == 0 && !self.grid.trained() {
+                // An untrained model's errors say nothing of the trained one's: its score
+                // starts afresh once it is trained (a regrid or a new setpoint form restarts
+                // it; at 10 Hz its first errors kept it out for 18 s of a 26 s flight).
+                *row = [f64::NAN; 3];
+                raw_mse[i] = [f64::NAN; 3];
+                continue;
+            }
             let p = self.candidate(i).propagate(r, start_s, start, s);
             Self::smooth_errors(row, &p, &actual, alpha);
             Self::smooth_errors(&mut raw_mse[i], &p, &raw, alpha);
@@ -867,7 +1019,7 @@ impl Predictor for LearnedPredictor {
             return;
         }
         self.raw.push(sample_time_s, raw);
-        let sample = self.filter.filter(sample_time_s, &raw);
+        let sample = self.filter.filter(sample_time_s, &raw, self.typical_age_s);
         // Filtered samples still carry noise (now correlated): a longer memory averages it.
         self.grid.memory_s = if self.filter.filtering() {
             self.cfg.noisy_forgetting_time_s
@@ -1299,7 +1451,7 @@ mod tests {
         for k in 0..3000 {
             let t = k as f64 * 0.001;
             let x = analytic(t);
-            assert_eq!(filter.filter(t, &x), x, "at {t} s");
+            assert_eq!(filter.filter(t, &x, 0.3), x, "at {t} s");
         }
     }
 
@@ -1322,7 +1474,7 @@ mod tests {
                 y[c] += sigma[c] * noise.next();
             }
             y[2] += bias;
-            let out = to_array(&filter.filter(t, &from_array(&y)));
+            let out = to_array(&filter.filter(t, &from_array(&y), 0.3));
             if t >= 20.0 {
                 for c in 0..3 {
                     raw_sq[c] += (y[c] - truth[c]).powi(2);
@@ -1354,6 +1506,85 @@ mod tests {
         assert!(
             mean_accel_error.abs() < 0.4 * bias,
             "the IMU bias is estimated: mean a_y error {mean_accel_error}"
+        );
+    }
+
+    /// Noisy telemetry with `amp` sin(`w` t) as a_y, stamped at `stamp(k)`: the filter's
+    /// measured σ per channel, its filtered and the raw V_y RMS after 20 s, and the snap PSD
+    /// of the filter it shows at the end.
+    fn filter_flight(stamp: &dyn Fn(usize) -> f64, amp: f64, w: f64) -> ([f64; 3], f64, f64, f64) {
+        let sigma = [0.3, 0.1, 0.3];
+        let mut filter = TelemetryFilter::new(&EstimatorConfig::default().learned);
+        let mut noise = Normals(11);
+        let (mut raw_sq, mut filtered_sq, mut n) = (0.0, 0.0, 0);
+        for k in 0.. {
+            let t = stamp(k);
+            if t > 60.0 {
+                break;
+            }
+            let truth = [
+                5000.0 - amp / (w * w) * (w * t).sin(),
+                -amp / w * (w * t).cos(),
+                amp * (w * t).sin(),
+            ];
+            let y: [f64; 3] = std::array::from_fn(|c| truth[c] + sigma[c] * noise.next());
+            let out = to_array(&filter.filter(t, &from_array(&y), 0.4));
+            if t >= 20.0 {
+                raw_sq += (y[1] - truth[1]).powi(2);
+                filtered_sq += (out[1] - truth[1]).powi(2);
+                n += 1;
+            }
+        }
+        let n = n as f64;
+        (
+            filter.noise_std(),
+            (filtered_sq / n).sqrt(),
+            (raw_sq / n).sqrt(),
+            filter.snap_psd(),
+        )
+    }
+
+    /// A vehicle stamps its 50 Hz stream on its own 120 Hz loop (steps of 16.7 and 25 ms), or
+    /// streams at 10 Hz: the noise is measured on both (an equal-step rule measured neither
+    /// and passed the noise through as exact), and the climb comes out well below it.
+    #[test]
+    fn noise_is_measured_on_irregular_stamps_and_at_ten_hertz() {
+        let on_ticks = |k: usize| (k as f64 * 0.02 * 120.0).round() / 120.0;
+        let ten_hertz = |k: usize| k as f64 * 0.1;
+        for (name, stamp, gain) in [
+            (
+                "50 Hz on 120 Hz ticks",
+                &on_ticks as &dyn Fn(usize) -> f64,
+                0.5,
+            ),
+            ("10 Hz", &ten_hertz, 0.7),
+        ] {
+            let (measured, filtered, raw, _) = filter_flight(stamp, 1.0, 0.3);
+            for (c, sigma) in [0.3, 0.1, 0.3].into_iter().enumerate() {
+                assert!(
+                    (measured[c] / sigma - 1.0).abs() < 0.15,
+                    "{name}: channel {c}: measured σ {} vs {sigma}",
+                    measured[c]
+                );
+            }
+            assert!(
+                filtered < gain * raw,
+                "{name}: filtered V_y RMS {filtered} vs raw {raw}"
+            );
+        }
+    }
+
+    /// The bank shows a filter at least two decades smoother for an airliner-like a_y (1 m/s²
+    /// at 0.3 rad/s) than for a fighter-like one (5 m/s² at 4 rad/s).
+    #[test]
+    fn the_filter_bank_follows_how_fast_a_y_bends() {
+        let fifty_hertz = |k: usize| k as f64 * 0.02;
+        let (_, _, _, slow) = filter_flight(&fifty_hertz, 1.0, 0.3);
+        let (_, _, _, fast) = filter_flight(&fifty_hertz, 5.0, 4.0);
+        eprintln!("snap PSD shown: slow {slow}, fast {fast}");
+        assert!(
+            slow * 100.0 <= fast,
+            "slow flight {slow} m²/s⁷ vs fast flight {fast} m²/s⁷"
         );
     }
 }
