@@ -8,7 +8,8 @@
 Each case flies the bridge through gateways on the paper link with `--compensate on` and
 `--compensate off` at the same time (and, with noisy sensors, one more on `--link zero
 --compensate off`: E0, what the same telemetry shows through a perfect link), each pair with
-its own bridge, same aircraft, seed and ground-station profile. Scores are fly.py's: RMS of the
+its own bridge, same aircraft, seed and ground-station profile; with noisy sensors also
+`--link zero --compensate on`, which must not be worse than E0. Scores are fly.py's: RMS of the
 shown altitude and climb against the bridge's truth at arrival, after 3 s; ArduPilot style:
 GLOBAL_POSITION_INT, PX4 style: ALTITUDE (altitude) and LOCAL_POSITION_NED (climb).
 """
@@ -91,6 +92,8 @@ def run_case(args, case, workdir):
     runs = {"on": ("paper", "on"), "off": ("paper", "off")}
     if case[3] == "noisy":
         runs["zero"] = ("zero", "off")
+        # Compensation on a zero link must not harm: issue 13 asks it within 5 % of off.
+        runs["zero_on"] = ("zero", "on")
     out, errors = {}, []
 
     def go(name, link, compensate):
@@ -99,11 +102,15 @@ def run_case(args, case, workdir):
         except Exception as e:  # noqa: BLE001 - reported per case, the campaign goes on
             errors.append(str(e))
 
-    threads = [threading.Thread(target=go, args=(n, *lc)) for n, lc in runs.items()]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
+    # The zero link's `on` flies after the others: a fourth JSBSim at once overloads 2 cores
+    # (the bridges' real-time pacing slips and every score of the case with it).
+    waves = [[n for n in runs if n != "zero_on"], [n for n in runs if n == "zero_on"]]
+    for wave in waves:
+        threads = [threading.Thread(target=go, args=(n, *runs[n])) for n in wave]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
     aircraft, style, bank, sensors = case
     row = {"aircraft": aircraft, "style": style, "bank_deg": bank, "sensors": sensors,
            "profile": args.profile, "error": "; ".join(errors) or None}
@@ -119,6 +126,8 @@ def run_case(args, case, workdir):
         # Share of what the delay adds that compensation removes: (E_off − E_on) / (E_off − E0).
         row[f"{q}_delay_error_removed"] = (off - on) / (off - zero) \
             if zero is not None and on is not None and off is not None and off > zero else None
+        zero_on = row.get(f"{q}_rms_zero_on_{unit}")
+        row[f"{q}_zero_link_on_over_off"] = zero_on / zero if zero and zero_on else None
     return row
 
 
