@@ -161,7 +161,8 @@ fn shown_messages(style: &str) -> (&'static str, &'static str) {
 
 /// E_off / E_on a flight must reach at least, for altitude and climb. With noisy sensors the
 /// baro drift and noise bound what any compensation can do: the bounds are about 75 % of the
-/// smallest ratio measured in two runs (docs/results.md, "External vehicles").
+/// smallest ratio measured in two runs (docs/results.md, "External vehicles"); exact errors
+/// sit near the scoring's floor and spread by 2x from run to run, so there about 55 %.
 #[derive(Clone, Copy)]
 struct MinRatio {
     altitude: f64,
@@ -277,9 +278,10 @@ fn c172_ardupilot_style_accel_targets_level() {
             bank_deg: 0,
             sensors: "noisy",
         },
+        // (measured 8.6x / 4.4x and 5.5x / 5.8x)
         MinRatio {
-            altitude: 2.7,
-            climb: 2.5,
+            altitude: 4.1,
+            climb: 3.3,
         },
         &[
             ("SET_POSITION_TARGET_LOCAL_NED", 100.0),
@@ -290,8 +292,8 @@ fn c172_ardupilot_style_accel_targets_level() {
 
 /// Airliner, PX4-like telemetry at 50 Hz (no GLOBAL_POSITION_INT, no ATTITUDE: the vehicle
 /// clock and the attitude come from LOCAL_POSITION_NED, HIGHRES_IMU and ATTITUDE_QUATERNION),
-/// velocity targets, in a 30° banked turn, exact sensors: issue 13's 50 Hz targets, altitude
-/// ≥ 20x and climb ≥ 5x closer to the truth than `--compensate off`.
+/// velocity targets, in a 30° banked turn, exact sensors: beyond issue 13's 50 Hz targets,
+/// altitude ≥ 20x and climb ≥ 5x closer to the truth than `--compensate off`.
 #[test]
 fn b737_px4_style_velocity_targets_in_30_degree_turn() {
     check(
@@ -302,9 +304,10 @@ fn b737_px4_style_velocity_targets_in_30_degree_turn() {
             bank_deg: 30,
             sensors: "exact",
         },
+        // (measured 53x / 19x and 65x / 27x)
         MinRatio {
-            altitude: 20.0,
-            climb: 5.0,
+            altitude: 30.0,
+            climb: 10.0,
         },
         &[
             ("SET_POSITION_TARGET_LOCAL_NED", 100.0),
@@ -325,9 +328,10 @@ fn c172_px4_style_sticks_in_30_degree_turn() {
             bank_deg: 30,
             sensors: "noisy",
         },
+        // (measured 4.0x / 3.7x and 5.5x / 4.3x)
         MinRatio {
-            altitude: 1.7,
-            climb: 1.6,
+            altitude: 3.0,
+            climb: 2.8,
         },
         &[("MANUAL_CONTROL", 100.0), ("RC_CHANNELS_OVERRIDE", 100.0)],
     );
@@ -344,9 +348,10 @@ fn b737_ardupilot_style_position_targets_level() {
             bank_deg: 0,
             sensors: "noisy",
         },
+        // (measured 6.6x / 2.3x and 6.2x / 3.8x)
         MinRatio {
-            altitude: 1.4,
-            climb: 1.6,
+            altitude: 4.7,
+            climb: 1.7,
         },
         &[
             ("SET_POSITION_TARGET_GLOBAL_INT", 100.0),
