@@ -169,9 +169,10 @@ pub struct LearnedConfig {
     /// The learned model is used for a state while its hindcast error is below this fraction
     /// of the best baseline's.
     pub fallback_ratio: f64,
-    /// Telemetry filter: the PSD of the white snap driving its jerk (m²/s⁷: how fast a_y may
-    /// bend), of the IMU bias's random walk (m²/s⁵), and the averaging time of the measured
-    /// sample noise.
+    /// Telemetry filter: the largest PSD of the white snap driving its jerk (m²/s⁷: how fast
+    /// a_y may bend; six filters, one a decade from it down, and the one that forecasts best
+    /// is shown), of the IMU bias's random walk (m²/s⁵), and the averaging time of the
+    /// measured sample noise.
     pub filter_snap_psd: f64,
     /// PSD of the IMU bias's random walk, m²/s⁵.
     pub filter_bias_walk_psd: f64,

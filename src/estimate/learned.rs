@@ -578,8 +578,8 @@ fn third_difference_weights(t: [f64; 4]) -> [f64; 4] {
 /// How fast a_y bends is not configured either: a fighter's control augmentation moves it
 /// within a tenth of a second, an airliner's autopilot over seconds, and a snap PSD right for
 /// one smooths the other too little (the IMU noise passes into the forecast) or too much (a_y
-/// lags). A bank of filters spans [`SNAP_PSD_DECADES`] decades below `filter_snap_psd`; the
-/// one shown is the one whose state, extrapolated over the delay the predictions bridge,
+/// lags). A bank of [`SNAP_PSD_DECADES`] filters, one a decade from `filter_snap_psd` down, is
+/// kept; the one shown is the one whose state, extrapolated over the delay the predictions bridge,
 /// lands nearest the samples that arrive: the start a forecast over that delay needs. (The
 /// likelihood of the innovations, the textbook choice, judges one sample interval ahead, not
 /// the delay's span: on the JSBSim flights its pick forecast V_y about 10 % worse.)
