@@ -1,11 +1,15 @@
 //! The per-state hindcast guard: "a predictor that cannot help must not harm". It runs the
 //! guarded predictor beside candidates (the causal baselines, and always the held newest
 //! sample); each time a delayed sample arrives, every answer each of them gave since the
-//! previous sample's vehicle time is scored against the two samples interpolated, and per
-//! state the candidate with the clearly lowest error over a short and a long memory is shown
-//! (docs/design.md, "Estimation"). Causal: it uses only samples that arrived.
+//! previous sample's vehicle time is scored against the two samples interpolated. Per state it
+//! then has two answers: the *switched* one (the candidate with the clearly lowest error over a
+//! short and a long memory, which reacts within a manoeuvre) and the *combined* one (the
+//! members weighted to the least error over a long memory, which wins where the noise of the
+//! samples hides a lead from a switch); it shows the one of those two whose own answers scored
+//! clearly better over that long memory (docs/design.md, "Estimation"). Causal: it uses only samples
+//! that arrived.
 
-// Per-state loops index several arrays by state.
+// Per-state loops index several arrays by state and candidate.
 #![allow(clippy::needless_range_loop)]
 
 use std::collections::VecDeque;
@@ -13,16 +17,39 @@ use std::collections::VecDeque;
 use super::stream::{lerp_state, to_array};
 use super::{Predictor, PredictorDiagnostics, PredictorKind, VerticalState};
 
-/// A baseline replaces the shown candidate of a state once its averaged squared error is below
-/// this fraction of the shown one's over both memories (switching on noise costs more than
-/// either choice); the guarded predictor, the default, returns once it is better over either.
+/// The switch: a baseline replaces the shown candidate of a state once its averaged squared
+/// error is below this fraction of the shown one's over both memories (switching on noise
+/// costs more than either choice); the guarded predictor, the default, returns once it is
+/// better over either. (0.95 switched on noise on the ArduCopter log's 2.7 Hz climb.)
 pub const TRUST_MARGIN: f64 = 0.7;
 
-/// Averaging times of the short and the long error average `build` guards with, s: the short
-/// one reacts within a manoeuvre, the long one asks a baseline to help on the whole. (Chosen
-/// on the ArduCopter log and the 20 Hz plant of the tests; 10 s / 300 s kept a baseline on
-/// the plant for 50 s.)
+/// Averaging times of the switch's short and long error averages `build` guards with, s: the
+/// short one reacts within a manoeuvre, the long one asks a baseline to help on the whole.
+/// (Chosen on the ArduCopter log and the 20 Hz plant of the tests; 10 s / 300 s kept a baseline
+/// on the plant for 50 s.)
 pub const GUARD_MEMORY_S: (f64, f64) = (2.0, 20.0);
+
+/// Averaging time of the error covariance the combination's weights come from, and of the
+/// score that decides between the switched and the combined answer, s. Six weights need many
+/// samples: at the ArduCopter log's 2.7 Hz, 20 s gave a combination 3 % worse than `none` on
+/// climb, 200 s one 2 % better; 400 s is no better.
+pub const COMBINATION_MEMORY_S: f64 = 200.0;
+
+/// The combined answer is not shown before this much vehicle time was scored, s: six weights
+/// from fewer samples, or from an average still holding the guarded predictor's learning
+/// transient, show worse than either (on a 60 s plant that `learned` identifies exactly, a_y
+/// RMS 0.01 instead of under 0.001). The built-in vehicle's 100 s flights never reach it.
+pub const COMBINATION_WARMUP_S: f64 = 100.0;
+
+/// The combined answer replaces the switched one once its own error over the combination's
+/// memory is below this fraction of the switched one's, and the other way round: a tie (both
+/// showing the held sample) keeps the switch.
+const COMBINATION_MARGIN: f64 = 0.99;
+
+/// Diagonal loading of the error covariance, as a fraction of each member's own mean squared
+/// error: keeps members that answer alike (`none` and `cv` on climb) from cancelling each
+/// other's weights. (0.01 … 0.1 change the ArduCopter figures by under 1 %.)
+const COVARIANCE_LOADING: f64 = 0.01;
 
 /// Answers closer than this are not all scored (a 1 kHz ground station would score a thousand
 /// a second of every candidate: the cost of the guard, not of the predictor), s.
@@ -33,12 +60,21 @@ const MAX_CANDIDATES: usize = 8;
 /// Candidate 0 is the held newest sample (what the raw stream shows), 1 the guarded predictor.
 const HELD: usize = 0;
 const GUARDED: usize = 1;
+/// Beyond the candidates, the answer slots of the switched and of the combined answer.
+const SWITCHED: usize = MAX_CANDIDATES;
+const COMBINED: usize = MAX_CANDIDATES + 1;
+const SLOTS: usize = MAX_CANDIDATES + 2;
 
-/// What every candidate answered at one query instant.
+/// The memories: the switch's short and long ones, and the combination's.
+const SHORT: usize = 0;
+const LONG: usize = 1;
+const COMBINATION: usize = 2;
+
+/// What every candidate, the switched and the combined answer gave at one query instant.
 #[derive(Debug, Clone, Copy)]
 struct Answers {
     t_s: f64,
-    values: [[f64; 3]; MAX_CANDIDATES],
+    values: [[f64; 3]; SLOTS],
 }
 
 /// The per-state hindcast guard around the default predictor (see the module docs).
@@ -48,25 +84,33 @@ pub struct HindcastGuard {
     /// The newest sample (what the raw stream shows).
     newest: Option<(f64, VerticalState)>,
     answers: VecDeque<Answers>,
-    /// Exponentially weighted sums of squared errors [memory][state][candidate] and of the
-    /// weights [memory] (the average is their ratio: no prior value dominates it).
-    error_sums: [[[f64; MAX_CANDIDATES]; 3]; 2],
-    weight_sums: [f64; 2],
-    memory_s: [f64; 2],
+    /// Exponentially weighted sums of squared errors [memory][state][slot] and of the weights
+    /// [memory] (the average is their ratio: no prior value dominates it).
+    error_sums: [[[f64; SLOTS]; 3]; 3],
+    /// Over the combination's memory, per state, the weighted sums of the candidates' error
+    /// products (their covariance times the weight sum; the diagonal is `error_sums`').
+    error_products: [[[f64; MAX_CANDIDATES]; MAX_CANDIDATES]; 3],
+    weight_sums: [f64; 3],
+    memory_s: [f64; 3],
     /// The last weight dt and its decay factors exp(−dt/memory) (queries are mostly regular).
-    decay: (f64, [f64; 2]),
-    /// Query time of the last answer scored.
+    decay: (f64, [f64; 3]),
+    /// Query time of the last answer scored, and the time scored so far.
     last_scored_s: Option<f64>,
-    /// Per state: the candidate shown.
-    shown: [usize; 3],
-    /// Queries answered, and per state and candidate how many showed it.
+    scored_s: f64,
+    /// Per state: the candidate the switch shows, the combination's weights, and whether the
+    /// combined answer is shown (instead of the switched one).
+    switched: [usize; 3],
+    weights: [[f64; MAX_CANDIDATES]; 3],
+    combined: [bool; 3],
+    /// Queries answered, and per state and candidate how many showed it (the combination
+    /// counts for its heaviest member).
     queries: u64,
     shown_queries: [[u64; MAX_CANDIDATES]; 3],
 }
 
 impl HindcastGuard {
     /// Guards `inner` with the held newest sample alone; `short_s`, `long_s`: the averaging
-    /// times of the two error averages.
+    /// times of the switch's two error averages.
     pub fn new(inner: Box<dyn Predictor>, short_s: f64, long_s: f64) -> Self {
         Self::with_candidates(inner, Vec::new(), short_s, long_s)
     }
@@ -80,17 +124,23 @@ impl HindcastGuard {
     ) -> Self {
         let mut predictors = vec![inner];
         predictors.extend(others.into_iter().take(MAX_CANDIDATES - 2));
+        let mut only_guarded = [0.0; MAX_CANDIDATES];
+        only_guarded[GUARDED] = 1.0;
         Self {
             predictors,
             newest: None,
             answers: VecDeque::new(),
-            error_sums: [[[0.0; MAX_CANDIDATES]; 3]; 2],
-            weight_sums: [0.0; 2],
-            memory_s: [short_s, long_s].map(|m| m.max(1e-3)),
-            decay: (0.0, [1.0; 2]),
+            error_sums: [[[0.0; SLOTS]; 3]; 3],
+            error_products: [[[0.0; MAX_CANDIDATES]; MAX_CANDIDATES]; 3],
+            weight_sums: [0.0; 3],
+            memory_s: [short_s, long_s, COMBINATION_MEMORY_S].map(|m| m.max(1e-3)),
+            decay: (0.0, [1.0; 3]),
             last_scored_s: None,
+            scored_s: 0.0,
             // (the guarded predictor starts from the held sample itself, if it is `learned`)
-            shown: [GUARDED; 3],
+            switched: [GUARDED; 3],
+            weights: [only_guarded; 3],
+            combined: [false; 3],
             queries: 0,
             shown_queries: [[0; MAX_CANDIDATES]; 3],
         }
@@ -108,13 +158,28 @@ impl HindcastGuard {
         }
     }
 
+    /// Per state: the candidate shown, or the heaviest member of the combination shown.
+    fn shown(&self) -> [usize; 3] {
+        std::array::from_fn(|j| {
+            if self.combined[j] {
+                let w = &self.weights[j];
+                (0..self.candidates())
+                    .max_by(|&a, &b| w[a].total_cmp(&w[b]))
+                    .unwrap_or(GUARDED)
+            } else {
+                self.switched[j]
+            }
+        })
+    }
+
     /// Per state (H, V_y, a_y): the fraction of queries that showed the raw delayed value.
     pub fn held_fraction(&self) -> [f64; 3] {
         let q = self.queries.max(1) as f64;
         std::array::from_fn(|j| self.shown_queries[j][HELD] as f64 / q)
     }
 
-    /// Per candidate: its kind and, per state, the fraction of queries that showed it.
+    /// Per candidate: its kind and, per state, the fraction of queries that showed it (or
+    /// showed a combination in which it weighed most).
     pub fn shown_fractions(&self) -> Vec<(PredictorKind, [f64; 3])> {
         let q = self.queries.max(1) as f64;
         (0..self.candidates())
@@ -123,6 +188,17 @@ impl HindcastGuard {
                 (self.kind_of(c), share)
             })
             .collect()
+    }
+
+    /// Per state (H, V_y, a_y): the combination's weight of each candidate, in the order of
+    /// [`Self::shown_fractions`], and whether the combination is what is shown.
+    pub fn combination(&self) -> [(Vec<f64>, bool); 3] {
+        std::array::from_fn(|j| {
+            (
+                self.weights[j][..self.candidates()].to_vec(),
+                self.combined[j],
+            )
+        })
     }
 
     /// Scores every answer given since the previous sample against the truth the ground now
@@ -152,36 +228,64 @@ impl HindcastGuard {
             let dt = self.last_scored_s.map_or(0.0, |last| answers.t_s - last);
             self.last_scored_s = Some(answers.t_s);
             let dt = dt.max(0.0);
+            self.scored_s += dt;
             if dt != self.decay.0 {
                 self.decay = (dt, self.memory_s.map(|m| (-dt / m).exp()));
             }
-            for m in 0..2 {
-                let decay = self.decay.1[m];
-                self.weight_sums[m] = self.weight_sums[m] * decay + dt;
-                for j in 0..3 {
-                    for c in 0..n {
-                        let e = answers.values[c][j] - truth[j];
+            for j in 0..3 {
+                // A non-finite answer counts as an infinite squared error (that candidate is
+                // never shown again) and as no error in the products (it gets no weight).
+                let errors: [f64; SLOTS] = std::array::from_fn(|c| {
+                    let e = answers.values[c][j] - truth[j];
+                    if e.is_finite() { e } else { f64::NAN }
+                });
+                let slots = (0..n).chain([SWITCHED, COMBINED]);
+                for m in 0..3 {
+                    let decay = self.decay.1[m];
+                    for c in slots.clone() {
+                        let e = errors[c];
                         let e2 = if e.is_finite() { e * e } else { f64::INFINITY };
                         let sum = &mut self.error_sums[m][j][c];
                         *sum = *sum * decay + dt * e2;
                     }
                 }
+                let decay = self.decay.1[COMBINATION];
+                let e = errors.map(|e| if e.is_finite() { e } else { 0.0 });
+                let products = &mut self.error_products[j];
+                for a in 0..n {
+                    for b in 0..=a {
+                        products[a][b] = products[a][b] * decay + dt * e[a] * e[b];
+                        products[b][a] = products[a][b];
+                    }
+                }
+            }
+            for m in 0..3 {
+                self.weight_sums[m] = self.weight_sums[m] * self.decay.1[m] + dt;
             }
         }
+        if self.weight_sums.iter().any(|&w| w <= 0.0) {
+            return;
+        }
         for j in 0..3 {
-            self.shown[j] = self.choose(j);
+            self.switched[j] = self.choose(j);
+            self.weights[j] = self.least_error_weights(j);
+            let score = &self.error_sums[COMBINATION][j];
+            self.combined[j] = if self.scored_s < COMBINATION_WARMUP_S {
+                false
+            } else if self.combined[j] {
+                score[SWITCHED] >= COMBINATION_MARGIN * score[COMBINED]
+            } else {
+                score[COMBINED] < COMBINATION_MARGIN * score[SWITCHED]
+            };
         }
     }
 
-    /// The candidate to show on state `j`: the shown one, unless a baseline's error is below
-    /// [`TRUST_MARGIN`] of it over both memories or the guarded predictor's is below it over
-    /// either (then the one of those lowest over the long memory).
+    /// The candidate the switch shows on state `j`: the shown one, unless a baseline's error
+    /// is below [`TRUST_MARGIN`] of it over both memories or the guarded predictor's is below
+    /// it over either (then the one of those lowest over the long memory).
     fn choose(&self, j: usize) -> usize {
-        if self.weight_sums.iter().any(|&w| w <= 0.0) {
-            return self.shown[j];
-        }
-        let sums = |c: usize| [self.error_sums[0][j][c], self.error_sums[1][j][c]];
-        let current = sums(self.shown[j]);
+        let sums = |c: usize| [self.error_sums[SHORT][j][c], self.error_sums[LONG][j][c]];
+        let current = sums(self.switched[j]);
         (0..self.candidates())
             .filter(|&c| {
                 let e = sums(c);
@@ -192,8 +296,92 @@ impl HindcastGuard {
                 }
             })
             .min_by(|&a, &b| sums(a)[1].total_cmp(&sums(b)[1]))
-            .unwrap_or(self.shown[j])
+            .unwrap_or(self.switched[j])
     }
+
+    /// The non-negative weights, summing to 1, of the candidates' answers on state `j` that
+    /// give the least squared error over the combination's memory: w ∝ C⁻¹·1 with C the
+    /// (loaded) error covariance, dropping the most negative member until none is. Scoring
+    /// against noisy samples adds the same noise variance to every entry of C, which moves
+    /// every combination summing to 1 by the same amount: unlike ratios of errors, these
+    /// weights do not depend on the samples' noise.
+    fn least_error_weights(&self, j: usize) -> [f64; MAX_CANDIDATES] {
+        let products = &self.error_products[j];
+        let mut members: Vec<usize> = (0..self.candidates())
+            .filter(|&c| self.error_sums[COMBINATION][j][c].is_finite())
+            .collect();
+        let mut weights = [0.0; MAX_CANDIDATES];
+        // An exact member needs no partner (and would make C singular).
+        if let Some(&exact) = members.iter().find(|&&c| products[c][c] <= 0.0) {
+            weights[exact] = 1.0;
+            return weights;
+        }
+        while !members.is_empty() {
+            let k = members.len();
+            let matrix: Vec<Vec<f64>> = members
+                .iter()
+                .map(|&a| {
+                    members
+                        .iter()
+                        .map(|&b| {
+                            let loading = if a == b { COVARIANCE_LOADING } else { 0.0 };
+                            products[a][b] + loading * products[a][a]
+                        })
+                        .collect()
+                })
+                .collect();
+            let Some(x) = solve(matrix, vec![1.0; k]) else {
+                break;
+            };
+            let total: f64 = x.iter().sum();
+            if !(total.is_finite() && total > 0.0) {
+                break;
+            }
+            let (worst, least) = x
+                .iter()
+                .enumerate()
+                .min_by(|a, b| a.1.total_cmp(b.1))
+                .map(|(i, &v)| (i, v))
+                .unwrap_or((0, 0.0));
+            if least < 0.0 {
+                members.remove(worst);
+                continue;
+            }
+            for (i, &c) in members.iter().enumerate() {
+                weights[c] = x[i] / total;
+            }
+            return weights;
+        }
+        // No solution (cannot happen with a loaded covariance): the switch's choice alone.
+        weights[self.switched[j]] = 1.0;
+        weights
+    }
+}
+
+/// Solves `a·x = b` by Gaussian elimination with partial pivoting; `None` when singular.
+fn solve(mut a: Vec<Vec<f64>>, mut b: Vec<f64>) -> Option<Vec<f64>> {
+    let k = b.len();
+    for i in 0..k {
+        let pivot = (i..k).max_by(|&p, &q| a[p][i].abs().total_cmp(&a[q][i].abs()))?;
+        a.swap(i, pivot);
+        b.swap(i, pivot);
+        if a[i][i] == 0.0 || !a[i][i].is_finite() {
+            return None;
+        }
+        for r in i + 1..k {
+            let f = a[r][i] / a[i][i];
+            for c in i..k {
+                a[r][c] -= f * a[i][c];
+            }
+            b[r] -= f * b[i];
+        }
+    }
+    let mut x = vec![0.0; k];
+    for i in (0..k).rev() {
+        let rest: f64 = (i + 1..k).map(|c| a[i][c] * x[c]).sum();
+        x[i] = (b[i] - rest) / a[i][i];
+    }
+    x.iter().all(|v| v.is_finite()).then_some(x)
 }
 
 impl Predictor for HindcastGuard {
@@ -234,28 +422,58 @@ impl Predictor for HindcastGuard {
         let Some((_, held)) = self.newest else {
             return self.predictors[0].predict(now_s);
         };
-        // Every candidate answers for scoring at most every `SCORED_ANSWER_SPACING_S`; between,
-        // only the guarded predictor (always: it may learn from being asked) and those shown.
+        // Every candidate answers for scoring at most every `SCORED_ANSWER_SPACING_S`;
+        // between, only the guarded predictor (always: it may learn from being asked), those
+        // the switch shows and those weighed in a combination shown.
         let scored = self
             .answers
             .back()
             .is_none_or(|a| now_s - a.t_s >= SCORED_ANSWER_SPACING_S);
-        let mut values = [[f64::NAN; 3]; MAX_CANDIDATES];
+        let mut values = [[f64::NAN; 3]; SLOTS];
         values[HELD] = to_array(&held);
-        for (c, p) in self.predictors.iter_mut().enumerate() {
-            if scored || c + 1 == GUARDED || self.shown.contains(&(c + 1)) {
-                values[c + 1] = to_array(&p.predict(now_s));
+        for (i, p) in self.predictors.iter_mut().enumerate() {
+            let c = i + 1;
+            let weighed = (0..3).any(|j| self.combined[j] && self.weights[j][c] > 0.0);
+            if scored || weighed || c == GUARDED || self.switched.contains(&c) {
+                values[c] = to_array(&p.predict(now_s));
+            }
+        }
+        let n = self.candidates();
+        for j in 0..3 {
+            let c = self.switched[j];
+            values[SWITCHED][j] = if values[c][j].is_finite() {
+                values[c][j]
+            } else {
+                values[HELD][j]
+            };
+            if scored || self.combined[j] {
+                let w = &self.weights[j];
+                let x: f64 = (0..n)
+                    .filter(|&c| w[c] > 0.0)
+                    .map(|c| w[c] * values[c][j])
+                    .sum();
+                values[COMBINED][j] = if x.is_finite() {
+                    x
+                } else {
+                    values[SWITCHED][j]
+                };
             }
         }
         if scored {
             self.answers.push_back(Answers { t_s: now_s, values });
         }
         self.queries += 1;
+        let shown = self.shown();
         let out: [f64; 3] = std::array::from_fn(|j| {
-            let c = self.shown[j];
-            let c = if values[c][j].is_finite() { c } else { HELD };
-            self.shown_queries[j][c] += 1;
-            values[c][j]
+            let (slot, member) = if self.combined[j] {
+                (COMBINED, shown[j])
+            } else if values[shown[j]][j].is_finite() {
+                (SWITCHED, shown[j])
+            } else {
+                (SWITCHED, HELD)
+            };
+            self.shown_queries[j][member] += 1;
+            values[slot][j]
         });
         VerticalState {
             altitude_m: out[0],
@@ -266,10 +484,11 @@ impl Predictor for HindcastGuard {
 
     fn diagnostics(&self) -> PredictorDiagnostics {
         let inner = self.predictors[0].diagnostics();
-        let shown = self.shown.map(|c| self.kind_of(c));
+        // Fallback: the switch no longer trusts the guarded predictor on a state (a
+        // combination shown is a blend that may weigh it little, but not a distrust of it).
         PredictorDiagnostics {
-            fallback: self.shown.iter().any(|&c| c != GUARDED) || inner.fallback,
-            shown: Some(shown),
+            fallback: self.switched.iter().any(|&c| c != GUARDED) || inner.fallback,
+            shown: Some(self.shown().map(|c| self.kind_of(c))),
             ..inner
         }
     }
@@ -327,7 +546,13 @@ mod tests {
         let (last, g) = fly(HindcastGuard::new(Box::new(Biased(None, 5.0)), 2.0, 20.0));
         let t_end: f64 = 399.0 * 0.05;
         let newest = ((t_end - 0.5) * 2.0).floor() / 2.0;
-        assert_eq!(last.altitude_m, newest, "H shows the held sample");
+        // The held sample or a blend that corrects its lag with a little of the biased answer
+        // (their errors differ by a constant): never further from the truth than holding.
+        assert!(
+            (last.altitude_m - t_end).abs() <= (newest - t_end).abs(),
+            "H {} against the held sample {newest}, truth {t_end}",
+            last.altitude_m
+        );
         assert_eq!(last.climb_m_s, 1.0);
         let held = g.held_fraction();
         assert!(held[0] > 0.9, "{held:?}");
@@ -360,5 +585,127 @@ mod tests {
         let fractions = g.shown_fractions();
         assert_eq!(fractions[2].0, PredictorKind::Cv);
         assert!(fractions[2].1[0] > 0.8, "{fractions:?}");
+    }
+
+    /// Answers the truth H = 10 sin(0.5 t) plus its own white noise of `sigma_m` (seeded), and
+    /// the truth's V_y and a_y exactly.
+    struct Noisy {
+        sigma_m: f64,
+        rng: crate::link::rng::LinkRng,
+    }
+
+    fn sine(t: f64) -> VerticalState {
+        VerticalState {
+            altitude_m: 10.0 * (0.5 * t).sin(),
+            climb_m_s: 5.0 * (0.5 * t).cos(),
+            accel_m_s2: -2.5 * (0.5 * t).sin(),
+        }
+    }
+
+    impl Noisy {
+        fn boxed(sigma_m: f64, seed: u64) -> Box<dyn Predictor> {
+            Box::new(Noisy {
+                sigma_m,
+                rng: crate::link::rng::LinkRng::new(seed),
+            })
+        }
+    }
+
+    impl Predictor for Noisy {
+        fn kind(&self) -> PredictorKind {
+            PredictorKind::Smith
+        }
+        fn on_command(&mut self, _: f64, _: f64) {}
+        fn on_sample(&mut self, _: f64, _: VerticalState) {}
+        fn predict(&mut self, t: f64) -> VerticalState {
+            let x = sine(t);
+            VerticalState {
+                altitude_m: x.altitude_m + self.sigma_m * self.rng.standard_normal(),
+                ..x
+            }
+        }
+    }
+
+    /// The guard of a `Noisy` (σ, seed) with another as its one candidate.
+    fn pair(guarded: (f64, u64), other: (f64, u64)) -> HindcastGuard {
+        HindcastGuard::with_candidates(
+            Noisy::boxed(guarded.0, guarded.1),
+            vec![Noisy::boxed(other.0, other.1)],
+            GUARD_MEMORY_S.0,
+            GUARD_MEMORY_S.1,
+        )
+    }
+
+    /// Samples of the sine every 0.1 s, with white noise of `sample_sigma_m` on H, arriving
+    /// 0.5 s late; queries at 20 Hz for 300 s. Returns the RMS of the guard's H against the
+    /// truth over the last 150 s, the guard, and per sample over them the H weights.
+    fn fly_sine(mut g: HindcastGuard, sample_sigma_m: f64) -> (f64, HindcastGuard, Vec<Vec<f64>>) {
+        let mut noise = crate::link::rng::LinkRng::new(99);
+        let (mut sq, mut n, mut weights) = (0.0, 0usize, Vec::new());
+        for k in 0..6000 {
+            let t = k as f64 * 0.05;
+            if k % 2 == 0 && t >= 0.5 {
+                let s = t - 0.5;
+                let mut x = sine(s);
+                x.altitude_m += sample_sigma_m * noise.standard_normal();
+                g.on_sample(s, x);
+                if t >= 150.0 {
+                    weights.push(g.combination()[0].0.clone());
+                }
+            }
+            let y = g.predict(t);
+            if t >= 150.0 {
+                sq += (y.altitude_m - sine(t).altitude_m).powi(2);
+                n += 1;
+            }
+        }
+        ((sq / n as f64).sqrt(), g, weights)
+    }
+
+    /// Two candidates with known error levels (σ 0.4 m, the guarded one, and 0.2 m), scored
+    /// against samples whose own noise (1 m) hides the difference from a ratio of errors: the
+    /// shown H is no worse than the better one, since the combination weighs them by their
+    /// errors (analytically 0.179 m at weights 0.2 / 0.8).
+    #[test]
+    fn the_shown_error_is_at_most_the_better_candidates_under_noisy_samples() {
+        let g = pair((0.4, 1), (0.2, 2));
+        let (rms, g, _) = fly_sine(g, 1.0);
+        let (weights, combined) = g.combination()[0].clone();
+        assert!(combined, "the combination is shown on H: {weights:?}");
+        // (the switch, comparing 1.16 m² with 1.04 m², stays on the guarded one)
+        assert!(!g.diagnostics().fallback);
+        assert!(
+            rms <= 0.2,
+            "shown H RMS {rms} against the better candidate's 0.2"
+        );
+        assert!(
+            rms > 0.15,
+            "{rms}: better than the analytic optimum 0.179 by chance?"
+        );
+        // Held sample, the guarded (σ 0.4) and the better (σ 0.2) candidate.
+        assert!(weights[0] < 0.05, "{weights:?}");
+        assert!((weights[2] - 0.8).abs() < 0.1, "{weights:?}");
+    }
+
+    /// A candidate as good as the guarded one (both σ 0.2 m, independent): the switch never
+    /// leaves the guarded predictor for it, and the combination's weights move slowly (no
+    /// churn from one sample to the next), averaging the two to about 0.2/√2 m.
+    #[test]
+    fn a_candidate_better_only_by_noise_causes_no_churn() {
+        let g = pair((0.2, 3), (0.2, 4));
+        let (rms, g, weights) = fly_sine(g, 0.3);
+        assert!(
+            !g.diagnostics().fallback,
+            "the switch left the guarded predictor"
+        );
+        assert!(rms < 0.2 && rms > 0.1, "shown H RMS {rms}");
+        let steps = weights.windows(2).map(|w| (w[1][1] - w[0][1]).abs());
+        let largest = steps.fold(0.0, f64::max);
+        assert!(
+            largest < 0.02,
+            "the guarded weight moved by {largest} in one sample"
+        );
+        let last = weights.last().unwrap();
+        assert!((last[1] - 0.5).abs() < 0.15, "{last:?}");
     }
 }
