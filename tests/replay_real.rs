@@ -1,6 +1,7 @@
 //! Offline replay of the real ArduCopter log (MAVLink v1, 23 min, radio noise) through the
 //! paper link with every predictor: it reads what pymavlink reads, chooses and cross-checks its
-//! sources, the default predictor improves altitude and a_y on the raw delayed stream, and
+//! sources, the default predictor improves every state on the raw delayed stream and stays
+//! within a few per cent of (or beats) the best causal baseline on each, and
 //! pymavlink reads the compensated log whole, its relative_alt closer to the truth.
 use std::path::PathBuf;
 use std::process::Command;
@@ -83,14 +84,11 @@ fn real_log_replays_through_the_engine_and_pymavlink_reads_the_compensated_log()
     assert_eq!(replay["commands"], "none in the log: u = 0");
 
     // The default against the raw delayed stream, scored on the vehicle's own clock (the log's
-    // radio delivered 0.3 to 0.7 s late, varying). Measured: H +29 %, V_y −3 %, a_y +28 %.
-    // The climb is the one state it does not improve: the engine reads GLOBAL_POSITION_INT.vz
-    // (sign corrected), the log is scored on VFR_HUD.climb, two sensors that agree only to
-    // r = 0.90; held within 8 % of none there.
+    // radio delivered 0.3 to 0.7 s late, varying). Measured: H +42 %, V_y +1.6 %, a_y +41 %.
     let default = PredictorKind::default_causal().name();
     let rms = |k: &str, state: &str| errors[k][state]["rms"].as_f64().unwrap();
     let mut line = Vec::new();
-    for (state, at_least) in [("H", 0.20), ("Vy", -0.08), ("ay", 0.10)] {
+    for (state, at_least) in [("H", 0.30), ("Vy", 0.0), ("ay", 0.30)] {
         let gain = 1.0 - rms(default, state) / rms("none", state);
         assert!(
             gain >= at_least,
@@ -106,6 +104,33 @@ fn real_log_replays_through_the_engine_and_pymavlink_reads_the_compensated_log()
         "default `{default}` vs none on the real log: {}",
         line.join(", ")
     );
+
+    // The default against the best causal baseline on each state (issue 12, item 7), the
+    // guard's candidates: measured 0.89 of `cv` on H, 0.98 of `none` on V_y, 1.03 of `smith`
+    // on a_y. a_y is the one state it does not reach: the guard scores against the engine's
+    // own a_y samples, the log is scored on a 1.5 s slope of VFR_HUD.climb, another sensor.
+    let baselines = [
+        PredictorKind::None,
+        PredictorKind::Cv,
+        PredictorKind::Ca,
+        PredictorKind::Smith,
+        PredictorKind::AdaptiveSmith,
+    ];
+    for (state, within) in [("H", 0.95), ("Vy", 1.0), ("ay", 1.05)] {
+        let (best, best_rms) = baselines
+            .iter()
+            .map(|k| (k.name(), rms(k.name(), state)))
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .unwrap();
+        let ratio = rms(default, state) / best_rms;
+        assert!(
+            ratio <= within,
+            "{default} {state}: RMS {} is {ratio:.3} of the best baseline `{best}`'s {best_rms} \
+             (wanted at most {within})",
+            rms(default, state)
+        );
+        eprintln!("{default} {state}: {ratio:.3} of `{best}`");
+    }
     assert!(stdout.contains("vs none (RMS improvement)"), "{stdout}");
 
     // trace.csv has the sim's columns.
@@ -146,7 +171,7 @@ fn real_log_replays_through_the_engine_and_pymavlink_reads_the_compensated_log()
 
     // What a pymavlink ground station reads in it: every record parsed, no BAD_DATA, and the
     // relative_alt it displays closer to the truth than the vehicle's own delayed value
-    // (measured: 0.22 vs 0.32 m as delivered, 0.26 vs 0.40 m held between deliveries).
+    // (measured: 0.19 vs 0.32 m as delivered, 0.26 vs 0.40 m held between deliveries).
     if let Some(python) = python_or_skip("replay_real: pymavlink reads the compensated log") {
         let module = out.join("pymavlink-ucav");
         std::fs::create_dir_all(&module).unwrap();
