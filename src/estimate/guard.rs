@@ -31,7 +31,7 @@ pub const GUARD_MEMORY_S: (f64, f64) = (2.0, 20.0);
 
 /// Averaging time of the error covariance the combination's weights come from, and of the
 /// score that decides between the switched and the combined answer, s. Six weights need many
-/// samples: at the ArduCopter log's 2.7 Hz, 20 s gave a combination 3 % worse than `none` on
+/// samples: at the ArduCopter log's 2.7 Hz, 20 s gave a combination 2 % worse than `none` on
 /// climb, 200 s one 2 % better; 400 s is no better.
 pub const COMBINATION_MEMORY_S: f64 = 200.0;
 
@@ -48,7 +48,7 @@ const COMBINATION_MARGIN: f64 = 0.99;
 
 /// Diagonal loading of the error covariance, as a fraction of each member's own mean squared
 /// error: keeps members that answer alike (`none` and `cv` on climb) from cancelling each
-/// other's weights. (0.01 … 0.1 change the ArduCopter figures by under 1 %.)
+/// other's weights. (0.1 instead moves the ArduCopter a_y by 3 %, H and V_y by under 1 %.)
 const COVARIANCE_LOADING: f64 = 0.01;
 
 /// Answers closer than this are not all scored (a 1 kHz ground station would score a thousand
