@@ -268,7 +268,10 @@ impl HindcastGuard {
         }
         for j in 0..3 {
             self.switched[j] = self.choose(j);
-            self.weights[j] = self.least_error_weights(j);
+            // (the weights cost a solve per sample: none before they may be shown)
+            if self.scored_s >= COMBINATION_WARMUP_S {
+                self.weights[j] = self.least_error_weights(j);
+            }
             let score = &self.error_sums[COMBINATION][j];
             self.combined[j] = if self.scored_s < COMBINATION_WARMUP_S {
                 false
