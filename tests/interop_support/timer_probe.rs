@@ -83,14 +83,24 @@ impl TimerProbes {
         Self { done, threads }
     }
 
-    /// Stops the probes; the latest any of them woke, s.
-    pub fn stop_worst_lateness_s(self) -> f64 {
+    /// Stops the probes; each CPU's worst lateness, s.
+    fn stop(self) -> Vec<f64> {
         self.done.store(true, Ordering::Relaxed);
         self.threads
             .into_iter()
-            .map(|t| t.join().unwrap_or(0))
-            .max()
-            .unwrap_or(0) as f64
-            * 1e-9
+            .map(|t| t.join().unwrap_or(0) as f64 * 1e-9)
+            .collect()
+    }
+
+    /// Stops the probes; the latest any of them woke, s.
+    pub fn stop_worst_lateness_s(self) -> f64 {
+        self.stop().into_iter().fold(0.0, f64::max)
+    }
+
+    /// Stops the probes; the sum over the CPUs of each one's worst lateness, s: what hiccups
+    /// can add to a thread that runs on one CPU, then the other (one hiccup on each).
+    #[allow(dead_code)] // the stall test's; the bench reports the maximum
+    pub fn stop_summed_worst_lateness_s(self) -> f64 {
+        self.stop().into_iter().sum()
     }
 }
