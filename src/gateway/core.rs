@@ -683,9 +683,10 @@ impl GatewayCore {
         let Released {
             frame,
             requested_release_s,
+            corrupted,
             ..
         } = released;
-        if let Ok(view) = FrameView::new(&frame)
+        if let Ok(view) = released_view(&frame, corrupted)
             && let Some(msg) = proto::decode(&view)
             && let Some(setpoint) = self.setpoints.on_uplink(&msg)
             && self.vehicle_flies(&msg)
@@ -732,8 +733,13 @@ impl GatewayCore {
 
     /// Feeds the predictor with a released downlink frame and rewrites it when compensating.
     fn process_downlink(&mut self, now_s: f64, released: Released<Origin>) -> Vec<u8> {
-        let Released { frame, tag, .. } = released;
-        let Ok(view) = FrameView::new(&frame) else {
+        let Released {
+            frame,
+            tag,
+            corrupted,
+            ..
+        } = released;
+        let Ok(view) = released_view(&frame, corrupted) else {
             return frame;
         };
         match proto::check_crc(&view) {
@@ -1413,6 +1419,17 @@ impl GatewayCore {
 }
 
 /// The frames `proto::split` finds in a datagram, whatever their CRC (as a tlog records them).
+/// A view of a frame the link released. Only CRC-valid frames and frames of unknown ids enter
+/// either direction (`vehicle_ingress`, `gcs_ingress`; the gateway's own are encoded here), so
+/// unless the link corrupted it the check made at the door holds and is not repeated.
+fn released_view(frame: &[u8], corrupted: bool) -> Result<FrameView<'_>, proto::FrameError> {
+    if corrupted {
+        FrameView::new(frame)
+    } else {
+        FrameView::checked_before(frame)
+    }
+}
+
 fn count_frames(datagram: &[u8]) -> u64 {
     proto::split(datagram)
         .filter(|c| matches!(c, Chunk::Frame(_)))
@@ -1676,6 +1693,57 @@ mod tests {
         core.handle_datagram(1.0, Peer::Vehicle(addr(VEHICLE)), &frame);
         let out = drain(&mut core);
         assert_eq!(frames_to(&out, gcs_out(), 1), vec![frame]);
+    }
+
+    /// A frame the emulated link corrupts reaches the ground as it is, counted, and is neither
+    /// learned from nor rewritten (the release trusts the ingress check only for frames the
+    /// link left alone).
+    #[test]
+    fn a_frame_the_link_corrupts_is_released_as_corrupted_and_not_learned_from() {
+        for p in [0.0, 1.0] {
+            let text = format!(
+                "[link]\nname = \"test\"\n[uplink]\ndelay = {{ kind = \"constant\", delay_s = 0.0 }}\n\
+                 [downlink]\ndelay = {{ kind = \"constant\", delay_s = 0.05 }}\n\
+                 impairments = [{{ kind = \"corrupt\", p = {p:.1}, seed = 5 }}]\n"
+            );
+            let link = LinkProfile::from_toml_str(&text, "corrupting link", None).unwrap();
+            let mut core = external_core(link, None);
+            let mut enc = Encoder::new(1, 1);
+            let mut out = Vec::new();
+            let mut sent = Vec::new();
+            for k in 0..200 {
+                let t = 0.5 + k as f64 * 0.02;
+                run_until(&mut core, t, &mut out);
+                let frame = enc.encode(&MavMessage::GLOBAL_POSITION_INT(
+                    ucav::GLOBAL_POSITION_INT_DATA {
+                        time_boot_ms: (t * 1000.0) as u32,
+                        alt: 100_000 + k * 10,
+                        relative_alt: k * 10,
+                        vz: -50,
+                        ..Default::default()
+                    },
+                ));
+                sent.push(frame.clone());
+                core.handle_datagram(t, Peer::Vehicle(addr(VEHICLE)), &frame);
+            }
+            run_until(&mut core, 8.0, &mut out);
+            let received = frames_to(&out, gcs_out(), 1);
+            assert_eq!(received.len(), sent.len());
+            let r = core.report();
+            if p == 0.0 {
+                // The control: the same stream, left alone by the link, is learned and rewritten.
+                assert_eq!(r.downlink.corrupted, 0);
+                assert!(r.downlink.frames_rewritten > 100, "{r:?}");
+                continue;
+            }
+            for (got, original) in received.iter().zip(&sent) {
+                assert_ne!(got, original);
+                let view = FrameView::new(got).unwrap();
+                assert_eq!(proto::check_crc(&view), CrcCheck::Invalid);
+            }
+            assert_eq!(r.downlink.corrupted, 200);
+            assert_eq!(r.downlink.frames_rewritten, 0);
+        }
     }
 
     #[test]

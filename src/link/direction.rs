@@ -123,6 +123,8 @@ pub struct Released<O = u32> {
     pub entered_s: f64,
     /// When it was due; the caller's lateness is its release time minus this.
     pub requested_release_s: f64,
+    /// Whether the link corrupted its bytes: a checksum checked before it entered is stale.
+    pub corrupted: bool,
 }
 
 /// What [`Direction::push`] did with a packet.
@@ -147,6 +149,7 @@ struct Queued<O> {
     entered_s: f64,
     tag: O,
     frame: Vec<u8>,
+    corrupted: bool,
 }
 
 impl<O> Queued<O> {
@@ -299,6 +302,7 @@ impl<O: Copy> Direction<O> {
         batch.push(InFlight {
             frame,
             ready_s: now_s,
+            corrupted: false,
         });
         let mut first_drop = None;
         for impairment in &mut self.impairments {
@@ -308,6 +312,7 @@ impl<O: Copy> Direction<O> {
                     Verdict::Pass => index += 1,
                     Verdict::Corrupted => {
                         self.stats.corrupted += 1;
+                        batch[index].corrupted = true;
                         index += 1;
                     }
                     Verdict::Duplicate => {
@@ -345,6 +350,7 @@ impl<O: Copy> Direction<O> {
                 entered_s: now_s,
                 tag,
                 frame: packet.frame,
+                corrupted: packet.corrupted,
             });
             self.next_seq += 1;
             let (copies, first_release_s) = queued.unwrap_or((0, release_s));
@@ -374,6 +380,7 @@ impl<O: Copy> Direction<O> {
             tag: item.tag,
             entered_s: item.entered_s,
             requested_release_s: item.release_s,
+            corrupted: item.corrupted,
         })
     }
 
@@ -517,7 +524,8 @@ mod tests {
                 frame: vec![1, 2, 3],
                 tag: 7,
                 entered_s: 1.0,
-                requested_release_s: 1.25
+                requested_release_s: 1.25,
+                corrupted: false,
             }
         );
         assert_eq!(direction.next_release_s(), None);
@@ -556,6 +564,32 @@ mod tests {
             ..DirectionConfig::transparent()
         };
         Direction::new(&config, seed_offset).unwrap()
+    }
+
+    /// A released packet says whether the link changed its bytes, so a receiver that checked
+    /// the checksum before the link need not check it again unless it was corrupted.
+    #[test]
+    fn a_released_packet_says_whether_the_link_corrupted_it() {
+        let mut encoder = crate::proto::Encoder::new(1, 1);
+        let frame = encoder.encode(&crate::proto::ucav::MavMessage::HEARTBEAT(
+            crate::proto::ucav::HEARTBEAT_DATA::default(),
+        ));
+        let mut direction = direction_of(vec![ImpairmentConfig::Corrupt { p: 0.5, seed: 9 }], 0);
+        for k in 0..400 {
+            direction.push(k as f64 * 1e-3, frame.clone(), k);
+        }
+        let mut corrupted = 0;
+        while let Some(released) = direction.pop_due(10.0) {
+            assert_eq!(
+                released.corrupted,
+                released.frame != frame,
+                "packet {}",
+                released.tag
+            );
+            corrupted += usize::from(released.corrupted);
+        }
+        assert!((150..250).contains(&corrupted), "{corrupted} of 400");
+        assert_eq!(direction.stats().corrupted, corrupted as u64);
     }
 
     #[test]

@@ -28,6 +28,8 @@ pub struct InFlight {
     pub frame: Vec<u8>,
     /// The earliest time it may start its propagation delay (a rate limiter pushes it later).
     pub ready_s: f64,
+    /// Whether an impairment changed its bytes (so a checksum made before is stale).
+    pub corrupted: bool,
 }
 
 /// What an impairment did to one packet.
@@ -316,6 +318,7 @@ mod tests {
                 let mut packet = InFlight {
                     frame: vec![0xAA; 20],
                     ready_s: k as f64 * 1e-3,
+                    corrupted: false,
                 };
                 stage.apply(packet.ready_s, &mut packet)
             })
@@ -448,6 +451,7 @@ mod tests {
             let mut packet = InFlight {
                 frame: original.clone(),
                 ready_s: 0.0,
+                corrupted: false,
             };
             let verdict = stage.apply(0.0, &mut packet);
             assert_eq!(verdict == Verdict::Corrupted, packet.frame != original);
@@ -468,6 +472,7 @@ mod tests {
                 let mut packet = InFlight {
                     frame: vec![0; 100],
                     ready_s: 0.0,
+                    corrupted: false,
                 };
                 (stage.apply(0.0, &mut packet), packet.ready_s)
             })
@@ -487,6 +492,7 @@ mod tests {
         let mut packet = InFlight {
             frame: vec![0; 100],
             ready_s: 0.45,
+            corrupted: false,
         };
         assert_eq!(stage.apply(0.45, &mut packet), Verdict::Pass);
         assert!((packet.ready_s - 0.6).abs() < 1e-12);

@@ -157,6 +157,22 @@ impl<'a> FrameView<'a> {
         Ok(view)
     }
 
+    /// A view over a frame whose checksum was checked (valid or of an unknown id) when it
+    /// entered this process and whose bytes are unchanged since: [`check_crc`] then answers
+    /// without recomputing it (a held frame would otherwise be checked again at its release
+    /// and again when decoded). A frame a link corrupted is not one of them.
+    pub fn checked_before(bytes: &'a [u8]) -> Result<Self, FrameError> {
+        let view = Self::new(bytes)?;
+        let check = match crc_extra(view.msgid()) {
+            Some(_) => CrcCheck::Valid,
+            None => CrcCheck::UnknownId,
+        };
+        Ok(FrameView {
+            checked: Some(check),
+            ..view
+        })
+    }
+
     /// The frame at the start of `bytes` and the bytes after it.
     pub fn parse_prefix(bytes: &'a [u8]) -> Result<(Self, &'a [u8]), FrameError> {
         let (version, len) = frame_len(bytes)?;
@@ -289,10 +305,36 @@ pub fn crc_extra(msgid: u32) -> Option<u8> {
     crc_extra_table().get(msgid as usize).copied().flatten()
 }
 
-/// The MAVLink checksum (CRC-16/MCRF4XX) of `crc_input` followed by the CRC extra byte.
+/// The MAVLink checksum (CRC-16/MCRF4XX: reflected polynomial 0x8408, initial 0xFFFF) of
+/// `crc_input` followed by the CRC extra byte. A plain byte-table loop: every frame is encoded
+/// by the built-in vehicle and checked on arrival and on the ground side, and the generic
+/// `crc-any` digest behind `mavlink::calculate_crc` took about twice the instructions per frame
+/// (callgrind, the 100 s paper flight: checksums were 17 % of the flight's instructions).
 pub fn frame_crc(crc_input: &[u8], extra: u8) -> u16 {
-    mavlink::calculate_crc(crc_input, extra)
+    let step = |crc: u16, byte: u8| (crc >> 8) ^ CRC_TABLE[usize::from((crc as u8) ^ byte)];
+    step(crc_input.iter().fold(0xFFFF, |crc, &b| step(crc, b)), extra)
 }
+
+/// CRC-16/MCRF4XX of every byte value, for [`frame_crc`].
+static CRC_TABLE: [u16; 256] = {
+    let mut table = [0u16; 256];
+    let mut i = 0;
+    while i < 256 {
+        let mut crc = i as u16;
+        let mut bit = 0;
+        while bit < 8 {
+            crc = if crc & 1 != 0 {
+                (crc >> 1) ^ 0x8408
+            } else {
+                crc >> 1
+            };
+            bit += 1;
+        }
+        table[i] = crc;
+        i += 1;
+    }
+    table
+};
 
 fn compute_crc_check(frame: &FrameView) -> CrcCheck {
     match crc_extra(frame.msgid()) {
@@ -303,6 +345,8 @@ fn compute_crc_check(frame: &FrameView) -> CrcCheck {
 }
 
 /// Checks the frame's checksum with the CRC extra of its message id.
+///
+/// A view made by [`split`] or [`FrameView::checked_before`] answers from what it carries.
 pub fn check_crc(frame: &FrameView) -> CrcCheck {
     frame.checked.unwrap_or_else(|| compute_crc_check(frame))
 }

@@ -159,6 +159,26 @@ fn false_start_byte_does_not_swallow_the_next_frame() {
     }
 }
 
+/// The checksum is CRC-16/MCRF4XX: its catalogue check value (of "123456789") is 0x6F91,
+/// and it agrees with the `mavlink` crate's on frames of every length.
+#[test]
+fn frame_crc_is_crc16_mcrf4xx_and_agrees_with_the_mavlink_crate() {
+    assert_eq!(frame_crc(b"12345678", b'9'), 0x6F91);
+    let mut bytes = Vec::new();
+    let mut x: u32 = 12345;
+    for len in 0..300 {
+        for extra in [0u8, 50, 255] {
+            assert_eq!(
+                frame_crc(&bytes, extra),
+                mavlink::calculate_crc(&bytes, extra),
+                "{len} bytes, extra {extra}"
+            );
+        }
+        x = x.wrapping_mul(1_103_515_245).wrapping_add(12345);
+        bytes.push((x >> 16) as u8);
+    }
+}
+
 #[test]
 fn corrupted_frame_is_a_frame_with_a_bad_crc() {
     let mut enc = Encoder::new(1, 1);
