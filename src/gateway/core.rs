@@ -230,12 +230,9 @@ pub struct GatewayCore {
     signer: Option<Signer>,
     gateway_encoder: Encoder,
     pilot: Option<Pilot>,
-    prediction_period_s: f64,
-    next_prediction_s: f64,
-    link_status_period_s: f64,
-    next_link_status_s: f64,
-    stats_log_period_s: f64,
-    next_stats_log_s: f64,
+    prediction_tick: Ticker,
+    link_status_tick: Ticker,
+    stats_log_tick: Ticker,
     predictions_emitted: u64,
     link_status_emitted: u64,
     shown: ShownErrorAcc,
@@ -345,12 +342,9 @@ impl GatewayCore {
             signer: options.signing_key.map(|k| Signer::new(k, SIGNING_LINK_ID)),
             gateway_encoder: Encoder::new(vehicle_sysid, GATEWAY_COMPID),
             pilot,
-            prediction_period_s: period(options.prediction_rate_hz),
-            next_prediction_s: 0.0,
-            link_status_period_s: period(options.link_status_rate_hz),
-            next_link_status_s: 0.0,
-            stats_log_period_s: stats_period_s,
-            next_stats_log_s: stats_period_s,
+            prediction_tick: Ticker::new(period(options.prediction_rate_hz), 0.0),
+            link_status_tick: Ticker::new(period(options.link_status_rate_hz), 0.0),
+            stats_log_tick: Ticker::new(stats_period_s, stats_period_s),
             predictions_emitted: 0,
             link_status_emitted: 0,
             shown: ShownErrorAcc::default(),
@@ -557,20 +551,14 @@ impl GatewayCore {
         self.send_timesync(now_s);
         self.release_due(now_s);
         self.apply_deferred_samples();
-        if now_s >= self.next_prediction_s {
+        if self.prediction_tick.due(now_s) {
             self.emit_prediction(now_s);
-            self.next_prediction_s =
-                next_tick(self.next_prediction_s, self.prediction_period_s, now_s);
         }
-        if now_s >= self.next_link_status_s {
+        if self.link_status_tick.due(now_s) {
             self.emit_link_status(now_s);
-            self.next_link_status_s =
-                next_tick(self.next_link_status_s, self.link_status_period_s, now_s);
         }
-        if now_s >= self.next_stats_log_s {
+        if self.stats_log_tick.due(now_s) {
             self.log_stats(now_s);
-            self.next_stats_log_s =
-                next_tick(self.next_stats_log_s, self.stats_log_period_s, now_s);
         }
         if self.clients.next_expiry_s().is_some_and(|t| t < now_s) {
             for event in self.clients.expire(now_s) {
@@ -1159,9 +1147,9 @@ impl GatewayCore {
             self.downlink.next_release_s(),
             self.pilot.as_ref().map(Pilot::next_s),
             self.timesync_due_s(),
-            Some(self.next_prediction_s),
-            Some(self.next_link_status_s),
-            Some(self.next_stats_log_s),
+            Some(self.prediction_tick.next_s),
+            Some(self.link_status_tick.next_s),
+            Some(self.stats_log_tick.next_s),
             self.clients.next_expiry_s(),
         ]
         .into_iter()
@@ -1419,6 +1407,31 @@ impl GatewayCore {
 }
 
 /// The frames `proto::split` finds in a datagram, whatever their CRC (as a tlog records them).
+/// A periodic duty of the core (UCAV_PREDICTION, UCAV_LINK_STATUS, the statistics log): due
+/// at `next_s`, then every `period_s`, without bunching up after a gap ([`next_tick`]).
+struct Ticker {
+    period_s: f64,
+    next_s: f64,
+}
+
+impl Ticker {
+    fn new(period_s: f64, first_s: f64) -> Self {
+        Self {
+            period_s,
+            next_s: first_s,
+        }
+    }
+
+    /// Whether the duty is due at `now_s`; when it is, the next one is scheduled.
+    fn due(&mut self, now_s: f64) -> bool {
+        if now_s < self.next_s {
+            return false;
+        }
+        self.next_s = next_tick(self.next_s, self.period_s, now_s);
+        true
+    }
+}
+
 /// A view of a frame the link released. Only CRC-valid frames and frames of unknown ids enter
 /// either direction (`vehicle_ingress`, `gcs_ingress`; the gateway's own are encoded here), so
 /// unless the link corrupted it the check made at the door holds and is not repeated.
@@ -1693,6 +1706,22 @@ mod tests {
         core.handle_datagram(1.0, Peer::Vehicle(addr(VEHICLE)), &frame);
         let out = drain(&mut core);
         assert_eq!(frames_to(&out, gcs_out(), 1), vec![frame]);
+    }
+
+    /// A periodic duty fires once per period, and after a gap once, not once per missed period.
+    #[test]
+    fn a_ticker_fires_each_period_and_once_after_a_gap() {
+        let mut tick = Ticker::new(0.1, 0.0);
+        let fired: Vec<bool> = [0.0, 0.05, 0.1, 0.1, 0.2]
+            .iter()
+            .map(|&t| tick.due(t))
+            .collect();
+        assert_eq!(fired, [true, false, true, false, true]);
+        assert!(tick.due(5.0));
+        assert!(!tick.due(5.05));
+        assert!((tick.next_s - 5.1).abs() < 1e-12);
+        let mut never = Ticker::new(f64::INFINITY, f64::INFINITY);
+        assert!(!never.due(1e9));
     }
 
     /// A frame the emulated link corrupts reaches the ground as it is, counted, and is neither
