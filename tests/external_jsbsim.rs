@@ -1,7 +1,10 @@
 //! Aircraft ucavlink was not written for: the JSBSim bridge (`tools/jsbsim_bridge/bridge.py`)
 //! flies a JSBSim aircraft as an external MAVLink vehicle behind the real gateway binary, and
 //! `fly.py` flies it from the ground side and scores what the gateway showed against the
-//! bridge's truth CSV. Each flight runs twice at once, with `--compensate on` and `off`.
+//! bridge's truth CSV. Each flight runs twice at once, with `--compensate on` and `off`; some
+//! `on` flights also run the causal baselines beside the default (`--compare`), and fly.py
+//! scores each one's UCAV_PREDICTION against the truth: issue 13 asks the default never more
+//! than 5 % behind the best of them on a state.
 //!
 //! Without `UCAVLINK_PYTHON` (set by `tools/check`, with jsbsim installed) every test prints
 //! `UCAVLINK-SKIP: UCAVLINK_PYTHON not set` and returns.
@@ -21,6 +24,10 @@ const FLIGHT_S: u32 = 16;
 const BRIDGE_EXTRA_S: u32 = 4;
 /// Flights take the whole machine's attention: one pair at a time across this file's tests.
 static ONE_FLIGHT_AT_A_TIME: Mutex<()> = Mutex::new(());
+/// The causal baselines `--compare` runs beside the default (every causal predictor but it).
+const BASELINES: &str = "none,cv,ca,smith,adaptive-smith,rbf";
+/// The default predictor, as its UCAV_PREDICTION names it.
+const DEFAULT_PREDICTOR: &str = "learned";
 
 /// One JSBSim flight: aircraft, telemetry style, fly.py profile, bank angle and the bridge's
 /// `--sensors` (`exact` or `noisy`).
@@ -96,20 +103,22 @@ fn vehicle_addr(gateway: &Gateway) -> String {
 }
 
 /// What one run gave: fly.py's scores, the bridge's result, and the rows of fly.py's log of
-/// shown frames.
+/// shown frames (not counting its UCAV_PREDICTION rows).
 struct Run {
     fly: Value,
     bridge: Value,
     shown_rows: usize,
 }
 
-fn fly_once(python: &Path, flight: Flight, compensate: &str) -> Run {
+/// `compare`: the gateway also runs the baselines (`--compare`).
+fn fly_once(python: &Path, flight: Flight, compensate: &str, compare: bool) -> Run {
     let tag = format!("jsbsim-{}-{}-{compensate}", flight.aircraft, flight.style);
     let gateway_s = (FLIGHT_S + BRIDGE_EXTRA_S + 20).to_string();
-    let mut gateway = start_gateway(
-        &tag,
-        &["--compensate", compensate, "--duration", &gateway_s],
-    );
+    let mut flags = vec!["--compensate", compensate, "--duration", &gateway_s];
+    if compare {
+        flags.extend(["--compare", BASELINES]);
+    }
+    let mut gateway = start_gateway(&tag, &flags);
     let dir = scratch_dir(&tag);
     let truth = dir.join("truth.csv");
     let vehicle_addr = vehicle_addr(&gateway);
@@ -142,7 +151,12 @@ fn fly_once(python: &Path, flight: Flight, compensate: &str) -> Run {
     let bridge = bridge.join().expect("bridge.py thread");
     gateway.stop();
     let shown_rows = std::fs::read_to_string(dir.join("shown.csv"))
-        .map(|t| t.lines().count().saturating_sub(1))
+        .map(|t| {
+            t.lines()
+                .skip(1)
+                .filter(|l| !l.contains(",UCAV_PREDICTION:"))
+                .count()
+        })
         .unwrap_or(0);
     Run {
         fly,
@@ -169,10 +183,50 @@ struct MinRatio {
     climb: f64,
 }
 
+/// The most the default's UCAV_PREDICTION RMS may be over the best compared baseline's, per
+/// state (issue 13's aim: 1.05).
+#[derive(Clone, Copy)]
+struct MaxBehind {
+    altitude: f64,
+    climb: f64,
+    accel: f64,
+}
+
+/// Per state (altitude, climb, a_y): the default predictor's UCAV_PREDICTION RMS over the best
+/// compared baseline's, with that baseline's name, from fly.py's `predictions`.
+fn default_over_best_baseline(fly: &Value) -> [(f64, String); 3] {
+    let predictions = fly["predictions"]
+        .as_object()
+        .unwrap_or_else(|| panic!("fly.py scored no UCAV_PREDICTION: {fly}"));
+    let keys = ["altitude_rms_m", "climb_rms_m_s", "accel_rms_m_s2"];
+    std::array::from_fn(|j| {
+        let mine = num(fly, &["predictions", DEFAULT_PREDICTOR, keys[j]]);
+        let (best, name) = BASELINES
+            .split(',')
+            .map(|b| {
+                assert!(
+                    predictions.contains_key(b),
+                    "no UCAV_PREDICTION of {b}: {fly}"
+                );
+                (num(fly, &["predictions", b, keys[j]]), b.to_string())
+            })
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .expect("baselines");
+        (mine / best, name)
+    })
+}
+
 /// Flies `flight` with and without compensation at once and checks both flights worked and
 /// compensation shows the altitude and climb closer to the truth by at least `min_ratio`.
 /// `commands` are the messages the bridge must have received, each at least so many times.
-fn check(flight: Flight, min_ratio: MinRatio, commands: &[(&str, f64)]) {
+/// With `max_behind` the `on` flight also runs the baselines, and the default must not trail
+/// the best of them by more than that on any state.
+fn check(
+    flight: Flight,
+    min_ratio: MinRatio,
+    commands: &[(&str, f64)],
+    max_behind: Option<MaxBehind>,
+) {
     let Some(python) = python_or_skip(&format!(
         "{} {} {} {}°",
         flight.aircraft, flight.style, flight.profile, flight.bank_deg
@@ -183,8 +237,9 @@ fn check(flight: Flight, min_ratio: MinRatio, commands: &[(&str, f64)]) {
         .lock()
         .unwrap_or_else(|poisoned| poisoned.into_inner());
     let (py_on, py_off) = (python.clone(), python.clone());
-    let on = std::thread::spawn(move || fly_once(&py_on, flight, "on"));
-    let off = std::thread::spawn(move || fly_once(&py_off, flight, "off"));
+    let compare = max_behind.is_some();
+    let on = std::thread::spawn(move || fly_once(&py_on, flight, "on", compare));
+    let off = std::thread::spawn(move || fly_once(&py_off, flight, "off", false));
     let (on, off) = (
         on.join().expect("on flight"),
         off.join().expect("off flight"),
@@ -265,6 +320,23 @@ fn check(flight: Flight, min_ratio: MinRatio, commands: &[(&str, f64)]) {
         "{label}: climb E_off / E_on = {climb_off} / {climb_on} = {climb_ratio:.2}, below {}",
         min_ratio.climb
     );
+    let Some(max_behind) = max_behind else {
+        return;
+    };
+    let behind = default_over_best_baseline(&on.fly);
+    let bounds = [max_behind.altitude, max_behind.climb, max_behind.accel];
+    for (state, ((ratio, best), bound)) in ["altitude", "climb", "a_y"]
+        .iter()
+        .zip(behind.iter().zip(bounds))
+    {
+        println!("  {state}: default / best baseline ({best}) {ratio:.3}");
+        assert!(
+            ratio.is_finite() && *ratio <= bound,
+            "{label}: {state}: the default's RMS is {ratio:.3} x the best baseline's ({best}), \
+             over {bound}: {}",
+            on.fly["predictions"]
+        );
+    }
 }
 
 /// Light aircraft, ArduPilot-like telemetry at 10 Hz, acceleration targets, level flight.
@@ -288,6 +360,7 @@ fn c172_ardupilot_style_accel_targets_level() {
             ("SET_POSITION_TARGET_LOCAL_NED", 100.0),
             ("COMMAND_LONG", 1.0),
         ],
+        None,
     );
 }
 
@@ -314,6 +387,7 @@ fn b737_px4_style_velocity_targets_in_30_degree_turn() {
             ("SET_POSITION_TARGET_LOCAL_NED", 100.0),
             ("SET_ATTITUDE_TARGET", 100.0),
         ],
+        None,
     );
 }
 
@@ -337,6 +411,7 @@ fn c172_px4_style_sticks_in_30_degree_turn() {
             climb: 2.2,
         },
         &[("MANUAL_CONTROL", 100.0), ("RC_CHANNELS_OVERRIDE", 100.0)],
+        None,
     );
 }
 
@@ -362,6 +437,7 @@ fn b737_ardupilot_style_position_targets_level() {
             ("SET_POSITION_TARGET_GLOBAL_INT", 100.0),
             ("COMMAND_LONG", 1.0),
         ],
+        None,
     );
 }
 

@@ -38,6 +38,11 @@ MAV_RESULT_ACCEPTED = 0
 MAV_RESULT_DENIED = 2
 MAV_RESULT_UNSUPPORTED = 3
 MAV_FRAME_GLOBAL_RELATIVE_ALT = (3, 6)  # MAV_FRAME_GLOBAL_RELATIVE_ALT(_INT)
+# A step computed more than this after its time counts as late (the 120 Hz step is 8.3 ms).
+PACING_LATE_S = 0.02
+# JSBSim's first steps after loading the aircraft run late by design (it catches up with the
+# boot clock); pacing counts from here on, before anything is scored.
+PACING_FROM_S = 2.0
 # POSITION_TARGET_TYPEMASK bits that say "ignore z position / z velocity / z acceleration".
 IGNORE_Z = 0x4
 IGNORE_VZ = 0x20
@@ -237,6 +242,9 @@ def main():
     style_period = 0.1 if args.style == "ardupilot" else 0.02
     next_hb = next_truth = next_style = 0.0
     steps = 0
+    # Pacing: how far behind the wall clock a step was computed (a loaded machine makes the
+    # bridge catch up in bursts, and its telemetry leaves late and bunched).
+    max_lag_s, late_steps = 0.0, 0
     s = veh.state()
     while veh.time_s < args.duration:
         # JSBSim runs at its own rate, kept on the wall clock: catch up, then sleep a little.
@@ -244,6 +252,10 @@ def main():
         while veh.time_s + veh.dt_s <= wall:
             s = veh.step()
             steps += 1
+            if s["time_s"] >= PACING_FROM_S:
+                lag_s = wall - s["time_s"]
+                max_lag_s = max(max_lag_s, lag_s)
+                late_steps += 1 if lag_s > PACING_LATE_S else 0
             if truth:
                 truth.write(f"{bridge.boot_unix + s['time_s']:.6f},{s['altitude_m']:.4f},"
                             f"{s['climb_m_s']:.5f},{s['accel_m_s2']:.5f}\n")
@@ -269,6 +281,7 @@ def main():
     final = veh.state()
     uc.result({"aircraft": args.aircraft, "style": args.style, "steps": steps,
                "sim_time_s": veh.time_s, "received": bridge.counts,
+               "max_lag_s": max_lag_s, "late_steps": late_steps,
                "final_altitude_m": final["altitude_m"], "final_airspeed_m_s": final["airspeed_m_s"]})
 
 

@@ -3,6 +3,7 @@
 
     campaign.py --gateway target/release/ucavlink [--aircraft c172x,737] [--style ardupilot,px4]
                 [--bank 0,30] [--sensors exact,noisy] [--profile velocity] [--duration 20]
+                [--compare none,cv,ca,smith,adaptive-smith,rbf]
                 [--out-json docs/external-vehicles.json] [--out-csv docs/external-vehicles.csv]
 
 Each case flies the bridge through gateways on the paper link with `--compensate on` and
@@ -12,6 +13,14 @@ its own bridge, same aircraft, seed and ground-station profile; with noisy senso
 `--link zero --compensate on`, which must not be worse than E0. Scores are fly.py's: RMS of the
 shown altitude and climb against the bridge's truth at arrival, after 3 s; ArduPilot style:
 GLOBAL_POSITION_INT, PX4 style: ALTITUDE (altitude) and LOCAL_POSITION_NED (climb).
+
+The paper link's `on` gateway also runs every causal baseline (`--compare`): each sends its
+own UCAV_PREDICTION, which fly.py scores like the shown telemetry (altitude, climb and a_y
+against the truth at arrival). Per case: each predictor's RMS, and "default / best baseline"
+per state, the shown (default) predictor's UCAV_PREDICTION over the best compared one's (issue
+13 asks ≤ 1.05). Pacing is recorded per flight, since the compared predictors cost the `on`
+gateway CPU: the bridge's largest lag behind the wall clock and its late steps, and the
+gateway's release error (its `--stats`).
 """
 import argparse
 import csv
@@ -31,6 +40,9 @@ SHOWN = {"ardupilot": ("GLOBAL_POSITION_INT", "GLOBAL_POSITION_INT"),
          "px4": ("ALTITUDE", "LOCAL_POSITION_NED")}
 # The bridge outlives the ground station's flight so the truth covers every arrival.
 BRIDGE_EXTRA_S = 6
+# The gateway's default (shown) predictor, as UCAV_PREDICTION names it.
+DEFAULT_PREDICTOR = "learned"
+STATES = (("altitude", "m"), ("climb", "m_s"), ("accel", "m_s2"))
 
 
 def result_of(stdout):
@@ -40,18 +52,22 @@ def result_of(stdout):
     return None
 
 
-def one_flight(args, case, link, compensate, workdir):
-    """One gateway + bridge + fly.py; returns (altitude RMS m, climb RMS m/s) as shown."""
+def one_flight(args, case, link, compensate, compare, workdir):
+    """One gateway + bridge + fly.py; returns the shown altitude RMS (m), climb RMS (m/s),
+    fly.py's per-predictor scores and the flight's pacing."""
     aircraft, style, bank, sensors = case
     tag = f"{aircraft}-{style}-{bank}-{sensors}-{link}-{compensate}"
     d = os.path.join(workdir, tag)
     os.makedirs(d, exist_ok=True)
     ready = os.path.join(d, "ready.json")
+    stats = os.path.join(d, "stats.json")
     gateway_s = args.duration + BRIDGE_EXTRA_S + 20
     gw = subprocess.Popen(
         [args.gateway, "gateway", "--vehicle", "udpin:127.0.0.1:0", "--gcs", "udpin:127.0.0.1:0",
          "--link", link, "--compensate", compensate, "--duration", str(gateway_s),
-         "--ready-file", ready], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+         "--ready-file", ready, "--stats", stats]
+        + (["--compare", compare] if compare else []),
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 30
         info = None
@@ -70,13 +86,13 @@ def one_flight(args, case, link, compensate, workdir):
              f"udpout:{info['vehicle']['local']}", "--aircraft", aircraft, "--style", style,
              "--sensors", sensors, "--seed", str(args.seed),
              "--duration", str(args.duration + BRIDGE_EXTRA_S), "--truth", truth],
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
         fly = subprocess.run(
             [py, os.path.join(HERE, "fly.py"), "--connect", f"udpout:{info['gcs'][0]['local']}",
              "--truth", truth, "--profile", args.profile, "--bank", str(bank),
-             "--duration", str(args.duration)],
+             "--duration", str(args.duration), "--log", os.path.join(d, "shown.csv")],
             capture_output=True, text=True, timeout=args.duration + 90)
-        bridge.wait(timeout=60)
+        bridge_out, _ = bridge.communicate(timeout=60)
     finally:
         gw.terminate()
         gw.wait(timeout=30)
@@ -85,7 +101,24 @@ def one_flight(args, case, link, compensate, workdir):
         raise RuntimeError(f"{tag}: fly.py failed: {fly.stderr[-500:]}")
     alt_msg, climb_msg = SHOWN[style]
     s = r["scores"]
-    return s[alt_msg]["altitude_rms_m"], s[climb_msg]["climb_rms_m_s"]
+    return {"altitude": s[alt_msg]["altitude_rms_m"], "climb": s[climb_msg]["climb_rms_m_s"],
+            "predictions": r.get("predictions", {}),
+            "pacing": pacing(result_of(bridge_out) or {}, stats)}
+
+
+def pacing(bridge, stats_path):
+    """How well a flight kept time: the bridge's largest lag behind the wall clock and its
+    late steps, the gateway's release error (actual − requested send time) p99 and max."""
+    out = {"bridge_max_lag_s": bridge.get("max_lag_s"),
+           "bridge_late_steps": bridge.get("late_steps")}
+    try:
+        with open(stats_path) as f:
+            release = json.load(f).get("release_error") or {}
+    except (OSError, ValueError):
+        release = {}
+    out["release_error_p99_s"] = release.get("p99_s")
+    out["release_error_max_s"] = release.get("max_s")
+    return out
 
 
 def run_case(args, case, workdir):
@@ -97,8 +130,10 @@ def run_case(args, case, workdir):
     out, errors = {}, []
 
     def go(name, link, compensate):
+        # Only the paper link's compensated flight runs the baselines beside the default.
+        compare = args.compare if name == "on" else None
         try:
-            out[name] = one_flight(args, case, link, compensate, workdir)
+            out[name] = one_flight(args, case, link, compensate, compare, workdir)
         except Exception as e:  # noqa: BLE001 - reported per case, the campaign goes on
             errors.append(str(e))
 
@@ -115,9 +150,9 @@ def run_case(args, case, workdir):
     row = {"aircraft": aircraft, "style": style, "bank_deg": bank, "sensors": sensors,
            "profile": args.profile, "error": "; ".join(errors) or None}
     for name in runs:
-        alt, climb = out.get(name, (None, None))
-        row[f"altitude_rms_{name}_m"] = alt
-        row[f"climb_rms_{name}_m_s"] = climb
+        flight = out.get(name, {})
+        row[f"altitude_rms_{name}_m"] = flight.get("altitude")
+        row[f"climb_rms_{name}_m_s"] = flight.get("climb")
     for q in ("altitude", "climb"):
         unit = "m" if q == "altitude" else "m_s"
         on, off = row[f"{q}_rms_on_{unit}"], row[f"{q}_rms_off_{unit}"]
@@ -128,6 +163,29 @@ def run_case(args, case, workdir):
             if zero is not None and on is not None and off is not None and off > zero else None
         zero_on = row.get(f"{q}_rms_zero_on_{unit}")
         row[f"{q}_zero_link_on_over_off"] = zero_on / zero if zero and zero_on else None
+    row.update(against_baselines(out.get("on", {}).get("predictions", {})))
+    for name in runs:
+        for key, value in out.get(name, {}).get("pacing", {}).items():
+            row[f"pacing_{name}_{key}"] = value
+    return row
+
+
+def against_baselines(predictions):
+    """Each predictor's UCAV_PREDICTION RMS per state, and per state the default's over the
+    best compared baseline's, with the baseline's name."""
+    row = {}
+    for name, p in sorted(predictions.items()):
+        for q, unit in STATES:
+            row[f"pred_{name.replace('-', '_')}_{q}_rms_{unit}"] = p.get(f"{q}_rms_{unit}")
+    default = predictions.get(DEFAULT_PREDICTOR, {})
+    for q, unit in STATES:
+        key = f"{q}_rms_{unit}"
+        baselines = [(p[key], name) for name, p in predictions.items()
+                     if name != DEFAULT_PREDICTOR and p.get(key) is not None]
+        best, best_name = min(baselines) if baselines else (None, None)
+        mine = default.get(key)
+        row[f"{q}_best_baseline"] = best_name
+        row[f"{q}_default_over_best"] = mine / best if mine is not None and best else None
     return row
 
 
@@ -136,7 +194,7 @@ def command_line(args):
     (not this machine's path)."""
     parts = ["tools/jsbsim_bridge/campaign.py", "--gateway", "target/release/ucavlink"]
     for key in ("aircraft", "style", "bank", "sensors", "profile", "duration", "seed",
-                "out_json", "out_csv"):
+                "compare", "out_json", "out_csv"):
         value = getattr(args, key)
         if value is not None:
             parts += ["--" + key.replace("_", "-"), str(value)]
@@ -154,6 +212,11 @@ def main():
                     choices=["accel", "velocity", "position", "sticks"])
     ap.add_argument("--duration", type=int, default=20)
     ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--compare", default="none,cv,ca,smith,adaptive-smith,rbf",
+                    help="causal baselines the paper link's `on` gateway runs beside the default "
+                         "('' for none)")
+    ap.add_argument("--keep", help="keep each flight's truth, shown log and gateway stats in "
+                                   "this directory (default: a temporary one)")
     ap.add_argument("--out-json")
     ap.add_argument("--out-csv")
     args = ap.parse_args()
@@ -162,14 +225,19 @@ def main():
     cases = [(a, s, int(b), n) for a in args.aircraft.split(",") for s in args.style.split(",")
              for b in args.bank.split(",") for n in args.sensors.split(",")]
     rows = []
-    with tempfile.TemporaryDirectory(prefix="ucavlink-campaign-") as workdir:
+    with tempfile.TemporaryDirectory(prefix="ucavlink-campaign-") as scratch:
+        workdir = args.keep or scratch
         for case in cases:
             row = run_case(args, case, workdir)
             rows.append(row)
             uc.log(f"{case}: altitude {row['altitude_ratio_off_on']}x, "
-                   f"climb {row['climb_ratio_off_on']}x {row['error'] or ''}")
+                   f"climb {row['climb_ratio_off_on']}x; default / best baseline "
+                   + ", ".join(f"{q} {row[f'{q}_default_over_best']} ({row[f'{q}_best_baseline']})"
+                               for q, _ in STATES)
+                   + f" {row['error'] or ''}")
     meta = {"link": "paper", "profile": args.profile, "duration_s": args.duration,
-            "seed": args.seed, "scored_after_s": 3.0,
+            "seed": args.seed, "scored_after_s": 3.0, "compared": args.compare,
+            "default_predictor": DEFAULT_PREDICTOR,
             "command": command_line(args)}
     if args.out_json:
         with open(args.out_json, "w") as f:

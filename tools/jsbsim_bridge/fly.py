@@ -15,6 +15,13 @@ SET_ATTITUDE_TARGET.
 Every GLOBAL_POSITION_INT (and VFR_HUD, LOCAL_POSITION_NED, ALTITUDE) is logged with its
 wall-clock arrival time; the truth is interpolated at that time, so the error is what a pilot
 sees *now*. Written as JSON (--out) and as the `RESULT {json}` line on stdout.
+
+Every UCAV_PREDICTION the gateway sends (the shown predictor's, and with `gateway --compare`
+each compared one's, named by its `predictor` field) is scored the same way, altitude, climb
+and vertical acceleration against the truth at arrival, under `predictions`; its altitude is
+in the gateway's samples' datum, MSL like the truth's (and like GLOBAL_POSITION_INT.alt and
+ALTITUDE.altitude_amsl, which the shown scores read). The mean error is written beside each
+RMS: a datum mix-up would show as a bias of the home altitude.
 """
 import argparse
 import bisect
@@ -40,6 +47,16 @@ POSITION_ONLY_TYPE_MASK = 0x38 | 0x1C0 | 0xC00
 # SET_ATTITUDE_TARGET: ignore the body rates and the throttle.
 ATTITUDE_ONLY_TYPE_MASK = 0x7 | 0x40
 SHOWN = ("GLOBAL_POSITION_INT", "VFR_HUD", "LOCAL_POSITION_NED", "ALTITUDE")
+
+
+def predictor_name(value):
+    """The gateway's name of a UCAV_PREDICTOR value (`adaptive-smith`), as `--compare` takes it."""
+    from pymavlink import mavutil
+
+    entry = mavutil.mavlink.enums.get("UCAV_PREDICTOR", {}).get(value)
+    if entry is None:
+        return f"predictor-{value}"
+    return entry.name.removeprefix("UCAV_PREDICTOR_").lower().replace("_", "-")
 
 
 def shown_values(msg):
@@ -166,6 +183,40 @@ def score(log, truth, from_unix_s):
     return out
 
 
+def mean(values):
+    return sum(values) / len(values) if values else None
+
+
+def score_predictions(predictions, truth, from_unix_s):
+    """Per predictor: RMS and mean of (predicted − true) altitude, climb and vertical
+    acceleration at arrival, and the share of predictions flagged FALLBACK (the shown one's
+    learned model not trusted yet) or STALE."""
+    errors = {}
+    for t, name, h, climb, accel, flags in predictions:
+        if t < from_unix_s:
+            continue
+        tr = truth.at(t)
+        if tr is None:
+            continue
+        e = errors.setdefault(name, ([], [], [], [0, 0]))
+        for i, (value, true) in enumerate(((h, tr[0]), (climb, tr[1]), (accel, tr[2]))):
+            if math.isfinite(value):
+                e[i].append(value - true)
+        e[3][0] += 1 if flags & 2 else 0
+        e[3][1] += 1 if flags & 1 else 0
+    out = {}
+    for name, (alt, climb, accel, (fallback, stale)) in errors.items():
+        n = max(len(alt), 1)
+        out[name] = {"samples": len(alt),
+                     "altitude_rms_m": uc.rms(alt) if alt else None,
+                     "climb_rms_m_s": uc.rms(climb) if climb else None,
+                     "accel_rms_m_s2": uc.rms(accel) if accel else None,
+                     "altitude_mean_m": mean(alt), "climb_mean_m_s": mean(climb),
+                     "accel_mean_m_s2": mean(accel),
+                     "fallback_share": fallback / n, "stale_share": stale / n}
+    return out
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--connect", required=True, help="the gateway's ground side, e.g. udpin:127.0.0.1:PORT")
@@ -178,7 +229,8 @@ def main():
     ap.add_argument("--truth-wait", type=float, default=15.0,
                     help="seconds to wait for the truth CSV to cover the flight")
     ap.add_argument("--out", help="write the scores here as JSON")
-    ap.add_argument("--log", help="write every shown frame here: unix_s,message,altitude_m,climb_m_s")
+    ap.add_argument("--log", help="write every shown frame here: unix_s,message,altitude_m,climb_m_s "
+                                  "(then each UCAV_PREDICTION, as UCAV_PREDICTION:predictor)")
     args = ap.parse_args()
 
     uc.load_dialect()
@@ -190,6 +242,7 @@ def main():
 
     pilot = Pilot(conn, args)
     log = []  # (unix arrival, type, altitude or None, climb or None)
+    predictions = []  # (unix arrival, predictor, altitude, climb, accel, flags)
     counts = {}
     start = time.monotonic()
     start_unix = time.time()
@@ -209,6 +262,10 @@ def main():
         counts[kind] = counts.get(kind, 0) + 1
         if kind == "COMMAND_ACK":
             pilot.acks += 1
+        if kind == "UCAV_PREDICTION" and msg.get_srcComponent() == uc.GATEWAY_COMPID:
+            predictions.append((time.time(), predictor_name(msg.predictor),
+                                msg.predicted_altitude_m, msg.predicted_climb_m_s,
+                                msg.predicted_accel_m_s2, msg.flags))
         if kind in SHOWN and msg.get_srcComponent() != uc.GATEWAY_COMPID:
             h, climb = shown_values(msg)
             log.append((time.time(), kind, h, climb))
@@ -228,17 +285,20 @@ def main():
             f.write("unix_s,message,altitude_m,climb_m_s\n")
             for t, kind, h, climb in log:
                 f.write(f"{t:.6f},{kind},{'' if h is None else h},{'' if climb is None else climb}\n")
+            for t, name, h, climb, _, _ in predictions:
+                f.write(f"{t:.6f},UCAV_PREDICTION:{name},{h},{climb}\n")
     truth = TruthCsv(args.truth)
     if not truth.t:
         uc.fail(f"no truth rows in {args.truth}")
     scores = score(log, truth, start_unix + args.warmup)
+    predicted = score_predictions(predictions, truth, start_unix + args.warmup)
     climbs = [r[1] for r in truth.rows if r]
     mean = sum(climbs) / len(climbs)
     payload = {
         "profile": args.profile, "bank_deg": args.bank, "heartbeat_s": heartbeat_s,
         "received": counts, "command_acks": pilot.acks, "truth_rows": len(truth.t),
         "truth_climb_std_m_s": math.sqrt(sum((c - mean) ** 2 for c in climbs) / len(climbs)),
-        "scores": scores,
+        "scores": scores, "predictions": predicted,
     }
     if args.out:
         with open(args.out, "w") as f:
