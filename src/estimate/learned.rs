@@ -7,7 +7,9 @@
 
 use std::collections::VecDeque;
 
-use super::baseline::{AdaptiveFirstOrder, ConstantAcceleration, Hold, Model, Received};
+use super::baseline::{
+    AdaptiveFirstOrder, ConstantAcceleration, FixedFirstOrder, Hold, Model, Received,
+};
 use super::config::{EstimatorConfig, LearnedConfig};
 use super::least_squares::{MAX_PARAMETERS, RidgeLeastSquares};
 use super::stream::{
@@ -888,15 +890,22 @@ impl TelemetryFilter {
 /// The candidates the hindcast compares: the learned model first, then the baselines, then the
 /// learned model's twin that is told no setpoints, all on the filtered samples; and apart from
 /// them the newest raw sample as is.
-const CANDIDATES: usize = 5;
+const CANDIDATES: usize = 6;
 /// The baselines' indices among the candidates.
-const BASELINES: std::ops::Range<usize> = 1..4;
+const BASELINES: std::ops::Range<usize> = 1..5;
+/// The fixed first-order CAS model (`smith`) among the baselines: under acceleration commands
+/// and a noisy IMU its a_y, mostly the command's response over the delay, beat both the
+/// identified first-order model and the learned one's by 15–25 % (JSBSim c172x, ArduPilot-style
+/// noisy telemetry, acceleration targets), where a model identified on noisy a_y lags. Climb
+/// and a_y only: on the built-in vehicle's realistic paper flight its hindcast picked it for
+/// the altitude too, and the shown H was 38 % worse.
+const SMITH: usize = 4;
 /// The twin told no setpoints, once one of a form other than an acceleration command came: where
 /// the model answers a setpoint worse than the twin forecasts the vehicle's own motion, for as
 /// long as the hindcast sees (seconds: an identification restarted by a new form, a vehicle
 /// whose response it cannot fit), the shown state is no worse than with the setpoint withheld.
 /// (It does not catch a forecast that bursts for a few tens of ms: the memory must prevent that.)
-const AUTONOMOUS: usize = 4;
+const AUTONOMOUS: usize = 5;
 /// `chosen` for a state shown as the raw newest sample: filtering did not help it (what the
 /// filter took for noise was signal, as on sparse telemetry of a real flight).
 const RAW_HOLD: usize = CANDIDATES;
@@ -918,6 +927,7 @@ pub(crate) struct LearnedPredictor {
     autonomous: Option<Box<GridModel>>,
     adaptive: AdaptiveFirstOrder,
     ca: ConstantAcceleration,
+    smith: FixedFirstOrder,
     initial: VerticalState,
     cfg: LearnedConfig,
     /// Smoothed squared hindcast errors per candidate and state; None until the first hindcast.
@@ -941,6 +951,7 @@ impl LearnedPredictor {
             ca: ConstantAcceleration {
                 jerk_window_s: cfg.ca.jerk_window_s,
             },
+            smith: FixedFirstOrder::new(cfg.smith.time_constant_s),
             initial,
             cfg: cfg.learned.clone(),
             hindcast_mse: None,
@@ -956,6 +967,7 @@ impl LearnedPredictor {
             0 => &self.grid,
             1 => &self.adaptive,
             2 => &self.ca,
+            SMITH => &self.smith,
             AUTONOMOUS => match &self.autonomous {
                 Some(m) => m.as_ref(),
                 None => &self.grid,
@@ -1034,6 +1046,7 @@ impl LearnedPredictor {
         self.raw_target_mse = Some(raw_mse);
         for j in 0..3 {
             let best_baseline = BASELINES
+                .filter(|&i| i != SMITH || j != 0)
                 .min_by(|&a, &b| mse[a][j].total_cmp(&mse[b][j]))
                 .unwrap_or(1);
             let best_learned = [0, AUTONOMOUS]
