@@ -360,7 +360,7 @@ fn c172_ardupilot_style_accel_targets_level() {
             ("SET_POSITION_TARGET_LOCAL_NED", 100.0),
             ("COMMAND_LONG", 1.0),
         ],
-        // Default / best baseline in three runs: altitude 0.55–0.73 (ca), climb 0.83–0.90
+        // Default / best baseline in four runs: altitude 0.50–0.73 (ca), climb 0.81–0.90
         // (smith), a_y 0.97–1.20 (smith: its a_y, mostly the command's response over the
         // delay, beats a model identified on the noisy a_y; without it among `learned`'s
         // candidates 1.17–1.26, climb 0.92–0.98). Altitude and climb at issue 13's 1.05.
@@ -395,7 +395,7 @@ fn b737_px4_style_velocity_targets_in_30_degree_turn() {
             ("SET_POSITION_TARGET_LOCAL_NED", 100.0),
             ("SET_ATTITUDE_TARGET", 100.0),
         ],
-        // Default / best baseline in three runs: altitude 0.72–1.20 (adaptive-smith), climb
+        // Default / best baseline in four runs: altitude 0.72–1.20 (adaptive-smith), climb
         // 0.65–0.91 (rbf, ca), a_y 0.999–1.001 (ca, whose a_y the default shows). The exact
         // errors are mm and cm/s, at the scoring's floor (arrival-time jitter), and spread by
         // 1.7x: altitude and climb bounded at 1.5, a_y at issue 13's 1.05.
