@@ -106,9 +106,9 @@ fn real_log_replays_through_the_engine_and_pymavlink_reads_the_compensated_log()
     );
 
     // The default against the best causal baseline on each state (issue 12, item 7), the
-    // guard's candidates: measured 0.89 of `cv` on H, 0.98 of `none` on V_y, 1.03 of `smith`
-    // on a_y. a_y is the one state it does not reach: the guard scores against the engine's
-    // own a_y samples, the log is scored on a 1.5 s slope of VFR_HUD.climb, another sensor.
+    // guard's candidates: measured 0.89 of `cv` on H, 0.98 of `none` on V_y, 1.000 of `smith`
+    // on a_y (1.03 before `learned` kept the fixed first-order model among its own candidates
+    // for climb and a_y).
     let baselines = [
         PredictorKind::None,
         PredictorKind::Cv,
@@ -116,7 +116,7 @@ fn real_log_replays_through_the_engine_and_pymavlink_reads_the_compensated_log()
         PredictorKind::Smith,
         PredictorKind::AdaptiveSmith,
     ];
-    for (state, within) in [("H", 0.95), ("Vy", 1.0), ("ay", 1.05)] {
+    for (state, within) in [("H", 0.95), ("Vy", 1.0), ("ay", 1.01)] {
         let (best, best_rms) = baselines
             .iter()
             .map(|k| (k.name(), rms(k.name(), state)))
