@@ -142,14 +142,13 @@ impl Target {
                 let v = wait_ready(&ready, &mut child, "forwarder")?;
                 let ingress = find_addr(&v, "listen", false)
                     .ok_or_else(|| other(format!("forwarder ready file without address: {v}")))?;
-                Ok(Self {
-                    name: "tokio forwarder".into(),
+                Ok(Self::spawned(
+                    "tokio forwarder",
                     ingress,
-                    pid: Some(child.id()),
-                    child: Mutex::new(Some(child)),
-                    stats_file: None,
+                    child,
+                    None,
                     scratch,
-                })
+                ))
             }
             TargetKind::MavlinkRouter => {
                 let exe = mavlink_router()
@@ -175,14 +174,13 @@ impl Target {
                     }
                     std::thread::sleep(Duration::from_millis(20));
                 }
-                Ok(Self {
-                    name: "mavlink-router".into(),
+                Ok(Self::spawned(
+                    "mavlink-router",
                     ingress,
-                    pid: Some(child.id()),
-                    child: Mutex::new(Some(child)),
-                    stats_file: None,
+                    child,
+                    None,
                     scratch,
-                })
+                ))
             }
             TargetKind::Gateway(link) | TargetKind::GatewayCompensated(link) => {
                 let compensate = matches!(kind, TargetKind::GatewayCompensated(_));
@@ -264,14 +262,25 @@ impl Target {
         } else {
             sink
         };
-        Ok(Self {
+        Ok(Self::spawned(name, ingress, child, Some(stats), scratch))
+    }
+
+    /// A target that is the child process `child`, taking load at `ingress`.
+    fn spawned(
+        name: &str,
+        ingress: SocketAddr,
+        child: Child,
+        stats_file: Option<PathBuf>,
+        scratch: PathBuf,
+    ) -> Self {
+        Self {
             name: name.into(),
             ingress,
             pid: Some(child.id()),
             child: Mutex::new(Some(child)),
-            stats_file: Some(stats),
+            stats_file,
             scratch,
-        })
+        }
     }
 
     /// CPU time and peak RSS of the target process so far (`None` for bare loopback).

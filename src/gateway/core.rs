@@ -825,7 +825,7 @@ impl GatewayCore {
     /// The vehicle's type, mode and mission as the ground learns them; in AUTO, a new mission
     /// item's altitude is a setpoint from when the vehicle sent the news.
     fn follow_vehicle_modes(&mut self, released: &Released<Origin>) {
-        let Ok(view) = FrameView::new(&released.frame) else {
+        let Ok(view) = released_view(&released.frame, released.corrupted) else {
             return;
         };
         let id = view.msgid();
