@@ -106,6 +106,8 @@ pub struct HindcastGuard {
     /// counts for its heaviest member).
     queries: u64,
     shown_queries: [[u64; MAX_CANDIDATES]; 3],
+    /// Whether the guarded predictor was warming up at the last sample.
+    guarded_warming_up: bool,
 }
 
 impl HindcastGuard {
@@ -143,6 +145,7 @@ impl HindcastGuard {
             combined: [false; 3],
             queries: 0,
             shown_queries: [[0; MAX_CANDIDATES]; 3],
+            guarded_warming_up: false,
         }
     }
 
@@ -199,6 +202,26 @@ impl HindcastGuard {
                 self.combined[j],
             )
         })
+    }
+
+    /// The guarded predictor's own model is ready: every score so far held its stand-in's
+    /// errors and the start of the flight, when every candidate is worst, so all start anew
+    /// with the guarded one shown (the switch then needs the same evidence against it as at
+    /// any time). The answers not yet scored are the stand-in's too. (Sixteen JSBSim
+    /// exact-sensor flights replayed with eight link seeds each: default / best baseline at
+    /// most 1.71 instead of 3.84, docs/results.md.)
+    fn judge_afresh(&mut self) {
+        self.answers.clear();
+        self.last_scored_s = None;
+        self.error_sums = [[[0.0; SLOTS]; 3]; 3];
+        self.error_products = [[[0.0; MAX_CANDIDATES]; MAX_CANDIDATES]; 3];
+        self.weight_sums = [0.0; 3];
+        self.scored_s = 0.0;
+        self.switched = [GUARDED; 3];
+        self.combined = [false; 3];
+        let mut only_guarded = [0.0; MAX_CANDIDATES];
+        only_guarded[GUARDED] = 1.0;
+        self.weights = [only_guarded; 3];
     }
 
     /// Scores every answer given since the previous sample against the truth the ground now
@@ -413,6 +436,11 @@ impl Predictor for HindcastGuard {
         for p in &mut self.predictors {
             p.on_sample(sample_time_s, sample);
         }
+        let warming_up = self.predictors[0].warming_up();
+        if self.guarded_warming_up && !warming_up {
+            self.judge_afresh();
+        }
+        self.guarded_warming_up = warming_up;
     }
 
     fn on_truth(&mut self, t_s: f64, truth: VerticalState) {
@@ -524,22 +552,33 @@ mod tests {
 
     /// Truth H = t (1 m/s), V_y = 1, samples every 0.5 s arriving 0.5 s late, queries at
     /// 20 Hz for 20 s; returns the last answer and the guard.
-    fn fly(mut g: HindcastGuard) -> (VerticalState, HindcastGuard) {
+    fn fly(g: HindcastGuard) -> (VerticalState, HindcastGuard) {
+        let (last, g, _) = fly_traced(g, 20.0);
+        (last, g)
+    }
+
+    /// [`fly`] for `seconds`, also returning per query its time and the kind shown on H.
+    fn fly_traced(
+        mut g: HindcastGuard,
+        seconds: f64,
+    ) -> (VerticalState, HindcastGuard, Vec<(f64, PredictorKind)>) {
         let truth = |t: f64| VerticalState {
             altitude_m: t,
             climb_m_s: 1.0,
             accel_m_s2: 0.0,
         };
         let mut last = VerticalState::default();
-        for k in 0..400 {
+        let mut shown = Vec::new();
+        for k in 0..(seconds / 0.05).round() as usize {
             let t = k as f64 * 0.05;
             if k % 10 == 0 && t >= 0.5 {
                 g.on_command(t, 0.0);
                 g.on_sample(t - 0.5, truth(t - 0.5));
             }
             last = g.predict(t);
+            shown.push((t, g.diagnostics().shown.map_or(g.kind(), |s| s[0])));
         }
-        (last, g)
+        (last, g, shown)
     }
 
     #[test]
@@ -588,6 +627,72 @@ mod tests {
         let fractions = g.shown_fractions();
         assert_eq!(fractions[2].0, PredictorKind::Cv);
         assert!(fractions[2].1[0] > 0.8, "{fractions:?}");
+    }
+
+    /// Exact on the plant of [`fly`] once its model is ready (after a sample of `ready_at_s`),
+    /// 5 m off on H before (a stand-in still being identified).
+    struct Warming {
+        ready_at_s: f64,
+        newest_s: f64,
+    }
+
+    impl Predictor for Warming {
+        fn kind(&self) -> PredictorKind {
+            PredictorKind::Learned
+        }
+        fn on_command(&mut self, _: f64, _: f64) {}
+        fn on_sample(&mut self, t: f64, _: VerticalState) {
+            self.newest_s = t;
+        }
+        fn predict(&mut self, t: f64) -> VerticalState {
+            let bias = if self.warming_up() { 5.0 } else { 0.0 };
+            VerticalState {
+                altitude_m: t + bias,
+                climb_m_s: 1.0,
+                accel_m_s2: 0.0,
+            }
+        }
+        fn warming_up(&self) -> bool {
+            self.newest_s < self.ready_at_s
+        }
+    }
+
+    /// A baseline (0.1 m off on H) is shown while the guarded predictor warms up; once its
+    /// model is ready (exact) it is shown at once, not after its warm-up errors have faded
+    /// from the switch's memories (which, exact as it then is, takes over 10 s here).
+    #[test]
+    fn a_predictor_whose_warm_up_ends_is_judged_afresh() {
+        let g = HindcastGuard::with_candidates(
+            Box::new(Warming {
+                ready_at_s: 8.0,
+                newest_s: f64::NEG_INFINITY,
+            }),
+            vec![Box::new(Biased(None, 0.1))],
+            GUARD_MEMORY_S.0,
+            GUARD_MEMORY_S.1,
+        );
+        let (last, _, shown) = fly_traced(g, 20.0);
+        let at = |time: f64| {
+            shown
+                .iter()
+                .find(|(t, _)| *t >= time)
+                .map(|(_, k)| *k)
+                .unwrap()
+        };
+        // (the sample of 8 s arrives at 8.5 s)
+        assert_eq!(
+            at(7.0),
+            PredictorKind::Rbf,
+            "the baseline during the warm-up"
+        );
+        assert_eq!(at(8.5), PredictorKind::Learned);
+        assert!(
+            shown
+                .iter()
+                .all(|(t, k)| *t < 8.5 || *k == PredictorKind::Learned),
+            "the ready predictor stays shown"
+        );
+        assert!((last.altitude_m - 399.0 * 0.05).abs() < 1e-9);
     }
 
     /// Answers the truth H = 10 sin(0.5 t) plus its own white noise of `sigma_m` (seeded), and

@@ -913,6 +913,49 @@ const RAW_HOLD: usize = CANDIDATES;
 /// sign of harm, not an estimate's scatter: both errors carry the sample noise twice over).
 const RAW_HOLD_MARGIN: f64 = 0.5;
 
+/// A trained model is shown only once this many of its hindcasts were scored (discounted as
+/// the average is): 0.5 s at the 0.05 s hindcast interval. The first ones after the warm-up
+/// are too few to tell a model still settling from a good one (sixteen JSBSim exact-sensor
+/// flights, eight link seeds each, replayed: the mean excess of default / best baseline over
+/// 1.05 fell from 0.037 to 0.026; 20 gave 0.022 but a geometric mean 4 % worse).
+const MIN_MODEL_HINDCASTS: f64 = 10.0;
+
+/// An exponentially weighted average of squared hindcast errors per state that no first value
+/// dominates: the weighted sum over the sum of the weights (seeded with the first error, a
+/// score restarted when the model is trained kept that one error's weight 0.8 for a second at
+/// the 5 s averaging time, and a lucky first hindcast showed a model still settling: JSBSim
+/// 737, ArduPilot style, 30° turn, climb 0.056 m/s against `ca`'s 0.010 over 2–4 s).
+#[derive(Debug, Clone, Copy, Default)]
+struct ErrorAverage {
+    sums: [f64; 3],
+    /// Sum of the weights: hindcasts scored, discounted as the sums are.
+    weight: f64,
+}
+
+impl ErrorAverage {
+    fn add(&mut self, p: &VerticalState, actual: &VerticalState, alpha: f64) {
+        let e = [
+            p.altitude_m - actual.altitude_m,
+            p.climb_m_s - actual.climb_m_s,
+            p.accel_m_s2 - actual.accel_m_s2,
+        ];
+        for (sum, e) in self.sums.iter_mut().zip(e) {
+            let e2 = if e.is_finite() { e * e } else { f64::INFINITY };
+            *sum = *sum * (1.0 - alpha) + e2;
+        }
+        self.weight = self.weight * (1.0 - alpha) + 1.0;
+    }
+
+    /// The average per state; NaN before the first error.
+    fn mean(&self) -> [f64; 3] {
+        if self.weight > 0.0 {
+            self.sums.map(|s| s / self.weight)
+        } else {
+            [f64::NAN; 3]
+        }
+    }
+}
+
 pub(crate) struct LearnedPredictor {
     /// Every sample passes the filter; the history and all models see filtered samples.
     filter: TelemetryFilter,
@@ -922,7 +965,7 @@ pub(crate) struct LearnedPredictor {
     /// samples every forecast starts from, so it adds the same to all and leaves the
     /// comparison to the error against the truth.
     raw: SampleHistory,
-    raw_target_mse: Option<[[f64; 3]; CANDIDATES + 1]>,
+    raw_target_mse: [ErrorAverage; CANDIDATES + 1],
     grid: GridModel,
     autonomous: Option<Box<GridModel>>,
     adaptive: AdaptiveFirstOrder,
@@ -930,8 +973,8 @@ pub(crate) struct LearnedPredictor {
     smith: FixedFirstOrder,
     initial: VerticalState,
     cfg: LearnedConfig,
-    /// Smoothed squared hindcast errors per candidate and state; None until the first hindcast.
-    hindcast_mse: Option<[[f64; 3]; CANDIDATES]>,
+    /// Smoothed squared hindcast errors per candidate and state.
+    hindcast_mse: [ErrorAverage; CANDIDATES],
     last_hindcast_s: f64,
     /// Typical age of the newest sample when predictions are asked for (the hindcast horizon).
     typical_age_s: f64,
@@ -944,7 +987,7 @@ impl LearnedPredictor {
             filter: TelemetryFilter::new(&cfg.learned),
             received: Received::new(keep_s),
             raw: SampleHistory::new(keep_s),
-            raw_target_mse: None,
+            raw_target_mse: [ErrorAverage::default(); CANDIDATES + 1],
             grid: GridModel::new(cfg),
             autonomous: None,
             adaptive: AdaptiveFirstOrder::new(cfg),
@@ -954,7 +997,7 @@ impl LearnedPredictor {
             smith: FixedFirstOrder::new(cfg.smith.time_constant_s),
             initial,
             cfg: cfg.learned.clone(),
-            hindcast_mse: None,
+            hindcast_mse: [ErrorAverage::default(); CANDIDATES],
             last_hindcast_s: f64::NEG_INFINITY,
             typical_age_s: ((keep_s - 2.0) / 2.0).max(cfg.learned.grid_step_s),
             // Until the first hindcast: the newest sample as is (a predictor must not harm).
@@ -985,27 +1028,6 @@ impl LearnedPredictor {
         }
     }
 
-    /// Smoothed squared error of `p` against `actual` per state into `row` (NaN: the first).
-    fn smooth_errors(row: &mut [f64; 3], p: &VerticalState, actual: &VerticalState, alpha: f64) {
-        let e = [
-            p.altitude_m - actual.altitude_m,
-            p.climb_m_s - actual.climb_m_s,
-            p.accel_m_s2 - actual.accel_m_s2,
-        ];
-        for j in 0..3 {
-            let e2 = if e[j].is_finite() {
-                e[j] * e[j]
-            } else {
-                f64::INFINITY
-            };
-            row[j] = if row[j].is_nan() {
-                e2
-            } else {
-                row[j] + alpha * (e2 - row[j])
-            };
-        }
-    }
-
     /// `actual` is the filtered sample at `s`, `raw` the sample as received.
     fn hindcast(&mut self, s: f64, actual: VerticalState, raw: VerticalState) {
         // Start from a sample really received (not an interpolated point: on sparse
@@ -1021,11 +1043,7 @@ impl LearnedPredictor {
         let Some((_, raw_start)) = self.raw.at_or_before(start_s) else {
             return;
         };
-        let mut mse = self.hindcast_mse.unwrap_or([[f64::NAN; 3]; CANDIDATES]);
-        let mut raw_mse = self
-            .raw_target_mse
-            .unwrap_or([[f64::NAN; 3]; CANDIDATES + 1]);
-        for (i, row) in mse.iter_mut().enumerate() {
+        for i in 0..CANDIDATES {
             if i == AUTONOMOUS && self.autonomous.is_none() {
                 continue;
             }
@@ -1033,17 +1051,17 @@ impl LearnedPredictor {
                 // An untrained model's errors say nothing of the trained one's: its score
                 // starts afresh once it is trained (a regrid or a new setpoint form restarts
                 // it; at 10 Hz its first errors kept it out for 18 s of a 26 s flight).
-                *row = [f64::NAN; 3];
-                raw_mse[i] = [f64::NAN; 3];
+                self.hindcast_mse[i] = ErrorAverage::default();
+                self.raw_target_mse[i] = ErrorAverage::default();
                 continue;
             }
             let p = self.candidate(i).propagate(r, start_s, start, s);
-            Self::smooth_errors(row, &p, &actual, alpha);
-            Self::smooth_errors(&mut raw_mse[i], &p, &raw, alpha);
+            self.hindcast_mse[i].add(&p, &actual, alpha);
+            self.raw_target_mse[i].add(&p, &raw, alpha);
         }
-        Self::smooth_errors(&mut raw_mse[RAW_HOLD], &raw_start, &raw, alpha);
-        self.hindcast_mse = Some(mse);
-        self.raw_target_mse = Some(raw_mse);
+        self.raw_target_mse[RAW_HOLD].add(&raw_start, &raw, alpha);
+        let mse = self.hindcast_mse.map(|a| a.mean());
+        let raw_mse = self.raw_target_mse.map(|a| a.mean());
         for j in 0..3 {
             let best_baseline = BASELINES
                 .filter(|&i| i != SMITH || j != 0)
@@ -1051,7 +1069,11 @@ impl LearnedPredictor {
                 .unwrap_or(1);
             let best_learned = [0, AUTONOMOUS]
                 .into_iter()
-                .filter(|&i| self.trained_model(i) && !mse[i][j].is_nan())
+                .filter(|&i| {
+                    self.trained_model(i)
+                        && !mse[i][j].is_nan()
+                        && self.hindcast_mse[i].weight >= MIN_MODEL_HINDCASTS
+                })
                 .min_by(|&a, &b| mse[a][j].total_cmp(&mse[b][j]));
             let pick = best_learned
                 .filter(|&i| mse[i][j] <= self.cfg.fallback_ratio * mse[best_baseline][j])
@@ -1160,6 +1182,12 @@ impl Predictor for LearnedPredictor {
         }
     }
 
+    /// Until the model is trained the hindcast shows a baseline (a regrid or a new setpoint
+    /// form starts the warm-up again).
+    fn warming_up(&self) -> bool {
+        !self.grid.trained()
+    }
+
     fn diagnostics(&self) -> PredictorDiagnostics {
         PredictorDiagnostics {
             fallback: self.chosen.iter().any(|&i| i != 0 && i != AUTONOMOUS),
@@ -1172,6 +1200,39 @@ impl Predictor for LearnedPredictor {
 mod tests {
     use super::super::{Predictor, build};
     use super::*;
+
+    /// The hindcast's error average is the discounted mean of the errors so far: one large
+    /// first error followed by ten exact hindcasts weighs 0.99¹⁰ / Σ 0.99ᵏ (k = 0..10), not
+    /// 0.99¹⁰ as an average seeded with it would.
+    #[test]
+    fn the_error_average_is_not_dominated_by_its_first_error() {
+        let exact = VerticalState::default();
+        let off = VerticalState {
+            altitude_m: 1.0,
+            climb_m_s: 2.0,
+            accel_m_s2: f64::NAN,
+        };
+        let mut average = ErrorAverage::default();
+        assert!(average.mean().iter().all(|m| m.is_nan()));
+        average.add(&off, &exact, 0.01);
+        for _ in 0..10 {
+            average.add(&exact, &exact, 0.01);
+        }
+        let weight: f64 = (0..=10).map(|k| 0.99f64.powi(k)).sum();
+        let expected = 0.99f64.powi(10) / weight;
+        let mean = average.mean();
+        assert!(
+            (mean[0] - expected).abs() < 1e-12,
+            "{mean:?} against {expected}"
+        );
+        assert!((mean[1] - 4.0 * expected).abs() < 1e-12, "{mean:?}");
+        assert_eq!(
+            mean[2],
+            f64::INFINITY,
+            "a non-finite forecast is never picked"
+        );
+        assert!((average.weight - weight).abs() < 1e-12);
+    }
 
     /// The forecast loop folds a_{k−1} into the slopes; against the grid step written out
     /// (d = θ·[slopes, a, commands, 1], then a += Δ d), for the compiled orders and the padded

@@ -81,6 +81,11 @@ pub trait Predictor: Send {
     fn on_truth(&mut self, _t_s: f64, _truth: VerticalState) {}
     /// The predicted state at `now_s` (not earlier than the newest sample).
     fn predict(&mut self, now_s: f64) -> VerticalState;
+    /// Whether its own model is still being identified (it shows a stand-in meanwhile): the
+    /// hindcast guard judges it afresh once this ends.
+    fn warming_up(&self) -> bool {
+        false
+    }
     /// Internal signals for plots (f̂, ĝ of the RBF observer, ...); NaN where not applicable.
     fn diagnostics(&self) -> PredictorDiagnostics {
         PredictorDiagnostics::default()

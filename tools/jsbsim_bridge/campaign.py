@@ -66,7 +66,8 @@ def one_flight(args, case, link, compensate, compare, workdir):
         [args.gateway, "gateway", "--vehicle", "udpin:127.0.0.1:0", "--gcs", "udpin:127.0.0.1:0",
          "--link", link, "--compensate", compensate, "--duration", str(gateway_s),
          "--ready-file", ready, "--stats", stats]
-        + (["--compare", compare] if compare else []),
+        + (["--compare", compare] if compare else [])
+        + (["--tlog", d] if args.keep else []),
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 30
@@ -215,8 +216,9 @@ def main():
     ap.add_argument("--compare", default="none,cv,ca,smith,adaptive-smith,rbf",
                     help="causal baselines the paper link's `on` gateway runs beside the default "
                          "('' for none)")
-    ap.add_argument("--keep", help="keep each flight's truth, shown log and gateway stats in "
-                                   "this directory (default: a temporary one)")
+    ap.add_argument("--keep", help="keep each flight's truth, shown log, gateway stats and "
+                                   "tlogs (vehicle and ground) in this directory (default: a "
+                                   "temporary one, no tlogs)")
     ap.add_argument("--out-json")
     ap.add_argument("--out-csv")
     args = ap.parse_args()
