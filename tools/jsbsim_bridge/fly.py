@@ -192,7 +192,7 @@ def score_predictions(predictions, truth, from_unix_s):
     acceleration at arrival, and the share of predictions flagged FALLBACK (the shown one's
     learned model not trusted yet) or STALE."""
     errors = {}
-    for t, name, h, climb, accel, flags in predictions:
+    for t, name, h, climb, accel, flags, _ in predictions:
         if t < from_unix_s:
             continue
         tr = truth.at(t)
@@ -229,8 +229,9 @@ def main():
     ap.add_argument("--truth-wait", type=float, default=15.0,
                     help="seconds to wait for the truth CSV to cover the flight")
     ap.add_argument("--out", help="write the scores here as JSON")
-    ap.add_argument("--log", help="write every shown frame here: unix_s,message,altitude_m,climb_m_s "
-                                  "(then each UCAV_PREDICTION, as UCAV_PREDICTION:predictor)")
+    ap.add_argument("--log", help="write every shown frame here: unix_s,message,altitude_m,climb_m_s,"
+                                  "accel_m_s2,gateway_time_usec (then each UCAV_PREDICTION, as "
+                                  "UCAV_PREDICTION:predictor, with its a_y and its time_usec)")
     args = ap.parse_args()
 
     uc.load_dialect()
@@ -242,7 +243,7 @@ def main():
 
     pilot = Pilot(conn, args)
     log = []  # (unix arrival, type, altitude or None, climb or None)
-    predictions = []  # (unix arrival, predictor, altitude, climb, accel, flags)
+    predictions = []  # (unix arrival, predictor, altitude, climb, accel, flags, gateway µs)
     counts = {}
     start = time.monotonic()
     start_unix = time.time()
@@ -265,7 +266,7 @@ def main():
         if kind == "UCAV_PREDICTION" and msg.get_srcComponent() == uc.GATEWAY_COMPID:
             predictions.append((time.time(), predictor_name(msg.predictor),
                                 msg.predicted_altitude_m, msg.predicted_climb_m_s,
-                                msg.predicted_accel_m_s2, msg.flags))
+                                msg.predicted_accel_m_s2, msg.flags, msg.time_usec))
         if kind in SHOWN and msg.get_srcComponent() != uc.GATEWAY_COMPID:
             h, climb = shown_values(msg)
             log.append((time.time(), kind, h, climb))
@@ -282,11 +283,11 @@ def main():
         time.sleep(0.2)
     if args.log:
         with open(args.log, "w") as f:
-            f.write("unix_s,message,altitude_m,climb_m_s\n")
+            f.write("unix_s,message,altitude_m,climb_m_s,accel_m_s2,gateway_time_usec\n")
             for t, kind, h, climb in log:
-                f.write(f"{t:.6f},{kind},{'' if h is None else h},{'' if climb is None else climb}\n")
-            for t, name, h, climb, _, _ in predictions:
-                f.write(f"{t:.6f},UCAV_PREDICTION:{name},{h},{climb}\n")
+                f.write(f"{t:.6f},{kind},{'' if h is None else h},{'' if climb is None else climb},,\n")
+            for t, name, h, climb, accel, _, gateway_usec in predictions:
+                f.write(f"{t:.6f},UCAV_PREDICTION:{name},{h},{climb},{accel},{gateway_usec}\n")
     truth = TruthCsv(args.truth)
     if not truth.t:
         uc.fail(f"no truth rows in {args.truth}")
