@@ -34,6 +34,11 @@ pub struct ReplayArgs {
     /// The ground station's query interval, s (offline scoring).
     #[arg(long, default_value_t = 0.02)]
     pub query_step: f64,
+    /// Start the replay's clock (the emulated link's delay sequence, the scoring window) at this
+    /// Unix time, s, instead of the log's first record: a live gateway's start, to replay its
+    /// flight on the delay sequence it flew (not after the first record).
+    #[arg(long, value_name = "UNIX_S")]
+    pub clock_start_unix: Option<f64>,
     /// Skip the PNG plots.
     #[arg(long)]
     pub no_plots: bool,
@@ -49,7 +54,12 @@ pub fn run(args: ReplayArgs) -> Result<()> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create output directory {}", args.out.display()))?;
     let started = Instant::now();
-    let log = score::load_log(&args.log)?;
+    let clock_start_us = match args.clock_start_unix {
+        Some(s) if s.is_finite() && s >= 0.0 => Some((s * 1e6).round() as u64),
+        Some(s) => anyhow::bail!("--clock-start-unix {s}: not a Unix time"),
+        None => None,
+    };
+    let log = score::load_log_from(&args.log, clock_start_us)?;
     let mut spec = ReplaySpec::new(link, predictors);
     spec.estimator = estimator;
     spec.seed = args.seed;

@@ -208,7 +208,8 @@ pub struct LoadedLog {
     pub records: Vec<LogRecord>,
     /// What reading the file found (records, bad bytes, bad CRCs).
     pub stats: TlogStats,
-    /// The first record's timestamp, µs since the Unix epoch.
+    /// The replay clock's zero, µs since the Unix epoch: the first record's timestamp, or the
+    /// clock start given to [`load_log_from`].
     pub first_timestamp_us: u64,
     /// The system whose telemetry is the truth (most altitude/climb frames).
     pub vehicle_sysid: u8,
@@ -241,11 +242,32 @@ impl LoadedLog {
 /// Reads a tlog into memory. An empty file, one with no MAVLink record, or one without vehicle
 /// altitude telemetry is an error that says what was read.
 pub fn load_log(path: &Path) -> Result<LoadedLog, ReplayError> {
+    load_log_from(path, None)
+}
+
+/// [`load_log`], with the replay's clock (the emulated link's, the scoring window's) started at
+/// `clock_start_unix_us` instead of the first record: a live gateway's start, so its flight
+/// replays on the same delay sequence (docs/results.md, "External vehicles"). It may not be
+/// after the first record.
+pub fn load_log_from(
+    path: &Path,
+    clock_start_unix_us: Option<u64>,
+) -> Result<LoadedLog, ReplayError> {
     let mut reader = TlogReader::open(path)?;
     let shown = path.display().to_string();
     let mut records = Vec::new();
-    let mut first_us = None;
+    let mut first_us = clock_start_unix_us;
     while let Some(r) = reader.next_record()? {
+        if records.is_empty()
+            && let Some(start) = clock_start_unix_us
+            && start > r.timestamp_us
+        {
+            return Err(ReplayError::Invalid(format!(
+                "{shown}: the clock start {} s is after the log's first record at {} s",
+                start as f64 * 1e-6,
+                r.timestamp_us as f64 * 1e-6
+            )));
+        }
         let first = *first_us.get_or_insert(r.timestamp_us);
         records.push(LogRecord {
             timestamp_us: r.timestamp_us,
@@ -366,7 +388,7 @@ pub fn load_log(path: &Path) -> Result<LoadedLog, ReplayError> {
     Ok(LoadedLog {
         path: shown,
         name,
-        first_timestamp_us: records[0].timestamp_us,
+        first_timestamp_us: first_us.unwrap_or(records[0].timestamp_us),
         records,
         stats,
         vehicle_sysid,
@@ -950,6 +972,43 @@ mod tests {
         let path = std::env::temp_dir().join(format!("ucavlink-{}-{name}", std::process::id()));
         std::fs::write(&path, bytes).unwrap();
         path
+    }
+
+    /// A clock start before the first record shifts every record's time by the difference and
+    /// moves the link's delay sequence against the flight; at the first record it changes
+    /// nothing; after it, it is refused.
+    #[test]
+    fn the_clock_start_moves_the_link_against_the_log() {
+        let path = temp_file("clock.tlog", &synthetic_log(10.0, 30.0));
+        let log = load_log(&path).unwrap();
+        let first = log.records[0].timestamp_us;
+        let same = load_log_from(&path, Some(first)).unwrap();
+        let earlier = load_log_from(&path, Some(first - 250_000)).unwrap();
+        assert_eq!(earlier.first_timestamp_us, first - 250_000);
+        for (a, b) in log.records.iter().zip(&earlier.records) {
+            assert!((b.t_s - a.t_s - 0.25).abs() < 1e-9, "{} {}", a.t_s, b.t_s);
+        }
+        let kinds = vec![PredictorKind::None, PredictorKind::Cv];
+        let replay = |log: &LoadedLog| {
+            let spec = ReplaySpec::new(LinkProfile::load("paper").unwrap(), kinds.clone());
+            let r = run_replay(log, &spec, &mut |_| {}).unwrap();
+            (
+                r.experiment.delayed_errors,
+                *r.experiment.errors_of(PredictorKind::Cv).unwrap(),
+            )
+        };
+        let (held, cv) = replay(&log);
+        assert_eq!(replay(&same), (held, cv));
+        // The paper link holds each delay 0.5 s: half a hold later, other delays meet the flight.
+        let (held_earlier, _) = replay(&earlier);
+        assert_ne!(held_earlier.altitude_m.rms, held.altitude_m.rms);
+        let late = load_log_from(&path, Some(first + 1));
+        assert!(
+            matches!(&late, Err(ReplayError::Invalid(m)) if m.contains("after the log's first record")),
+            "{:?}",
+            late.err()
+        );
+        let _ = std::fs::remove_file(path);
     }
 
     #[test]
