@@ -60,6 +60,12 @@ const MAX_CANDIDATES: usize = 8;
 /// Candidate 0 is the held newest sample (what the raw stream shows), 1 the guarded predictor.
 const HELD: usize = 0;
 const GUARDED: usize = 1;
+/// The combination's weights before it has any: the guarded predictor alone.
+const ONLY_GUARDED: [f64; MAX_CANDIDATES] = {
+    let mut w = [0.0; MAX_CANDIDATES];
+    w[GUARDED] = 1.0;
+    w
+};
 /// Beyond the candidates, the answer slots of the switched and of the combined answer.
 const SWITCHED: usize = MAX_CANDIDATES;
 const COMBINED: usize = MAX_CANDIDATES + 1;
@@ -126,8 +132,6 @@ impl HindcastGuard {
     ) -> Self {
         let mut predictors = vec![inner];
         predictors.extend(others.into_iter().take(MAX_CANDIDATES - 2));
-        let mut only_guarded = [0.0; MAX_CANDIDATES];
-        only_guarded[GUARDED] = 1.0;
         Self {
             predictors,
             newest: None,
@@ -141,7 +145,7 @@ impl HindcastGuard {
             scored_s: 0.0,
             // (the guarded predictor starts from the held sample itself, if it is `learned`)
             switched: [GUARDED; 3],
-            weights: [only_guarded; 3],
+            weights: [ONLY_GUARDED; 3],
             combined: [false; 3],
             queries: 0,
             shown_queries: [[0; MAX_CANDIDATES]; 3],
@@ -219,9 +223,7 @@ impl HindcastGuard {
         self.scored_s = 0.0;
         self.switched = [GUARDED; 3];
         self.combined = [false; 3];
-        let mut only_guarded = [0.0; MAX_CANDIDATES];
-        only_guarded[GUARDED] = 1.0;
-        self.weights = [only_guarded; 3];
+        self.weights = [ONLY_GUARDED; 3];
     }
 
     /// Scores every answer given since the previous sample against the truth the ground now

@@ -1069,10 +1069,9 @@ impl LearnedPredictor {
                 .unwrap_or(1);
             let best_learned = [0, AUTONOMOUS]
                 .into_iter()
+                // (an average with that many hindcasts is never NaN)
                 .filter(|&i| {
-                    self.trained_model(i)
-                        && !mse[i][j].is_nan()
-                        && self.hindcast_mse[i].weight >= MIN_MODEL_HINDCASTS
+                    self.trained_model(i) && self.hindcast_mse[i].weight >= MIN_MODEL_HINDCASTS
                 })
                 .min_by(|&a, &b| mse[a][j].total_cmp(&mse[b][j]));
             let pick = best_learned

@@ -258,16 +258,6 @@ pub fn load_log_from(
     let mut records = Vec::new();
     let mut first_us = clock_start_unix_us;
     while let Some(r) = reader.next_record()? {
-        if records.is_empty()
-            && let Some(start) = clock_start_unix_us
-            && start > r.timestamp_us
-        {
-            return Err(ReplayError::Invalid(format!(
-                "{shown}: the clock start {} s is after the log's first record at {} s",
-                start as f64 * 1e-6,
-                r.timestamp_us as f64 * 1e-6
-            )));
-        }
         let first = *first_us.get_or_insert(r.timestamp_us);
         records.push(LogRecord {
             timestamp_us: r.timestamp_us,
@@ -290,6 +280,15 @@ pub fn load_log_from(
             truncated_bytes: stats.truncated_bytes,
         }
         .into());
+    }
+    if let Some(start) = clock_start_unix_us
+        && start > records[0].timestamp_us
+    {
+        return Err(ReplayError::Invalid(format!(
+            "{shown}: the clock start {} s is after the log's first record at {} s",
+            start as f64 * 1e-6,
+            records[0].timestamp_us as f64 * 1e-6
+        )));
     }
     // Time must not run backwards inside the replay: a jump back is clamped to the last time.
     let mut last_t = f64::NEG_INFINITY;

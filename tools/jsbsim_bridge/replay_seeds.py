@@ -25,30 +25,18 @@ import subprocess
 import sys
 import tempfile
 
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+from tlog_shown_error import records  # noqa: E402
+
 DEFAULT = "learned"
 STATES = ("H", "Vy", "ay")
 
 
 def frames(path):
-    """(timestamp_us, sysid, frame bytes) of every record of a tlog; stops at a torn record."""
-    data = open(path, "rb").read()
-    out, i = [], 0
-    while i + 8 < len(data):
-        t = struct.unpack(">Q", data[i:i + 8])[0]
-        j = i + 8
-        if data[j] == 0xFD and j + 10 <= len(data):
-            n = 12 + data[j + 1] + (13 if data[j + 2] & 1 else 0)
-            sysid = data[j + 5]
-        elif data[j] == 0xFE and j + 6 <= len(data):
-            n = 8 + data[j + 1]
-            sysid = data[j + 3]
-        else:
-            raise ValueError(f"{path}: no MAVLink frame at byte {j}")
-        if j + n > len(data):
-            break
-        out.append((t, sysid, data[j:j + n]))
-        i = j + n
-    return out
+    """(timestamp_us, sysid, frame bytes) of every record of a tlog (tlog_shown_error.py's
+    reader; the sender's system id from the frame header)."""
+    return [(round(t * 1e6), frame[5] if frame[0] == 0xFD else frame[3], frame)
+            for t, frame in records(path)]
 
 
 def merged_log(flight_dir, dst):
