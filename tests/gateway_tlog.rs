@@ -35,13 +35,16 @@ fn tlog_ending(dir: &Path, suffix: &str) -> PathBuf {
     found[0].clone()
 }
 
-/// (records, bad-CRC frames, bad bytes) as ucavlink's reader counts them.
-fn read_with_ucavlink(path: &Path) -> (u64, u64, u64) {
+/// (records, bad-CRC frames, bad bytes) as ucavlink's reader counts them, and the first and
+/// last records' Unix time, s.
+fn read_with_ucavlink(path: &Path) -> ((u64, u64, u64), (f64, f64)) {
     let mut reader = TlogReader::open(path).unwrap();
     let mut records = 0u64;
     let mut last_us = 0u64;
+    let mut first_us = None;
     for record in reader.by_ref() {
         let record = record.unwrap();
+        first_us.get_or_insert(record.timestamp_us);
         assert!(
             record.timestamp_us >= last_us,
             "timestamps go forward in {}",
@@ -52,7 +55,11 @@ fn read_with_ucavlink(path: &Path) -> (u64, u64, u64) {
     }
     let s = reader.stats();
     assert_eq!(s.records, records);
-    (records, s.bad_crc_frames, s.bad_bytes + s.truncated_bytes)
+    let first_s = first_us.unwrap_or(0) as f64 * 1e-6;
+    (
+        (records, s.bad_crc_frames, s.bad_bytes + s.truncated_bytes),
+        (first_s, last_us as f64 * 1e-6),
+    )
 }
 
 /// Reads a tlog as `mavlogdump.py` does (`mavutil.mavlink_connection`), with the ucav dialect
@@ -110,6 +117,13 @@ fn gateway_tlogs_hold_every_frame_of_both_sides() {
     let tlog_dir =
         std::env::temp_dir().join(format!("ucavlink-gateway-tlog-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&tlog_dir);
+    let unix_now_s = || {
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap()
+            .as_secs_f64()
+    };
+    let launched_unix_s = unix_now_s();
     let mut gateway = Gateway::start(
         "gateway-tlog",
         &[
@@ -168,8 +182,26 @@ fn gateway_tlogs_hold_every_frame_of_both_sides() {
 
     let ground_path = tlog_ending(&tlog_dir, "-ground.tlog");
     let vehicle_path = tlog_ending(&tlog_dir, "-vehicle.tlog");
-    let (ground_records, ground_bad_crc, ground_bad_bytes) = read_with_ucavlink(&ground_path);
-    let (vehicle_records, vehicle_bad_crc, vehicle_bad_bytes) = read_with_ucavlink(&vehicle_path);
+    let ((ground_records, ground_bad_crc, ground_bad_bytes), ground_span) =
+        read_with_ucavlink(&ground_path);
+    let ((vehicle_records, vehicle_bad_crc, vehicle_bad_bytes), vehicle_span) =
+        read_with_ucavlink(&vehicle_path);
+    // The report names the Unix time of gateway time 0, which the tlogs' stamps count from:
+    // every record lies in [start, start + elapsed] (what `replay --clock-start-unix` needs).
+    let start_s = report["link_clock_start_unix_s"]
+        .as_f64()
+        .expect("the link clock's start");
+    let elapsed_s = report["elapsed_s"].as_f64().expect("elapsed");
+    assert!(
+        (launched_unix_s..unix_now_s()).contains(&start_s),
+        "the gateway started after its launch at {launched_unix_s}: {start_s}"
+    );
+    for (first_s, last_s) in [ground_span, vehicle_span] {
+        assert!(
+            start_s <= first_s && last_s <= start_s + elapsed_s + 1e-3,
+            "records {first_s}..{last_s} within {start_s} + {elapsed_s} s"
+        );
+    }
     println!(
         "stats: ground sent {sent} + received {received}, downlink frames_in {vehicle_in}; \
          the client heard {client_frames} frames"

@@ -112,7 +112,7 @@ pub struct CoreOptions {
     pub pilot: PilotPlan,
     /// MAVLink 2 signing key: rejects unsigned uplink frames and signs what the gateway sends.
     pub signing_key: Option<SigningKey>,
-    /// Unix time at gateway time 0 (signing timestamps).
+    /// Unix time at gateway time 0 (signing timestamps, the report's link clock start).
     pub unix_time_at_zero_s: f64,
     /// A ground station silent this long is forgotten, s.
     pub client_timeout_s: f64,
@@ -1314,6 +1314,7 @@ impl GatewayCore {
         };
         GatewayReport {
             elapsed_s: self.now_s,
+            link_clock_start_unix_s: self.unix_time_at_zero_s,
             uplink: direction(&self.up, &self.uplink),
             downlink: direction(&self.down, &self.downlink),
             release_error: None,

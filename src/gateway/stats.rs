@@ -78,6 +78,9 @@ pub struct DirectionReport {
 pub struct GatewayReport {
     /// Gateway time the run lasted, s.
     pub elapsed_s: f64,
+    /// Unix time at gateway time 0, s: where the emulated link's delay sequence starts
+    /// (`ucavlink replay --clock-start-unix` replays a flight on the sequence it flew).
+    pub link_clock_start_unix_s: f64,
     /// Ground station → vehicle figures.
     pub uplink: DirectionReport,
     /// Vehicle → ground station figures.

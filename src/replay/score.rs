@@ -545,6 +545,7 @@ pub fn run_replay(
             .cloned()
             .collect(),
         scored_altitude: chosen.altitude.clone(),
+        max_gap_s,
         last_command: None,
     };
     let end_s = log.duration_s() + spec.link.max_round_trip_s() + spec.query_step_s;
@@ -675,6 +676,8 @@ struct ReplayGround {
     /// scored.
     engine_series: Vec<Series>,
     scored_altitude: Series,
+    /// The sources' longest gap interpolated over, s.
+    max_gap_s: f64,
     last_command: Option<f64>,
 }
 
@@ -690,16 +693,33 @@ struct EngineFrame {
 }
 
 impl ReplayGround {
-    /// The engine's altitude at log time `t_s`: its source field in the log, in its frame.
-    fn engine_altitude_m(&self, engine: EngineFrame, t_s: f64) -> Option<f64> {
+    /// The engine's newest altitude at log time `t_s`: (the time it was measured, its value)
+    /// from its source field in the log, in its frame.
+    fn engine_altitude_m(&self, engine: EngineFrame, t_s: f64) -> Option<(f64, f64)> {
         let series = |field: Field| self.engine_series.iter().find(|s| s.field == field);
-        let at = |field: Field| series(field)?.latest_at(t_s);
+        let at = |field: Field| series(field)?.latest_sample_at(t_s);
         match engine.source? {
             AltitudeSource::GlobalPositionInt => at(Field::GlobalAlt),
             AltitudeSource::VfrHud => at(Field::VfrAlt),
             // The log's LocalZ is −z (positive up); the engine adds the origin's MSL altitude.
-            AltitudeSource::LocalPositionNed => Some(engine.local_origin_m? + at(Field::LocalZ)?),
+            AltitudeSource::LocalPositionNed => {
+                let (t, z) = at(Field::LocalZ)?;
+                Some((t, engine.local_origin_m? + z))
+            }
         }
+    }
+
+    /// The scored field minus the engine's, at log time `t_s`: both at the instant the engine's
+    /// newest sample was measured (the scored field interpolated there when it is another
+    /// message at another rate: its newest sample instead would add the climb times the
+    /// difference of their ages, ±0.3 m on a 3 m/s climb at 10 Hz against 50 Hz).
+    fn frame_offset_m(&self, engine: EngineFrame, t_s: f64) -> Option<f64> {
+        let (measured_s, engine_m) = self.engine_altitude_m(engine, t_s)?;
+        let scored_m = self
+            .scored_altitude
+            .at(measured_s, self.max_gap_s)
+            .or_else(|| self.scored_altitude.latest_at(measured_s))?;
+        Some(scored_m - engine_m)
     }
 
     fn drain(
@@ -749,8 +769,7 @@ impl ReplayGround {
             self.scorer.window_start_s = now_s + self.window_s;
         }
         let sample_s = now_s - f64::from(p.sample_age_s);
-        let offset_at =
-            |t: f64| Some(self.scored_altitude.latest_at(t)? - self.engine_altitude_m(engine, t)?);
+        let offset_at = |t: f64| self.frame_offset_m(engine, t);
         // Across a step of either field's reference the offset is ambiguous (which side the
         // shown sample is on): such instants are not scored.
         let shift = match (offset_at(sample_s), offset_at(now_s)) {
@@ -938,14 +957,37 @@ mod tests {
 
     /// A synthetic log: GLOBAL_POSITION_INT at `rate_hz` of a sine climb, with HEARTBEATs.
     fn synthetic_log(rate_hz: f64, duration_s: f64) -> Vec<u8> {
+        synthetic_log_with_truth(rate_hz, duration_s, 0)
+    }
+
+    /// The sine climb's altitude and climb at `t`, s.
+    fn sine(t: f64) -> (f64, f64) {
+        (100.0 + 20.0 * (0.2 * t).sin(), 4.0 * (0.2 * t).cos())
+    }
+
+    /// [`synthetic_log`], and with `truth_per_sample` > 0 that many UCAV_STATEs (the exact
+    /// state, as an instrumented vehicle sends it) per GLOBAL_POSITION_INT, evenly between.
+    fn synthetic_log_with_truth(rate_hz: f64, duration_s: f64, truth_per_sample: usize) -> Vec<u8> {
         let mut enc = Encoder::new(1, 1);
         let mut w = TlogWriter::new(Vec::new(), "memory");
         let t0_us = 1_700_000_000_000_000u64;
         let n = (rate_hz * duration_s) as usize;
         for i in 0..n {
             let t = i as f64 / rate_hz;
-            let h = 100.0 + 20.0 * (0.2 * t).sin();
-            let v = 4.0 * (0.2 * t).cos();
+            for k in 0..truth_per_sample {
+                let tk = t + k as f64 / (rate_hz * truth_per_sample as f64);
+                let (h, v) = sine(tk);
+                let state = ucav::MavMessage::UCAV_STATE(ucav::UCAV_STATE_DATA {
+                    time_usec: (tk * 1e6) as u64,
+                    altitude_m: h as f32,
+                    climb_m_s: v as f32,
+                    accel_m_s2: (-0.8 * (0.2 * tk).sin()) as f32,
+                    ..Default::default()
+                });
+                w.write(t0_us + (tk * 1e6) as u64, &enc.encode(&state))
+                    .unwrap();
+            }
+            let (h, v) = sine(t);
             let gpi = ucav::MavMessage::GLOBAL_POSITION_INT(ucav::GLOBAL_POSITION_INT_DATA {
                 time_boot_ms: (t * 1000.0) as u32,
                 alt: (h * 1000.0) as i32,
@@ -1007,6 +1049,25 @@ mod tests {
             "{:?}",
             late.err()
         );
+        let _ = std::fs::remove_file(path);
+    }
+
+    /// The truth at 50 Hz (UCAV_STATE), the engine's samples at 10 Hz (GLOBAL_POSITION_INT):
+    /// the offset between the two fields' frames is measured at one instant, so it is zero
+    /// here, and `ca`'s error is its own (on this sine, under 1 cm over the paper link's
+    /// delays up to 0.6 s). Taking each field's newest sample instead adds the climb times the
+    /// difference of their ages, up to 4 m/s × 0.08 s.
+    #[test]
+    fn the_frame_offset_is_measured_at_one_instant() {
+        let path = temp_file("truth.tlog", &synthetic_log_with_truth(10.0, 40.0, 5));
+        let log = load_log(&path).unwrap();
+        let kinds = vec![PredictorKind::None, PredictorKind::Ca];
+        let spec = ReplaySpec::new(LinkProfile::load("paper").unwrap(), kinds);
+        let r = run_replay(&log, &spec, &mut |_| {}).unwrap();
+        assert_eq!(r.sources.altitude, "UCAV_STATE.altitude_m");
+        let ca = r.experiment.errors_of(PredictorKind::Ca).unwrap();
+        assert!(ca.altitude_m.rms < 0.01, "{ca:?}");
+        assert!(r.experiment.delayed_errors.altitude_m.rms > 0.5);
         let _ = std::fs::remove_file(path);
     }
 

@@ -297,8 +297,13 @@ impl Series {
     /// The newest sample at or before `t_s` (no interpolation: across a step of the field's
     /// reference, interpolation would invent values on neither side).
     pub fn latest_at(&self, t_s: f64) -> Option<f64> {
-        let upper = count_at_or_before(self, t_s);
-        self.values.get(upper.checked_sub(1)?).copied()
+        self.latest_sample_at(t_s).map(|(_, v)| v)
+    }
+
+    /// The newest sample at or before `t_s`: (its time, its value).
+    pub fn latest_sample_at(&self, t_s: f64) -> Option<(f64, f64)> {
+        let i = count_at_or_before(self, t_s).checked_sub(1)?;
+        Some((self.t_s[i], self.values[i]))
     }
 
     /// Central-difference derivative at the inner samples (pairs over gaps left out).

@@ -12,6 +12,11 @@ are the commands), merges the two into the flight's own log, and replays it with
 replay --seed N` for N = 0..seeds−1: the same telemetry and commands through other draws of the
 link, scored against the log's truth (UCAV_STATE). Per flight, seed and state: every
 predictor's RMS and the default's over the best baseline's.
+
+Where the flight's gateway statistics (DIR/<case>-paper-on/stats.json) name the link clock's
+start (`link_clock_start_unix_s`), every replay starts its clock there (`--clock-start-unix`):
+seed 0 then replays the flight on the delay sequence it flew, and the other seeds keep its
+phase against the flight's start.
 """
 import argparse
 import csv
@@ -50,6 +55,15 @@ def merged_log(flight_dir, dst):
             f.write(struct.pack(">Q", t) + frame)
 
 
+def link_clock_start(flight_dir):
+    """The live gateway's link clock start (Unix s) from its statistics, or None."""
+    try:
+        with open(os.path.join(flight_dir, "stats.json")) as f:
+            return json.load(f).get("link_clock_start_unix_s")
+    except (OSError, ValueError):
+        return None
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--keep", action="append", required=True,
@@ -68,13 +82,15 @@ def main():
         for n, flight in enumerate(flights):
             log = os.path.join(scratch, f"flight{n}.tlog")
             merged_log(flight, log)
+            start = link_clock_start(flight)
+            clock = [] if start is None else ["--clock-start-unix", repr(start)]
             for seed in range(args.seeds):
                 out = os.path.join(scratch, f"flight{n}-{seed}")
                 subprocess.run([args.ucavlink, "replay", log, "--no-plots", "--out", out,
-                                "--seed", str(seed)], check=True, capture_output=True)
+                                "--seed", str(seed)] + clock, check=True, capture_output=True)
                 with open(os.path.join(out, "summary.json")) as f:
                     errors = json.load(f)["errors"]
-                row = {"flight": flight, "seed": seed}
+                row = {"flight": flight, "seed": seed, "clock_start_unix_s": start}
                 for s in STATES:
                     for name, e in sorted(errors.items()):
                         row[f"{name}_{s}_rms"] = e[s]["rms"]
