@@ -2,7 +2,7 @@
 """Replays a campaign's flights offline with several link seeds: default / best causal baseline.
 
     replay_seeds.py --keep DIR [--keep DIR2 ...] --ucavlink target/release/ucavlink [--seeds 8]
-                    [--out-json F] [--out-csv F]
+                    [--estimator FILE.toml] [--out-json F] [--out-csv F]
 
 A live flight is one draw of the paper link's delay; the exact-sensor errors are millimetres, so
 one draw decides whether the default is within 5 % of the best baseline. This takes each
@@ -70,6 +70,8 @@ def main():
                     help="a campaign.py --keep directory (repeatable)")
     ap.add_argument("--ucavlink", required=True, help="the ucavlink binary")
     ap.add_argument("--seeds", type=int, default=8)
+    ap.add_argument("--estimator", help="estimator parameters (TOML) for every replay, as "
+                    "`ucavlink replay --estimator`: to try a change without rebuilding")
     ap.add_argument("--out-json")
     ap.add_argument("--out-csv")
     args = ap.parse_args()
@@ -83,11 +85,13 @@ def main():
             log = os.path.join(scratch, f"flight{n}.tlog")
             merged_log(flight, log)
             start = link_clock_start(flight)
-            clock = [] if start is None else ["--clock-start-unix", repr(start)]
+            extra = [] if start is None else ["--clock-start-unix", repr(start)]
+            if args.estimator:
+                extra += ["--estimator", args.estimator]
             for seed in range(args.seeds):
                 out = os.path.join(scratch, f"flight{n}-{seed}")
                 subprocess.run([args.ucavlink, "replay", log, "--no-plots", "--out", out,
-                                "--seed", str(seed)] + clock, check=True, capture_output=True)
+                                "--seed", str(seed)] + extra, check=True, capture_output=True)
                 with open(os.path.join(out, "summary.json")) as f:
                     errors = json.load(f)["errors"]
                 row = {"flight": flight, "seed": seed, "clock_start_unix_s": start}
