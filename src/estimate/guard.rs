@@ -51,6 +51,22 @@ const COMBINATION_MARGIN: f64 = 0.99;
 /// other's weights. (0.1 instead moves the ArduCopter a_y by 3 %, H and V_y by under 1 %.)
 const COVARIANCE_LOADING: f64 = 0.01;
 
+/// For this much scored vehicle time after the scores first start (at the start, or afresh
+/// when the guarded predictor's model is first ready), the guard shows a blend of the guarded predictor
+/// and the candidate that scored best beside it, weighted by the inverse of their squared
+/// errors over the short memory, instead of the switch's pick, s. So few errors rank the
+/// candidates badly, and that is when the errors are largest: the start of a flight, a model
+/// just trained. Two forecasts whose ranking is unsure, averaged, cost less than the wrong
+/// pick. Sixteen JSBSim exact-sensor flights replayed with eight link seeds each: default /
+/// best baseline over 1.05 in 38 of 384 cells instead of 59, largest 1.68 instead of 2.15; the
+/// built-in vehicle's V_y and a_y 0.6–2.3 % worse, H 1.7–3.1 % better (docs/results.md). 3 s
+/// gave 44 cells, 7 s 37 and 10 s 37 with the built-in vehicle's a_y 4 % worse; every
+/// candidate blended, 44 cells and a_y 3–10 % worse. Not after a later fresh start (a new
+/// setpoint form restarts the model's warm-up): the flight is under way then, and against
+/// noisy samples two scores so young weigh the forecasts nearly alike (tests/setpoints.rs,
+/// a new form every 6 s: noisy altitude 1.026 of withholding the setpoints instead of 1.00).
+pub const EARLY_BLEND_S: f64 = 5.0;
+
 /// Answers closer than this are not all scored (a 1 kHz ground station would score a thousand
 /// a second of every candidate: the cost of the guard, not of the predictor), s.
 const SCORED_ANSWER_SPACING_S: f64 = 0.01;
@@ -114,6 +130,8 @@ pub struct HindcastGuard {
     shown_queries: [[u64; MAX_CANDIDATES]; 3],
     /// Whether the guarded predictor was warming up at the last sample.
     guarded_warming_up: bool,
+    /// Times the scores started afresh.
+    fresh_starts: u32,
 }
 
 impl HindcastGuard {
@@ -150,6 +168,7 @@ impl HindcastGuard {
             queries: 0,
             shown_queries: [[0; MAX_CANDIDATES]; 3],
             guarded_warming_up: false,
+            fresh_starts: 0,
         }
     }
 
@@ -215,6 +234,7 @@ impl HindcastGuard {
     /// exact-sensor flights replayed with eight link seeds each: default / best baseline at
     /// most 1.71 instead of 3.84, docs/results.md.)
     fn judge_afresh(&mut self) {
+        self.fresh_starts += 1;
         self.answers.clear();
         self.last_scored_s = None;
         self.error_sums = [[[0.0; SLOTS]; 3]; 3];
@@ -306,6 +326,25 @@ impl HindcastGuard {
                 score[COMBINED] < COMBINATION_MARGIN * score[SWITCHED]
             };
         }
+    }
+
+    /// While the scores are young ([`EARLY_BLEND_S`]): on state `j`, the guarded predictor's
+    /// answer and the best other candidate's (not the held sample's: its error, large as it
+    /// is, would still weigh), weighted by the inverse of their squared errors over the short
+    /// memory; `None` (the switch's pick) while either has no error to weigh by.
+    fn early_blend(&self, j: usize, values: &[[f64; 3]; SLOTS]) -> Option<f64> {
+        let e2 = |c: usize| self.error_sums[SHORT][j][c];
+        let weighable = |c: usize| e2(c) > 0.0 && e2(c).is_finite() && values[c][j].is_finite();
+        let other = (GUARDED + 1..self.candidates())
+            .filter(|&c| weighable(c))
+            .min_by(|&a, &b| e2(a).total_cmp(&e2(b)))?;
+        if !weighable(GUARDED) {
+            return None;
+        }
+        let (w_guarded, w_other) = (1.0 / e2(GUARDED), 1.0 / e2(other));
+        let blend =
+            (w_guarded * values[GUARDED][j] + w_other * values[other][j]) / (w_guarded + w_other);
+        blend.is_finite().then_some(blend)
     }
 
     /// The candidate the switch shows on state `j`: the shown one, unless a baseline's error
@@ -496,6 +535,10 @@ impl Predictor for HindcastGuard {
             self.answers.push_back(Answers { t_s: now_s, values });
         }
         self.queries += 1;
+        let early = self.fresh_starts <= 1
+            && self.scored_s > 0.0
+            && self.scored_s < EARLY_BLEND_S
+            && !self.guarded_warming_up;
         let shown = self.shown();
         let out: [f64; 3] = std::array::from_fn(|j| {
             let (slot, member) = if self.combined[j] {
@@ -506,7 +549,12 @@ impl Predictor for HindcastGuard {
                 (SWITCHED, HELD)
             };
             self.shown_queries[j][member] += 1;
-            values[slot][j]
+            let blend = if early {
+                self.early_blend(j, &values)
+            } else {
+                None
+            };
+            blend.unwrap_or(values[slot][j])
         });
         VerticalState {
             altitude_m: out[0],
@@ -695,6 +743,75 @@ mod tests {
             "the ready predictor stays shown"
         );
         assert!((last.altitude_m - 399.0 * 0.05).abs() < 1e-9);
+    }
+
+    /// Answers the plant of [`fly`] exactly, but its offset off on H, m.
+    struct Offset(f64);
+
+    impl Predictor for Offset {
+        fn kind(&self) -> PredictorKind {
+            PredictorKind::Ca
+        }
+        fn on_command(&mut self, _: f64, _: f64) {}
+        fn on_sample(&mut self, _: f64, _: VerticalState) {}
+        fn predict(&mut self, t: f64) -> VerticalState {
+            VerticalState {
+                altitude_m: t + self.0,
+                climb_m_s: 1.0,
+                accel_m_s2: 0.0,
+            }
+        }
+    }
+
+    /// While the scores are young the shown H is the guarded predictor's answer (0.1 m off)
+    /// and the best other candidate's (−0.2 m off; the held sample, 0.5–1 m behind, is left
+    /// out) weighted by the inverse of their squared errors: (100 · 0.1 − 25 · 0.2) / 125 =
+    /// 0.04 m off. Before any error, and after `EARLY_BLEND_S`, the switch's pick, the guarded
+    /// one (the other is not 30 % better); V_y, exact in both, is not blended.
+    #[test]
+    fn young_scores_show_the_blend_of_the_guarded_and_the_best_other() {
+        let g = HindcastGuard::with_candidates(
+            Box::new(Offset(0.1)),
+            vec![Box::new(Offset(-0.2))],
+            GUARD_MEMORY_S.0,
+            GUARD_MEMORY_S.1,
+        );
+        let mut g = g;
+        let mut answers = Vec::new();
+        for k in 0..400 {
+            let t = k as f64 * 0.05;
+            if k % 10 == 0 && t >= 0.5 {
+                let s = t - 0.5;
+                g.on_sample(
+                    s,
+                    VerticalState {
+                        altitude_m: s,
+                        climb_m_s: 1.0,
+                        accel_m_s2: 0.0,
+                    },
+                );
+            }
+            let y = g.predict(t);
+            answers.push((t, y.altitude_m - t, y.climb_m_s, g.scored_s));
+        }
+        let off_at = |time: f64| {
+            answers
+                .iter()
+                .find(|a| a.0 >= time - 1e-9)
+                .copied()
+                .unwrap()
+        };
+        // (the first answers are scored by the sample arriving at 1.5 s)
+        assert!((off_at(1.0).1 - 0.1).abs() < 1e-9, "{:?}", off_at(1.0));
+        for time in [2.0, 3.0, 4.5] {
+            let (_, off, climb, scored) = off_at(time);
+            assert!(scored > 0.0 && scored < EARLY_BLEND_S, "{scored}");
+            assert!((off - 0.04).abs() < 1e-9, "at {time} s: {off}");
+            assert_eq!(climb, 1.0);
+        }
+        let (_, off, _, scored) = off_at(15.0);
+        assert!(scored > EARLY_BLEND_S, "{scored}");
+        assert!((off - 0.1).abs() < 1e-9, "{off}");
     }
 
     /// Answers the truth H = 10 sin(0.5 t) plus its own white noise of `sigma_m` (seeded), and
