@@ -132,6 +132,8 @@ pub struct HindcastGuard {
     guarded_warming_up: bool,
     /// Times the scores started afresh.
     fresh_starts: u32,
+    /// Per state, while the early blend is shown: its heavier member.
+    blended: [Option<usize>; 3],
 }
 
 impl HindcastGuard {
@@ -169,6 +171,7 @@ impl HindcastGuard {
             shown_queries: [[0; MAX_CANDIDATES]; 3],
             guarded_warming_up: false,
             fresh_starts: 0,
+            blended: [None; 3],
         }
     }
 
@@ -184,10 +187,13 @@ impl HindcastGuard {
         }
     }
 
-    /// Per state: the candidate shown, or the heaviest member of the combination shown.
+    /// Per state: the candidate shown, or the heaviest member of the combination or of the
+    /// early blend shown.
     fn shown(&self) -> [usize; 3] {
         std::array::from_fn(|j| {
-            if self.combined[j] {
+            if let Some(member) = self.blended[j] {
+                member
+            } else if self.combined[j] {
                 let w = &self.weights[j];
                 (0..self.candidates())
                     .max_by(|&a, &b| w[a].total_cmp(&w[b]))
@@ -331,8 +337,9 @@ impl HindcastGuard {
     /// While the scores are young ([`EARLY_BLEND_S`]): on state `j`, the guarded predictor's
     /// answer and the best other candidate's (not the held sample's: its error, large as it
     /// is, would still weigh), weighted by the inverse of their squared errors over the short
-    /// memory; `None` (the switch's pick) while either has no error to weigh by.
-    fn early_blend(&self, j: usize, values: &[[f64; 3]; SLOTS]) -> Option<f64> {
+    /// memory, and the heavier of the two; `None` (the switch's pick) while either has no
+    /// error to weigh by.
+    fn early_blend(&self, j: usize, values: &[[f64; 3]; SLOTS]) -> Option<(f64, usize)> {
         let e2 = |c: usize| self.error_sums[SHORT][j][c];
         let weighable = |c: usize| e2(c) > 0.0 && e2(c).is_finite() && values[c][j].is_finite();
         let other = (GUARDED + 1..self.candidates())
@@ -344,7 +351,8 @@ impl HindcastGuard {
         let (w_guarded, w_other) = (1.0 / e2(GUARDED), 1.0 / e2(other));
         let blend =
             (w_guarded * values[GUARDED][j] + w_other * values[other][j]) / (w_guarded + w_other);
-        blend.is_finite().then_some(blend)
+        let heavier = if w_guarded >= w_other { GUARDED } else { other };
+        blend.is_finite().then_some((blend, heavier))
     }
 
     /// The candidate the switch shows on state `j`: the shown one, unless a baseline's error
@@ -539,8 +547,15 @@ impl Predictor for HindcastGuard {
             && self.scored_s > 0.0
             && self.scored_s < EARLY_BLEND_S
             && !self.guarded_warming_up;
+        let blends: [Option<(f64, usize)>; 3] =
+            std::array::from_fn(|j| early.then(|| self.early_blend(j, &values)).flatten());
+        self.blended = blends.map(|b| b.map(|(_, member)| member));
         let shown = self.shown();
         let out: [f64; 3] = std::array::from_fn(|j| {
+            if let Some((blend, member)) = blends[j] {
+                self.shown_queries[j][member] += 1;
+                return blend;
+            }
             let (slot, member) = if self.combined[j] {
                 (COMBINED, shown[j])
             } else if values[shown[j]][j].is_finite() {
@@ -549,12 +564,7 @@ impl Predictor for HindcastGuard {
                 (SWITCHED, HELD)
             };
             self.shown_queries[j][member] += 1;
-            let blend = if early {
-                self.early_blend(j, &values)
-            } else {
-                None
-            };
-            blend.unwrap_or(values[slot][j])
+            values[slot][j]
         });
         VerticalState {
             altitude_m: out[0],
@@ -745,12 +755,12 @@ mod tests {
         assert!((last.altitude_m - 399.0 * 0.05).abs() < 1e-9);
     }
 
-    /// Answers the plant of [`fly`] exactly, but its offset off on H, m.
-    struct Offset(f64);
+    /// Answers the plant of [`fly`] exactly, but its offset off on H, m; named as a kind.
+    struct Offset(f64, PredictorKind);
 
     impl Predictor for Offset {
         fn kind(&self) -> PredictorKind {
-            PredictorKind::Ca
+            self.1
         }
         fn on_command(&mut self, _: f64, _: f64) {}
         fn on_sample(&mut self, _: f64, _: VerticalState) {}
@@ -763,55 +773,74 @@ mod tests {
         }
     }
 
-    /// While the scores are young the shown H is the guarded predictor's answer (0.1 m off)
-    /// and the best other candidate's (−0.2 m off; the held sample, 0.5–1 m behind, is left
-    /// out) weighted by the inverse of their squared errors: (100 · 0.1 − 25 · 0.2) / 125 =
-    /// 0.04 m off. Before any error, and after `EARLY_BLEND_S`, the switch's pick, the guarded
-    /// one (the other is not 30 % better); V_y, exact in both, is not blended.
-    #[test]
-    fn young_scores_show_the_blend_of_the_guarded_and_the_best_other() {
-        let g = HindcastGuard::with_candidates(
-            Box::new(Offset(0.1)),
-            vec![Box::new(Offset(-0.2))],
+    /// The guard of `Offset(guarded_m)` (named `learned`) with `Offset(other_m)` (named `ca`) on
+    /// the plant of [`fly`] for 20 s: per query its time, H − truth, V_y, the scored time and
+    /// the kind the diagnostics name on H.
+    fn fly_offsets(guarded_m: f64, other_m: f64) -> Vec<(f64, f64, f64, f64, PredictorKind)> {
+        let mut g = HindcastGuard::with_candidates(
+            Box::new(Offset(guarded_m, PredictorKind::Learned)),
+            vec![Box::new(Offset(other_m, PredictorKind::Ca))],
             GUARD_MEMORY_S.0,
             GUARD_MEMORY_S.1,
         );
-        let mut g = g;
         let mut answers = Vec::new();
         for k in 0..400 {
             let t = k as f64 * 0.05;
             if k % 10 == 0 && t >= 0.5 {
                 let s = t - 0.5;
-                g.on_sample(
-                    s,
-                    VerticalState {
-                        altitude_m: s,
-                        climb_m_s: 1.0,
-                        accel_m_s2: 0.0,
-                    },
-                );
+                let x = VerticalState {
+                    altitude_m: s,
+                    climb_m_s: 1.0,
+                    accel_m_s2: 0.0,
+                };
+                g.on_sample(s, x);
             }
             let y = g.predict(t);
-            answers.push((t, y.altitude_m - t, y.climb_m_s, g.scored_s));
+            let shown = g.diagnostics().shown.map_or(g.kind(), |s| s[0]);
+            answers.push((t, y.altitude_m - t, y.climb_m_s, g.scored_s, shown));
         }
-        let off_at = |time: f64| {
-            answers
-                .iter()
-                .find(|a| a.0 >= time - 1e-9)
-                .copied()
-                .unwrap()
+        answers
+    }
+
+    /// While the scores are young the shown H is the guarded predictor's answer (0.1 m off)
+    /// and the best other candidate's (−0.2 m off; the held sample, 0.5–1 m behind, is left
+    /// out) weighted by the inverse of their squared errors: (100 · 0.1 − 25 · 0.2) / 125 =
+    /// 0.04 m off. Before any error, and after `EARLY_BLEND_S`, the switch's pick, the guarded
+    /// one (the other is not 30 % better); V_y, exact in both, is not blended. The diagnostics
+    /// name the blend's heavier member: with the other at −0.18 m it weighs 1/0.0324 against
+    /// 1/0.04, and is named while the switch would keep the guarded one.
+    #[test]
+    fn young_scores_show_the_blend_of_the_guarded_and_the_best_other() {
+        let answers = fly_offsets(0.1, -0.2);
+        let at = |answers: &[(f64, f64, f64, f64, PredictorKind)], time: f64| {
+            *answers.iter().find(|a| a.0 >= time - 1e-9).unwrap()
         };
         // (the first answers are scored by the sample arriving at 1.5 s)
-        assert!((off_at(1.0).1 - 0.1).abs() < 1e-9, "{:?}", off_at(1.0));
+        assert!(
+            (at(&answers, 1.0).1 - 0.1).abs() < 1e-9,
+            "{:?}",
+            at(&answers, 1.0)
+        );
         for time in [2.0, 3.0, 4.5] {
-            let (_, off, climb, scored) = off_at(time);
+            let (_, off, climb, scored, shown) = at(&answers, time);
             assert!(scored > 0.0 && scored < EARLY_BLEND_S, "{scored}");
             assert!((off - 0.04).abs() < 1e-9, "at {time} s: {off}");
             assert_eq!(climb, 1.0);
+            assert_eq!(shown, PredictorKind::Learned);
         }
-        let (_, off, _, scored) = off_at(15.0);
+        let (_, off, _, scored, _) = at(&answers, 15.0);
         assert!(scored > EARLY_BLEND_S, "{scored}");
         assert!((off - 0.1).abs() < 1e-9, "{off}");
+
+        let answers = fly_offsets(0.2, -0.18);
+        let (w_guarded, w_other) = (1.0 / 0.04, 1.0 / 0.0324);
+        let blend = (w_guarded * 0.2 - w_other * 0.18) / (w_guarded + w_other);
+        let (_, off, _, _, shown) = at(&answers, 3.0);
+        assert!((off - blend).abs() < 1e-9, "{off} against {blend}");
+        assert_eq!(shown, PredictorKind::Ca);
+        let (_, off, _, _, shown) = at(&answers, 15.0);
+        assert!((off - 0.2).abs() < 1e-9, "{off}");
+        assert_eq!(shown, PredictorKind::Learned);
     }
 
     /// Answers the truth H = 10 sin(0.5 t) plus its own white noise of `sigma_m` (seeded), and
