@@ -6,8 +6,9 @@
 //! short and a long memory, which reacts within a manoeuvre) and the *combined* one (the
 //! members weighted to the least error over a long memory, which wins where the noise of the
 //! samples hides a lead from a switch); it shows the one of those two whose own answers scored
-//! clearly better over that long memory (docs/design.md, "Estimation"). Causal: it uses only samples
-//! that arrived.
+//! clearly better over that long memory, except for the first seconds of scores, when it shows
+//! the guarded predictor blended with the best other candidate ([`EARLY_BLEND_S`];
+//! docs/design.md, "Estimation"). Causal: it uses only samples that arrived.
 
 // Per-state loops index several arrays by state and candidate.
 #![allow(clippy::needless_range_loop)]
@@ -52,9 +53,9 @@ const COMBINATION_MARGIN: f64 = 0.99;
 const COVARIANCE_LOADING: f64 = 0.01;
 
 /// For this much scored vehicle time after the scores first start (at the start, or afresh
-/// when the guarded predictor's model is first ready), the guard shows a blend of the guarded predictor
-/// and the candidate that scored best beside it, weighted by the inverse of their squared
-/// errors over the short memory, instead of the switch's pick, s. So few errors rank the
+/// when the guarded predictor's model is first ready), the guard shows a blend of the guarded
+/// predictor and the candidate that scored best beside it, weighted by the inverse of their
+/// squared errors over the short memory, instead of the switch's pick, s. So few errors rank the
 /// candidates badly, and that is when the errors are largest: the start of a flight, a model
 /// just trained. Two forecasts whose ranking is unsure, averaged, cost less than the wrong
 /// pick. Sixteen JSBSim exact-sensor flights replayed with eight link seeds each: default /
