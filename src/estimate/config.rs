@@ -225,7 +225,10 @@ impl Default for EstimatorConfig {
             },
             learned: LearnedConfig {
                 grid_step_s: 0.01,
-                accel_order: 4,
+                // 5 past a_y differences: with 4 the built-in vehicle's realistic V_y and a_y
+                // were 4–6 % worse (`sweep`, 20 seeds) and 30 instead of 26 of 384 JSBSim
+                // exact-sensor cells over 1.05 of the best baseline; 6 gave 31 (docs/results.md).
+                accel_order: 5,
                 command_order: 4,
                 forgetting_time_s: 1.5,
                 noisy_forgetting_time_s: 8.0,

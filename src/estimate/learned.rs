@@ -373,8 +373,8 @@ impl Model for GridModel {
         let (z, input) = self.start_state(r, start_s, &x);
         let (na, nb) = (self.cfg.accel_order, self.cfg.command_order);
         // (compiled for the built-in orders; any other is padded to the largest)
-        let forecast = if (na, nb) == (DEFAULT_ORDER, DEFAULT_ORDER) {
-            forecast::<DEFAULT_ORDER, DEFAULT_ORDER>
+        let forecast = if (na, nb) == DEFAULT_ORDERS {
+            forecast::<{ DEFAULT_ORDERS.0 }, { DEFAULT_ORDERS.1 }>
         } else {
             forecast::<MAX_ORDER, MAX_ORDER>
         };
@@ -401,8 +401,9 @@ impl Model for GridModel {
     }
 }
 
-/// The orders of the built-in configuration (its forecast loop is compiled for them).
-const DEFAULT_ORDER: usize = 4;
+/// The (a_y, command) orders of the built-in configuration (its forecast loop is compiled for
+/// them).
+const DEFAULT_ORDERS: (usize, usize) = (5, 4);
 
 /// The grid steps of [`GridModel::propagate`] from the start state `z` (orders `na` ≤ NA,
 /// `nb` ≤ NB: the coefficients beyond them are 0): d_k = Σ α_i d_{k−1−i} + γ a_{k−1} +
