@@ -618,11 +618,21 @@ mod tests {
         (last, g)
     }
 
-    /// [`fly`] for `seconds`, also returning per query its time and the kind shown on H.
+    /// One query of [`fly_traced`]: its time, the answer, the kind the diagnostics name on H,
+    /// and the vehicle time scored so far.
+    #[derive(Debug, Clone, Copy)]
+    struct Query {
+        t: f64,
+        answer: VerticalState,
+        shown: PredictorKind,
+        scored_s: f64,
+    }
+
+    /// [`fly`] for `seconds`, also returning every query.
     fn fly_traced(
         mut g: HindcastGuard,
         seconds: f64,
-    ) -> (VerticalState, HindcastGuard, Vec<(f64, PredictorKind)>) {
+    ) -> (VerticalState, HindcastGuard, Vec<Query>) {
         let truth = |t: f64| VerticalState {
             altitude_m: t,
             climb_m_s: 1.0,
@@ -637,7 +647,12 @@ mod tests {
                 g.on_sample(t - 0.5, truth(t - 0.5));
             }
             last = g.predict(t);
-            shown.push((t, g.diagnostics().shown.map_or(g.kind(), |s| s[0])));
+            shown.push(Query {
+                t,
+                answer: last,
+                shown: g.diagnostics().shown.map_or(g.kind(), |s| s[0]),
+                scored_s: g.scored_s,
+            });
         }
         (last, g, shown)
     }
@@ -733,13 +748,7 @@ mod tests {
             GUARD_MEMORY_S.1,
         );
         let (last, _, shown) = fly_traced(g, 20.0);
-        let at = |time: f64| {
-            shown
-                .iter()
-                .find(|(t, _)| *t >= time)
-                .map(|(_, k)| *k)
-                .unwrap()
-        };
+        let at = |time: f64| shown.iter().find(|q| q.t >= time).unwrap().shown;
         // (the sample of 8 s arrives at 8.5 s)
         assert_eq!(
             at(7.0),
@@ -750,7 +759,7 @@ mod tests {
         assert!(
             shown
                 .iter()
-                .all(|(t, k)| *t < 8.5 || *k == PredictorKind::Learned),
+                .all(|q| q.t < 8.5 || q.shown == PredictorKind::Learned),
             "the ready predictor stays shown"
         );
         assert!((last.altitude_m - 399.0 * 0.05).abs() < 1e-9);
@@ -774,33 +783,16 @@ mod tests {
         }
     }
 
-    /// The guard of `Offset(guarded_m)` (named `learned`) with `Offset(other_m)` (named `ca`) on
-    /// the plant of [`fly`] for 20 s: per query its time, H − truth, V_y, the scored time and
-    /// the kind the diagnostics name on H.
-    fn fly_offsets(guarded_m: f64, other_m: f64) -> Vec<(f64, f64, f64, f64, PredictorKind)> {
-        let mut g = HindcastGuard::with_candidates(
+    /// The guard of `Offset(guarded_m)` (named `learned`) with `Offset(other_m)` (named `ca`),
+    /// flown by [`fly_traced`] for 20 s.
+    fn fly_offsets(guarded_m: f64, other_m: f64) -> Vec<Query> {
+        let g = HindcastGuard::with_candidates(
             Box::new(Offset(guarded_m, PredictorKind::Learned)),
             vec![Box::new(Offset(other_m, PredictorKind::Ca))],
             GUARD_MEMORY_S.0,
             GUARD_MEMORY_S.1,
         );
-        let mut answers = Vec::new();
-        for k in 0..400 {
-            let t = k as f64 * 0.05;
-            if k % 10 == 0 && t >= 0.5 {
-                let s = t - 0.5;
-                let x = VerticalState {
-                    altitude_m: s,
-                    climb_m_s: 1.0,
-                    accel_m_s2: 0.0,
-                };
-                g.on_sample(s, x);
-            }
-            let y = g.predict(t);
-            let shown = g.diagnostics().shown.map_or(g.kind(), |s| s[0]);
-            answers.push((t, y.altitude_m - t, y.climb_m_s, g.scored_s, shown));
-        }
-        answers
+        fly_traced(g, 20.0).2
     }
 
     /// While the scores are young the shown H is the guarded predictor's answer (0.1 m off)
@@ -812,36 +804,36 @@ mod tests {
     /// 1/0.04, and is named while the switch would keep the guarded one.
     #[test]
     fn young_scores_show_the_blend_of_the_guarded_and_the_best_other() {
-        let answers = fly_offsets(0.1, -0.2);
-        let at = |answers: &[(f64, f64, f64, f64, PredictorKind)], time: f64| {
-            *answers.iter().find(|a| a.0 >= time - 1e-9).unwrap()
-        };
+        let at =
+            |queries: &[Query], time: f64| *queries.iter().find(|q| q.t >= time - 1e-9).unwrap();
+        let off = |q: Query| q.answer.altitude_m - q.t;
+        let queries = fly_offsets(0.1, -0.2);
         // (the first answers are scored by the sample arriving at 1.5 s)
-        assert!(
-            (at(&answers, 1.0).1 - 0.1).abs() < 1e-9,
-            "{:?}",
-            at(&answers, 1.0)
-        );
+        let first = at(&queries, 1.0);
+        assert!((off(first) - 0.1).abs() < 1e-9, "{first:?}");
         for time in [2.0, 3.0, 4.5] {
-            let (_, off, climb, scored, shown) = at(&answers, time);
-            assert!(scored > 0.0 && scored < EARLY_BLEND_S, "{scored}");
-            assert!((off - 0.04).abs() < 1e-9, "at {time} s: {off}");
-            assert_eq!(climb, 1.0);
-            assert_eq!(shown, PredictorKind::Learned);
+            let q = at(&queries, time);
+            assert!(q.scored_s > 0.0 && q.scored_s < EARLY_BLEND_S, "{q:?}");
+            assert!((off(q) - 0.04).abs() < 1e-9, "at {time} s: {q:?}");
+            assert_eq!(q.answer.climb_m_s, 1.0);
+            assert_eq!(q.shown, PredictorKind::Learned);
         }
-        let (_, off, _, scored, _) = at(&answers, 15.0);
-        assert!(scored > EARLY_BLEND_S, "{scored}");
-        assert!((off - 0.1).abs() < 1e-9, "{off}");
+        let late = at(&queries, 15.0);
+        assert!(late.scored_s > EARLY_BLEND_S, "{late:?}");
+        assert!((off(late) - 0.1).abs() < 1e-9, "{late:?}");
 
-        let answers = fly_offsets(0.2, -0.18);
+        let queries = fly_offsets(0.2, -0.18);
         let (w_guarded, w_other) = (1.0 / 0.04, 1.0 / 0.0324);
         let blend = (w_guarded * 0.2 - w_other * 0.18) / (w_guarded + w_other);
-        let (_, off, _, _, shown) = at(&answers, 3.0);
-        assert!((off - blend).abs() < 1e-9, "{off} against {blend}");
-        assert_eq!(shown, PredictorKind::Ca);
-        let (_, off, _, _, shown) = at(&answers, 15.0);
-        assert!((off - 0.2).abs() < 1e-9, "{off}");
-        assert_eq!(shown, PredictorKind::Learned);
+        let young = at(&queries, 3.0);
+        assert!(
+            (off(young) - blend).abs() < 1e-9,
+            "{young:?} against {blend}"
+        );
+        assert_eq!(young.shown, PredictorKind::Ca);
+        let late = at(&queries, 15.0);
+        assert!((off(late) - 0.2).abs() < 1e-9, "{late:?}");
+        assert_eq!(late.shown, PredictorKind::Learned);
     }
 
     /// Answers the truth H = 10 sin(0.5 t) plus its own white noise of `sigma_m` (seeded), and

@@ -935,12 +935,9 @@ struct ErrorAverage {
 
 impl ErrorAverage {
     fn add(&mut self, p: &VerticalState, actual: &VerticalState, alpha: f64) {
-        let e = [
-            p.altitude_m - actual.altitude_m,
-            p.climb_m_s - actual.climb_m_s,
-            p.accel_m_s2 - actual.accel_m_s2,
-        ];
-        for (sum, e) in self.sums.iter_mut().zip(e) {
+        let (p, actual) = (to_array(p), to_array(actual));
+        for ((sum, p), actual) in self.sums.iter_mut().zip(p).zip(actual) {
+            let e = p - actual;
             let e2 = if e.is_finite() { e * e } else { f64::INFINITY };
             *sum = *sum * (1.0 - alpha) + e2;
         }
