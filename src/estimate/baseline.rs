@@ -89,6 +89,31 @@ impl Model for ConstantVelocity {
 /// `ca`: constant acceleration plus the jerk of a backward difference of a_y.
 pub(crate) struct ConstantAcceleration {
     pub(crate) jerk_window_s: f64,
+    /// Whether H takes the jerk too ([`Self::consistent`]); the `ca` baseline's does not.
+    pub(crate) jerk_in_altitude: bool,
+}
+
+impl ConstantAcceleration {
+    /// The `ca` baseline, as the reference implementation: the jerk in V_y and a_y, not in H.
+    pub(crate) fn reference(jerk_window_s: f64) -> Self {
+        Self {
+            jerk_window_s,
+            jerk_in_altitude: false,
+        }
+    }
+
+    /// Constant jerk with H the integral of its V_y (+ j τ³/6), as the default predictor's own
+    /// candidates use it: when a_y bends, the reference's H misses j τ³/6, 36 mm at
+    /// j = −1 m/s³ over 0.6 s, which rbf's integrated model does not (JSBSim c172x, exact
+    /// sensors: the default showed the reference's H and lost to rbf by up to 2.7x; sixteen
+    /// flights replayed with eight link seeds, default / best baseline over 1.05 in 40 of 384
+    /// cells instead of 59, largest 1.46 instead of 2.71: docs/results.md).
+    pub(crate) fn consistent(jerk_window_s: f64) -> Self {
+        Self {
+            jerk_window_s,
+            jerk_in_altitude: true,
+        }
+    }
 }
 
 impl Model for ConstantAcceleration {
@@ -102,9 +127,13 @@ impl Model for ConstantAcceleration {
             }
             _ => 0.0,
         };
+        // The reference implementation keeps the jerk term out of H (docs/design.md "Estimation").
+        let jerk_h = if self.jerk_in_altitude { jerk } else { 0.0 };
         VerticalState {
-            // The jerk term stays out of H, as in the reference implementation (docs/design.md "Estimation").
-            altitude_m: x.altitude_m + x.climb_m_s * age + x.accel_m_s2 * age * age / 2.0,
+            altitude_m: x.altitude_m
+                + x.climb_m_s * age
+                + x.accel_m_s2 * age * age / 2.0
+                + jerk_h * age * age * age / 6.0,
             climb_m_s: x.climb_m_s + x.accel_m_s2 * age + jerk * age * age / 2.0,
             accel_m_s2: x.accel_m_s2 + jerk * age,
         }
@@ -428,6 +457,28 @@ mod tests {
             3.0,
         );
         assert!(none > 1.0);
+    }
+
+    #[test]
+    fn consistent_constant_jerk_is_exact_on_a_constant_jerk_plant() {
+        let consistent = || {
+            ModelPredictor::new(
+                PredictorKind::Ca,
+                ConstantAcceleration::consistent(cfg().ca.jerk_window_s),
+                VerticalState::default(),
+                0.6,
+            )
+        };
+        let worst = run(&mut consistent(), cubic, |_| 0.0, 0.4, 3.0);
+        assert!(worst < 1e-9, "{worst}");
+        // On a constant acceleration it is the reference (the jerk is 0).
+        let parabola = |t: f64| VerticalState {
+            altitude_m: 1000.0 + 5.0 * t + 0.75 * t * t,
+            climb_m_s: 5.0 + 1.5 * t,
+            accel_m_s2: 1.5,
+        };
+        let worst = run(&mut consistent(), parabola, |_| 0.0, 0.4, 3.0);
+        assert!(worst < 1e-9, "{worst}");
     }
 
     /// a_y' = (u − a_y)/T with u = 2 from t = 0 and a_y(0) = 0: a_y = 2 (1 − e^{−t/T}).

@@ -396,7 +396,7 @@ impl Model for GridModel {
         );
         match forecast {
             Some(x) => from_array(&x),
-            None => ConstantAcceleration { jerk_window_s: dt }.propagate(r, start_s, x, now_s),
+            None => ConstantAcceleration::consistent(dt).propagate(r, start_s, x, now_s),
         }
     }
 }
@@ -989,9 +989,7 @@ impl LearnedPredictor {
             grid: GridModel::new(cfg),
             autonomous: None,
             adaptive: AdaptiveFirstOrder::new(cfg),
-            ca: ConstantAcceleration {
-                jerk_window_s: cfg.ca.jerk_window_s,
-            },
+            ca: ConstantAcceleration::consistent(cfg.ca.jerk_window_s),
             smith: FixedFirstOrder::new(cfg.smith.time_constant_s),
             initial,
             cfg: cfg.learned.clone(),

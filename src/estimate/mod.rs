@@ -363,7 +363,16 @@ fn build_checked(
     }
     let baselines = GUARD_BASELINES
         .iter()
-        .map(|&b| build_plain(b, cfg, initial, keep_s))
+        .map(|&b| match b {
+            // (its H the integral of its V_y: `ConstantAcceleration::consistent`)
+            PredictorKind::Ca => Box::new(ModelPredictor::new(
+                b,
+                ConstantAcceleration::consistent(cfg.ca.jerk_window_s),
+                initial,
+                keep_s,
+            )) as Box<dyn Predictor>,
+            _ => build_plain(b, cfg, initial, keep_s),
+        })
         .collect();
     let (short_s, long_s) = guard::GUARD_MEMORY_S;
     Box::new(HindcastGuard::with_candidates(
@@ -383,9 +392,7 @@ fn build_plain(
         PredictorKind::Cv => Box::new(ModelPredictor::new(kind, ConstantVelocity, initial, keep_s)),
         PredictorKind::Ca => Box::new(ModelPredictor::new(
             kind,
-            ConstantAcceleration {
-                jerk_window_s: cfg.ca.jerk_window_s,
-            },
+            ConstantAcceleration::reference(cfg.ca.jerk_window_s),
             initial,
             keep_s,
         )),
