@@ -81,7 +81,10 @@ fn real_log_replays_through_the_engine_and_pymavlink_reads_the_compensated_log()
         "{disagreements}"
     );
     assert!(stdout.contains("OPPOSITE SIGN"), "{stdout}");
-    assert_eq!(replay["commands"], "none in the log: u = 0");
+    assert_eq!(
+        replay["commands"],
+        "none in the log: predicted from the vehicle's own motion"
+    );
 
     // The default against the raw delayed stream, scored on the vehicle's own clock (the log's
     // radio delivered 0.3 to 0.7 s late, varying). Measured: H +42 %, V_y +1.6 %, a_y +41 %.

@@ -42,6 +42,20 @@ pub enum VerticalSetpoint {
     Stick(f64),
 }
 
+impl VerticalSetpoint {
+    /// The form, in a word: `accel`, `climb`, `altitude`, `pitch`, `thrust` or `stick`.
+    pub fn form(&self) -> &'static str {
+        match self {
+            VerticalSetpoint::Accel(_) => "accel",
+            VerticalSetpoint::Climb(_) => "climb",
+            VerticalSetpoint::Altitude { .. } => "altitude",
+            VerticalSetpoint::Pitch(_) => "pitch",
+            VerticalSetpoint::Thrust(_) => "thrust",
+            VerticalSetpoint::Stick(_) => "stick",
+        }
+    }
+}
+
 /// A setpoint and the system it is addressed to (0: broadcast).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Setpoint {

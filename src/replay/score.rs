@@ -22,6 +22,7 @@ use crate::offline::ground::{self, GroundScorer, Instant};
 use crate::offline::output::{self, OutputError};
 use crate::offline::plot::{self, PALETTE, Panel, Series as PlotSeries};
 use crate::offline::result::ExperimentResult;
+use crate::proto::setpoint::{SetpointTracker, VerticalSetpoint};
 use crate::proto::{self, FrameView, ucav};
 use crate::replay::sources::{self, ChosenSources, Field, Series, SourceError, SourceReport};
 use crate::replay::tlog::{TlogError, TlogReader, TlogStats, TlogWriter};
@@ -220,11 +221,13 @@ pub struct LoadedLog {
     pub gcs_sysids: Vec<u8>,
     /// Candidate fields of the vehicle, one series per field present.
     pub series: Vec<Series>,
-    /// Pilot commands (log time, a_yc), from SET_POSITION_TARGET_LOCAL_NED (type_mask 3135),
-    /// MANUAL_CONTROL and UCAV_ACCEL_COMMAND.
-    pub commands: Vec<(f64, f64)>,
-    /// Which messages the commands came from.
-    pub command_messages: Vec<String>,
+    /// Setpoints sent to the vehicle (log time, vertical channel), in every form the core
+    /// reads (docs/design.md, "MAVLink"): acceleration, climb and altitude targets, attitude
+    /// targets, sticks, RC overrides, altitude commands, and a mission's altitude while the
+    /// vehicle flies it in AUTO (once per change).
+    pub setpoints: Vec<(f64, VerticalSetpoint)>,
+    /// Where the setpoints came from: `"MESSAGE (form)"`, each once.
+    pub setpoint_sources: Vec<String>,
 }
 
 impl LoadedLog {
@@ -334,37 +337,15 @@ pub fn load_log_from(
         None => format!("sysid {vehicle_sysid}"),
     };
 
-    // MANUAL_CONTROL x = ±1000 is ± the built-in vehicle's a_max (docs/design.md "MAVLink").
-    let manual_accel_max_m_s2 = crate::autopilot::AutopilotConfig::default().manual_accel_max_m_s2;
     let mut measured_at = MeasurementClock::new(&records, vehicle_sysid);
     let mut points: Vec<(Field, f64, f64, usize)> = Vec::new();
-    let mut commands = Vec::new();
-    let mut command_messages: Vec<String> = Vec::new();
+    let mut setpoints = SetpointLog::new(vehicle_sysid);
     for (i, r) in records.iter().enumerate() {
-        let is_command = matches!(
-            r.msgid,
-            ucav::SET_POSITION_TARGET_LOCAL_NED_DATA::ID
-                | ucav::MANUAL_CONTROL_DATA::ID
-                | ucav::UCAV_ACCEL_COMMAND_DATA::ID
-        );
-        let is_field = r.sysid == vehicle_sysid && sources::carries_fields(r.msgid);
-        if !is_command && !is_field {
-            continue;
-        }
         let Ok(view) = FrameView::new(&r.frame) else {
             continue;
         };
-        if is_command {
-            if let Some(msg) = proto::decode(&view)
-                && let Some(u) = command_of(&msg, vehicle_sysid, manual_accel_max_m_s2)
-                && u.is_finite()
-            {
-                commands.push((r.t_s, u));
-                let name = crate::replay::tlog::message_name(r.msgid);
-                if !command_messages.contains(&name) {
-                    command_messages.push(name);
-                }
-            }
+        setpoints.feed(r, &view);
+        if r.sysid != vehicle_sysid || !sources::carries_fields(r.msgid) {
             continue;
         }
         let measured_s = measured_at.time_s(i, r.t_s);
@@ -394,9 +375,59 @@ pub fn load_log_from(
         vehicle,
         gcs_sysids,
         series,
-        commands,
-        command_messages,
+        setpoints: setpoints.setpoints,
+        setpoint_sources: setpoints.sources,
     })
+}
+
+/// The setpoints of a log, read as the core reads them: a [`SetpointTracker`] fed the
+/// vehicle's frames (its HEARTBEAT's type and mode, the mission it holds) and everyone else's.
+struct SetpointLog {
+    tracker: SetpointTracker,
+    setpoints: Vec<(f64, VerticalSetpoint)>,
+    sources: Vec<String>,
+    mission: Option<VerticalSetpoint>,
+}
+
+impl SetpointLog {
+    fn new(vehicle_sysid: u8) -> Self {
+        Self {
+            tracker: SetpointTracker::new(vehicle_sysid),
+            setpoints: Vec::new(),
+            sources: Vec::new(),
+            mission: None,
+        }
+    }
+
+    fn feed(&mut self, r: &LogRecord, view: &FrameView<'_>) {
+        let Some(msg) = proto::decode(view) else {
+            return;
+        };
+        let vehicle = self.tracker.vehicle().sysid;
+        let sent = if r.sysid == vehicle {
+            self.tracker.on_downlink(r.sysid, &msg);
+            None
+        } else {
+            // (addressed to the vehicle or broadcast, finite: setpoint_of checks)
+            self.tracker
+                .on_uplink(&msg)
+                .map(|s| (crate::replay::tlog::message_name(r.msgid), s.vertical))
+        };
+        let mission = self.tracker.mission_setpoint().map(|s| s.vertical);
+        let flown = if mission != self.mission {
+            self.mission = mission;
+            mission.map(|m| ("mission item in AUTO".to_string(), m))
+        } else {
+            None
+        };
+        for (source, vertical) in sent.into_iter().chain(flown) {
+            let named = format!("{source} ({})", vertical.form());
+            if !self.sources.contains(&named) {
+                self.sources.push(named);
+            }
+            self.setpoints.push((r.t_s, vertical));
+        }
+    }
 }
 
 /// How to replay.
@@ -443,7 +474,7 @@ pub struct ReplayResult {
     pub experiment: ExperimentResult,
     /// Which fields were believed, and what disagreed.
     pub sources: SourceReport,
-    /// `"none in the log: u = 0"` or the messages the commands came from.
+    /// `"none in the log: …"` or how many setpoints came from which messages and forms.
     pub commands: String,
     /// Pilot commands in the log.
     pub command_count: usize,
@@ -611,19 +642,20 @@ pub fn run_replay(
         &spec.estimator,
         truth_at(ground.scorer.window_start_s).unwrap_or_default(),
     );
-    let commands = if log.commands.is_empty() {
-        "none in the log: u = 0".to_string()
+    let commands = if log.setpoints.is_empty() {
+        "none in the log: predicted from the vehicle's own motion".to_string()
     } else {
         format!(
-            "{} commands from {}",
-            log.commands.len(),
-            log.command_messages.join(", ")
+            "{} setpoints from {}",
+            log.setpoints.len(),
+            log.setpoint_sources.join(", ")
         )
     };
-    if log.commands.is_empty() {
+    if log.setpoints.is_empty() {
         warnings.push(
-            "no pilot command in the log (SET_POSITION_TARGET_LOCAL_NED type_mask 3135, \
-             MANUAL_CONTROL, UCAV_ACCEL_COMMAND): the predictors ran with u = 0"
+            "no setpoint in the log (no position, climb, acceleration or attitude target, \
+             stick, RC override, altitude command or AUTO mission for the vehicle): the \
+             predictors ran from the vehicle's own motion"
                 .to_string(),
         );
     }
@@ -649,7 +681,7 @@ pub fn run_replay(
         experiment,
         sources: chosen.report,
         commands,
-        command_count: log.commands.len(),
+        command_count: log.setpoints.len(),
         downlink: report.downlink,
         compensated_records,
         compensated_with: default_kind,
@@ -1052,6 +1084,92 @@ mod tests {
         let _ = std::fs::remove_file(path);
     }
 
+    /// [`synthetic_log`] with a ground station (sysid 255) sending, each second, a climb
+    /// target (SET_POSITION_TARGET_LOCAL_NED with position and acceleration ignored), and a
+    /// pitch-stick MANUAL_CONTROL for another vehicle.
+    fn log_with_climb_targets() -> Vec<u8> {
+        let mut w = TlogWriter::new(Vec::new(), "memory");
+        let mut vehicle =
+            TlogReader::new(std::io::Cursor::new(synthetic_log(10.0, 30.0)), "memory");
+        let mut gcs = Encoder::new(GCS_SYSID, 190);
+        let velocity_only = ucav::PositionTargetTypemask::from_bits_truncate(0b1101_1100_0111);
+        let mut next_s = 0.0;
+        let mut first_us = None;
+        while let Some(r) = vehicle.next_record().unwrap() {
+            let t_s = (r.timestamp_us - *first_us.get_or_insert(r.timestamp_us)) as f64 * 1e-6;
+            w.write(r.timestamp_us, r.frame.bytes()).unwrap();
+            if t_s >= next_s {
+                next_s += 1.0;
+                let climb = ucav::MavMessage::SET_POSITION_TARGET_LOCAL_NED(
+                    ucav::SET_POSITION_TARGET_LOCAL_NED_DATA {
+                        target_system: 1,
+                        coordinate_frame: ucav::MavFrame::MAV_FRAME_LOCAL_NED,
+                        type_mask: velocity_only,
+                        vz: -2.0,
+                        ..Default::default()
+                    },
+                );
+                w.write(r.timestamp_us, &gcs.encode(&climb)).unwrap();
+                let elsewhere = ucav::MavMessage::MANUAL_CONTROL(ucav::MANUAL_CONTROL_DATA {
+                    target: 7,
+                    x: 500,
+                    ..Default::default()
+                });
+                w.write(r.timestamp_us, &gcs.encode(&elsewhere)).unwrap();
+            }
+        }
+        w.finish().unwrap()
+    }
+
+    /// A log whose ground station sends climb targets reports them (not "none", no warning
+    /// that the predictors ran without a command), and ignores setpoints for another system;
+    /// a log without any says so.
+    #[test]
+    fn every_setpoint_form_in_a_log_is_reported() {
+        let path = temp_file("climb-targets.tlog", &log_with_climb_targets());
+        let log = load_log(&path).unwrap();
+        assert_eq!(log.setpoints.len(), 30, "{:?}", log.setpoint_sources);
+        assert!(
+            log.setpoints
+                .iter()
+                .all(|(_, s)| *s == VerticalSetpoint::Climb(2.0))
+        );
+        assert_eq!(
+            log.setpoint_sources,
+            vec!["SET_POSITION_TARGET_LOCAL_NED (climb)".to_string()]
+        );
+        let kinds = vec![PredictorKind::None, PredictorKind::Cv];
+        let spec = ReplaySpec::new(LinkProfile::load("paper").unwrap(), kinds);
+        let r = run_replay(&log, &spec, &mut |_| {}).unwrap();
+        assert_eq!(
+            r.commands,
+            "30 setpoints from SET_POSITION_TARGET_LOCAL_NED (climb)"
+        );
+        assert!(
+            !r.experiment
+                .warnings
+                .iter()
+                .any(|w| w.contains("no setpoint")),
+            "{:?}",
+            r.experiment.warnings
+        );
+
+        let bare = temp_file("no-targets.tlog", &synthetic_log(10.0, 30.0));
+        let r = run_replay(&load_log(&bare).unwrap(), &spec, &mut |_| {}).unwrap();
+        assert_eq!(
+            r.commands,
+            "none in the log: predicted from the vehicle's own motion"
+        );
+        assert!(
+            r.experiment
+                .warnings
+                .iter()
+                .any(|w| w.contains("no setpoint"))
+        );
+        let _ = std::fs::remove_file(path);
+        let _ = std::fs::remove_file(bare);
+    }
+
     /// The truth at 50 Hz (UCAV_STATE), the engine's samples at 10 Hz (GLOBAL_POSITION_INT):
     /// the offset between the two fields' frames is measured at one instant, so it is zero
     /// here, and `ca`'s error is its own (on this sine, under 1 cm over the paper link's
@@ -1096,7 +1214,12 @@ mod tests {
             cv.altitude_m.rms < 0.5 * none.altitude_m.rms,
             "{cv:?} vs {none:?}"
         );
-        assert!(r2.experiment.warnings.iter().any(|w| w.contains("u = 0")));
+        assert!(
+            r2.experiment
+                .warnings
+                .iter()
+                .any(|w| w.contains("no setpoint"))
+        );
         // The compensated tlog is what the engine sent the ground: every downlink frame of the
         // log plus the gateway's UCAV_PREDICTIONs, and it reads back clean.
         let back = crate::replay::tlog::summarize(&out).unwrap();
