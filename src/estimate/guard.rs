@@ -7,8 +7,9 @@
 //! members weighted to the least error over a long memory, which wins where the noise of the
 //! samples hides a lead from a switch); it shows the one of those two whose own answers scored
 //! clearly better over that long memory, except for the first seconds of scores, when it shows
-//! the guarded predictor blended with the best other candidate ([`EARLY_BLEND_S`];
-//! docs/design.md, "Estimation"). Causal: it uses only samples that arrived.
+//! the guarded predictor blended with one other candidate, `ca` unless another is clearly
+//! better ([`EARLY_BLEND_S`]; docs/design.md, "Estimation"). Causal: it uses only samples
+//! that arrived.
 
 // Per-state loops index several arrays by state and candidate.
 #![allow(clippy::needless_range_loop)]
@@ -336,16 +337,26 @@ impl HindcastGuard {
     }
 
     /// While the scores are young ([`EARLY_BLEND_S`]): on state `j`, the guarded predictor's
-    /// answer and the best other candidate's (not the held sample's: its error, large as it
-    /// is, would still weigh), weighted by the inverse of their squared errors over the short
+    /// answer and one other candidate's (not the held sample's: its error, large as it is,
+    /// would still weigh), weighted by the inverse of their squared errors over the short
     /// memory, and the heavier of the two; `None` (the switch's pick) while either has no
-    /// error to weigh by.
+    /// error to weigh by. The other is `ca` unless another candidate's error is below
+    /// [`TRUST_MARGIN`] of `ca`'s: on so few errors the lowest is often luck, and `ca` is the
+    /// one that extrapolates a smooth manoeuvre best (JSBSim exact, 16 flights × 8 link seeds:
+    /// 22 of 384 cells over 1.05 instead of 27 with the lowest-error partner; `ca` always: 21,
+    /// but the built-in vehicle's V_y 0.6–2.9 % worse instead of 0.4–1.4 %; docs/results.md).
     fn early_blend(&self, j: usize, values: &[[f64; 3]; SLOTS]) -> Option<(f64, usize)> {
         let e2 = |c: usize| self.error_sums[SHORT][j][c];
         let weighable = |c: usize| e2(c) > 0.0 && e2(c).is_finite() && values[c][j].is_finite();
-        let other = (GUARDED + 1..self.candidates())
+        let best = (GUARDED + 1..self.candidates())
             .filter(|&c| weighable(c))
             .min_by(|&a, &b| e2(a).total_cmp(&e2(b)))?;
+        let ca = (GUARDED + 1..self.candidates())
+            .find(|&c| weighable(c) && self.kind_of(c) == PredictorKind::Ca);
+        let other = match ca {
+            Some(ca) if e2(best) >= TRUST_MARGIN * e2(ca) => ca,
+            _ => best,
+        };
         if !weighable(GUARDED) {
             return None;
         }
@@ -786,13 +797,48 @@ mod tests {
     /// The guard of `Offset(guarded_m)` (named `learned`) with `Offset(other_m)` (named `ca`),
     /// flown by [`fly_traced`] for 20 s.
     fn fly_offsets(guarded_m: f64, other_m: f64) -> Vec<Query> {
+        fly_candidates(guarded_m, &[(other_m, PredictorKind::Ca)])
+    }
+
+    /// [`fly_offsets`] with any candidates: (offset, kind) each.
+    fn fly_candidates(guarded_m: f64, others: &[(f64, PredictorKind)]) -> Vec<Query> {
         let g = HindcastGuard::with_candidates(
             Box::new(Offset(guarded_m, PredictorKind::Learned)),
-            vec![Box::new(Offset(other_m, PredictorKind::Ca))],
+            others
+                .iter()
+                .map(|&(m, kind)| Box::new(Offset(m, kind)) as Box<dyn Predictor>)
+                .collect(),
             GUARD_MEMORY_S.0,
             GUARD_MEMORY_S.1,
         );
         fly_traced(g, 20.0).2
+    }
+
+    /// The young blend's partner is `ca` even where another candidate's error is lower, unless
+    /// that one's squared error is below `TRUST_MARGIN` of `ca`'s. `smith` 0.18 m off (0.0324
+    /// against `ca`'s 0.04: not below 0.028): the blend of the guarded (0.1) and `ca` (−0.2),
+    /// 0.04 m off as in the test above. `smith` 0.05 m off (0.0025): the blend of the guarded
+    /// and `smith`, (100 · 0.1 + 400 · 0.05) / 500 = 0.06 m off, `smith` the heavier.
+    #[test]
+    fn the_young_blend_takes_ca_unless_another_is_clearly_better() {
+        let at_3s = |queries: Vec<Query>| *queries.iter().find(|q| q.t >= 3.0 - 1e-9).unwrap();
+        let off = |q: Query| q.answer.altitude_m - q.t;
+        let close = at_3s(fly_candidates(
+            0.1,
+            &[(-0.2, PredictorKind::Ca), (0.18, PredictorKind::Smith)],
+        ));
+        assert!(
+            close.scored_s > 0.0 && close.scored_s < EARLY_BLEND_S,
+            "{close:?}"
+        );
+        assert!((off(close) - 0.04).abs() < 1e-9, "{close:?}");
+        assert_eq!(close.shown, PredictorKind::Learned);
+        let clearly = at_3s(fly_candidates(
+            0.1,
+            &[(-0.2, PredictorKind::Ca), (0.05, PredictorKind::Smith)],
+        ));
+        assert!((off(clearly) - 0.06).abs() < 1e-9, "{clearly:?}");
+        assert_eq!(clearly.shown, PredictorKind::Smith);
     }
 
     /// While the scores are young the shown H is the guarded predictor's answer (0.1 m off)
