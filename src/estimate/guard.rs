@@ -8,8 +8,9 @@
 //! samples hides a lead from a switch); it shows the one of those two whose own answers scored
 //! clearly better over that long memory, except for the first seconds of scores, when it shows
 //! the guarded predictor blended with one other candidate, `ca` unless another is clearly
-//! better ([`EARLY_BLEND_S`]; docs/design.md, "Estimation"). Causal: it uses only samples
-//! that arrived.
+//! better ([`EARLY_BLEND_S`]; docs/design.md, "Estimation"), and from a fresh start to its
+//! first score, `ca` or the guarded predictor, whichever erred less just before. Causal: it
+//! uses only samples that arrived.
 
 // Per-state loops index several arrays by state and candidate.
 #![allow(clippy::needless_range_loop)]
@@ -134,8 +135,12 @@ pub struct HindcastGuard {
     guarded_warming_up: bool,
     /// Times the scores started afresh.
     fresh_starts: u32,
-    /// Per state, while the early blend is shown: its heavier member.
+    /// Per state, while the early blend is shown: its heavier member; between a fresh start and
+    /// its first score, the candidate shown then.
     blended: [Option<usize>; 3],
+    /// Per state, from a fresh start to its first score: the candidate shown (see
+    /// [`Self::judge_afresh`]).
+    until_scored: [usize; 3],
 }
 
 impl HindcastGuard {
@@ -174,11 +179,17 @@ impl HindcastGuard {
             guarded_warming_up: false,
             fresh_starts: 0,
             blended: [None; 3],
+            until_scored: [GUARDED; 3],
         }
     }
 
     fn candidates(&self) -> usize {
         self.predictors.len() + 1
+    }
+
+    /// The `ca` candidate, if it is one.
+    fn ca(&self) -> Option<usize> {
+        (GUARDED + 1..self.candidates()).find(|&c| self.kind_of(c) == PredictorKind::Ca)
     }
 
     /// The predictor candidate `c` stands for.
@@ -241,8 +252,23 @@ impl HindcastGuard {
     /// any time). The answers not yet scored are the stand-in's too. (Sixteen JSBSim
     /// exact-sensor flights replayed with eight link seeds each: default / best baseline at
     /// most 1.71 instead of 3.84, docs/results.md.)
+    ///
+    /// Until the first of the fresh errors (a delay later) nothing weighs the ready model
+    /// against the others; per state, `ca` is shown meanwhile where its errors over the short
+    /// memory were no larger than the stand-in's, the guarded predictor elsewhere. (The just-ready
+    /// model shown alone in that half second cost the worst c172x cells most; `ca` always there
+    /// ruined noisy telemetry, where the stand-in filters and `ca` does not. 24 JSBSim exact
+    /// flights × 8 link seeds: 36 → 32 of 576 cells over 1.05; noisy unchanged; docs/results.md.)
     fn judge_afresh(&mut self) {
         self.fresh_starts += 1;
+        let ca = self.ca();
+        self.until_scored = std::array::from_fn(|j| {
+            let e2 = |c: usize| self.error_sums[SHORT][j][c];
+            match ca {
+                Some(ca) if e2(ca) <= e2(GUARDED) => ca,
+                _ => GUARDED,
+            }
+        });
         self.answers.clear();
         self.last_scored_s = None;
         self.error_sums = [[[0.0; SLOTS]; 3]; 3];
@@ -351,8 +377,7 @@ impl HindcastGuard {
         let best = (GUARDED + 1..self.candidates())
             .filter(|&c| weighable(c))
             .min_by(|&a, &b| e2(a).total_cmp(&e2(b)))?;
-        let ca = (GUARDED + 1..self.candidates())
-            .find(|&c| weighable(c) && self.kind_of(c) == PredictorKind::Ca);
+        let ca = self.ca().filter(|&c| weighable(c));
         let other = match ca {
             Some(ca) if e2(best) >= TRUST_MARGIN * e2(ca) => ca,
             _ => best,
@@ -521,12 +546,15 @@ impl Predictor for HindcastGuard {
             .answers
             .back()
             .is_none_or(|a| now_s - a.t_s >= SCORED_ANSWER_SPACING_S);
+        // (after a fresh start, before its first score)
+        let unscored = self.fresh_starts > 0 && self.scored_s <= 0.0 && !self.guarded_warming_up;
         let mut values = [[f64::NAN; 3]; SLOTS];
         values[HELD] = to_array(&held);
         for (i, p) in self.predictors.iter_mut().enumerate() {
             let c = i + 1;
             let weighed = (0..3).any(|j| self.combined[j] && self.weights[j][c] > 0.0);
-            if scored || weighed || c == GUARDED || self.switched.contains(&c) {
+            let shown = self.switched.contains(&c) || unscored && self.until_scored.contains(&c);
+            if scored || weighed || c == GUARDED || shown {
                 values[c] = to_array(&p.predict(now_s));
             }
         }
@@ -559,8 +587,14 @@ impl Predictor for HindcastGuard {
             && self.scored_s > 0.0
             && self.scored_s < EARLY_BLEND_S
             && !self.guarded_warming_up;
-        let blends: [Option<(f64, usize)>; 3] =
-            std::array::from_fn(|j| early.then(|| self.early_blend(j, &values)).flatten());
+        let blends: [Option<(f64, usize)>; 3] = std::array::from_fn(|j| {
+            let c = self.until_scored[j];
+            if unscored {
+                values[c][j].is_finite().then_some((values[c][j], c))
+            } else {
+                early.then(|| self.early_blend(j, &values)).flatten()
+            }
+        });
         self.blended = blends.map(|b| b.map(|(_, member)| member));
         let shown = self.shown();
         let out: [f64; 3] = std::array::from_fn(|j| {
@@ -716,10 +750,11 @@ mod tests {
         assert!(fractions[2].1[0] > 0.8, "{fractions:?}");
     }
 
-    /// Exact on the plant of [`fly`] once its model is ready (after a sample of `ready_at_s`),
-    /// 5 m off on H before (a stand-in still being identified).
+    /// `ready_m` off on H on the plant of [`fly`] once its model is ready (after a sample of
+    /// `ready_at_s`), 5 m off before (a stand-in still being identified).
     struct Warming {
         ready_at_s: f64,
+        ready_m: f64,
         newest_s: f64,
     }
 
@@ -732,7 +767,7 @@ mod tests {
             self.newest_s = t;
         }
         fn predict(&mut self, t: f64) -> VerticalState {
-            let bias = if self.warming_up() { 5.0 } else { 0.0 };
+            let bias = if self.warming_up() { 5.0 } else { self.ready_m };
             VerticalState {
                 altitude_m: t + bias,
                 climb_m_s: 1.0,
@@ -752,6 +787,7 @@ mod tests {
         let g = HindcastGuard::with_candidates(
             Box::new(Warming {
                 ready_at_s: 8.0,
+                ready_m: 0.0,
                 newest_s: f64::NEG_INFINITY,
             }),
             vec![Box::new(Biased(None, 0.1))],
@@ -774,6 +810,50 @@ mod tests {
             "the ready predictor stays shown"
         );
         assert!((last.altitude_m - 399.0 * 0.05).abs() < 1e-9);
+    }
+
+    /// From the fresh start (the sample of 8 s, arriving at 8.5 s) to its first score (the
+    /// sample of 9 s, at 9.5 s, is the first to cover an answer given after 8.5 s), `ca` is shown where it erred no more than the stand-in did
+    /// (0.1 against 5 m: the ready model, 0.3 m off, is not shown yet), the guarded predictor
+    /// where it erred more (6 m).
+    #[test]
+    fn until_the_first_fresh_score_ca_is_shown_where_it_did_better() {
+        let fly_with_ca = |ca_m: f64| {
+            let g = HindcastGuard::with_candidates(
+                Box::new(Warming {
+                    ready_at_s: 8.0,
+                    ready_m: 0.3,
+                    newest_s: f64::NEG_INFINITY,
+                }),
+                vec![Box::new(Offset(ca_m, PredictorKind::Ca))],
+                GUARD_MEMORY_S.0,
+                GUARD_MEMORY_S.1,
+            );
+            fly_traced(g, 10.0).2
+        };
+        let off = |q: &Query| q.answer.altitude_m - q.t;
+        let window = |queries: &[Query]| -> Vec<Query> {
+            queries
+                .iter()
+                .filter(|q| q.t >= 8.5 - 1e-9 && q.t < 9.5 - 1e-9)
+                .copied()
+                .collect()
+        };
+        let queries = fly_with_ca(0.1);
+        let unscored = window(&queries);
+        assert_eq!(unscored.len(), 20);
+        for q in &unscored {
+            assert_eq!(q.scored_s, 0.0, "{q:?}");
+            assert!((off(q) - 0.1).abs() < 1e-9, "{q:?}");
+            assert_eq!(q.shown, PredictorKind::Ca, "{q:?}");
+        }
+        let first_scored = queries.iter().find(|q| q.t >= 9.5 - 1e-9).unwrap();
+        assert!(first_scored.scored_s > 0.0, "{first_scored:?}");
+
+        for q in &window(&fly_with_ca(6.0)) {
+            assert!((off(q) - 0.3).abs() < 1e-9, "{q:?}");
+            assert_eq!(q.shown, PredictorKind::Learned, "{q:?}");
+        }
     }
 
     /// Answers the plant of [`fly`] exactly, but its offset off on H, m; named as a kind.
