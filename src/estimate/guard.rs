@@ -253,12 +253,13 @@ impl HindcastGuard {
     /// exact-sensor flights replayed with eight link seeds each: default / best baseline at
     /// most 1.71 instead of 3.84, docs/results.md.)
     ///
-    /// Until the first of the fresh errors (a delay later) nothing weighs the ready model
-    /// against the others; per state, `ca` is shown meanwhile where its errors over the short
-    /// memory were no larger than the stand-in's, the guarded predictor elsewhere. (The just-ready
-    /// model shown alone in that half second cost the worst c172x cells most; `ca` always there
-    /// ruined noisy telemetry, where the stand-in filters and `ca` does not. 24 JSBSim exact
-    /// flights × 8 link seeds: 36 → 32 of 576 cells over 1.05; noisy unchanged; docs/results.md.)
+    /// Until the first of the fresh errors (a delay and a sample interval later) nothing weighs
+    /// the ready model against the others; per state, `ca` is shown meanwhile where its errors
+    /// over the short memory were no larger than the stand-in's, the guarded predictor
+    /// elsewhere. (The just-ready model shown alone in that window cost the worst c172x cells
+    /// most; `ca` always there ruined noisy telemetry, where the stand-in filters and `ca` does
+    /// not. 24 JSBSim exact flights × 8 link seeds: 36 → 32 of 576 cells over 1.05; noisy
+    /// unchanged; docs/results.md.)
     fn judge_afresh(&mut self) {
         self.fresh_starts += 1;
         let ca = self.ca();
@@ -588,8 +589,8 @@ impl Predictor for HindcastGuard {
             && self.scored_s < EARLY_BLEND_S
             && !self.guarded_warming_up;
         let blends: [Option<(f64, usize)>; 3] = std::array::from_fn(|j| {
-            let c = self.until_scored[j];
             if unscored {
+                let c = self.until_scored[j];
                 values[c][j].is_finite().then_some((values[c][j], c))
             } else {
                 early.then(|| self.early_blend(j, &values)).flatten()
@@ -813,9 +814,9 @@ mod tests {
     }
 
     /// From the fresh start (the sample of 8 s, arriving at 8.5 s) to its first score (the
-    /// sample of 9 s, at 9.5 s, is the first to cover an answer given after 8.5 s), `ca` is shown where it erred no more than the stand-in did
-    /// (0.1 against 5 m: the ready model, 0.3 m off, is not shown yet), the guarded predictor
-    /// where it erred more (6 m).
+    /// sample of 9 s, at 9.5 s, is the first to cover an answer given after 8.5 s), `ca` is
+    /// shown where it erred no more than the stand-in did (0.1 against 5 m: the ready model,
+    /// 0.3 m off, is not shown yet), the guarded predictor where it erred more (6 m).
     #[test]
     fn until_the_first_fresh_score_ca_is_shown_where_it_did_better() {
         let fly_with_ca = |ca_m: f64| {
