@@ -9,8 +9,9 @@
 //! clearly better over that long memory, except for the first seconds of scores, when it shows
 //! the guarded predictor blended with one other candidate, `ca` unless another is clearly
 //! better ([`EARLY_BLEND_S`]; docs/design.md, "Estimation"), and from a fresh start to its
-//! first score, `ca` or the guarded predictor, whichever erred less just before. Causal: it
-//! uses only samples that arrived.
+//! first score, `ca` or the guarded predictor, whichever erred less just before. Where the
+//! switch shows the guarded predictor or `ca`, what is shown is their least-error blend
+//! ([`HindcastGuard::ca_blend`]). Causal: it uses only samples that arrived.
 
 // Per-state loops index several arrays by state and candidate.
 #![allow(clippy::needless_range_loop)]
@@ -115,6 +116,9 @@ pub struct HindcastGuard {
     /// Over the combination's memory, per state, the weighted sums of the candidates' error
     /// products (their covariance times the weight sum; the diagonal is `error_sums`').
     error_products: [[[f64; MAX_CANDIDATES]; MAX_CANDIDATES]; 3],
+    /// Per memory and state, the weighted sum of the products of the guarded predictor's and
+    /// `ca`'s errors (their covariance times the weight sum).
+    ca_products: [[f64; 3]; 3],
     weight_sums: [f64; 3],
     memory_s: [f64; 3],
     /// The last weight dt and its decay factors exp(−dt/memory) (queries are mostly regular).
@@ -165,6 +169,7 @@ impl HindcastGuard {
             answers: VecDeque::new(),
             error_sums: [[[0.0; SLOTS]; 3]; 3],
             error_products: [[[0.0; MAX_CANDIDATES]; MAX_CANDIDATES]; 3],
+            ca_products: [[0.0; 3]; 3],
             weight_sums: [0.0; 3],
             memory_s: [short_s, long_s, COMBINATION_MEMORY_S].map(|m| m.max(1e-3)),
             decay: (0.0, [1.0; 3]),
@@ -274,6 +279,7 @@ impl HindcastGuard {
         self.last_scored_s = None;
         self.error_sums = [[[0.0; SLOTS]; 3]; 3];
         self.error_products = [[[0.0; MAX_CANDIDATES]; MAX_CANDIDATES]; 3];
+        self.ca_products = [[0.0; 3]; 3];
         self.weight_sums = [0.0; 3];
         self.scored_s = 0.0;
         self.switched = [GUARDED; 3];
@@ -289,6 +295,7 @@ impl HindcastGuard {
             return;
         };
         let n = self.candidates();
+        let ca = self.ca();
         while let Some(answers) = self.answers.front().copied() {
             if answers.t_s > s {
                 break;
@@ -327,6 +334,18 @@ impl HindcastGuard {
                         let e2 = if e.is_finite() { e * e } else { f64::INFINITY };
                         let sum = &mut self.error_sums[m][j][c];
                         *sum = *sum * decay + dt * e2;
+                    }
+                }
+                if let Some(ca) = ca {
+                    let (g, c) = (errors[GUARDED], errors[ca]);
+                    let product = if g.is_finite() && c.is_finite() {
+                        g * c
+                    } else {
+                        0.0
+                    };
+                    for m in 0..3 {
+                        let sum = &mut self.ca_products[m][j];
+                        *sum = *sum * self.decay.1[m] + dt * product;
                     }
                 }
                 let decay = self.decay.1[COMBINATION];
@@ -391,6 +410,46 @@ impl HindcastGuard {
             (w_guarded * values[GUARDED][j] + w_other * values[other][j]) / (w_guarded + w_other);
         let heavier = if w_guarded >= w_other { GUARDED } else { other };
         blend.is_finite().then_some((blend, heavier))
+    }
+
+    /// On state `j`, from [`EARLY_BLEND_S`] of scored time on (before, the early blend shows;
+    /// after a later fresh start, the switch: so young a covariance weighs noisy forecasts
+    /// badly, tests/setpoints.rs, a new setpoint form every 6 s: noisy altitude 1.013 of
+    /// withholding the setpoints instead of 1.006), where the switch shows the guarded predictor
+    /// or `ca`: the blend (1 − w)·guarded + w·`ca` and the heavier of the two, `None` while
+    /// either has no answer or no error. w is the least-error weight of the pair,
+    /// (C_gg − C_gc) / (C_gg + C_cc − 2 C_gc) from their error covariance C (loaded, clipped to
+    /// [0, 1]), the smaller of the weights over the short and the long memory: both must ask
+    /// for `ca`. Forecasts from one sample err alike; where `ca`'s errors are the guarded
+    /// predictor's scaled up (a model that is right, `ca` lagging it) w is 0, and where they
+    /// differ (a young model that flattens a ramp `ca` follows) the blend errs less than
+    /// either. The sample noise adds the same to every entry of C and leaves w alone. (32
+    /// JSBSim exact-sensor flights × 8 link seeds: 30 of 768 cells over 1.05 of the best
+    /// baseline instead of 49, no flight's mean over 1.05; noisy 0; built-in vehicle within
+    /// 0.4 %. Inverse-error weights instead, with the hindcast at long ages: 24 cells, but
+    /// the built-in vehicle's a_y 17–58 % worse; docs/results.md.)
+    fn ca_blend(&self, j: usize, values: &[[f64; 3]; SLOTS]) -> Option<(f64, usize)> {
+        let ca = self.ca()?;
+        let (guarded, other) = (values[GUARDED][j], values[ca][j]);
+        if !(guarded.is_finite() && other.is_finite()) {
+            return None;
+        }
+        let weight = |m: usize| {
+            let (g, c) = (self.error_sums[m][j][GUARDED], self.error_sums[m][j][ca]);
+            if !(g > 0.0 && c > 0.0 && g.is_finite() && c.is_finite()) {
+                return None;
+            }
+            let (g, c) = (
+                g * (1.0 + COVARIANCE_LOADING),
+                c * (1.0 + COVARIANCE_LOADING),
+            );
+            let gc = self.ca_products[m][j];
+            let w = ((g - gc) / (g + c - 2.0 * gc)).clamp(0.0, 1.0);
+            w.is_finite().then_some(w)
+        };
+        let w = weight(SHORT)?.min(weight(LONG)?);
+        let heavier = if w <= 0.5 { GUARDED } else { ca };
+        Some(((1.0 - w) * guarded + w * other, heavier))
     }
 
     /// The candidate the switch shows on state `j`: the shown one, unless a baseline's error
@@ -549,13 +608,22 @@ impl Predictor for HindcastGuard {
             .is_none_or(|a| now_s - a.t_s >= SCORED_ANSWER_SPACING_S);
         // (after a fresh start, before its first score)
         let unscored = self.fresh_starts > 0 && self.scored_s <= 0.0 && !self.guarded_warming_up;
+        let early = self.fresh_starts <= 1
+            && self.scored_s > 0.0
+            && self.scored_s < EARLY_BLEND_S
+            && !self.guarded_warming_up;
+        // (a blend shown needs its members' answers at every query, also at those between the
+        // scored ones: a burst of samples is a burst of queries at one instant)
+        let ca_blended = self.scored_s >= EARLY_BLEND_S && !self.guarded_warming_up;
+        let ca = self.ca();
         let mut values = [[f64::NAN; 3]; SLOTS];
         values[HELD] = to_array(&held);
         for (i, p) in self.predictors.iter_mut().enumerate() {
             let c = i + 1;
             let weighed = (0..3).any(|j| self.combined[j] && self.weights[j][c] > 0.0);
             let shown = self.switched.contains(&c) || unscored && self.until_scored.contains(&c);
-            if scored || weighed || c == GUARDED || shown {
+            let blended = early || ca_blended && Some(c) == ca;
+            if scored || weighed || c == GUARDED || shown || blended {
                 values[c] = to_array(&p.predict(now_s));
             }
         }
@@ -584,16 +652,20 @@ impl Predictor for HindcastGuard {
             self.answers.push_back(Answers { t_s: now_s, values });
         }
         self.queries += 1;
-        let early = self.fresh_starts <= 1
-            && self.scored_s > 0.0
-            && self.scored_s < EARLY_BLEND_S
-            && !self.guarded_warming_up;
         let blends: [Option<(f64, usize)>; 3] = std::array::from_fn(|j| {
+            let switched = self.switched[j];
             if unscored {
                 let c = self.until_scored[j];
                 values[c][j].is_finite().then_some((values[c][j], c))
+            } else if early {
+                self.early_blend(j, &values)
+            } else if ca_blended
+                && !self.combined[j]
+                && (switched == GUARDED || Some(switched) == ca)
+            {
+                self.ca_blend(j, &values)
             } else {
-                early.then(|| self.early_blend(j, &values)).flatten()
+                None
             }
         });
         self.blended = blends.map(|b| b.map(|(_, member)| member));
@@ -925,10 +997,11 @@ mod tests {
     /// While the scores are young the shown H is the guarded predictor's answer (0.1 m off)
     /// and the best other candidate's (−0.2 m off; the held sample, 0.5–1 m behind, is left
     /// out) weighted by the inverse of their squared errors: (100 · 0.1 − 25 · 0.2) / 125 =
-    /// 0.04 m off. Before any error, and after `EARLY_BLEND_S`, the switch's pick, the guarded
-    /// one (the other is not 30 % better); V_y, exact in both, is not blended. The diagnostics
-    /// name the blend's heavier member: with the other at −0.18 m it weighs 1/0.0324 against
-    /// 1/0.04, and is named while the switch would keep the guarded one.
+    /// 0.04 m off. Before any error the switch's pick, the guarded one; after `EARLY_BLEND_S`
+    /// the switch keeps it (the other is not 30 % better) and `ca_blend` shows the pair's
+    /// least-error blend; V_y, exact in both, is not blended. The diagnostics name the blend's
+    /// heavier member: with the other at −0.18 m it weighs 1/0.0324 against 1/0.04, and is
+    /// named while the switch would keep the guarded one.
     #[test]
     fn young_scores_show_the_blend_of_the_guarded_and_the_best_other() {
         let at =
@@ -947,7 +1020,9 @@ mod tests {
         }
         let late = at(&queries, 15.0);
         assert!(late.scored_s > EARLY_BLEND_S, "{late:?}");
-        assert!((off(late) - 0.1).abs() < 1e-9, "{late:?}");
+        let w = least_error_weight(0.1, -0.2);
+        assert!((off(late) - (0.1 - 0.3 * w)).abs() < 1e-9, "{late:?}");
+        assert!(off(late).abs() < 0.001, "{late:?}");
 
         let queries = fly_offsets(0.2, -0.18);
         let (w_guarded, w_other) = (1.0 / 0.04, 1.0 / 0.0324);
@@ -959,8 +1034,63 @@ mod tests {
         );
         assert_eq!(young.shown, PredictorKind::Ca);
         let late = at(&queries, 15.0);
-        assert!((off(late) - 0.2).abs() < 1e-9, "{late:?}");
-        assert_eq!(late.shown, PredictorKind::Learned);
+        let w = least_error_weight(0.2, -0.18);
+        assert!(w > 0.5, "{w}");
+        assert!((off(late) - (0.2 - 0.38 * w)).abs() < 1e-9, "{late:?}");
+        assert_eq!(late.shown, PredictorKind::Ca);
+    }
+
+    /// `ca`'s weight in [`HindcastGuard::ca_blend`] for constant errors `g` of the guarded
+    /// predictor and `c` of `ca` (every memory holds the same errors).
+    fn least_error_weight(g: f64, c: f64) -> f64 {
+        let loaded = 1.0 + COVARIANCE_LOADING;
+        ((loaded * g * g - g * c) / (loaded * (g * g + c * c) - 2.0 * g * c)).clamp(0.0, 1.0)
+    }
+
+    /// A burst of samples is a burst of queries at one instant; only the first of them is
+    /// scored, and every one shows the blend (before, the others showed the switch's pick: the
+    /// blend's partner had not answered them). Early (3 s) and late (15 s).
+    #[test]
+    fn queries_between_the_scored_ones_show_the_blend_too() {
+        for t in [3.0, 15.0] {
+            let g = HindcastGuard::with_candidates(
+                Box::new(Offset(0.1, PredictorKind::Learned)),
+                vec![Box::new(Offset(-0.2, PredictorKind::Ca))],
+                GUARD_MEMORY_S.0,
+                GUARD_MEMORY_S.1,
+            );
+            let (_, mut g, _) = fly_traced(g, t);
+            let scored = g.predict(t).altitude_m - t;
+            assert!(scored.abs() < 0.05, "at {t} s: {scored}");
+            for _ in 0..3 {
+                let again = g.predict(t).altitude_m - t;
+                assert!(
+                    (again - scored).abs() < 1e-12,
+                    "at {t} s: {again} after {scored}"
+                );
+            }
+        }
+    }
+
+    /// Where `ca` errs as the guarded predictor does, only more (+0.1 and +0.3 m: forecasts
+    /// from one sample, `ca` lagging a model that is right), the blend gives it no weight and
+    /// the guarded answer is shown as is; where they err apart, the blend beats both. Both
+    /// once the early blend is over, with the switch on the guarded predictor (`ca` is not 30 %
+    /// better).
+    #[test]
+    fn after_the_early_blend_ca_weighs_only_where_its_errors_differ() {
+        let late = |guarded_m: f64, ca_m: f64| {
+            let queries = fly_offsets(guarded_m, ca_m);
+            *queries.iter().find(|q| q.t >= 15.0 - 1e-9).unwrap()
+        };
+        let off = |q: Query| q.answer.altitude_m - q.t;
+        let alike = late(0.1, 0.3);
+        assert!(alike.scored_s > EARLY_BLEND_S, "{alike:?}");
+        assert!((off(alike) - 0.1).abs() < 1e-9, "{alike:?}");
+        assert_eq!(alike.shown, PredictorKind::Learned);
+        let apart = late(0.1, -0.3);
+        assert!(off(apart).abs() < 0.01, "{apart:?}");
+        assert_eq!(apart.shown, PredictorKind::Learned);
     }
 
     /// Answers the truth H = 10 sin(0.5 t) plus its own white noise of `sigma_m` (seeded), and

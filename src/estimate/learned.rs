@@ -914,6 +914,16 @@ const RAW_HOLD: usize = CANDIDATES;
 /// sign of harm, not an estimate's scatter: both errors carry the sample noise twice over).
 const RAW_HOLD_MARGIN: f64 = 0.5;
 
+/// The hindcast's horizon follows the long ages of the newest sample, not their mean: it rises
+/// to a longer age within this time, s, ...
+const LONG_AGE_RISE_S: f64 = 0.2;
+/// ... and falls to a shorter one within this time, s. A model trusted on errors at short
+/// horizons errs where the delay grows (a just-identified model flattens a slow a_y ramp that
+/// `ca`'s constant jerk follows), and the long horizons are most of a flight's squared error.
+/// (32 JSBSim exact-sensor flights × 8 link seeds, with the guard's `ca` blend: 30 → 23 of 768
+/// cells over 1.05 of the best baseline; docs/results.md.)
+const LONG_AGE_FALL_S: f64 = 20.0;
+
 /// A trained model is shown only once this many of its hindcasts were scored (discounted as
 /// the average is): 0.5 s at the 0.05 s hindcast interval. The first ones after the warm-up
 /// are too few to tell a model still settling from a good one (sixteen JSBSim exact-sensor
@@ -974,8 +984,12 @@ pub(crate) struct LearnedPredictor {
     /// Smoothed squared hindcast errors per candidate and state.
     hindcast_mse: [ErrorAverage; CANDIDATES],
     last_hindcast_s: f64,
-    /// Typical age of the newest sample when predictions are asked for (the hindcast horizon).
+    /// Typical age of the newest sample when predictions are asked for (the filter's horizon).
     typical_age_s: f64,
+    /// The long ages of the newest sample (the hindcast horizon, [`LONG_AGE_FALL_S`]), and the
+    /// time of the query that last moved it.
+    long_age_s: f64,
+    last_query_s: Option<f64>,
     chosen: [usize; 3],
 }
 
@@ -996,6 +1010,8 @@ impl LearnedPredictor {
             hindcast_mse: [ErrorAverage::default(); CANDIDATES],
             last_hindcast_s: f64::NEG_INFINITY,
             typical_age_s: ((keep_s - 2.0) / 2.0).max(cfg.learned.grid_step_s),
+            long_age_s: ((keep_s - 2.0) / 2.0).max(cfg.learned.grid_step_s),
+            last_query_s: None,
             // Until the first hindcast: the newest sample as is (a predictor must not harm).
             chosen: [RAW_HOLD; 3],
         }
@@ -1027,9 +1043,9 @@ impl LearnedPredictor {
     /// `actual` is the filtered sample at `s`, `raw` the sample as received.
     fn hindcast(&mut self, s: f64, actual: VerticalState, raw: VerticalState) {
         // Start from a sample really received (not an interpolated point: on sparse
-        // telemetry interpolation would flatter every model) about one typical age earlier.
+        // telemetry interpolation would flatter every model) about one long age earlier.
         let r = &self.received;
-        let Some((start_s, start)) = r.samples.at_or_before(s - self.typical_age_s) else {
+        let Some((start_s, start)) = r.samples.at_or_before(s - self.long_age_s) else {
             return;
         };
         if r.samples.oldest_time_s().is_none_or(|t| t > start_s - 0.2) {
@@ -1146,9 +1162,17 @@ impl Predictor for LearnedPredictor {
         let Some((s, x)) = self.received.samples.newest() else {
             return self.initial;
         };
+        let dt = self.last_query_s.map_or(0.0, |t| (now_s - t).max(0.0));
+        self.last_query_s = Some(now_s);
         let now_s = self.received.horizon_end(s, now_s);
-        let age = now_s - s;
-        self.typical_age_s += 0.01 * (age.max(self.cfg.grid_step_s) - self.typical_age_s);
+        let age = (now_s - s).max(self.cfg.grid_step_s);
+        self.typical_age_s += 0.01 * (age - self.typical_age_s);
+        let time_constant_s = if age > self.long_age_s {
+            LONG_AGE_RISE_S
+        } else {
+            LONG_AGE_FALL_S
+        };
+        self.long_age_s += (1.0 - (-dt / time_constant_s).exp()) * (age - self.long_age_s);
         let mut out = [0.0; 3];
         let mut done = [false; CANDIDATES + 1];
         for j in 0..3 {
@@ -1227,6 +1251,31 @@ mod tests {
             "a non-finite forecast is never picked"
         );
         assert!((average.weight - weight).abs() < 1e-12);
+    }
+
+    /// The hindcast horizon follows the long ages of the newest sample: after 5 s of queries
+    /// 0.6 s after their sample, 2 s of queries 0.1 s after keep it above 0.5 s (the mean age
+    /// falls below it), and one second back at 0.6 s brings it within 5 ms of 0.6 s again.
+    #[test]
+    fn the_hindcast_horizon_follows_the_long_ages() {
+        let cfg = EstimatorConfig::default();
+        let mut p = LearnedPredictor::new(&cfg, VerticalState::default(), 2.6);
+        let fly = |p: &mut LearnedPredictor, from_s: f64, to_s: f64, age_s: f64| {
+            let mut t: f64 = from_s;
+            while t < to_s - 1e-9 {
+                let s = t - age_s;
+                p.on_sample(s, VerticalState::default());
+                p.predict(t);
+                t += 0.02;
+            }
+        };
+        fly(&mut p, 1.0, 6.0, 0.6);
+        assert!((p.long_age_s - 0.6).abs() < 0.005, "{}", p.long_age_s);
+        fly(&mut p, 6.0, 8.0, 0.1);
+        assert!(p.long_age_s > 0.5, "{}", p.long_age_s);
+        assert!(p.typical_age_s < p.long_age_s - 0.1, "{}", p.typical_age_s);
+        fly(&mut p, 8.0, 9.0, 0.6);
+        assert!((p.long_age_s - 0.6).abs() < 0.005, "{}", p.long_age_s);
     }
 
     /// The forecast loop folds a_{k−1} into the slopes; against the grid step written out
