@@ -96,10 +96,19 @@ const SHORT: usize = 0;
 const LONG: usize = 1;
 const COMBINATION: usize = 2;
 
+/// The early blend averages its two members alike where the newest sample is more than this
+/// many times older than any answer scored since the scores started: no error says how either
+/// forecasts that far. (32 JSBSim exact-sensor flights × 8 link seeds: 23 → 19 of 768 cells
+/// over 1.05; 8 flights flown afterwards, largest 1.65 → 1.39; built-in vehicle's V_y 0.4–0.7 %
+/// and a_y 0.1–1.0 % worse; 2 gave 20 cells, 1.2 gave 23; docs/results.md.)
+const UNSCORED_HORIZON_RATIO: f64 = 1.5;
+
 /// What every candidate, the switched and the combined answer gave at one query instant.
 #[derive(Debug, Clone, Copy)]
 struct Answers {
     t_s: f64,
+    /// The age of the newest sample then (the answers' horizon).
+    age_s: f64,
     values: [[f64; 3]; SLOTS],
 }
 
@@ -145,6 +154,10 @@ pub struct HindcastGuard {
     /// Per state, from a fresh start to its first score: the candidate shown (see
     /// [`Self::judge_afresh`]).
     until_scored: [usize; 3],
+    /// The largest horizon of the answers scored since the scores started, and the one of the
+    /// query being answered, s.
+    max_scored_age_s: f64,
+    age_s: f64,
 }
 
 impl HindcastGuard {
@@ -185,6 +198,8 @@ impl HindcastGuard {
             fresh_starts: 0,
             blended: [None; 3],
             until_scored: [GUARDED; 3],
+            max_scored_age_s: 0.0,
+            age_s: 0.0,
         }
     }
 
@@ -282,6 +297,7 @@ impl HindcastGuard {
         self.ca_products = [[0.0; 3]; 3];
         self.weight_sums = [0.0; 3];
         self.scored_s = 0.0;
+        self.max_scored_age_s = 0.0;
         self.switched = [GUARDED; 3];
         self.combined = [false; 3];
         self.weights = [ONLY_GUARDED; 3];
@@ -310,6 +326,7 @@ impl HindcastGuard {
                 1.0
             };
             let truth = to_array(&lerp_state(&prev, actual, w));
+            self.max_scored_age_s = self.max_scored_age_s.max(answers.age_s);
             // Each answer weighs the time since the one before (dense queries do not count
             // more than sparse ones).
             let dt = self.last_scored_s.map_or(0.0, |last| answers.t_s - last);
@@ -391,6 +408,8 @@ impl HindcastGuard {
     /// one that extrapolates a smooth manoeuvre best (JSBSim exact, 16 flights × 8 link seeds:
     /// 22 of 384 cells over 1.05 instead of 27 with the lowest-error partner; `ca` always: 21,
     /// but the built-in vehicle's V_y 0.6–2.9 % worse instead of 0.4–1.4 %; docs/results.md).
+    /// Where the newest sample is older than the scored answers' horizons by more than
+    /// [`UNSCORED_HORIZON_RATIO`], the two weigh alike.
     fn early_blend(&self, j: usize, values: &[[f64; 3]; SLOTS]) -> Option<(f64, usize)> {
         let e2 = |c: usize| self.error_sums[SHORT][j][c];
         let weighable = |c: usize| e2(c) > 0.0 && e2(c).is_finite() && values[c][j].is_finite();
@@ -405,7 +424,11 @@ impl HindcastGuard {
         if !weighable(GUARDED) {
             return None;
         }
-        let (w_guarded, w_other) = (1.0 / e2(GUARDED), 1.0 / e2(other));
+        let (w_guarded, w_other) = if self.age_s > UNSCORED_HORIZON_RATIO * self.max_scored_age_s {
+            (1.0, 1.0)
+        } else {
+            (1.0 / e2(GUARDED), 1.0 / e2(other))
+        };
         let blend =
             (w_guarded * values[GUARDED][j] + w_other * values[other][j]) / (w_guarded + w_other);
         let heavier = if w_guarded >= w_other { GUARDED } else { other };
@@ -596,9 +619,10 @@ impl Predictor for HindcastGuard {
     }
 
     fn predict(&mut self, now_s: f64) -> VerticalState {
-        let Some((_, held)) = self.newest else {
+        let Some((newest_s, held)) = self.newest else {
             return self.predictors[0].predict(now_s);
         };
+        self.age_s = now_s - newest_s;
         // Every candidate answers for scoring at most every `SCORED_ANSWER_SPACING_S`;
         // between, only the guarded predictor (always: it may learn from being asked), those
         // the switch shows and those weighed in a combination shown.
@@ -649,7 +673,11 @@ impl Predictor for HindcastGuard {
             }
         }
         if scored {
-            self.answers.push_back(Answers { t_s: now_s, values });
+            self.answers.push_back(Answers {
+                t_s: now_s,
+                age_s: self.age_s,
+                values,
+            });
         }
         self.queries += 1;
         let blends: [Option<(f64, usize)>; 3] = std::array::from_fn(|j| {
@@ -1045,6 +1073,30 @@ mod tests {
     fn least_error_weight(g: f64, c: f64) -> f64 {
         let loaded = 1.0 + COVARIANCE_LOADING;
         ((loaded * g * g - g * c) / (loaded * (g * g + c * c) - 2.0 * g * c)).clamp(0.0, 1.0)
+    }
+
+    /// While the scores are young, a query whose newest sample is older than every scored
+    /// answer's by more than [`UNSCORED_HORIZON_RATIO`] shows the two members averaged alike:
+    /// the samples of [`fly_traced`] are 0.5–0.95 s old when answered, so 1.2 s still weighs
+    /// by the errors (0.04 m off, as in the test above) and 2 s averages +0.1 and −0.2.
+    #[test]
+    fn beyond_the_scored_horizons_the_young_blend_weighs_alike() {
+        let g = HindcastGuard::with_candidates(
+            Box::new(Offset(0.1, PredictorKind::Learned)),
+            vec![Box::new(Offset(-0.2, PredictorKind::Ca))],
+            GUARD_MEMORY_S.0,
+            GUARD_MEMORY_S.1,
+        );
+        let (_, mut g, _) = fly_traced(g, 3.0);
+        assert!(
+            g.scored_s > 0.0 && g.scored_s < EARLY_BLEND_S,
+            "{}",
+            g.scored_s
+        );
+        let within = g.predict(3.2).altitude_m - 3.2;
+        assert!((within - 0.04).abs() < 1e-9, "{within}");
+        let beyond = g.predict(4.0).altitude_m - 4.0;
+        assert!((beyond + 0.05).abs() < 1e-9, "{beyond}");
     }
 
     /// A burst of samples is a burst of queries at one instant; only the first of them is
