@@ -154,10 +154,8 @@ pub struct HindcastGuard {
     /// Per state, from a fresh start to its first score: the candidate shown (see
     /// [`Self::judge_afresh`]).
     until_scored: [usize; 3],
-    /// The largest horizon of the answers scored since the scores started, and the one of the
-    /// query being answered, s.
+    /// The largest horizon of the answers scored since the scores started, s.
     max_scored_age_s: f64,
-    age_s: f64,
 }
 
 impl HindcastGuard {
@@ -199,7 +197,6 @@ impl HindcastGuard {
             blended: [None; 3],
             until_scored: [GUARDED; 3],
             max_scored_age_s: 0.0,
-            age_s: 0.0,
         }
     }
 
@@ -408,9 +405,14 @@ impl HindcastGuard {
     /// one that extrapolates a smooth manoeuvre best (JSBSim exact, 16 flights × 8 link seeds:
     /// 22 of 384 cells over 1.05 instead of 27 with the lowest-error partner; `ca` always: 21,
     /// but the built-in vehicle's V_y 0.6–2.9 % worse instead of 0.4–1.4 %; docs/results.md).
-    /// Where the newest sample is older than the scored answers' horizons by more than
+    /// Where the newest sample's age `age_s` exceeds the scored answers' horizons by more than
     /// [`UNSCORED_HORIZON_RATIO`], the two weigh alike.
-    fn early_blend(&self, j: usize, values: &[[f64; 3]; SLOTS]) -> Option<(f64, usize)> {
+    fn early_blend(
+        &self,
+        j: usize,
+        values: &[[f64; 3]; SLOTS],
+        age_s: f64,
+    ) -> Option<(f64, usize)> {
         let e2 = |c: usize| self.error_sums[SHORT][j][c];
         let weighable = |c: usize| e2(c) > 0.0 && e2(c).is_finite() && values[c][j].is_finite();
         let best = (GUARDED + 1..self.candidates())
@@ -424,7 +426,7 @@ impl HindcastGuard {
         if !weighable(GUARDED) {
             return None;
         }
-        let (w_guarded, w_other) = if self.age_s > UNSCORED_HORIZON_RATIO * self.max_scored_age_s {
+        let (w_guarded, w_other) = if age_s > UNSCORED_HORIZON_RATIO * self.max_scored_age_s {
             (1.0, 1.0)
         } else {
             (1.0 / e2(GUARDED), 1.0 / e2(other))
@@ -622,7 +624,7 @@ impl Predictor for HindcastGuard {
         let Some((newest_s, held)) = self.newest else {
             return self.predictors[0].predict(now_s);
         };
-        self.age_s = now_s - newest_s;
+        let age_s = now_s - newest_s;
         // Every candidate answers for scoring at most every `SCORED_ANSWER_SPACING_S`;
         // between, only the guarded predictor (always: it may learn from being asked), those
         // the switch shows and those weighed in a combination shown.
@@ -675,7 +677,7 @@ impl Predictor for HindcastGuard {
         if scored {
             self.answers.push_back(Answers {
                 t_s: now_s,
-                age_s: self.age_s,
+                age_s,
                 values,
             });
         }
@@ -686,7 +688,7 @@ impl Predictor for HindcastGuard {
                 let c = self.until_scored[j];
                 values[c][j].is_finite().then_some((values[c][j], c))
             } else if early {
-                self.early_blend(j, &values)
+                self.early_blend(j, &values, age_s)
             } else if ca_blended
                 && !self.combined[j]
                 && (switched == GUARDED || Some(switched) == ca)

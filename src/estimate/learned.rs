@@ -995,6 +995,7 @@ pub(crate) struct LearnedPredictor {
 
 impl LearnedPredictor {
     pub(crate) fn new(cfg: &EstimatorConfig, initial: VerticalState, keep_s: f64) -> Self {
+        let initial_age_s = ((keep_s - 2.0) / 2.0).max(cfg.learned.grid_step_s);
         Self {
             filter: TelemetryFilter::new(&cfg.learned),
             received: Received::new(keep_s),
@@ -1009,8 +1010,8 @@ impl LearnedPredictor {
             cfg: cfg.learned.clone(),
             hindcast_mse: [ErrorAverage::default(); CANDIDATES],
             last_hindcast_s: f64::NEG_INFINITY,
-            typical_age_s: ((keep_s - 2.0) / 2.0).max(cfg.learned.grid_step_s),
-            long_age_s: ((keep_s - 2.0) / 2.0).max(cfg.learned.grid_step_s),
+            typical_age_s: initial_age_s,
+            long_age_s: initial_age_s,
             last_query_s: None,
             // Until the first hindcast: the newest sample as is (a predictor must not harm).
             chosen: [RAW_HOLD; 3],
