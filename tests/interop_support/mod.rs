@@ -128,7 +128,8 @@ impl Gateway {
         if let Some(mut child) = self.child.take() {
             // SAFETY: signalling our own child process by its pid.
             unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGINT) };
-            let deadline = Instant::now() + Duration::from_secs(10);
+            // (a clean stop takes well under a second; a loaded CI host once took over 10 s)
+            let deadline = Instant::now() + Duration::from_secs(30);
             while child.try_wait().ok().flatten().is_none() && Instant::now() < deadline {
                 std::thread::sleep(Duration::from_millis(20));
             }

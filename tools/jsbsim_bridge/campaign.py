@@ -65,7 +65,7 @@ def one_flight(args, case, link, compensate, compare, workdir):
     gw = subprocess.Popen(
         [args.gateway, "gateway", "--vehicle", "udpin:127.0.0.1:0", "--gcs", "udpin:127.0.0.1:0",
          "--link", link, "--compensate", compensate, "--duration", str(gateway_s),
-         "--ready-file", ready, "--stats", stats]
+         "--ready-file", ready, "--stats", stats, "--seed", str(args.link_seed)]
         + (["--compare", compare] if compare else [])
         + (["--tlog", d] if args.keep else []),
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -195,7 +195,7 @@ def command_line(args):
     (not this machine's path)."""
     parts = ["tools/jsbsim_bridge/campaign.py", "--gateway", "target/release/ucavlink"]
     for key in ("aircraft", "style", "bank", "sensors", "profile", "duration", "seed",
-                "compare", "out_json", "out_csv"):
+                "link_seed", "compare", "out_json", "out_csv"):
         value = getattr(args, key)
         if value is not None:
             parts += ["--" + key.replace("_", "-"), str(value)]
@@ -212,7 +212,11 @@ def main():
     ap.add_argument("--profile", default="velocity",
                     choices=["accel", "velocity", "position", "sticks"])
     ap.add_argument("--duration", type=int, default=20)
-    ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--seed", type=int, default=7, help="the bridges' seed (sensor noise)")
+    ap.add_argument("--link-seed", type=int, default=0,
+                    help="the gateways' --seed: which draw of the paper link's delay sequence "
+                         "every flight of the campaign flies (replay_seeds.py's seeds vary it "
+                         "offline)")
     ap.add_argument("--compare", default="none,cv,ca,smith,adaptive-smith,rbf",
                     help="causal baselines the paper link's `on` gateway runs beside the default "
                          "('' for none)")
@@ -238,7 +242,8 @@ def main():
                                for q, _ in STATES)
                    + f" {row['error'] or ''}")
     meta = {"link": "paper", "profile": args.profile, "duration_s": args.duration,
-            "seed": args.seed, "scored_after_s": 3.0, "compared": args.compare,
+            "seed": args.seed, "link_seed": args.link_seed, "scored_after_s": 3.0,
+            "compared": args.compare,
             "default_predictor": DEFAULT_PREDICTOR,
             "command": command_line(args)}
     if args.out_json:

@@ -15,8 +15,9 @@ predictor's RMS and the default's over the best baseline's.
 
 Where the flight's gateway statistics (DIR/<case>-paper-on/stats.json) name the link clock's
 start (`link_clock_start_unix_s`), every replay starts its clock there (`--clock-start-unix`):
-seed 0 then replays the flight on the delay sequence it flew, and the other seeds keep its
-phase against the flight's start.
+seed N then replays the flight on the delay sequence a gateway with `--seed N` flies (seed 0
+for a campaign flown with the default `--link-seed 0`: the sequence it flew), and every seed
+keeps its phase against the flight's start.
 """
 import argparse
 import csv
