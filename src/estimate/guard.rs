@@ -125,9 +125,10 @@ pub struct HindcastGuard {
     /// Over the combination's memory, per state, the weighted sums of the candidates' error
     /// products (their covariance times the weight sum; the diagonal is `error_sums`').
     error_products: [[[f64; MAX_CANDIDATES]; MAX_CANDIDATES]; 3],
-    /// Per memory and state, the weighted sum of the products of the guarded predictor's and
-    /// `ca`'s errors (their covariance times the weight sum).
-    ca_products: [[f64; 3]; 3],
+    /// Over the switch's short and long memory, per state, the weighted sum of the products of
+    /// the guarded predictor's and `ca`'s errors (their covariance times the weight sum; over
+    /// the combination's memory it is in `error_products`).
+    ca_products: [[f64; 3]; 2],
     weight_sums: [f64; 3],
     memory_s: [f64; 3],
     /// The last weight dt and its decay factors exp(−dt/memory) (queries are mostly regular).
@@ -180,7 +181,7 @@ impl HindcastGuard {
             answers: VecDeque::new(),
             error_sums: [[[0.0; SLOTS]; 3]; 3],
             error_products: [[[0.0; MAX_CANDIDATES]; MAX_CANDIDATES]; 3],
-            ca_products: [[0.0; 3]; 3],
+            ca_products: [[0.0; 3]; 2],
             weight_sums: [0.0; 3],
             memory_s: [short_s, long_s, COMBINATION_MEMORY_S].map(|m| m.max(1e-3)),
             decay: (0.0, [1.0; 3]),
@@ -291,7 +292,7 @@ impl HindcastGuard {
         self.last_scored_s = None;
         self.error_sums = [[[0.0; SLOTS]; 3]; 3];
         self.error_products = [[[0.0; MAX_CANDIDATES]; MAX_CANDIDATES]; 3];
-        self.ca_products = [[0.0; 3]; 3];
+        self.ca_products = [[0.0; 3]; 2];
         self.weight_sums = [0.0; 3];
         self.scored_s = 0.0;
         self.max_scored_age_s = 0.0;
@@ -357,7 +358,7 @@ impl HindcastGuard {
                     } else {
                         0.0
                     };
-                    for m in 0..3 {
+                    for m in [SHORT, LONG] {
                         let sum = &mut self.ca_products[m][j];
                         *sum = *sum * self.decay.1[m] + dt * product;
                     }
