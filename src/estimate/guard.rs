@@ -9,9 +9,10 @@
 //! clearly better over that long memory, except for the first seconds of scores, when it shows
 //! the guarded predictor blended with one other candidate, `ca` unless another is clearly
 //! better ([`EARLY_BLEND_S`]; docs/design.md, "Estimation"), and from a fresh start to its
-//! first score, `ca` or the guarded predictor, whichever erred less just before. Where the
-//! switch shows the guarded predictor or `ca`, what is shown is their least-error blend
-//! ([`HindcastGuard::ca_blend`]). Causal: it uses only samples that arrived.
+//! first score, `ca` or the guarded predictor, whichever erred less just before (on clean
+//! samples `ca` also for the first [`CLEAN_DEBUT_CA_S`] of scores, where it erred clearly
+//! less). Where the switch shows the guarded predictor or `ca`, what is shown is their
+//! least-error blend ([`HindcastGuard::ca_blend`]). Causal: it uses only samples that arrived.
 
 // Per-state loops index several arrays by state and candidate.
 #![allow(clippy::needless_range_loop)]
@@ -70,6 +71,28 @@ const COVARIANCE_LOADING: f64 = 0.01;
 /// noisy samples two scores so young weigh the forecasts nearly alike (tests/setpoints.rs,
 /// a new form every 6 s: noisy altitude 1.026 of withholding the setpoints instead of 1.00).
 pub const EARLY_BLEND_S: f64 = 5.0;
+
+/// On clean samples ([`Predictor::samples_clean`]), for this much scored vehicle time after
+/// the fresh start when the guarded predictor's model is first ready, a state whose `ca`
+/// errors are below [`CLEAN_DEBUT_CA_MARGIN`] of the model's shows `ca` instead of the early
+/// blend, s. A just-identified model's first forecasts at the delay's long ages are its worst,
+/// and there the blend weighs it alike with `ca` (no answer that old was scored yet): in the
+/// JSBSim exact-sensor flights the default lost to `ca` on, 30–80 % of the flight's excess
+/// squared error sat in the first second of scores, where the young model mistook the start
+/// of a climb. On exact samples `ca` extrapolates well; on noisy ones it amplifies the noise,
+/// so they keep the blend. (32 exact flights × 8 link seeds: 19 → 11 of 768 cells over 1.05
+/// of the best baseline, geometric mean 0.5–0.7 % better; 24 flights flown on other link
+/// draws 22 → 15 of 576; 60 s flights 0 and 0 of 192; noisy flights, the built-in vehicle's
+/// realistic flights and the ArduCopter log unchanged; built-in ideal sensors H 0–1 % worse.
+/// `ca` whatever the scores: 9 and 9 cells, but the built-in vehicle's ideal a_y 5–84 %
+/// worse; 1.5, 2 and 3 s gave 11, 12 and 12 cells, geometric means up to 1.7 % worse;
+/// docs/results.md, "The model's debut on clean samples".)
+pub const CLEAN_DEBUT_CA_S: f64 = 1.0;
+
+/// How much lower `ca`'s young errors must be for [`CLEAN_DEBUT_CA_S`] to show it: a clear
+/// lead, not the scatter of a few scores (1.0: 13 instead of 15 cells of the 576, but the
+/// built-in vehicle's ideal V_y up to 7 % worse; 0.7: 1.5 %).
+const CLEAN_DEBUT_CA_MARGIN: f64 = 0.5;
 
 /// Answers closer than this are not all scored (a 1 kHz ground station would score a thousand
 /// a second of every candidate: the cost of the guard, not of the predictor), s.
@@ -438,6 +461,13 @@ impl HindcastGuard {
         blend.is_finite().then_some((blend, heavier))
     }
 
+    /// Whether `ca` (candidate `ca`) answers state `j` and its squared error over the short
+    /// memory is below [`CLEAN_DEBUT_CA_MARGIN`] of the guarded predictor's.
+    fn ca_clearly_better(&self, j: usize, ca: usize, values: &[[f64; 3]; SLOTS]) -> bool {
+        let e2 = &self.error_sums[SHORT][j];
+        values[ca][j].is_finite() && e2[ca] <= CLEAN_DEBUT_CA_MARGIN * e2[GUARDED]
+    }
+
     /// On state `j`, from [`EARLY_BLEND_S`] of scored time on (before, the early blend shows;
     /// after a later fresh start, the switch: so young a covariance weighs noisy forecasts
     /// badly, tests/setpoints.rs, a new setpoint form every 6 s: noisy altitude 1.013 of
@@ -642,6 +672,10 @@ impl Predictor for HindcastGuard {
         // (a blend shown needs its members' answers at every query, also at those between the
         // scored ones: a burst of samples is a burst of queries at one instant)
         let ca_blended = self.scored_s >= EARLY_BLEND_S && !self.guarded_warming_up;
+        let clean_debut = early
+            && self.fresh_starts == 1
+            && self.scored_s < CLEAN_DEBUT_CA_S
+            && self.predictors[0].samples_clean();
         let ca = self.ca();
         let mut values = [[f64::NAN; 3]; SLOTS];
         values[HELD] = to_array(&held);
@@ -688,6 +722,10 @@ impl Predictor for HindcastGuard {
             if unscored {
                 let c = self.until_scored[j];
                 values[c][j].is_finite().then_some((values[c][j], c))
+            } else if let Some(ca) =
+                ca.filter(|&c| clean_debut && self.ca_clearly_better(j, c, &values))
+            {
+                Some((values[ca][j], ca))
             } else if early {
                 self.early_blend(j, &values, age_s)
             } else if ca_blended
@@ -860,6 +898,8 @@ mod tests {
         ready_at_s: f64,
         ready_m: f64,
         newest_s: f64,
+        /// What [`Predictor::samples_clean`] says.
+        clean: bool,
     }
 
     impl Predictor for Warming {
@@ -881,6 +921,9 @@ mod tests {
         fn warming_up(&self) -> bool {
             self.newest_s < self.ready_at_s
         }
+        fn samples_clean(&self) -> bool {
+            self.clean
+        }
     }
 
     /// A baseline (0.1 m off on H) is shown while the guarded predictor warms up; once its
@@ -893,6 +936,7 @@ mod tests {
                 ready_at_s: 8.0,
                 ready_m: 0.0,
                 newest_s: f64::NEG_INFINITY,
+                clean: false,
             }),
             vec![Box::new(Biased(None, 0.1))],
             GUARD_MEMORY_S.0,
@@ -916,33 +960,41 @@ mod tests {
         assert!((last.altitude_m - 399.0 * 0.05).abs() < 1e-9);
     }
 
+    /// [`fly_traced`] for `seconds`: a [`Warming`] predictor ready at 8 s and then 0.3 m off,
+    /// telling `clean`, beside a `ca` `ca_m` off.
+    fn fly_warming_beside_ca(clean: bool, ca_m: f64, seconds: f64) -> Vec<Query> {
+        let g = HindcastGuard::with_candidates(
+            Box::new(Warming {
+                ready_at_s: 8.0,
+                ready_m: 0.3,
+                newest_s: f64::NEG_INFINITY,
+                clean,
+            }),
+            vec![Box::new(Offset(ca_m, PredictorKind::Ca))],
+            GUARD_MEMORY_S.0,
+            GUARD_MEMORY_S.1,
+        );
+        fly_traced(g, seconds).2
+    }
+
+    /// The queries at `from_s` ≤ t < `to_s`.
+    fn queries_in(queries: &[Query], from_s: f64, to_s: f64) -> Vec<Query> {
+        queries
+            .iter()
+            .filter(|q| q.t >= from_s - 1e-9 && q.t < to_s - 1e-9)
+            .copied()
+            .collect()
+    }
+
     /// From the fresh start (the sample of 8 s, arriving at 8.5 s) to its first score (the
     /// sample of 9 s, at 9.5 s, is the first to cover an answer given after 8.5 s), `ca` is
     /// shown where it erred no more than the stand-in did (0.1 against 5 m: the ready model,
     /// 0.3 m off, is not shown yet), the guarded predictor where it erred more (6 m).
     #[test]
     fn until_the_first_fresh_score_ca_is_shown_where_it_did_better() {
-        let fly_with_ca = |ca_m: f64| {
-            let g = HindcastGuard::with_candidates(
-                Box::new(Warming {
-                    ready_at_s: 8.0,
-                    ready_m: 0.3,
-                    newest_s: f64::NEG_INFINITY,
-                }),
-                vec![Box::new(Offset(ca_m, PredictorKind::Ca))],
-                GUARD_MEMORY_S.0,
-                GUARD_MEMORY_S.1,
-            );
-            fly_traced(g, 10.0).2
-        };
+        let fly_with_ca = |ca_m: f64| fly_warming_beside_ca(false, ca_m, 10.0);
         let off = |q: &Query| q.answer.altitude_m - q.t;
-        let window = |queries: &[Query]| -> Vec<Query> {
-            queries
-                .iter()
-                .filter(|q| q.t >= 8.5 - 1e-9 && q.t < 9.5 - 1e-9)
-                .copied()
-                .collect()
-        };
+        let window = |queries: &[Query]| queries_in(queries, 8.5, 9.5);
         let queries = fly_with_ca(0.1);
         let unscored = window(&queries);
         assert_eq!(unscored.len(), 20);
@@ -957,6 +1009,46 @@ mod tests {
         for q in &window(&fly_with_ca(6.0)) {
             assert!((off(q) - 0.3).abs() < 1e-9, "{q:?}");
             assert_eq!(q.shown, PredictorKind::Learned, "{q:?}");
+        }
+    }
+
+    /// On clean samples, for the first [`CLEAN_DEBUT_CA_S`] of scores after the fresh start
+    /// (the sample of 9 s, at 9.5 s, scores the answers of 8.5–9 s; the sample of 9.5 s, at
+    /// 10 s, brings the scored time to 1 s), `ca` is shown as it is where its errors were
+    /// below [`CLEAN_DEBUT_CA_MARGIN`] of the ready model's (0.1 m off against 0.3 m); then,
+    /// on noisy samples, and where `ca`'s lead is not that clear (0.25 m off), the early
+    /// blend, between the two.
+    #[test]
+    fn on_clean_samples_a_clearly_better_ca_is_shown_for_the_first_fresh_scores() {
+        let fly_with = |clean: bool, ca_m: f64| fly_warming_beside_ca(clean, ca_m, 12.0);
+        let off = |q: &Query| q.answer.altitude_m - q.t;
+        let debut = |queries: &[Query]| queries_in(queries, 9.5, 10.0);
+        let clean = fly_with(true, 0.1);
+        let first = debut(&clean);
+        assert_eq!(first.len(), 10);
+        for q in &first {
+            assert!(q.scored_s > 0.0 && q.scored_s < CLEAN_DEBUT_CA_S, "{q:?}");
+            assert!((off(q) - 0.1).abs() < 1e-9, "{q:?}");
+            assert_eq!(q.shown, PredictorKind::Ca, "{q:?}");
+        }
+        let between = |q: &Query, ca_m: f64| off(q) > ca_m + 1e-6 && off(q) < 0.3 - 1e-6;
+        let after: Vec<&Query> = clean
+            .iter()
+            .filter(|q| q.t >= 10.0 - 1e-9 && q.t < 12.0 - 1e-9)
+            .collect();
+        assert!(!after.is_empty());
+        for q in after {
+            assert!(q.scored_s >= CLEAN_DEBUT_CA_S, "{q:?}");
+            assert!(
+                between(q, 0.1),
+                "the early blend after the first second: {q:?}"
+            );
+        }
+        for q in &debut(&fly_with(false, 0.1)) {
+            assert!(between(q, 0.1), "noisy samples: {q:?}");
+        }
+        for q in &debut(&fly_with(true, 0.25)) {
+            assert!(between(q, 0.25), "no clear lead: {q:?}");
         }
     }
 

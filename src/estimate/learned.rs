@@ -572,6 +572,14 @@ const NOISE_VARIANCE_FLOOR: f64 = 1e-18;
 /// Telemetry whose measured noise is below all of these (H m, V_y m/s, a_y m/s²: well under
 /// a MAVLink field's quantum) is exact: it passes unfiltered, as the model was built for.
 const EXACT_NOISE_STD: [f64; 3] = [1e-4, 1e-5, 1e-4];
+/// Telemetry whose measured noise is below all of these (H m, V_y m/s, a_y m/s²) is clean,
+/// once [`CLEAN_MIN_NOISE_ESTIMATES`] noise estimates were made: quantised exact telemetry
+/// (JSBSim exact, ArduPilot style: 0.3 mm, 2.6 mm/s, 7 mm/s²) is, the σ of the issue "One
+/// engine" (0.27 m, 0.08 m/s, 0.39 m/s²) and the built-in vehicle's realistic sensors
+/// (0.29 m, 0.10 m/s, 0.28 m/s²) are not.
+const CLEAN_NOISE_STD: [f64; 3] = [0.01, 0.01, 0.03];
+/// Noise estimates before telemetry can be called clean (none are made on sparse telemetry).
+const CLEAN_MIN_NOISE_ESTIMATES: usize = 20;
 /// Noise is measured only on telemetry at least this dense: on sparser samples the third
 /// difference holds the motion too (it grows with the interval cubed), which a filter would
 /// then smooth away as noise. 10 Hz (ArduPilot's usual stream rate) is dense enough: a 5 m/s⁴
@@ -749,6 +757,12 @@ impl TelemetryFilter {
 
     pub(crate) fn filtering(&self) -> bool {
         self.filtering
+    }
+
+    /// Whether the noise measured is within [`CLEAN_NOISE_STD`].
+    pub(crate) fn clean(&self) -> bool {
+        self.noise_estimates >= CLEAN_MIN_NOISE_ESTIMATES
+            && (0..3).all(|c| self.noise_variance[c] < CLEAN_NOISE_STD[c].powi(2))
     }
 
     /// The measured noise standard deviations (H m, V_y m/s, a_y m/s²).
@@ -1206,6 +1220,10 @@ impl Predictor for LearnedPredictor {
     /// form starts the warm-up again).
     fn warming_up(&self) -> bool {
         !self.grid.trained()
+    }
+
+    fn samples_clean(&self) -> bool {
+        self.filter.clean()
     }
 
     fn diagnostics(&self) -> PredictorDiagnostics {
@@ -1762,6 +1780,48 @@ mod tests {
                 "{name}: filtered V_y RMS {filtered} vs raw {raw}"
             );
         }
+    }
+
+    /// Telemetry is clean once enough noise estimates are in and all are within a MAVLink
+    /// field's quantisation: exact and quantised (1 mm, 1 cm/s, 0.01 m/s²) samples are, noisy
+    /// ones are not, nor is 1 Hz telemetry, on which no noise is measured.
+    #[test]
+    fn clean_samples_are_told_from_noisy_and_unmeasured_ones() {
+        let flight = |period_s: f64, quantum: [f64; 3], sigma: [f64; 3], seconds: f64| {
+            let mut filter = TelemetryFilter::new(&EstimatorConfig::default().learned);
+            let mut noise = Normals(3);
+            let mut clean_after = Vec::new();
+            for k in 0..(seconds / period_s) as usize {
+                let t = k as f64 * period_s;
+                let x = to_array(&analytic(t));
+                let y: [f64; 3] = std::array::from_fn(|c| {
+                    let v = x[c] + sigma[c] * noise.next();
+                    if quantum[c] > 0.0 {
+                        (v / quantum[c]).round() * quantum[c]
+                    } else {
+                        v
+                    }
+                });
+                filter.filter(t, &from_array(&y), 0.3);
+                clean_after.push(filter.clean());
+            }
+            clean_after
+        };
+        let exact = flight(0.02, [0.0; 3], [0.0; 3], 10.0);
+        assert!(!exact[0], "no noise estimate yet");
+        assert!(
+            exact[exact.len() / 10..].iter().all(|&c| c),
+            "exact telemetry"
+        );
+        let quantised = flight(0.02, [0.001, 0.01, 0.01], [0.0; 3], 10.0);
+        assert!(
+            quantised[quantised.len() / 2..].iter().all(|&c| c),
+            "quantised"
+        );
+        let noisy = flight(0.02, [0.0; 3], [0.3, 0.1, 0.3], 10.0);
+        assert!(noisy.iter().all(|&c| !c), "noisy telemetry");
+        let sparse = flight(1.0, [0.0; 3], [0.0; 3], 60.0);
+        assert!(sparse.iter().all(|&c| !c), "1 Hz: no noise measured");
     }
 
     /// The bank shows a filter at least two decades smoother for an airliner-like a_y (1 m/s²

@@ -86,6 +86,11 @@ pub trait Predictor: Send {
     fn warming_up(&self) -> bool {
         false
     }
+    /// Whether the samples, as measured so far, carry no noise beyond a MAVLink field's
+    /// quantisation: the hindcast guard then trusts `ca` over a just-ready model.
+    fn samples_clean(&self) -> bool {
+        false
+    }
     /// Internal signals for plots (f̂, ĝ of the RBF observer, ...); NaN where not applicable.
     fn diagnostics(&self) -> PredictorDiagnostics {
         PredictorDiagnostics::default()
