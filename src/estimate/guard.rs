@@ -1032,12 +1032,9 @@ mod tests {
             assert_eq!(q.shown, PredictorKind::Ca, "{q:?}");
         }
         let between = |q: &Query, ca_m: f64| off(q) > ca_m + 1e-6 && off(q) < 0.3 - 1e-6;
-        let after: Vec<&Query> = clean
-            .iter()
-            .filter(|q| q.t >= 10.0 - 1e-9 && q.t < 12.0 - 1e-9)
-            .collect();
+        let after = queries_in(&clean, 10.0, 12.0);
         assert!(!after.is_empty());
-        for q in after {
+        for q in &after {
             assert!(q.scored_s >= CLEAN_DEBUT_CA_S, "{q:?}");
             assert!(
                 between(q, 0.1),

@@ -761,8 +761,12 @@ impl TelemetryFilter {
 
     /// Whether the noise measured is within [`CLEAN_NOISE_STD`].
     pub(crate) fn clean(&self) -> bool {
-        self.noise_estimates >= CLEAN_MIN_NOISE_ESTIMATES
-            && (0..3).all(|c| self.noise_variance[c] < CLEAN_NOISE_STD[c].powi(2))
+        self.noise_estimates >= CLEAN_MIN_NOISE_ESTIMATES && self.noise_below(CLEAN_NOISE_STD)
+    }
+
+    /// Whether every channel's measured noise σ is below `std` (H m, V_y m/s, a_y m/s²).
+    fn noise_below(&self, std: [f64; 3]) -> bool {
+        (0..3).all(|c| self.noise_variance[c] < std[c].powi(2))
     }
 
     /// The measured noise standard deviations (H m, V_y m/s, a_y m/s²).
@@ -859,7 +863,7 @@ impl TelemetryFilter {
     ) -> VerticalState {
         let y = to_array(raw);
         self.measure_noise(t_s, y);
-        let exact = (0..3).all(|c| self.noise_variance[c] < EXACT_NOISE_STD[c].powi(2));
+        let exact = self.noise_below(EXACT_NOISE_STD);
         self.filtering = !exact;
         if exact {
             self.restart(t_s, y);
