@@ -13,7 +13,7 @@ use serde_json::Value;
 use ucavlink::estimate::PredictorKind;
 use ucavlink::replay::tlog::{TlogReader, summarize};
 use ucavlink_dialect::MessageData;
-use ucavlink_dialect::ucav::GLOBAL_POSITION_INT_DATA;
+use ucavlink_dialect::ucav::{GLOBAL_POSITION_INT_DATA, VFR_HUD_DATA};
 
 fn real_log() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/arducopter-flight-v1.tlog")
@@ -213,4 +213,52 @@ fn real_log_replays_through_the_engine_and_pymavlink_reads_the_compensated_log()
         eprintln!("pymavlink reads the compensated log: {seen}");
     }
     let _ = std::fs::remove_dir_all(out);
+}
+
+/// What the ground station is shown does not depend on how often the predictor is asked: the
+/// real log replayed with queries every 20 ms and every 100 ms (the gateway's prediction tick)
+/// gives the same rewritten altitude and climb frames, byte for byte, at the same instants
+/// (the predictors learn only from answers on their own grid, docs/design.md, "Estimation").
+/// Before, 2373 of its 5648 differed.
+#[test]
+fn the_compensated_telemetry_does_not_depend_on_when_the_predictor_is_asked() {
+    let rewritten = |query_step: &str| {
+        let out = std::env::temp_dir().join(format!(
+            "ucavlink-replay-asked-{query_step}-{}",
+            std::process::id()
+        ));
+        let run = Command::new(env!("CARGO_BIN_EXE_ucavlink"))
+            .args(["replay", real_log().to_str().unwrap()])
+            .args(["--link", "paper", "--predictor", "learned", "--no-plots"])
+            .args(["--query-step", query_step])
+            .args(["--out", out.to_str().unwrap()])
+            .output()
+            .unwrap();
+        assert!(
+            run.status.success(),
+            "{}",
+            String::from_utf8_lossy(&run.stderr)
+        );
+        let mut r = TlogReader::open(&out.join("compensated.tlog")).unwrap();
+        let mut frames = Vec::new();
+        while let Some(rec) = r.next_record().unwrap() {
+            if [GLOBAL_POSITION_INT_DATA::ID, VFR_HUD_DATA::ID].contains(&rec.frame.msgid()) {
+                frames.push((rec.timestamp_us, rec.frame.bytes().to_vec()));
+            }
+        }
+        let _ = std::fs::remove_dir_all(&out);
+        frames
+    };
+    let (often, seldom) = (rewritten("0.02"), rewritten("0.1"));
+    assert!(often.len() > 5000, "{}", often.len());
+    let differing = often.iter().zip(&seldom).filter(|(a, b)| a != b).count();
+    assert_eq!((often.len(), differing), (seldom.len(), 0));
+    // (and they are rewritten: not the log's own frames)
+    let mut original = TlogReader::open(&real_log()).unwrap();
+    let mut logged = std::collections::HashSet::new();
+    while let Some(rec) = original.next_record().unwrap() {
+        logged.insert(rec.frame.bytes().to_vec());
+    }
+    let changed = often.iter().filter(|(_, f)| !logged.contains(f)).count();
+    assert!(changed > often.len() / 4, "{changed} of {}", often.len());
 }

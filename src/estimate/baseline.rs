@@ -54,9 +54,9 @@ pub(crate) trait Model: Send {
         now_s: f64,
     ) -> VerticalState;
     /// The linear first-order model forecasts may use in Smith form (same result as
-    /// `propagate`, without the walk over the window), if the model is one; `start_s` is the
-    /// forecast's start (adaptive models hold their parameters for a while).
-    fn first_order(&mut self, _start_s: f64) -> Option<FirstOrderModel> {
+    /// `propagate`, without the walk over the window), if the model is one (adaptive models
+    /// hold their parameters for a while of sample time).
+    fn first_order(&self) -> Option<FirstOrderModel> {
         None
     }
     fn diagnostics(&self) -> PredictorDiagnostics {
@@ -162,7 +162,7 @@ impl Model for FixedFirstOrder {
         propagate_exact(self.model, x, start_s, now_s, &r.commands)
     }
 
-    fn first_order(&mut self, _start_s: f64) -> Option<FirstOrderModel> {
+    fn first_order(&self) -> Option<FirstOrderModel> {
         Some(self.model)
     }
 }
@@ -230,6 +230,43 @@ fn filter_step(x0: f64, in0: f64, in1: f64, w: f64, h: f64, decay: f64) -> f64 {
 
 impl Model for AdaptiveFirstOrder {
     fn observe(&mut self, r: &Received) {
+        self.identify(r);
+        // The forecast's parameters follow the samples, not the forecasts asked.
+        if let Some((t_new, _)) = r.samples.newest() {
+            let held = self.forecast_model.is_some_and(|(_, since)| {
+                (0.0..FORECAST_PARAMETER_HOLD_S).contains(&(t_new - since))
+            });
+            if !held {
+                self.forecast_model = Some((self.model(), t_new));
+            }
+        }
+    }
+
+    fn propagate(&self, r: &Received, start_s: f64, x: VerticalState, now_s: f64) -> VerticalState {
+        propagate_exact(self.model(), x, start_s, now_s, &r.commands)
+    }
+
+    fn first_order(&self) -> Option<FirstOrderModel> {
+        Some(
+            self.forecast_model
+                .map_or_else(|| self.model(), |(model, _)| model),
+        )
+    }
+
+    fn diagnostics(&self) -> PredictorDiagnostics {
+        let (c, b) = self.parameters();
+        // In the paper's terms χ = f + g u: f = b − c a_y (shown at a_y = 0), g = c.
+        PredictorDiagnostics {
+            f_hat: b,
+            g_hat: c,
+            ..PredictorDiagnostics::default()
+        }
+    }
+}
+
+impl AdaptiveFirstOrder {
+    /// Runs the identification filters and RLS up to the newest sample.
+    fn identify(&mut self, r: &Received) {
         let Some((t_new, _)) = r.samples.newest() else {
             return;
         };
@@ -275,35 +312,6 @@ impl Model for AdaptiveFirstOrder {
         }
         self.filtered_until_s = Some(t_new);
     }
-
-    fn propagate(&self, r: &Received, start_s: f64, x: VerticalState, now_s: f64) -> VerticalState {
-        propagate_exact(self.model(), x, start_s, now_s, &r.commands)
-    }
-
-    fn first_order(&mut self, start_s: f64) -> Option<FirstOrderModel> {
-        Some(match self.forecast_model {
-            Some((model, since))
-                if (0.0..FORECAST_PARAMETER_HOLD_S).contains(&(start_s - since)) =>
-            {
-                model
-            }
-            _ => {
-                let model = self.model();
-                self.forecast_model = Some((model, start_s));
-                model
-            }
-        })
-    }
-
-    fn diagnostics(&self) -> PredictorDiagnostics {
-        let (c, b) = self.parameters();
-        // In the paper's terms χ = f + g u: f = b − c a_y (shown at a_y = 0), g = c.
-        PredictorDiagnostics {
-            f_hat: b,
-            g_hat: c,
-            ..PredictorDiagnostics::default()
-        }
-    }
 }
 
 /// A predictor that propagates the newest sample with one model.
@@ -341,6 +349,10 @@ impl<M: Model> Predictor for ModelPredictor<M> {
     fn on_sample(&mut self, sample_time_s: f64, sample: VerticalState) {
         if self.received.push_sample(sample_time_s, sample) {
             self.model.observe(&self.received);
+            if let Some(model) = self.model.first_order() {
+                let commands = &self.received.commands;
+                self.smith.on_sample(model, sample_time_s, sample, commands);
+            }
         }
     }
 
@@ -349,7 +361,7 @@ impl<M: Model> Predictor for ModelPredictor<M> {
             Some((s, x)) => {
                 let end = self.received.horizon_end(s, now_s);
                 let r = &self.received;
-                match self.model.first_order(s) {
+                match self.model.first_order() {
                     Some(model) => self.smith.forecast(model, s, x, end, &r.commands),
                     None => self.model.propagate(r, s, x, end),
                 }

@@ -132,6 +132,10 @@ impl Predictor for Finite {
         }
     }
 
+    fn advance(&mut self, now_s: f64) {
+        self.inner.advance(now_s);
+    }
+
     fn predict(&mut self, now_s: f64) -> VerticalState {
         let predicted = self.inner.predict(now_s);
         let believable = match self.newest {

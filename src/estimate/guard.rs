@@ -19,7 +19,7 @@
 
 use std::collections::VecDeque;
 
-use super::stream::{lerp_state, to_array};
+use super::stream::{AnswerGrid, lerp_state, to_array};
 use super::{Predictor, PredictorDiagnostics, PredictorKind, VerticalState};
 
 /// The switch: a baseline replaces the shown candidate of a state once its averaged squared
@@ -94,10 +94,6 @@ pub const CLEAN_DEBUT_CA_S: f64 = 1.0;
 /// built-in vehicle's ideal V_y up to 7 % worse; 0.7: 1.5 %).
 const CLEAN_DEBUT_CA_MARGIN: f64 = 0.5;
 
-/// Answers closer than this are not all scored (a 1 kHz ground station would score a thousand
-/// a second of every candidate: the cost of the guard, not of the predictor), s.
-const SCORED_ANSWER_SPACING_S: f64 = 0.01;
-
 /// The held newest sample, the guarded predictor and at most this many more candidates.
 const MAX_CANDIDATES: usize = 8;
 /// Candidate 0 is the held newest sample (what the raw stream shows), 1 the guarded predictor.
@@ -126,7 +122,21 @@ const COMBINATION: usize = 2;
 /// and a_y 0.1–1.0 % worse; 2 gave 20 cells, 1.2 gave 23; docs/results.md.)
 const UNSCORED_HORIZON_RATIO: f64 = 1.5;
 
-/// What every candidate, the switched and the combined answer gave at one query instant.
+/// Which answer the guard shows, by how young its scores are (see [`HindcastGuard::phase`]).
+#[derive(Debug, Clone, Copy)]
+struct Phase {
+    /// After a fresh start, before its first score.
+    unscored: bool,
+    /// The early blend ([`EARLY_BLEND_S`]).
+    early: bool,
+    /// Past it: the guarded predictor and `ca` blended where the switch shows either.
+    ca_blended: bool,
+    /// The first [`CLEAN_DEBUT_CA_S`] of the early blend, on clean samples.
+    clean_debut: bool,
+}
+
+/// What every candidate, the switched and the combined answer gave at one instant of the
+/// answer grid.
 #[derive(Debug, Clone, Copy)]
 struct Answers {
     t_s: f64,
@@ -141,6 +151,9 @@ pub struct HindcastGuard {
     predictors: Vec<Box<dyn Predictor>>,
     /// The newest sample (what the raw stream shows).
     newest: Option<(f64, VerticalState)>,
+    /// The answers scored are given on this grid, not when the guard is asked: what it shows
+    /// does not depend on when or how often it is asked.
+    grid: AnswerGrid,
     answers: VecDeque<Answers>,
     /// Exponentially weighted sums of squared errors [memory][state][slot] and of the weights
     /// [memory] (the average is their ratio: no prior value dominates it).
@@ -201,6 +214,7 @@ impl HindcastGuard {
         Self {
             predictors,
             newest: None,
+            grid: AnswerGrid::default(),
             answers: VecDeque::new(),
             error_sums: [[[0.0; SLOTS]; 3]; 3],
             error_products: [[[0.0; MAX_CANDIDATES]; MAX_CANDIDATES]; 3],
@@ -322,6 +336,72 @@ impl HindcastGuard {
         self.switched = [GUARDED; 3];
         self.combined = [false; 3];
         self.weights = [ONLY_GUARDED; 3];
+    }
+
+    /// Which answer the guard shows now, by how young its scores are.
+    fn phase(&self) -> Phase {
+        // (after a fresh start, before its first score)
+        let unscored = self.fresh_starts > 0 && self.scored_s <= 0.0 && !self.guarded_warming_up;
+        let early = self.fresh_starts <= 1
+            && self.scored_s > 0.0
+            && self.scored_s < EARLY_BLEND_S
+            && !self.guarded_warming_up;
+        Phase {
+            unscored,
+            early,
+            ca_blended: self.scored_s >= EARLY_BLEND_S && !self.guarded_warming_up,
+            clean_debut: early
+                && self.fresh_starts == 1
+                && self.scored_s < CLEAN_DEBUT_CA_S
+                && self.predictors[0].samples_clean(),
+        }
+    }
+
+    /// The answers at `t_s` of every candidate (`all`, to be scored) or of those the guard may
+    /// show then (the guarded predictor, the switch's pick, those blended or weighed in a
+    /// combination shown), and the switched and combined answers.
+    fn values_at(
+        &mut self,
+        t_s: f64,
+        held: &VerticalState,
+        all: bool,
+        phase: &Phase,
+    ) -> [[f64; 3]; SLOTS] {
+        let ca = self.ca();
+        let mut values = [[f64::NAN; 3]; SLOTS];
+        values[HELD] = to_array(held);
+        for (i, p) in self.predictors.iter_mut().enumerate() {
+            let c = i + 1;
+            let weighed = (0..3).any(|j| self.combined[j] && self.weights[j][c] > 0.0);
+            let shown =
+                self.switched.contains(&c) || phase.unscored && self.until_scored.contains(&c);
+            let blended = phase.early || phase.ca_blended && Some(c) == ca;
+            if all || weighed || c == GUARDED || shown || blended {
+                values[c] = to_array(&p.predict(t_s));
+            }
+        }
+        let n = self.candidates();
+        for j in 0..3 {
+            let c = self.switched[j];
+            values[SWITCHED][j] = if values[c][j].is_finite() {
+                values[c][j]
+            } else {
+                values[HELD][j]
+            };
+            if all || self.combined[j] {
+                let w = &self.weights[j];
+                let x: f64 = (0..n)
+                    .filter(|&c| w[c] > 0.0)
+                    .map(|c| w[c] * values[c][j])
+                    .sum();
+                values[COMBINED][j] = if x.is_finite() {
+                    x
+                } else {
+                    values[SWITCHED][j]
+                };
+            }
+        }
+        values
     }
 
     /// Scores every answer given since the previous sample against the truth the ground now
@@ -651,71 +731,42 @@ impl Predictor for HindcastGuard {
         }
     }
 
+    fn advance(&mut self, now_s: f64) {
+        while let Some(t_s) = self.grid.take_due(now_s) {
+            for p in &mut self.predictors {
+                p.advance(t_s);
+            }
+            let Some((newest_s, held)) = self.newest else {
+                continue;
+            };
+            if t_s < newest_s {
+                continue;
+            }
+            let phase = self.phase();
+            let values = self.values_at(t_s, &held, true, &phase);
+            self.answers.push_back(Answers {
+                t_s,
+                age_s: t_s - newest_s,
+                values,
+            });
+        }
+    }
+
     fn predict(&mut self, now_s: f64) -> VerticalState {
+        self.advance(now_s);
         let Some((newest_s, held)) = self.newest else {
             return self.predictors[0].predict(now_s);
         };
         let age_s = now_s - newest_s;
-        // Every candidate answers for scoring at most every `SCORED_ANSWER_SPACING_S`;
-        // between, only the guarded predictor (always: it may learn from being asked), those
-        // the switch shows and those weighed in a combination shown.
-        let scored = self
-            .answers
-            .back()
-            .is_none_or(|a| now_s - a.t_s >= SCORED_ANSWER_SPACING_S);
-        // (after a fresh start, before its first score)
-        let unscored = self.fresh_starts > 0 && self.scored_s <= 0.0 && !self.guarded_warming_up;
-        let early = self.fresh_starts <= 1
-            && self.scored_s > 0.0
-            && self.scored_s < EARLY_BLEND_S
-            && !self.guarded_warming_up;
-        // (a blend shown needs its members' answers at every query, also at those between the
-        // scored ones: a burst of samples is a burst of queries at one instant)
-        let ca_blended = self.scored_s >= EARLY_BLEND_S && !self.guarded_warming_up;
-        let clean_debut = early
-            && self.fresh_starts == 1
-            && self.scored_s < CLEAN_DEBUT_CA_S
-            && self.predictors[0].samples_clean();
+        let phase = self.phase();
+        let values = self.values_at(now_s, &held, false, &phase);
+        let Phase {
+            unscored,
+            early,
+            ca_blended,
+            clean_debut,
+        } = phase;
         let ca = self.ca();
-        let mut values = [[f64::NAN; 3]; SLOTS];
-        values[HELD] = to_array(&held);
-        for (i, p) in self.predictors.iter_mut().enumerate() {
-            let c = i + 1;
-            let weighed = (0..3).any(|j| self.combined[j] && self.weights[j][c] > 0.0);
-            let shown = self.switched.contains(&c) || unscored && self.until_scored.contains(&c);
-            let blended = early || ca_blended && Some(c) == ca;
-            if scored || weighed || c == GUARDED || shown || blended {
-                values[c] = to_array(&p.predict(now_s));
-            }
-        }
-        let n = self.candidates();
-        for j in 0..3 {
-            let c = self.switched[j];
-            values[SWITCHED][j] = if values[c][j].is_finite() {
-                values[c][j]
-            } else {
-                values[HELD][j]
-            };
-            if scored || self.combined[j] {
-                let w = &self.weights[j];
-                let x: f64 = (0..n)
-                    .filter(|&c| w[c] > 0.0)
-                    .map(|c| w[c] * values[c][j])
-                    .sum();
-                values[COMBINED][j] = if x.is_finite() {
-                    x
-                } else {
-                    values[SWITCHED][j]
-                };
-            }
-        }
-        if scored {
-            self.answers.push_back(Answers {
-                t_s: now_s,
-                age_s,
-                values,
-            });
-        }
         self.queries += 1;
         let blends: [Option<(f64, usize)>; 3] = std::array::from_fn(|j| {
             let switched = self.switched[j];
@@ -829,6 +880,7 @@ mod tests {
         let mut shown = Vec::new();
         for k in 0..(seconds / 0.05).round() as usize {
             let t = k as f64 * 0.05;
+            g.advance(t);
             if k % 10 == 0 && t >= 0.5 {
                 g.on_command(t, 0.0);
                 g.on_sample(t - 0.5, truth(t - 0.5));
@@ -1013,8 +1065,8 @@ mod tests {
     }
 
     /// On clean samples, for the first [`CLEAN_DEBUT_CA_S`] of scores after the fresh start
-    /// (the sample of 9 s, at 9.5 s, scores the answers of 8.5–9 s; the sample of 9.5 s, at
-    /// 10 s, brings the scored time to 1 s), `ca` is shown as it is where its errors were
+    /// (the sample of 9 s, at 9.5 s, scores the answers of 8.52–9 s; the sample of 10 s, at
+    /// 10.5 s, brings the scored time past 1 s), `ca` is shown as it is where its errors were
     /// below [`CLEAN_DEBUT_CA_MARGIN`] of the ready model's (0.1 m off against 0.3 m); then,
     /// on noisy samples, and where `ca`'s lead is not that clear (0.25 m off), the early
     /// blend, between the two.
@@ -1024,18 +1076,18 @@ mod tests {
         let off = |q: &Query| q.answer.altitude_m - q.t;
         let debut = |queries: &[Query]| queries_in(queries, 9.5, 10.0);
         let clean = fly_with(true, 0.1);
-        let first = debut(&clean);
-        assert_eq!(first.len(), 10);
+        let (first, after): (Vec<Query>, Vec<Query>) = queries_in(&clean, 9.5, 12.0)
+            .into_iter()
+            .partition(|q| q.scored_s < CLEAN_DEBUT_CA_S);
+        assert!(first.len() >= 10, "{}", first.len());
         for q in &first {
-            assert!(q.scored_s > 0.0 && q.scored_s < CLEAN_DEBUT_CA_S, "{q:?}");
+            assert!(q.scored_s > 0.0, "{q:?}");
             assert!((off(q) - 0.1).abs() < 1e-9, "{q:?}");
             assert_eq!(q.shown, PredictorKind::Ca, "{q:?}");
         }
         let between = |q: &Query, ca_m: f64| off(q) > ca_m + 1e-6 && off(q) < 0.3 - 1e-6;
-        let after = queries_in(&clean, 10.0, 12.0);
-        assert!(!after.is_empty());
+        assert!(after.len() >= 20, "{}", after.len());
         for q in &after {
-            assert!(q.scored_s >= CLEAN_DEBUT_CA_S, "{q:?}");
             assert!(
                 between(q, 0.1),
                 "the early blend after the first second: {q:?}"

@@ -13,7 +13,7 @@ use super::baseline::{
 use super::config::{EstimatorConfig, LearnedConfig};
 use super::least_squares::{MAX_PARAMETERS, RidgeLeastSquares};
 use super::stream::{
-    CommandHistory, CommandWalker, SampleHistory, from_array, is_finite_state, to_array,
+    AnswerGrid, CommandHistory, CommandWalker, SampleHistory, from_array, is_finite_state, to_array,
 };
 use super::{Predictor, PredictorDiagnostics, PredictorKind, Setpoint, VerticalState};
 
@@ -1002,12 +1002,15 @@ pub(crate) struct LearnedPredictor {
     /// Smoothed squared hindcast errors per candidate and state.
     hindcast_mse: [ErrorAverage; CANDIDATES],
     last_hindcast_s: f64,
-    /// Typical age of the newest sample when predictions are asked for (the filter's horizon).
+    /// Typical age of the newest sample at the instants of the answer grid (the filter's
+    /// horizon), averaged over the last 100 of them (2 s).
     typical_age_s: f64,
     /// The long ages of the newest sample (the hindcast horizon, [`LONG_AGE_FALL_S`]), and the
-    /// time of the query that last moved it.
+    /// last instant of the answer grid that moved it: both follow the grid, not the queries,
+    /// so the hindcast does not depend on when the predictor is asked.
     long_age_s: f64,
-    last_query_s: Option<f64>,
+    ages_grid: AnswerGrid,
+    last_aged_s: Option<f64>,
     chosen: [usize; 3],
 }
 
@@ -1030,7 +1033,8 @@ impl LearnedPredictor {
             last_hindcast_s: f64::NEG_INFINITY,
             typical_age_s: initial_age_s,
             long_age_s: initial_age_s,
-            last_query_s: None,
+            ages_grid: AnswerGrid::default(),
+            last_aged_s: None,
             // Until the first hindcast: the newest sample as is (a predictor must not harm).
             chosen: [RAW_HOLD; 3],
         }
@@ -1057,6 +1061,23 @@ impl LearnedPredictor {
             AUTONOMOUS => self.autonomous.as_ref().is_some_and(|m| m.trained()),
             _ => false,
         }
+    }
+
+    /// The typical and the long ages of the newest sample, at instant `t_s` of the grid.
+    fn follow_ages(&mut self, t_s: f64) {
+        let Some((s, _)) = self.received.samples.newest() else {
+            return;
+        };
+        let dt = self.last_aged_s.map_or(0.0, |last| (t_s - last).max(0.0));
+        self.last_aged_s = Some(t_s);
+        let age = (self.received.horizon_end(s, t_s) - s).max(self.cfg.grid_step_s);
+        self.typical_age_s += 0.01 * (age - self.typical_age_s);
+        let time_constant_s = if age > self.long_age_s {
+            LONG_AGE_RISE_S
+        } else {
+            LONG_AGE_FALL_S
+        };
+        self.long_age_s += (1.0 - (-dt / time_constant_s).exp()) * (age - self.long_age_s);
     }
 
     /// `actual` is the filtered sample at `s`, `raw` the sample as received.
@@ -1177,21 +1198,18 @@ impl Predictor for LearnedPredictor {
         }
     }
 
+    fn advance(&mut self, now_s: f64) {
+        while let Some(t_s) = self.ages_grid.take_due(now_s) {
+            self.follow_ages(t_s);
+        }
+    }
+
     fn predict(&mut self, now_s: f64) -> VerticalState {
+        self.advance(now_s);
         let Some((s, x)) = self.received.samples.newest() else {
             return self.initial;
         };
-        let dt = self.last_query_s.map_or(0.0, |t| (now_s - t).max(0.0));
-        self.last_query_s = Some(now_s);
         let now_s = self.received.horizon_end(s, now_s);
-        let age = (now_s - s).max(self.cfg.grid_step_s);
-        self.typical_age_s += 0.01 * (age - self.typical_age_s);
-        let time_constant_s = if age > self.long_age_s {
-            LONG_AGE_RISE_S
-        } else {
-            LONG_AGE_FALL_S
-        };
-        self.long_age_s += (1.0 - (-dt / time_constant_s).exp()) * (age - self.long_age_s);
         let mut out = [0.0; 3];
         let mut done = [false; CANDIDATES + 1];
         for j in 0..3 {
@@ -1276,29 +1294,49 @@ mod tests {
         assert!((average.weight - weight).abs() < 1e-12);
     }
 
-    /// The hindcast horizon follows the long ages of the newest sample: after 5 s of queries
-    /// 0.6 s after their sample, 2 s of queries 0.1 s after keep it above 0.5 s (the mean age
-    /// falls below it), and one second back at 0.6 s brings it within 5 ms of 0.6 s again.
+    /// The hindcast horizon follows the long ages of the newest sample: after 5 s of samples
+    /// 0.6 s old on arrival, 2 s of samples 0.1 s old keep it above 0.5 s (the mean age falls
+    /// below it), and 1.5 s back at 0.6 s (the first 0.5 s bring no newer sample) bring it
+    /// within 5 ms of its peak again; how
+    /// often it is asked between the samples changes neither.
     #[test]
     fn the_hindcast_horizon_follows_the_long_ages() {
         let cfg = EstimatorConfig::default();
         let mut p = LearnedPredictor::new(&cfg, VerticalState::default(), 2.6);
-        let fly = |p: &mut LearnedPredictor, from_s: f64, to_s: f64, age_s: f64| {
-            let mut t: f64 = from_s;
+        let fly_asked = |p: &mut LearnedPredictor, from_s: f64, to_s: f64, age_s: f64, n: u32| {
+            let mut t: f64 = from_s + 0.01;
             while t < to_s - 1e-9 {
                 let s = t - age_s;
+                p.advance(t);
                 p.on_sample(s, VerticalState::default());
-                p.predict(t);
+                for k in 0..n {
+                    p.predict(t + f64::from(k) * 0.0002);
+                }
                 t += 0.02;
             }
         };
+        let fly =
+            |p: &mut LearnedPredictor, from_s, to_s, age_s| fly_asked(p, from_s, to_s, age_s, 1);
+        // (the samples arrive midway between the instants of the answer grid: their ages
+        // there are half a grid step more)
+        let peak_s = 0.6 + super::super::stream::ANSWER_GRID_S / 2.0;
         fly(&mut p, 1.0, 6.0, 0.6);
-        assert!((p.long_age_s - 0.6).abs() < 0.005, "{}", p.long_age_s);
+        assert!((p.long_age_s - peak_s).abs() < 0.005, "{}", p.long_age_s);
         fly(&mut p, 6.0, 8.0, 0.1);
         assert!(p.long_age_s > 0.5, "{}", p.long_age_s);
         assert!(p.typical_age_s < p.long_age_s - 0.1, "{}", p.typical_age_s);
-        fly(&mut p, 8.0, 9.0, 0.6);
-        assert!((p.long_age_s - 0.6).abs() < 0.005, "{}", p.long_age_s);
+        fly(&mut p, 8.0, 9.5, 0.6);
+        assert!((p.long_age_s - peak_s).abs() < 0.005, "{}", p.long_age_s);
+        // Asked 100 times between the samples instead of once: the same horizons.
+        let mut dense = LearnedPredictor::new(&cfg, VerticalState::default(), 2.6);
+        for (from_s, to_s, age_s) in [(1.0, 6.0, 0.6), (6.0, 8.0, 0.1), (8.0, 9.5, 0.6)] {
+            fly_asked(&mut dense, from_s, to_s, age_s, 100);
+        }
+        // (both to the same instant: the dense queries went past the last sample's)
+        p.advance(9.6);
+        dense.advance(9.6);
+        assert_eq!(dense.long_age_s, p.long_age_s);
+        assert_eq!(dense.typical_age_s, p.typical_age_s);
     }
 
     /// The forecast loop folds a_{k−1} into the slopes; against the grid step written out

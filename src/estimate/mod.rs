@@ -79,8 +79,16 @@ pub trait Predictor: Send {
     fn on_sample(&mut self, sample_time_s: f64, sample: VerticalState);
     /// The undelayed state; only non-causal predictors (`paper`) use it.
     fn on_truth(&mut self, _t_s: f64, _truth: VerticalState) {}
-    /// The predicted state at `now_s` (not earlier than the newest sample).
+    /// The predicted state at `now_s` (not earlier than the newest sample). Asking changes
+    /// nothing it learns: the answer at any instant does not depend on which other instants
+    /// it was asked at.
     fn predict(&mut self, now_s: f64) -> VerticalState;
+    /// Time has come to `now_s` (the clock `predict` is asked in), before a sample or a
+    /// setpoint that arrives then is given: a predictor that learns from its own answers gives
+    /// them at fixed instants of its clock up to `now_s` (docs/design.md, "Estimation"), with
+    /// only what had arrived by then. `predict` calls it too; a driver that never does gives
+    /// those answers a sample early.
+    fn advance(&mut self, _now_s: f64) {}
     /// Whether its own model is still being identified (it shows a stand-in meanwhile): the
     /// hindcast guard judges it afresh once this ends.
     fn warming_up(&self) -> bool {

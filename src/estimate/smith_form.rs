@@ -137,17 +137,14 @@ struct TrajectoryPoint {
 }
 
 /// The open-loop trajectory m of one [`FirstOrderModel`] and the Smith-form forecast on it.
-/// Between consecutive stored points the command is constant (a point sits at every command
-/// change), so m is exact at any time inside them.
+/// A point sits at its start (a sample) and at every command change after it, so between
+/// consecutive points the command is constant and m is exact at any time inside them. Where
+/// the points sit depends on the samples and the commands only, never on when forecasts are
+/// asked: every answer is the same whatever was asked before (docs/design.md, "Estimation").
 #[derive(Debug, Clone, Default)]
 pub(crate) struct SmithForecast {
     model: Option<FirstOrderModel>,
     points: VecDeque<(f64, TrajectoryPoint)>,
-    cache: CoefficientCache,
-    /// Coefficients from a point to the sample time (a span that repeats while the delay holds).
-    offset_cache: CoefficientCache,
-    /// Coefficients of the last Φ(t − s) (the span repeats while the delay holds).
-    phi_cache: CoefficientCache,
 }
 
 impl SmithForecast {
@@ -159,43 +156,101 @@ impl SmithForecast {
         while self.points.back().is_some_and(|&(t, _)| t > t_s) {
             self.points.pop_back();
         }
+        if self.points.is_empty() {
+            self.model = None;
+        }
     }
 
-    /// m at `t_s` from the stored point at or before it (None outside the points).
-    fn value_at(&mut self, model: FirstOrderModel, t_s: f64) -> Option<[f64; 3]> {
-        let points = &self.points;
-        // The sample time lies in the first piece (earlier points are dropped), the forecast's
-        // end at the last point.
-        let i = if points.len() >= 2 && points[0].0 <= t_s && t_s < points[1].0 {
-            1
-        } else {
-            count_at_or_before(points, t_s)
-        };
-        if i == 0 || (i == points.len() && points[i - 1].0 < t_s) {
-            return None;
+    /// A new sample `y` at `s` (samples only get newer): m before it is never needed again,
+    /// and m starts afresh from it when the model changed or m drifted far from it.
+    pub(crate) fn on_sample(
+        &mut self,
+        model: FirstOrderModel,
+        s: f64,
+        y: VerticalState,
+        commands: &CommandHistory,
+    ) {
+        while self.points.len() >= 2 && self.points[1].0 <= s {
+            self.points.pop_front();
         }
-        let (t0, TrajectoryPoint { m: m0, .. }) = points[i - 1];
+        self.start_unless_near(model, s, &to_array(&y), commands);
+    }
+
+    /// m at `s`, starting m afresh at the sample `y` there when the model changed, `s` is
+    /// before m's start, or m drifted beyond [`MAX_DRIFT`] from `y`.
+    fn start_unless_near(
+        &mut self,
+        model: FirstOrderModel,
+        s: f64,
+        y: &[f64; 3],
+        commands: &CommandHistory,
+    ) -> [f64; 3] {
+        let m_s = if self.model == Some(model) {
+            self.m_at(model, s, commands)
+        } else {
+            None
+        };
+        let near = m_s.filter(|m| {
+            (0..3).all(|i| {
+                let d = (y[i] - m[i]).abs();
+                d <= MAX_DRIFT[i]
+            })
+        });
+        if let Some(m) = near {
+            return m;
+        }
+        self.model = Some(model);
+        self.points.clear();
+        let first = TrajectoryPoint {
+            m: *y,
+            piece_command: f64::NAN,
+        };
+        self.points.push_back((s, first));
+        *y
+    }
+
+    /// m at `t_s`, with a point added at each command change up to it; None before m's start.
+    fn m_at(
+        &mut self,
+        model: FirstOrderModel,
+        t_s: f64,
+        commands: &CommandHistory,
+    ) -> Option<[f64; 3]> {
+        self.extend_to(model, t_s, commands);
+        let i = count_at_or_before(&self.points, t_s);
+        let (t0, TrajectoryPoint { m: m0, .. }) = *self.points.get(i.checked_sub(1)?)?;
         if t0 == t_s {
             return Some(m0);
         }
-        let u = points[i].1.piece_command + model.u_offset;
-        Some(self.offset_cache.get(model.c, t_s - t0).step(&m0, u))
+        let u = match self.points.get(i) {
+            Some((_, next)) => next.piece_command,
+            None => commands.at(t0),
+        };
+        Some(StepCoefficients::new(model.c, t_s - t0).step(&m0, u + model.u_offset))
     }
 
-    /// Advances m from its last point to `t_s` through the command pieces.
-    fn advance_to(&mut self, model: FirstOrderModel, t_s: f64, commands: &CommandHistory) {
-        let Some(&(t, TrajectoryPoint { mut m, .. })) = self.points.back() else {
+    /// Adds a point at each command change after m's last point, up to `t_s`.
+    fn extend_to(&mut self, model: FirstOrderModel, t_s: f64, commands: &CommandHistory) {
+        let Some(&(mut t, TrajectoryPoint { mut m, .. })) = self.points.back() else {
             return;
         };
-        let (cache, points) = (&mut self.cache, &mut self.points);
-        for_each_piece(commands, t, t_s, |t0, t1, u| {
-            m = cache.get(model.c, t1 - t0).step(&m, u + model.u_offset);
-            let point = TrajectoryPoint {
-                m,
-                piece_command: u,
-            };
-            points.push_back((t1, point));
-        });
+        let list = &commands.commands;
+        let mut i = commands.count_at_or_before(t);
+        let mut u = if i == 0 { 0.0 } else { list[i - 1].1 };
+        while i < list.len() && list[i].0 <= t_s {
+            let (t1, next) = list[i];
+            if t1 > t {
+                m = StepCoefficients::new(model.c, t1 - t).step(&m, u + model.u_offset);
+                let point = TrajectoryPoint {
+                    m,
+                    piece_command: u,
+                };
+                self.points.push_back((t1, point));
+                t = t1;
+            }
+            u = next;
+            i += 1;
+        }
     }
 
     /// The model's state at `end_s` from the sample `y` at `s` (end_s ≥ s), in Smith form.
@@ -208,39 +263,12 @@ impl SmithForecast {
         commands: &CommandHistory,
     ) -> VerticalState {
         let y = to_array(&y);
-        if self.model != Some(model) {
-            self.model = Some(model);
-            self.points.clear();
-        }
-        // m before the newest sample is never needed again (samples only get newer).
-        while self.points.len() >= 2 && self.points[1].0 <= s {
-            self.points.pop_front();
-        }
-        let mut m_s = self.value_at(model, s);
-        let drifted = m_s.is_some_and(|m| {
-            (0..3).any(|i| {
-                let d = (y[i] - m[i]).abs();
-                d.is_nan() || d > MAX_DRIFT[i]
-            })
-        });
-        if m_s.is_none() || drifted {
-            self.points.clear();
-            let first = TrajectoryPoint {
-                m: y,
-                piece_command: f64::NAN,
-            };
-            self.points.push_back((s, first));
-            m_s = Some(y);
-        }
-        let m_s = m_s.unwrap_or(y);
-        if self.points.back().is_some_and(|&(t, _)| t < end_s) {
-            self.advance_to(model, end_s, commands);
-        }
-        let Some(m_end) = self.value_at(model, end_s) else {
+        let m_s = self.start_unless_near(model, s, &y, commands);
+        let Some(m_end) = self.m_at(model, end_s, commands) else {
             return from_array(&y);
         };
         let delta = [y[0] - m_s[0], y[1] - m_s[1], y[2] - m_s[2]];
-        let correction = self.phi_cache.get(model.c, end_s - s).phi(&delta);
+        let correction = StepCoefficients::new(model.c, end_s - s).phi(&delta);
         from_array(&[
             m_end[0] + correction[0],
             m_end[1] + correction[1],

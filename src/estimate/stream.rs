@@ -205,6 +205,41 @@ pub(crate) fn steps_of_at_most(span_s: f64, max_step_s: f64) -> f64 {
     (span_s / max_step_s * (1.0 - 1e-9)).ceil().max(1.0)
 }
 
+/// Spacing of the instants a predictor answers itself at, s (docs/design.md, "Estimation"):
+/// what it learns from its own answers (the guard's scores, the learned predictor's horizons)
+/// comes from answers on this fixed grid of its clock, so what it shows does not depend on
+/// when or how often it is asked, and a replay shows what the gateway showed.
+pub(crate) const ANSWER_GRID_S: f64 = 0.02;
+
+/// A gap longer than this between two calls is not walked instant by instant, s: only its
+/// last stretch is (a vehicle silent for an hour must not cost 180 000 answers at once).
+const MAX_CATCH_UP_S: f64 = 5.0;
+
+/// The instants k · [`ANSWER_GRID_S`] of a predictor's clock, each taken once, in order.
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct AnswerGrid {
+    next: Option<i64>,
+}
+
+impl AnswerGrid {
+    /// The earliest instant not after `now_s` not taken yet (the first call takes only the
+    /// last one), or `None` once none is due.
+    pub(crate) fn take_due(&mut self, now_s: f64) -> Option<f64> {
+        if !now_s.is_finite() {
+            return None;
+        }
+        // (an instant k · step computed elsewhere may divide back to a hair under k)
+        let last = (now_s / ANSWER_GRID_S + 1e-6).floor() as i64;
+        let earliest = ((now_s - MAX_CATCH_UP_S) / ANSWER_GRID_S).ceil() as i64;
+        let k = self.next.map_or(last, |next| next.max(earliest));
+        if k > last {
+            return None;
+        }
+        self.next = Some(k + 1);
+        Some(k as f64 * ANSWER_GRID_S)
+    }
+}
+
 pub(crate) fn lerp_state(x0: &VerticalState, x1: &VerticalState, w: f64) -> VerticalState {
     VerticalState {
         altitude_m: x0.altitude_m + w * (x1.altitude_m - x0.altitude_m),
@@ -513,6 +548,36 @@ mod tests {
         assert_eq!(h.at(0.0).unwrap(), state(1.0));
         assert_eq!(h.at(9.0).unwrap(), state(3.0));
         assert!(!h.push(f64::NAN, state(1.0)));
+    }
+
+    #[test]
+    fn the_answer_grid_takes_each_instant_once_whenever_it_is_called() {
+        let instants = |calls: &[f64]| {
+            let mut grid = AnswerGrid::default();
+            let mut taken = Vec::new();
+            for &now in calls {
+                while let Some(t) = grid.take_due(now) {
+                    taken.push((t / ANSWER_GRID_S).round() as i64);
+                }
+            }
+            taken
+        };
+        // The first call takes the instant at or before it; later ones every instant up to
+        // theirs, however the calls fall.
+        let sparse = instants(&[1.013, 1.1, 1.3]);
+        let dense = instants(&[1.013, 1.015, 1.04, 1.0401, 1.17, 1.2, 1.3, 1.25]);
+        assert_eq!(sparse, (50..=65).collect::<Vec<i64>>());
+        assert_eq!(dense, sparse);
+        assert!(instants(&[f64::NAN, 0.05]) == vec![2]);
+        // A long silence: only its last stretch is walked.
+        let after_gap = instants(&[1.0, 3600.0]);
+        let stretch = (MAX_CATCH_UP_S / ANSWER_GRID_S).round() as usize;
+        assert!(
+            (stretch..=stretch + 2).contains(&after_gap.len()),
+            "{}",
+            after_gap.len()
+        );
+        assert!(after_gap[1] >= 179_740 && after_gap.last() >= Some(&179_999));
     }
 
     #[test]

@@ -112,6 +112,8 @@ pub struct Compensator {
     /// `None`: the vehicle is not known to drop old commands (an external vehicle).
     command_timeout_s: Option<f64>,
     newest: Option<Sample>,
+    /// The time the predictors were last advanced to (a predictor built later starts there).
+    advanced_s: Option<f64>,
     /// Predictors that diverged and were restarted (a non-finite answer).
     restarts: u64,
 }
@@ -143,6 +145,7 @@ impl Compensator {
             last_command_s: None,
             command_timeout_s,
             newest: None,
+            advanced_s: None,
             restarts: 0,
         })
     }
@@ -178,6 +181,7 @@ impl Compensator {
             && now_s - t > timeout_s
         {
             self.last_command_s = None;
+            self.advance(now_s);
             for slot in &mut self.slots {
                 slot.on_setpoint(t + timeout_s, Setpoint::Accel(0.0));
             }
@@ -192,6 +196,15 @@ impl Compensator {
         self.slots.iter_mut().for_each(Slot::reset);
     }
 
+    /// Time has come to `now_s` (vehicle clock), before what arrives then is given: the
+    /// predictors give their own answers up to it (`Predictor::advance`).
+    pub fn advance(&mut self, now_s: f64) {
+        self.advanced_s = Some(now_s);
+        for p in self.slots.iter_mut().filter_map(|s| s.predictor.as_mut()) {
+            p.advance(now_s);
+        }
+    }
+
     /// Feeds every predictor a sample (the first one builds them, from it).
     pub fn on_sample(&mut self, sample: Sample) -> Result<(), GatewayError> {
         if self.newest.is_some_and(|n| sample.time_s <= n.time_s) {
@@ -203,6 +216,10 @@ impl Compensator {
             if slot.predictor.is_none() {
                 let mut p =
                     estimate::build(slot.kind, &self.config, sample.state, self.max_round_trip_s)?;
+                if let Some(t) = self.advanced_s {
+                    // (its own answers start when it does, not when it is first asked)
+                    p.advance(t);
+                }
                 if let Some((t, setpoint)) = slot.pending_command.take() {
                     p.on_setpoint(t.min(sample.time_s), setpoint);
                 }

@@ -223,7 +223,9 @@ pub struct GatewayCore {
     last_direct_setpoint_s: Option<f64>,
     samples: SampleAssembler,
     /// Released sample-only frames (IMU, ATTITUDE) not yet fed to the predictor.
-    deferred_samples: Vec<Vec<u8>>,
+    /// IMU frames sent on before the predictor learns from them, each with the predictors'
+    /// clock when it arrived.
+    deferred_samples: Vec<(f64, Vec<u8>)>,
     /// The newest truth an external vehicle sent (UCAV_STATE, at ingress), for scoring only.
     external_truth: Option<TruthSample>,
     verifier: Option<SigningVerifier>,
@@ -743,11 +745,13 @@ impl GatewayCore {
         if imu::is_imu_input(msgid) {
             // Sent as it is: the predictor learns from it after the send, before it is next
             // asked (the release of the frames behind it is not held up by its update).
-            self.deferred_samples.push(frame.clone());
+            let at_s = self.predictor_time_s(now_s);
+            self.deferred_samples.push((at_s, frame.clone()));
         } else if rewrite::is_vertical_message(msgid)
             && let Some(msg) = proto::decode(&view)
         {
             self.apply_deferred_samples();
+            self.compensator.advance(self.predictor_time_s(now_s));
             self.observe(&msg);
             if let Some(bytes) = self.rewrite(now_s, &view, &msg) {
                 return bytes;
@@ -798,6 +802,7 @@ impl GatewayCore {
             && let Some(setpoint) = predictor_setpoint(vertical, &refs, builtin_manual)
         {
             self.apply_deferred_samples();
+            self.compensator.advance(self.predictor_time_s(self.now_s));
             self.compensator.on_setpoint(t_s, setpoint);
             self.told_setpoint = Some((t_s, setpoint));
             return true;
@@ -813,6 +818,7 @@ impl GatewayCore {
         self.mission_told = false;
         self.told_setpoint = None;
         self.apply_deferred_samples();
+        self.compensator.advance(self.predictor_time_s(self.now_s));
         self.compensator.on_setpoint(t_s, Setpoint::Accel(0.0));
     }
 
@@ -882,10 +888,11 @@ impl GatewayCore {
 
     /// Feeds the predictor the frames released (and sent) since it was last asked, in order.
     fn apply_deferred_samples(&mut self) {
-        for frame in std::mem::take(&mut self.deferred_samples) {
+        for (at_s, frame) in std::mem::take(&mut self.deferred_samples) {
             if let Ok(view) = FrameView::new(&frame)
                 && let Some(msg) = proto::decode(&view)
             {
+                self.compensator.advance(at_s);
                 self.observe(&msg);
             }
         }
@@ -1380,6 +1387,12 @@ impl GatewayCore {
         self.access.report.rejected_samples += 1;
         debug!(time_s = sample.time_s, state = ?sample.state, "absurd telemetry sample rejected");
         false
+    }
+
+    /// The predictors' clock at gateway time `now_s`: the vehicle's, held at the stale horizon
+    /// (what they are asked for, and how far their own answers go).
+    fn predictor_time_s(&self, now_s: f64) -> f64 {
+        self.held_at_horizon(self.vehicle_time_s(now_s))
     }
 
     /// The time to predict for: no further than the stale horizon past the newest sample

@@ -108,6 +108,7 @@ pub fn run_experiment(
             delayed_score.add(&truth, &delayed);
         }
         for (i, p) in predictors.iter_mut().enumerate() {
+            p.advance(t_s);
             p.on_command(t_s, u);
             p.on_sample(sample.sample_time_s, delayed);
             if !p.kind().is_causal() {
