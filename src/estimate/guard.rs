@@ -1,7 +1,9 @@
 //! The per-state hindcast guard: "a predictor that cannot help must not harm". It runs the
 //! guarded predictor beside candidates (the causal baselines, and always the held newest
-//! sample); each time a delayed sample arrives, every answer each of them gave since the
-//! previous sample's vehicle time is scored against the two samples interpolated. Per state it
+//! sample). They answer at the instants of a 20 ms grid of their own clock, not when the guard
+//! is asked (what it shows then does not depend on when or how often it was asked before); each
+//! time a delayed sample arrives, every answer given since the previous sample's vehicle time is
+//! scored against the two samples interpolated. Per state it
 //! then has two answers: the *switched* one (the candidate with the clearly lowest error over a
 //! short and a long memory, which reacts within a manoeuvre) and the *combined* one (the
 //! members weighted to the least error over a long memory, which wins where the noise of the

@@ -511,6 +511,45 @@ mod tests {
         );
     }
 
+    /// Every causal predictor, the default with its guard too, answers the same at an instant
+    /// whether it was asked every millisecond or every 100 ms before: a second-order plant
+    /// with a varying command, 50 Hz samples 0.2–0.5 s late, advanced before each sample.
+    #[test]
+    fn answers_do_not_depend_on_how_often_a_predictor_was_asked() {
+        let truth = |t: f64| VerticalState {
+            altitude_m: 100.0 + 2.0 * (0.4 * t).sin() + 0.3 * t,
+            climb_m_s: 0.8 * (0.4 * t).cos() + 0.3,
+            accel_m_s2: -0.32 * (0.4 * t).sin(),
+        };
+        let command = |t: f64| -0.32 * (0.4 * t + 0.3).sin();
+        let cfg = EstimatorConfig::default();
+        for kind in PredictorKind::ALL.into_iter().filter(|k| k.is_causal()) {
+            let mut often = build(kind, &cfg, truth(0.0), 0.6).unwrap();
+            let mut seldom = build(kind, &cfg, truth(0.0), 0.6).unwrap();
+            let mut compared = 0;
+            for k in 0..30_000u32 {
+                let t = f64::from(k) * 0.001;
+                for p in [&mut often, &mut seldom] {
+                    p.advance(t);
+                    if k % 10 == 0 {
+                        p.on_command(t, command(t));
+                    }
+                    if k % 20 == 0 {
+                        let delay = 0.35 + 0.15 * (0.7 * t).sin();
+                        p.on_sample(t - delay, truth(t - delay));
+                    }
+                }
+                let asked = often.predict(t);
+                if k % 100 == 37 {
+                    let answer = seldom.predict(t);
+                    assert_eq!(asked, answer, "{kind} at {t} s");
+                    compared += 1;
+                }
+            }
+            assert_eq!(compared, 300);
+        }
+    }
+
     #[test]
     fn unknown_name_lists_valid_names() {
         let err = PredictorKind::parse("kalman").unwrap_err().to_string();

@@ -7,7 +7,9 @@ use std::collections::VecDeque;
 use super::baseline::{MAX_FILTER_GAP_S, Received};
 use super::config::{BasisKind, EstimatorConfig, RbfConfig, SignMode};
 use super::history::TimeCursor;
-use super::stream::{CommandCursor, from_array, lerp_state, steps_of_at_most, to_array};
+use super::stream::{
+    AnswerGrid, CommandCursor, from_array, lerp_state, steps_of_at_most, to_array,
+};
 use super::{Predictor, PredictorDiagnostics, PredictorKind, VerticalState};
 
 /// Below this, a basis counts as inactive (every Gaussian has underflowed).
@@ -708,10 +710,13 @@ pub(crate) struct CausalRbf {
     obs_step_s: f64,
     step_s: f64,
     initial: VerticalState,
-    /// The K correction (integrated) and the predictor's own outputs, for x̂(t − τ).
+    /// The K correction (integrated) and the predictor's own outputs, for x̂(t − τ): both on
+    /// the instants of its answer grid, not at the queries (an answer does not depend on
+    /// which were asked before).
     correction: [f64; 3],
     outputs: VecDeque<(f64, VerticalState)>,
     output_cursor: TimeCursor,
+    answer_grid: AnswerGrid,
     keep_s: f64,
 }
 
@@ -729,7 +734,51 @@ impl CausalRbf {
             correction: [0.0; 3],
             outputs: VecDeque::new(),
             output_cursor: TimeCursor::new(),
+            answer_grid: AnswerGrid::default(),
             keep_s,
+        }
+    }
+
+    /// The output at `t_s` of the answer grid: Eq. 36's K (ȳ − x̂(t − τ)) integrated up to
+    /// it, with x̂ the predictor's own earlier output for the newest sample's time.
+    fn answer_itself(&mut self, t_s: f64) {
+        let Some((s, sample)) = self.received.samples.newest() else {
+            return;
+        };
+        let now_s = self.received.horizon_end(s, t_s);
+        let t_last = self.outputs.back().map(|&(t, _)| t);
+        if let (Some(past), Some(t_last)) = (self.output_at(s), t_last) {
+            let dt = (now_s - t_last).max(0.0);
+            let err = [
+                sample.altitude_m - past.altitude_m,
+                sample.climb_m_s - past.climb_m_s,
+                sample.accel_m_s2 - past.accel_m_s2,
+            ];
+            for i in 0..3 {
+                self.correction[i] += dt * self.k[i] * err[i];
+            }
+        }
+        let out = self.corrected(s, &sample, now_s);
+        if self.outputs.back().is_none_or(|&(t, _)| now_s > t) {
+            self.outputs.push_back((now_s, out));
+        }
+        while self
+            .outputs
+            .front()
+            .is_some_and(|&(t, _)| now_s - t > self.keep_s)
+        {
+            self.outputs.pop_front();
+            self.output_cursor.dropped_front(1);
+        }
+    }
+
+    /// The forward forecast from the sample `sample` at `s` to `now_s`, plus the correction.
+    fn corrected(&mut self, s: f64, sample: &VerticalState, now_s: f64) -> VerticalState {
+        let forward = from_array(&self.forecast(s, sample, now_s));
+        VerticalState {
+            altitude_m: forward.altitude_m + self.correction[0],
+            climb_m_s: forward.climb_m_s + self.correction[1],
+            accel_m_s2: forward.accel_m_s2 + self.correction[2],
         }
     }
 
@@ -865,42 +914,19 @@ impl Predictor for CausalRbf {
         self.observed_until = Some((sample_time_s, sample));
     }
 
+    fn advance(&mut self, now_s: f64) {
+        while let Some(t_s) = self.answer_grid.take_due(now_s) {
+            self.answer_itself(t_s);
+        }
+    }
+
     fn predict(&mut self, now_s: f64) -> VerticalState {
+        self.advance(now_s);
         let Some((s, sample)) = self.received.samples.newest() else {
             return self.initial;
         };
         let now_s = self.received.horizon_end(s, now_s);
-        let forward = from_array(&self.forecast(s, &sample, now_s));
-        // Eq. 36's K (ȳ − x̂(t − τ)) with x̂ the predictor's own earlier output for time s.
-        let t_last = self.outputs.back().map(|&(t, _)| t);
-        if let (Some(past), Some(t_last)) = (self.output_at(s), t_last) {
-            let dt = (now_s - t_last).max(0.0);
-            let err = [
-                sample.altitude_m - past.altitude_m,
-                sample.climb_m_s - past.climb_m_s,
-                sample.accel_m_s2 - past.accel_m_s2,
-            ];
-            for i in 0..3 {
-                self.correction[i] += dt * self.k[i] * err[i];
-            }
-        }
-        let out = VerticalState {
-            altitude_m: forward.altitude_m + self.correction[0],
-            climb_m_s: forward.climb_m_s + self.correction[1],
-            accel_m_s2: forward.accel_m_s2 + self.correction[2],
-        };
-        if self.outputs.back().is_none_or(|&(t, _)| now_s > t) {
-            self.outputs.push_back((now_s, out));
-        }
-        while self
-            .outputs
-            .front()
-            .is_some_and(|&(t, _)| now_s - t > self.keep_s)
-        {
-            self.outputs.pop_front();
-            self.output_cursor.dropped_front(1);
-        }
-        out
+        self.corrected(s, &sample, now_s)
     }
 
     fn diagnostics(&self) -> PredictorDiagnostics {
