@@ -262,3 +262,43 @@ fn the_compensated_telemetry_does_not_depend_on_when_the_predictor_is_asked() {
     let changed = often.iter().filter(|(_, f)| !logged.contains(f)).count();
     assert!(changed > often.len() / 4, "{changed} of {}", often.len());
 }
+
+/// `--score-window-unix` scores only the instants between two Unix times (a live ground
+/// station's window): 100 s of the log at the 20 ms query step are about 5000 instants; a
+/// window that is not a span is refused with a clear error.
+#[test]
+fn a_given_scoring_window_is_all_that_is_scored() {
+    let first_unix_s = {
+        let mut r = TlogReader::open(&real_log()).unwrap();
+        r.next_record().unwrap().unwrap().timestamp_us as f64 * 1e-6
+    };
+    let run = |window: &str| {
+        let out = std::env::temp_dir().join(format!(
+            "ucavlink-replay-window-{}-{}",
+            window.len(),
+            std::process::id()
+        ));
+        let run = Command::new(env!("CARGO_BIN_EXE_ucavlink"))
+            .args(["replay", real_log().to_str().unwrap()])
+            .args(["--predictor", "learned,ca", "--no-plots"])
+            .args(["--score-window-unix", window])
+            .args(["--out", out.to_str().unwrap()])
+            .output()
+            .unwrap();
+        let summary = std::fs::read_to_string(out.join("summary.json")).ok();
+        let _ = std::fs::remove_dir_all(&out);
+        (run, summary)
+    };
+    let (from, until) = (first_unix_s + 300.0, first_unix_s + 400.0);
+    let (ok, summary) = run(&format!("{from},{until}"));
+    assert!(ok.status.success(), "{}", String::from_utf8_lossy(&ok.stderr));
+    let summary: Value = serde_json::from_str(&summary.unwrap()).unwrap();
+    let scored = summary["replay"]["scored_queries"].as_u64().unwrap();
+    assert!((4900..=5001).contains(&scored), "{scored} instants scored");
+    assert!((summary["window_start_s"].as_f64().unwrap() - 300.0).abs() < 1e-6);
+
+    let (refused, _) = run(&format!("{until},{from}"));
+    assert!(!refused.status.success());
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert!(stderr.contains("scoring window") && stderr.contains("not a span"), "{stderr}");
+}

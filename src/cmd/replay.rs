@@ -39,6 +39,10 @@ pub struct ReplayArgs {
     /// flight on the delay sequence it flew (not after the first record).
     #[arg(long, value_name = "UNIX_S")]
     pub clock_start_unix: Option<f64>,
+    /// Score only the instants between these two Unix times, s: a live ground station's
+    /// window (tools/jsbsim_bridge records the one it scored), to score what it scored.
+    #[arg(long, value_name = "FROM,UNTIL", value_delimiter = ',')]
+    pub score_window_unix: Option<Vec<f64>>,
     /// Skip the PNG plots.
     #[arg(long)]
     pub no_plots: bool,
@@ -65,6 +69,14 @@ pub fn run(args: ReplayArgs) -> Result<()> {
     spec.seed = args.seed;
     spec.query_step_s = args.query_step;
     spec.compensated_tlog = Some(args.out.join("compensated.tlog"));
+    if let Some(window) = &args.score_window_unix {
+        // (the replay's clock counts from the log's first timestamp, or the one given)
+        let first_s = log.first_timestamp_us as f64 * 1e-6;
+        match window.as_slice() {
+            &[from, until] => spec.score_window_s = Some((from - first_s, until - first_s)),
+            _ => anyhow::bail!("--score-window-unix wants FROM,UNTIL"),
+        }
+    }
     let bar = progress_bar(log.duration_s());
     let result = score::run_replay(&log, &spec, &mut |f| bar.set_position((f * 1000.0) as u64))?;
     let wall_s = started.elapsed().as_secs_f64();

@@ -447,6 +447,9 @@ pub struct ReplaySpec {
     pub trace_every: usize,
     /// Scoring starts this long after the first sample reached the ground, s.
     pub window_s: f64,
+    /// Only the instants in this span of the replay's clock are scored, s (a live ground
+    /// station's window, to score what it scored); `None`: from `window_s` on to the end.
+    pub score_window_s: Option<(f64, f64)>,
     /// Where to write the compensated downlink (None: not written).
     pub compensated_tlog: Option<PathBuf>,
 }
@@ -462,6 +465,7 @@ impl ReplaySpec {
             query_step_s: 0.02,
             trace_every: 5,
             window_s: 3.0,
+            score_window_s: None,
             compensated_tlog: None,
         }
     }
@@ -518,6 +522,13 @@ pub fn run_replay(
             spec.query_step_s
         )));
     }
+    if let Some((from, until)) = spec.score_window_s
+        && !(from.is_finite() && until.is_finite() && from < until)
+    {
+        return Err(ReplayError::Invalid(format!(
+            "scoring window {from} s to {until} s: not a span"
+        )));
+    }
     let chosen: ChosenSources =
         sources::choose(log.series.clone()).map_err(|source| ReplayError::Sources {
             path: log.path.clone(),
@@ -567,8 +578,13 @@ pub fn run_replay(
         None => None,
     };
     let mut ground = ReplayGround {
-        scorer: GroundScorer::new(&predictors, f64::INFINITY, spec.trace_every),
+        scorer: GroundScorer::new(
+            &predictors,
+            spec.score_window_s.map_or(f64::INFINITY, |(from, _)| from),
+            spec.trace_every,
+        ),
         window_s: spec.window_s,
+        window_end_s: spec.score_window_s.map_or(f64::INFINITY, |(_, until)| until),
         engine_series: log
             .series
             .iter()
@@ -702,8 +718,10 @@ fn manual_accel_max_m_s2() -> f64 {
 /// compensated tlog and scores it against the log's own telemetry.
 struct ReplayGround {
     scorer: GroundScorer,
-    /// The scoring window opens this long after the first prediction, s.
+    /// The scoring window opens this long after the first prediction, s (unless it was
+    /// given), and closes at `window_end_s`.
     window_s: f64,
+    window_end_s: f64,
     /// The log's series of the fields the engine may read its altitude from, and the one
     /// scored.
     engine_series: Vec<Series>,
@@ -773,6 +791,9 @@ impl ReplayGround {
             if let Some(w) = writer.as_deref_mut() {
                 let ts = first_timestamp_us as f64 + now_s * 1e6;
                 w.write(ts.round().max(0.0) as u64, &tx.bytes)?;
+            }
+            if now_s > self.window_end_s {
+                continue;
             }
             for p in ground::predictions(&tx.bytes) {
                 if self.scorer.is_new_instant(now_s) {

@@ -100,6 +100,9 @@ def one_flight(args, case, link, compensate, compare, workdir):
     r = result_of(fly.stdout)
     if not r or not r.get("ok"):
         raise RuntimeError(f"{tag}: fly.py failed: {fly.stderr[-500:]}")
+    if args.keep and r.get("scored_window_unix_s"):
+        with open(os.path.join(d, "window.json"), "w") as f:
+            json.dump({"scored_window_unix_s": r["scored_window_unix_s"]}, f)
     alt_msg, climb_msg = SHOWN[style]
     s = r["scores"]
     return {"altitude": s[alt_msg]["altitude_rms_m"], "climb": s[climb_msg]["climb_rms_m_s"],

@@ -273,6 +273,7 @@ def main():
             if pilot.base_altitude_m is None and h is not None:
                 pilot.start(h)
 
+    end_unix = time.time()
     # The bridge writes its truth as it flies; wait until it covers the last arrival.
     last_arrival = log[-1][0] if log else time.time()
     deadline = time.monotonic() + args.truth_wait
@@ -300,6 +301,8 @@ def main():
         "received": counts, "command_acks": pilot.acks, "truth_rows": len(truth.t),
         "truth_climb_std_m_s": math.sqrt(sum((c - mean) ** 2 for c in climbs) / len(climbs)),
         "scores": scores, "predictions": predicted,
+        # What was scored, Unix s: replay_seeds.py scores a replay of the flight on it.
+        "scored_window_unix_s": [start_unix + args.warmup, end_unix],
     }
     if args.out:
         with open(args.out, "w") as f:

@@ -18,6 +18,11 @@ start (`link_clock_start_unix_s`), every replay starts its clock there (`--clock
 seed N then replays the flight on the delay sequence a gateway with `--seed N` flies (seed 0
 for a campaign flown with the default `--link-seed 0`: the sequence it flew), and every seed
 keeps its phase against the flight's start.
+
+Where fly.py recorded the window it scored (DIR/<case>-paper-on/window.json), each replay scores
+that window only (`--score-window-unix`): the replay then measures what the live ground station
+measured. (Without it a replay scores the whole log, whose tail the ground station never saw:
+after a 20 s flight, some 5 s more of steady flight, which dilutes the first seconds.)
 """
 import argparse
 import csv
@@ -65,6 +70,16 @@ def link_clock_start(flight_dir):
         return None
 
 
+def scored_window(flight_dir):
+    """The Unix span fly.py scored the flight on, or None."""
+    try:
+        with open(os.path.join(flight_dir, "window.json")) as f:
+            window = json.load(f).get("scored_window_unix_s")
+    except (OSError, ValueError):
+        return None
+    return window if isinstance(window, list) and len(window) == 2 else None
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--keep", action="append", required=True,
@@ -89,13 +104,17 @@ def main():
             extra = [] if start is None else ["--clock-start-unix", repr(start)]
             if args.estimator:
                 extra += ["--estimator", args.estimator]
+            window = scored_window(flight)
+            if window is not None:
+                extra += ["--score-window-unix", f"{window[0]!r},{window[1]!r}"]
             for seed in range(args.seeds):
                 out = os.path.join(scratch, f"flight{n}-{seed}")
                 subprocess.run([args.ucavlink, "replay", log, "--no-plots", "--out", out,
                                 "--seed", str(seed)] + extra, check=True, capture_output=True)
                 with open(os.path.join(out, "summary.json")) as f:
                     errors = json.load(f)["errors"]
-                row = {"flight": flight, "seed": seed, "clock_start_unix_s": start}
+                row = {"flight": flight, "seed": seed, "clock_start_unix_s": start,
+                       "scored_window_unix_s": window}
                 for s in STATES:
                     for name, e in sorted(errors.items()):
                         row[f"{name}_{s}_rms"] = e[s]["rms"]
