@@ -291,7 +291,11 @@ fn a_given_scoring_window_is_all_that_is_scored() {
     };
     let (from, until) = (first_unix_s + 300.0, first_unix_s + 400.0);
     let (ok, summary) = run(&format!("{from},{until}"));
-    assert!(ok.status.success(), "{}", String::from_utf8_lossy(&ok.stderr));
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
     let summary: Value = serde_json::from_str(&summary.unwrap()).unwrap();
     let scored = summary["replay"]["scored_queries"].as_u64().unwrap();
     assert!((4900..=5001).contains(&scored), "{scored} instants scored");
@@ -300,5 +304,8 @@ fn a_given_scoring_window_is_all_that_is_scored() {
     let (refused, _) = run(&format!("{until},{from}"));
     assert!(!refused.status.success());
     let stderr = String::from_utf8_lossy(&refused.stderr);
-    assert!(stderr.contains("scoring window") && stderr.contains("not a span"), "{stderr}");
+    assert!(
+        stderr.contains("scoring window") && stderr.contains("not a span"),
+        "{stderr}"
+    );
 }

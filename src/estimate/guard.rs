@@ -12,7 +12,7 @@
 //! the guarded predictor blended with one other candidate, `ca` unless another is clearly
 //! better ([`EARLY_BLEND_S`]; docs/design.md, "Estimation"), and from a fresh start to its
 //! first score, `ca` or the guarded predictor, whichever erred less just before (on clean
-//! samples `ca` also for the first [`CLEAN_DEBUT_CA_S`] of scores, where it erred clearly
+//! samples `ca` there, and for the first [`CLEAN_DEBUT_CA_S`] of scores where it erred clearly
 //! less). Where the switch shows the guarded predictor or `ca`, what is shown is their
 //! least-error blend ([`HindcastGuard::ca_blend`]). Causal: it uses only samples that arrived.
 
@@ -135,6 +135,8 @@ struct Phase {
     ca_blended: bool,
     /// The first [`CLEAN_DEBUT_CA_S`] of the early blend, on clean samples.
     clean_debut: bool,
+    /// The samples are clean ([`Predictor::samples_clean`]).
+    clean: bool,
 }
 
 /// What every candidate, the switched and the combined answer gave at one instant of the
@@ -316,7 +318,11 @@ impl HindcastGuard {
     /// elsewhere. (The just-ready model shown alone in that window cost the worst c172x cells
     /// most; `ca` always there ruined noisy telemetry, where the stand-in filters and `ca` does
     /// not. 24 JSBSim exact flights × 8 link seeds: 36 → 32 of 576 cells over 1.05; noisy
-    /// unchanged; docs/results.md.)
+    /// unchanged; docs/results.md.) On clean samples ([`Predictor::samples_clean`]) `ca` is
+    /// shown there whatever the stand-in's errors were: they say nothing of the model just
+    /// ready, and on exact telemetry `ca` extrapolates well. (32 JSBSim exact flights flown
+    /// live × 8 link seeds, scored on the ground station's window: 29 → 23 of 768 cells over
+    /// 1.05; built-in vehicle and noisy telemetry unchanged; docs/results.md.)
     fn judge_afresh(&mut self) {
         self.fresh_starts += 1;
         let ca = self.ca();
@@ -342,6 +348,7 @@ impl HindcastGuard {
 
     /// Which answer the guard shows now, by how young its scores are.
     fn phase(&self) -> Phase {
+        let clean = self.predictors[0].samples_clean();
         // (after a fresh start, before its first score)
         let unscored = self.fresh_starts > 0 && self.scored_s <= 0.0 && !self.guarded_warming_up;
         let early = self.fresh_starts <= 1
@@ -355,7 +362,8 @@ impl HindcastGuard {
             clean_debut: early
                 && self.fresh_starts == 1
                 && self.scored_s < CLEAN_DEBUT_CA_S
-                && self.predictors[0].samples_clean(),
+                && clean,
+            clean,
         }
     }
 
@@ -375,8 +383,8 @@ impl HindcastGuard {
         for (i, p) in self.predictors.iter_mut().enumerate() {
             let c = i + 1;
             let weighed = (0..3).any(|j| self.combined[j] && self.weights[j][c] > 0.0);
-            let shown =
-                self.switched.contains(&c) || phase.unscored && self.until_scored.contains(&c);
+            let unscored_shown = self.until_scored.contains(&c) || phase.clean && Some(c) == ca;
+            let shown = self.switched.contains(&c) || phase.unscored && unscored_shown;
             let blended = phase.early || phase.ca_blended && Some(c) == ca;
             if all || weighed || c == GUARDED || shown || blended {
                 values[c] = to_array(&p.predict(t_s));
@@ -767,13 +775,17 @@ impl Predictor for HindcastGuard {
             early,
             ca_blended,
             clean_debut,
+            clean,
         } = phase;
         let ca = self.ca();
         self.queries += 1;
         let blends: [Option<(f64, usize)>; 3] = std::array::from_fn(|j| {
             let switched = self.switched[j];
             if unscored {
-                let c = self.until_scored[j];
+                let c = match ca {
+                    Some(ca) if clean => ca,
+                    _ => self.until_scored[j],
+                };
                 values[c][j].is_finite().then_some((values[c][j], c))
             } else if let Some(ca) =
                 ca.filter(|&c| clean_debut && self.ca_clearly_better(j, c, &values))
@@ -1063,6 +1075,21 @@ mod tests {
         for q in &window(&fly_with_ca(6.0)) {
             assert!((off(q) - 0.3).abs() < 1e-9, "{q:?}");
             assert_eq!(q.shown, PredictorKind::Learned, "{q:?}");
+        }
+    }
+
+    /// On clean samples `ca` is shown from the fresh start to its first score whatever the
+    /// stand-in's errors were: they say nothing of the model just ready (6 m off `ca` against
+    /// the stand-in's 5 m: the noisy flight above shows the model there).
+    #[test]
+    fn on_clean_samples_ca_is_shown_until_the_first_fresh_score() {
+        let off = |q: &Query| q.answer.altitude_m - q.t;
+        let unscored = queries_in(&fly_warming_beside_ca(true, 6.0, 10.0), 8.5, 9.5);
+        assert_eq!(unscored.len(), 20);
+        for q in &unscored {
+            assert_eq!(q.scored_s, 0.0, "{q:?}");
+            assert!((off(q) - 6.0).abs() < 1e-9, "{q:?}");
+            assert_eq!(q.shown, PredictorKind::Ca, "{q:?}");
         }
     }
 

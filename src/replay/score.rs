@@ -584,7 +584,9 @@ pub fn run_replay(
             spec.trace_every,
         ),
         window_s: spec.window_s,
-        window_end_s: spec.score_window_s.map_or(f64::INFINITY, |(_, until)| until),
+        window_end_s: spec
+            .score_window_s
+            .map_or(f64::INFINITY, |(_, until)| until),
         engine_series: log
             .series
             .iter()
