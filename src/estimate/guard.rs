@@ -1,6 +1,6 @@
 //! The per-state hindcast guard: "a predictor that cannot help must not harm". It runs the
 //! guarded predictor beside candidates (the causal baselines, and always the held newest
-//! sample). They answer at the instants of a 20 ms grid of their own clock, not when the guard
+//! sample). They answer at the instants of a 10 ms grid of their own clock, not when the guard
 //! is asked (what it shows then does not depend on when or how often it was asked before); each
 //! time a delayed sample arrives, every answer given since the previous sample's vehicle time is
 //! scored against the two samples interpolated. Per state it

@@ -1003,7 +1003,7 @@ pub(crate) struct LearnedPredictor {
     hindcast_mse: [ErrorAverage; CANDIDATES],
     last_hindcast_s: f64,
     /// Typical age of the newest sample at the instants of the answer grid (the filter's
-    /// horizon), averaged over the last 100 of them (2 s).
+    /// horizon), averaged over the last 100 of them (1 s).
     typical_age_s: f64,
     /// The long ages of the newest sample (the hindcast horizon, [`LONG_AGE_FALL_S`]), and the
     /// last instant of the answer grid that moved it: both follow the grid, not the queries,
@@ -1304,7 +1304,7 @@ mod tests {
         let cfg = EstimatorConfig::default();
         let mut p = LearnedPredictor::new(&cfg, VerticalState::default(), 2.6);
         let fly_asked = |p: &mut LearnedPredictor, from_s: f64, to_s: f64, age_s: f64, n: u32| {
-            let mut t: f64 = from_s + 0.01;
+            let mut t: f64 = from_s + super::super::stream::ANSWER_GRID_S / 2.0;
             while t < to_s - 1e-9 {
                 let s = t - age_s;
                 p.advance(t);
@@ -1317,9 +1317,10 @@ mod tests {
         };
         let fly =
             |p: &mut LearnedPredictor, from_s, to_s, age_s| fly_asked(p, from_s, to_s, age_s, 1);
-        // (the samples arrive midway between the instants of the answer grid: their ages
-        // there are half a grid step more)
-        let peak_s = 0.6 + super::super::stream::ANSWER_GRID_S / 2.0;
+        // (the samples arrive every 20 ms, half a grid step off its instants: the largest age
+        // there is the last instant's before the next arrival)
+        let grid_s = super::super::stream::ANSWER_GRID_S;
+        let peak_s = 0.6 + 0.02 - grid_s / 2.0;
         fly(&mut p, 1.0, 6.0, 0.6);
         assert!((p.long_age_s - peak_s).abs() < 0.005, "{}", p.long_age_s);
         fly(&mut p, 6.0, 8.0, 0.1);

@@ -208,8 +208,10 @@ pub(crate) fn steps_of_at_most(span_s: f64, max_step_s: f64) -> f64 {
 /// Spacing of the instants a predictor answers itself at, s (docs/design.md, "Estimation"):
 /// what it learns from its own answers (the guard's scores, the learned predictor's horizons)
 /// comes from answers on this fixed grid of its clock, so what it shows does not depend on
-/// when or how often it is asked, and a replay shows what the gateway showed.
-pub(crate) const ANSWER_GRID_S: f64 = 0.02;
+/// when or how often it is asked, and a replay shows what the gateway showed. (20 ms: the
+/// built-in vehicle's noisy altitude, with a new setpoint form every 6 s, 1.021 of withholding
+/// the setpoints instead of 1.006 at 10 ms, tests/setpoints.rs.)
+pub(crate) const ANSWER_GRID_S: f64 = 0.01;
 
 /// A gap longer than this between two calls is not walked instant by instant, s: only its
 /// last stretch is (a vehicle silent for an hour must not cost 180 000 answers at once).
@@ -564,11 +566,13 @@ mod tests {
         };
         // The first call takes the instant at or before it; later ones every instant up to
         // theirs, however the calls fall.
+        let k = |t: f64| (t / ANSWER_GRID_S + 1e-6).floor() as i64;
         let sparse = instants(&[1.013, 1.1, 1.3]);
         let dense = instants(&[1.013, 1.015, 1.04, 1.0401, 1.17, 1.2, 1.3, 1.25]);
-        assert_eq!(sparse, (50..=65).collect::<Vec<i64>>());
+        assert_eq!(sparse, (k(1.013)..=k(1.3)).collect::<Vec<i64>>());
+        assert!(sparse.len() > 10);
         assert_eq!(dense, sparse);
-        assert!(instants(&[f64::NAN, 0.05]) == vec![2]);
+        assert!(instants(&[f64::NAN, 0.05]) == vec![k(0.05)]);
         // A long silence: only its last stretch is walked.
         let after_gap = instants(&[1.0, 3600.0]);
         let stretch = (MAX_CATCH_UP_S / ANSWER_GRID_S).round() as usize;
@@ -577,7 +581,7 @@ mod tests {
             "{}",
             after_gap.len()
         );
-        assert!(after_gap[1] >= 179_740 && after_gap.last() >= Some(&179_999));
+        assert!(after_gap[1] >= k(3595.0) - 1 && after_gap.last() >= Some(&(k(3600.0) - 1)));
     }
 
     #[test]
