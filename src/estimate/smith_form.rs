@@ -156,9 +156,6 @@ impl SmithForecast {
         while self.points.back().is_some_and(|&(t, _)| t > t_s) {
             self.points.pop_back();
         }
-        if self.points.is_empty() {
-            self.model = None;
-        }
     }
 
     /// A new sample `y` at `s` (samples only get newer): m before it is never needed again,

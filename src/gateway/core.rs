@@ -750,8 +750,7 @@ impl GatewayCore {
         } else if rewrite::is_vertical_message(msgid)
             && let Some(msg) = proto::decode(&view)
         {
-            self.apply_deferred_samples();
-            self.compensator.advance(self.predictor_time_s(now_s));
+            self.predictors_at(now_s);
             self.observe(&msg);
             if let Some(bytes) = self.rewrite(now_s, &view, &msg) {
                 return bytes;
@@ -801,8 +800,7 @@ impl GatewayCore {
         if self.use_setpoints
             && let Some(setpoint) = predictor_setpoint(vertical, &refs, builtin_manual)
         {
-            self.apply_deferred_samples();
-            self.compensator.advance(self.predictor_time_s(self.now_s));
+            self.predictors_at(self.now_s);
             self.compensator.on_setpoint(t_s, setpoint);
             self.told_setpoint = Some((t_s, setpoint));
             return true;
@@ -817,8 +815,7 @@ impl GatewayCore {
     fn end_mission_setpoint(&mut self, t_s: f64) {
         self.mission_told = false;
         self.told_setpoint = None;
-        self.apply_deferred_samples();
-        self.compensator.advance(self.predictor_time_s(self.now_s));
+        self.predictors_at(self.now_s);
         self.compensator.on_setpoint(t_s, Setpoint::Accel(0.0));
     }
 
@@ -884,6 +881,13 @@ impl GatewayCore {
         if let Err(e) = self.compensator.on_sample(sample) {
             warn!(error = %e, "predictor failed");
         }
+    }
+
+    /// Brings the predictors to gateway time `now_s`, before what arrives then is given: the
+    /// frames deferred so far, then their own answers up to it.
+    fn predictors_at(&mut self, now_s: f64) {
+        self.apply_deferred_samples();
+        self.compensator.advance(self.predictor_time_s(now_s));
     }
 
     /// Feeds the predictor the frames released (and sent) since it was last asked, in order.
