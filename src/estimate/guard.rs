@@ -119,10 +119,20 @@ const COMBINATION: usize = 2;
 
 /// The early blend averages its two members alike where the newest sample is more than this
 /// many times older than any answer scored since the scores started: no error says how either
-/// forecasts that far. (32 JSBSim exact-sensor flights × 8 link seeds: 23 → 19 of 768 cells
+/// forecasts that far. On clean samples it shows `ca` there (see [`UNVOUCHED_DEPARTURE`]). (32 JSBSim exact-sensor flights × 8 link seeds: 23 → 19 of 768 cells
 /// over 1.05; 8 flights flown afterwards, largest 1.65 → 1.39; built-in vehicle's V_y 0.4–0.7 %
 /// and a_y 0.1–1.0 % worse; 2 gave 20 cells, 1.2 gave 23; docs/results.md.)
 const UNSCORED_HORIZON_RATIO: f64 = 1.5;
+
+/// On clean samples, while the scores are young, where the guarded predictor's answer departs
+/// from `ca`'s by more than this many times the root of their mean squared errors summed,
+/// `ca` is shown: the young model claims what no score of it vouches for (at a change of the
+/// climb it has not yet been scored through), and on exact samples `ca` extrapolates well.
+/// (64 JSBSim exact flights flown live × 8 link seeds, scored on the ground station's
+/// window: 32 → 26 of 1536 cells over 1.05, geometric means a little better; the built-in
+/// vehicle unchanged. 5 gave 25 cells but the built-in vehicle's ideal H 10–55 % worse;
+/// docs/results.md.)
+const UNVOUCHED_DEPARTURE: f64 = 10.0;
 
 /// Which answer the guard shows, by how young its scores are (see [`HindcastGuard::phase`]).
 #[derive(Debug, Clone, Copy)]
@@ -519,13 +529,21 @@ impl HindcastGuard {
     /// one that extrapolates a smooth manoeuvre best (JSBSim exact, 16 flights × 8 link seeds:
     /// 22 of 384 cells over 1.05 instead of 27 with the lowest-error partner; `ca` always: 21,
     /// but the built-in vehicle's V_y 0.6–2.9 % worse instead of 0.4–1.4 %; docs/results.md).
-    /// Where the newest sample's age `age_s` exceeds the scored answers' horizons by more than
-    /// [`UNSCORED_HORIZON_RATIO`], the two weigh alike.
+    /// On `clean` samples the other is `ca` whatever the errors: a lead of another baseline
+    /// over a few seconds of exact samples was luck there (JSBSim exact, windowed replays:
+    /// 18 → 6 of 768 cells over 1.05 on the tuning set, 52 → 41 of 1536 on flights flown live;
+    /// the built-in vehicle's ideal-sensor V_y 2–10 % worse, its model-based baselines being
+    /// good partners there). Where the newest sample's age `age_s` exceeds the scored answers'
+    /// horizons by more than [`UNSCORED_HORIZON_RATIO`], the two weigh alike, and on clean
+    /// samples `ca` is shown (6 → 5 and 41 → 32 cells), as it is where the guarded answer
+    /// departs from `ca`'s by more than [`UNVOUCHED_DEPARTURE`] (docs/results.md, "`ca` where
+    /// the young model's answer is not vouched for").
     fn early_blend(
         &self,
         j: usize,
         values: &[[f64; 3]; SLOTS],
         age_s: f64,
+        clean: bool,
     ) -> Option<(f64, usize)> {
         let e2 = |c: usize| self.error_sums[SHORT][j][c];
         let weighable = |c: usize| e2(c) > 0.0 && e2(c).is_finite() && values[c][j].is_finite();
@@ -534,13 +552,17 @@ impl HindcastGuard {
             .min_by(|&a, &b| e2(a).total_cmp(&e2(b)))?;
         let ca = self.ca().filter(|&c| weighable(c));
         let other = match ca {
-            Some(ca) if e2(best) >= TRUST_MARGIN * e2(ca) => ca,
+            Some(ca) if clean || e2(best) >= TRUST_MARGIN * e2(ca) => ca,
             _ => best,
         };
         if !weighable(GUARDED) {
             return None;
         }
-        let (w_guarded, w_other) = if age_s > UNSCORED_HORIZON_RATIO * self.max_scored_age_s {
+        let beyond = age_s > UNSCORED_HORIZON_RATIO * self.max_scored_age_s;
+        if let Some(ca) = ca.filter(|&ca| clean && (beyond || self.unvouched(j, ca, values))) {
+            return Some((values[ca][j], ca));
+        }
+        let (w_guarded, w_other) = if beyond {
             (1.0, 1.0)
         } else {
             (1.0 / e2(GUARDED), 1.0 / e2(other))
@@ -549,6 +571,18 @@ impl HindcastGuard {
             (w_guarded * values[GUARDED][j] + w_other * values[other][j]) / (w_guarded + w_other);
         let heavier = if w_guarded >= w_other { GUARDED } else { other };
         blend.is_finite().then_some((blend, heavier))
+    }
+
+    /// Whether the guarded predictor's answer on state `j` departs from `ca`'s (candidate
+    /// `ca`) by more than [`UNVOUCHED_DEPARTURE`] times the root of their mean squared errors
+    /// over the short memory, summed.
+    fn unvouched(&self, j: usize, ca: usize, values: &[[f64; 3]; SLOTS]) -> bool {
+        let weight = self.weight_sums[SHORT];
+        let e2 = &self.error_sums[SHORT][j];
+        let departure = values[GUARDED][j] - values[ca][j];
+        weight > 0.0
+            && departure * departure
+                > UNVOUCHED_DEPARTURE * UNVOUCHED_DEPARTURE * (e2[GUARDED] + e2[ca]) / weight
     }
 
     /// Whether `ca` (candidate `ca`) answers state `j` and its squared error over the short
@@ -792,7 +826,7 @@ impl Predictor for HindcastGuard {
             {
                 Some((values[ca][j], ca))
             } else if early {
-                self.early_blend(j, &values, age_s)
+                self.early_blend(j, &values, age_s, clean)
             } else if ca_blended
                 && !self.combined[j]
                 && (switched == GUARDED || Some(switched) == ca)
@@ -1036,7 +1070,7 @@ mod tests {
                 newest_s: f64::NEG_INFINITY,
                 clean,
             }),
-            vec![Box::new(Offset(ca_m, PredictorKind::Ca))],
+            vec![Box::new(Offset::new(ca_m, PredictorKind::Ca))],
             GUARD_MEMORY_S.0,
             GUARD_MEMORY_S.1,
         );
@@ -1130,25 +1164,52 @@ mod tests {
         }
     }
 
-    /// Answers the plant of [`fly`] exactly, but its offset off on H, m; named as a kind.
-    struct Offset(f64, PredictorKind);
+    /// Answers the plant of [`fly`] exactly, but `off_m` off on H; named as a kind.
+    struct Offset {
+        off_m: f64,
+        kind: PredictorKind,
+        /// From this time on, this far off instead, (s, m).
+        jump: Option<(f64, f64)>,
+    }
+
+    impl Offset {
+        fn new(off_m: f64, kind: PredictorKind) -> Self {
+            Self {
+                off_m,
+                kind,
+                jump: None,
+            }
+        }
+
+        /// From `at_s` on, `to_m` off instead.
+        fn jumping(self, at_s: f64, to_m: f64) -> Self {
+            Self {
+                jump: Some((at_s, to_m)),
+                ..self
+            }
+        }
+    }
 
     impl Predictor for Offset {
         fn kind(&self) -> PredictorKind {
-            self.1
+            self.kind
         }
         fn on_command(&mut self, _: f64, _: f64) {}
         fn on_sample(&mut self, _: f64, _: VerticalState) {}
         fn predict(&mut self, t: f64) -> VerticalState {
+            let off_m = match self.jump {
+                Some((at_s, to_m)) if t >= at_s => to_m,
+                _ => self.off_m,
+            };
             VerticalState {
-                altitude_m: t + self.0,
+                altitude_m: t + off_m,
                 climb_m_s: 1.0,
                 accel_m_s2: 0.0,
             }
         }
     }
 
-    /// The guard of `Offset(guarded_m)` (named `learned`) with `Offset(other_m)` (named `ca`),
+    /// The guard of an [`Offset`] `guarded_m` off (named `learned`) with one `other_m` off (named `ca`),
     /// flown by [`fly_traced`] for 20 s.
     fn fly_offsets(guarded_m: f64, other_m: f64) -> Vec<Query> {
         fly_candidates(guarded_m, &[(other_m, PredictorKind::Ca)])
@@ -1156,16 +1217,8 @@ mod tests {
 
     /// [`fly_offsets`] with any candidates: (offset, kind) each.
     fn fly_candidates(guarded_m: f64, others: &[(f64, PredictorKind)]) -> Vec<Query> {
-        let g = HindcastGuard::with_candidates(
-            Box::new(Offset(guarded_m, PredictorKind::Learned)),
-            others
-                .iter()
-                .map(|&(m, kind)| Box::new(Offset(m, kind)) as Box<dyn Predictor>)
-                .collect(),
-            GUARD_MEMORY_S.0,
-            GUARD_MEMORY_S.1,
-        );
-        fly_traced(g, 20.0).2
+        let guarded = Offset::new(guarded_m, PredictorKind::Learned);
+        fly_guarding(Box::new(guarded), others, 20.0)
     }
 
     /// The young blend's partner is `ca` even where another candidate's error is lower, unless
@@ -1193,6 +1246,94 @@ mod tests {
         ));
         assert!((off(clearly) - 0.06).abs() < 1e-9, "{clearly:?}");
         assert_eq!(clearly.shown, PredictorKind::Smith);
+    }
+
+    /// A predictor that tells its samples are clean.
+    struct Clean<P>(P);
+
+    impl<P: Predictor> Predictor for Clean<P> {
+        fn kind(&self) -> PredictorKind {
+            self.0.kind()
+        }
+        fn on_command(&mut self, t: f64, accel_cmd_m_s2: f64) {
+            self.0.on_command(t, accel_cmd_m_s2);
+        }
+        fn on_sample(&mut self, t: f64, sample: VerticalState) {
+            self.0.on_sample(t, sample);
+        }
+        fn predict(&mut self, t: f64) -> VerticalState {
+            self.0.predict(t)
+        }
+        fn samples_clean(&self) -> bool {
+            true
+        }
+    }
+
+    /// The guard of `guarded` with `Offset` candidates ((offset, kind) each), flown by
+    /// [`fly_traced`] for `seconds`.
+    fn fly_guarding(
+        guarded: Box<dyn Predictor>,
+        others: &[(f64, PredictorKind)],
+        seconds: f64,
+    ) -> Vec<Query> {
+        let g = HindcastGuard::with_candidates(
+            guarded,
+            others
+                .iter()
+                .map(|&(m, kind)| Box::new(Offset::new(m, kind)) as Box<dyn Predictor>)
+                .collect(),
+            GUARD_MEMORY_S.0,
+            GUARD_MEMORY_S.1,
+        );
+        fly_traced(g, seconds).2
+    }
+
+    /// On clean samples the young blend's partner is `ca` even where another baseline is
+    /// clearly better: `smith` 0.05 m off, which the noisy flight of the test above blends
+    /// with, is left out, and the blend of the guarded (0.1) and `ca` (−0.2) is 0.04 m off.
+    #[test]
+    fn on_clean_samples_the_young_blend_takes_ca_whatever_the_errors() {
+        let queries = fly_guarding(
+            Box::new(Clean(Offset::new(0.1, PredictorKind::Learned))),
+            &[(-0.2, PredictorKind::Ca), (0.05, PredictorKind::Smith)],
+            4.0,
+        );
+        let young = queries_in(&queries, 2.0, 4.0);
+        assert!(young.len() >= 30, "{}", young.len());
+        for q in &young {
+            assert!(q.scored_s > 0.0 && q.scored_s < EARLY_BLEND_S, "{q:?}");
+            assert!((q.answer.altitude_m - q.t - 0.04).abs() < 1e-9, "{q:?}");
+            assert_eq!(q.shown, PredictorKind::Learned, "{q:?}");
+        }
+    }
+
+    /// A young model that has erred 1 mm, and `ca` 2 mm: once the model departs from `ca` by
+    /// 0.3 m, far more than either erred, on clean samples `ca` is shown until the departure
+    /// is scored (the answers of 2.5 s are scored by the sample of 2.5 s, at 3 s); on noisy
+    /// samples the blend, weighing the model's small errors, shows nearly its answer.
+    #[test]
+    fn on_clean_samples_a_young_answer_far_from_cas_shows_ca() {
+        let jump = || Offset::new(0.001, PredictorKind::Learned).jumping(2.5, 0.3);
+        let fly = |guarded: Box<dyn Predictor>| {
+            fly_guarding(guarded, &[(-0.002, PredictorKind::Ca)], 3.0)
+        };
+        let off = |q: &Query| q.answer.altitude_m - q.t;
+        let clean = fly(Box::new(Clean(jump())));
+        let before = queries_in(&clean, 1.5, 2.5);
+        assert!(before.len() >= 10, "{}", before.len());
+        for q in &before {
+            assert!(q.scored_s > 0.0, "{q:?}");
+            assert!(off(q) > -0.002 && off(q) < 0.001, "{q:?}");
+        }
+        let departed = queries_in(&clean, 2.5, 3.0);
+        assert_eq!(departed.len(), 10);
+        for q in &departed {
+            assert!((off(q) + 0.002).abs() < 1e-9, "{q:?}");
+            assert_eq!(q.shown, PredictorKind::Ca, "{q:?}");
+        }
+        for q in &queries_in(&fly(Box::new(jump())), 2.5, 3.0) {
+            assert!(off(q) > 0.2, "noisy samples: {q:?}");
+        }
     }
 
     /// While the scores are young the shown H is the guarded predictor's answer (0.1 m off)
@@ -1251,12 +1392,13 @@ mod tests {
     /// While the scores are young, a query whose newest sample is older than every scored
     /// answer's by more than [`UNSCORED_HORIZON_RATIO`] shows the two members averaged alike:
     /// the samples of [`fly_traced`] are 0.5–0.95 s old when answered, so 1.2 s still weighs
-    /// by the errors (0.04 m off, as in the test above) and 2 s averages +0.1 and −0.2.
+    /// by the errors (0.04 m off, as in the test above) and 2 s averages +0.1 and −0.2 (on
+    /// clean samples, shows `ca`'s −0.2).
     #[test]
     fn beyond_the_scored_horizons_the_young_blend_weighs_alike() {
         let g = HindcastGuard::with_candidates(
-            Box::new(Offset(0.1, PredictorKind::Learned)),
-            vec![Box::new(Offset(-0.2, PredictorKind::Ca))],
+            Box::new(Offset::new(0.1, PredictorKind::Learned)),
+            vec![Box::new(Offset::new(-0.2, PredictorKind::Ca))],
             GUARD_MEMORY_S.0,
             GUARD_MEMORY_S.1,
         );
@@ -1270,6 +1412,19 @@ mod tests {
         assert!((within - 0.04).abs() < 1e-9, "{within}");
         let beyond = g.predict(4.0).altitude_m - 4.0;
         assert!((beyond + 0.05).abs() < 1e-9, "{beyond}");
+
+        // On clean samples `ca` is shown there.
+        let g = HindcastGuard::with_candidates(
+            Box::new(Clean(Offset::new(0.1, PredictorKind::Learned))),
+            vec![Box::new(Offset::new(-0.2, PredictorKind::Ca))],
+            GUARD_MEMORY_S.0,
+            GUARD_MEMORY_S.1,
+        );
+        let (_, mut g, _) = fly_traced(g, 3.0);
+        let within = g.predict(3.2).altitude_m - 3.2;
+        assert!((within - 0.04).abs() < 1e-9, "{within}");
+        let beyond = g.predict(4.0).altitude_m - 4.0;
+        assert!((beyond + 0.2).abs() < 1e-9, "{beyond}");
     }
 
     /// A burst of samples is a burst of queries at one instant; only the first of them is
@@ -1279,8 +1434,8 @@ mod tests {
     fn queries_between_the_scored_ones_show_the_blend_too() {
         for t in [3.0, 15.0] {
             let g = HindcastGuard::with_candidates(
-                Box::new(Offset(0.1, PredictorKind::Learned)),
-                vec![Box::new(Offset(-0.2, PredictorKind::Ca))],
+                Box::new(Offset::new(0.1, PredictorKind::Learned)),
+                vec![Box::new(Offset::new(-0.2, PredictorKind::Ca))],
                 GUARD_MEMORY_S.0,
                 GUARD_MEMORY_S.1,
             );
