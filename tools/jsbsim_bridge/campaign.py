@@ -7,10 +7,10 @@
                 [--out-json docs/external-vehicles.json] [--out-csv docs/external-vehicles.csv]
 
 Each case flies the bridge through gateways on the paper link with `--compensate on` and
-`--compensate off` at the same time (and, with noisy sensors, one more on `--link zero
---compensate off`: E0, what the same telemetry shows through a perfect link), each pair with
-its own bridge, same aircraft, seed and ground-station profile; with noisy sensors also
-`--link zero --compensate on`, which must not be worse than E0. Scores are fly.py's: RMS of the
+`--compensate off` at the same time, and one more on `--link zero --compensate off` (E0, what
+the same telemetry shows through a perfect link), each with its own bridge, same aircraft,
+seed and ground-station profile; then `--link zero --compensate on`, which must not be worse
+than E0 (exact and noisy sensors alike). Scores are fly.py's: RMS of the
 shown altitude and climb against the bridge's truth at arrival, after 3 s; ArduPilot style:
 GLOBAL_POSITION_INT, PX4 style: ALTITUDE (altitude) and LOCAL_POSITION_NED (climb).
 
@@ -126,11 +126,10 @@ def pacing(bridge, stats_path):
 
 
 def run_case(args, case, workdir):
-    runs = {"on": ("paper", "on"), "off": ("paper", "off")}
-    if case[3] == "noisy":
-        runs["zero"] = ("zero", "off")
-        # Compensation on a zero link must not harm: issue 13 asks it within 5 % of off.
-        runs["zero_on"] = ("zero", "on")
+    # E0, and compensation on a zero link, which must not harm (issue 13 asks it within 5 %
+    # of off), for every sensor kind.
+    runs = {"on": ("paper", "on"), "off": ("paper", "off"), "zero": ("zero", "off"),
+            "zero_on": ("zero", "on")}
     out, errors = {}, []
 
     def go(name, link, compensate):
