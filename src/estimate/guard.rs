@@ -119,9 +119,10 @@ const COMBINATION: usize = 2;
 
 /// The early blend averages its two members alike where the newest sample is more than this
 /// many times older than any answer scored since the scores started: no error says how either
-/// forecasts that far. On clean samples it shows `ca` there (see [`UNVOUCHED_DEPARTURE`]). (32 JSBSim exact-sensor flights × 8 link seeds: 23 → 19 of 768 cells
+/// forecasts that far. (32 JSBSim exact-sensor flights × 8 link seeds: 23 → 19 of 768 cells
 /// over 1.05; 8 flights flown afterwards, largest 1.65 → 1.39; built-in vehicle's V_y 0.4–0.7 %
-/// and a_y 0.1–1.0 % worse; 2 gave 20 cells, 1.2 gave 23; docs/results.md.)
+/// and a_y 0.1–1.0 % worse; 2 gave 20 cells, 1.2 gave 23; docs/results.md.) On clean samples
+/// it shows `ca` there instead ([`HindcastGuard::early_blend`]).
 const UNSCORED_HORIZON_RATIO: f64 = 1.5;
 
 /// On clean samples, while the scores are young, where the guarded predictor's answer departs
