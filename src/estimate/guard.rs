@@ -1210,8 +1210,8 @@ mod tests {
         }
     }
 
-    /// The guard of an [`Offset`] `guarded_m` off (named `learned`) with one `other_m` off (named `ca`),
-    /// flown by [`fly_traced`] for 20 s.
+    /// The guard of an [`Offset`] `guarded_m` off (named `learned`) with one `other_m` off
+    /// (named `ca`), flown by [`fly_traced`] for 20 s.
     fn fly_offsets(guarded_m: f64, other_m: f64) -> Vec<Query> {
         fly_candidates(guarded_m, &[(other_m, PredictorKind::Ca)])
     }
