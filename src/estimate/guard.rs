@@ -337,10 +337,11 @@ impl HindcastGuard {
     fn judge_afresh(&mut self) {
         self.fresh_starts += 1;
         let ca = self.ca();
+        let clean = self.predictors[0].samples_clean();
         self.until_scored = std::array::from_fn(|j| {
             let e2 = |c: usize| self.error_sums[SHORT][j][c];
             match ca {
-                Some(ca) if e2(ca) <= e2(GUARDED) => ca,
+                Some(ca) if clean || e2(ca) <= e2(GUARDED) => ca,
                 _ => GUARDED,
             }
         });
@@ -394,8 +395,8 @@ impl HindcastGuard {
         for (i, p) in self.predictors.iter_mut().enumerate() {
             let c = i + 1;
             let weighed = (0..3).any(|j| self.combined[j] && self.weights[j][c] > 0.0);
-            let unscored_shown = self.until_scored.contains(&c) || phase.clean && Some(c) == ca;
-            let shown = self.switched.contains(&c) || phase.unscored && unscored_shown;
+            let shown =
+                self.switched.contains(&c) || phase.unscored && self.until_scored.contains(&c);
             let blended = phase.early || phase.ca_blended && Some(c) == ca;
             if all || weighed || c == GUARDED || shown || blended {
                 values[c] = to_array(&p.predict(t_s));
@@ -817,10 +818,7 @@ impl Predictor for HindcastGuard {
         let blends: [Option<(f64, usize)>; 3] = std::array::from_fn(|j| {
             let switched = self.switched[j];
             if unscored {
-                let c = match ca {
-                    Some(ca) if clean => ca,
-                    _ => self.until_scored[j],
-                };
+                let c = self.until_scored[j];
                 values[c][j].is_finite().then_some((values[c][j], c))
             } else if let Some(ca) =
                 ca.filter(|&c| clean_debut && self.ca_clearly_better(j, c, &values))
